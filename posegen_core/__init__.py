@@ -1,0 +1,5 @@
+"""PoseGen core: skeleton, rotations, the Lie pose representation, Motion, BVH in, and the
+numpy generator. Depends on numpy only, so it runs inside Blender's Python."""
+from .motion import Motion, MotionError
+
+__all__ = ["Motion", "MotionError"]

@@ -1,0 +1,305 @@
+"""BVH reading for files from the wild (numpy only).
+
+Any channel order, 3 or 6 channels per joint (position channels of a non-root joint replace
+its OFFSET, as Blender and bvhio do), End Sites, CRLF and tabs, exponent floats. Errors are
+`BvhError`s naming the file and line; nothing is returned from a file that does not parse.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+
+from . import rotations as rot
+
+_ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
+_POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
+
+
+class BvhError(ValueError):
+    """A BVH file that cannot be read; the message names the file and line."""
+
+    def __init__(self, path: str, line: int | None, message: str):
+        where = f"{path}:{line}" if line is not None else str(path)
+        super().__init__(f"{where}: {message}")
+        self.path, self.line = path, line
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BvhClip:
+    """A BVH file's own skeleton and animation, in the file's units and axes.
+
+    names: J joint names in file order (End Sites excluded); parents: (J,) indices (-1 root).
+    offsets: (J, 3) OFFSETs; end_sites: joint index -> End Site offset (3,).
+    channels: per joint, its channel names as written.
+    frame_time: seconds per frame; motion: (T, C) raw channel values.
+    local_translations: (T, J, 3); local_rotations: (T, J, 3, 3);
+    world_positions: (T, J, 3); world_rotations: (T, J, 3, 3).
+    """
+
+    path: str
+    names: tuple[str, ...]
+    parents: np.ndarray
+    offsets: np.ndarray
+    end_sites: dict[int, np.ndarray]
+    channels: tuple[tuple[str, ...], ...]
+    frame_time: float
+    motion: np.ndarray
+    local_translations: np.ndarray
+    local_rotations: np.ndarray
+    world_positions: np.ndarray
+    world_rotations: np.ndarray
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.motion.shape[0])
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY section with their line numbers."""
+
+    def __init__(self, path: str, lines: list[str]):
+        self.path = path
+        self.items: list[tuple[str, int]] = [(tok, n) for n, line in enumerate(lines, 1) for tok in line.split()]
+        self.pos = 0
+
+    def peek(self) -> tuple[str, int]:
+        if self.pos >= len(self.items):
+            last = self.items[-1][1] if self.items else 1
+            raise BvhError(self.path, last, "unexpected end of file in HIERARCHY")
+        return self.items[self.pos]
+
+    def next(self) -> tuple[str, int]:
+        item = self.peek()
+        self.pos += 1
+        return item
+
+    def expect(self, word: str) -> int:
+        tok, line = self.next()
+        if tok.upper() != word.upper():
+            raise BvhError(self.path, line, f"expected {word!r}, found {tok!r}")
+        return line
+
+    def number(self, what: str) -> float:
+        tok, line = self.next()
+        try:
+            value = float(tok)
+        except ValueError:
+            raise BvhError(self.path, line, f"expected a number for {what}, found {tok!r}") from None
+        if not np.isfinite(value):
+            raise BvhError(self.path, line, f"{what} is not finite ({tok})")
+        return value
+
+
+def _parse_hierarchy(tokens: _Tokens):
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[tuple[str, ...]] = []
+    end_sites: dict[int, np.ndarray] = {}
+
+    def offset(what: str) -> list[float]:
+        tokens.expect("OFFSET")
+        return [tokens.number(f"{what} OFFSET") for _ in range(3)]
+
+    def joint(parent: int) -> None:
+        name_tok, line = tokens.next()
+        if name_tok == "{":
+            raise BvhError(tokens.path, line, "joint without a name")
+        index = len(names)
+        names.append(name_tok)
+        parents.append(parent)
+        tokens.expect("{")
+        offsets.append(offset(name_tok))
+        tokens.expect("CHANNELS")
+        count_tok, count_line = tokens.next()
+        if count_tok not in ("3", "6", "1", "2", "4", "5", "7", "8", "9"):
+            raise BvhError(tokens.path, count_line, f"joint {name_tok}: bad channel count {count_tok!r}")
+        chans = []
+        for _ in range(int(count_tok)):
+            ch, ch_line = tokens.next()
+            if ch.lower() not in _ROTATION_CHANNELS and ch.lower() not in _POSITION_CHANNELS:
+                raise BvhError(
+                    tokens.path, ch_line,
+                    f"joint {name_tok}: {count_tok} channels declared but found {ch!r}, not a channel name "
+                    "(valid: Xposition Yposition Zposition Xrotation Yrotation Zrotation)",
+                )
+            chans.append(ch)
+        rot_count = sum(c.lower() in _ROTATION_CHANNELS for c in chans)
+        if rot_count not in (0, 3):
+            raise BvhError(tokens.path, count_line, f"joint {name_tok}: {rot_count} rotation channels, need 0 or 3")
+        channels.append(tuple(chans))
+        while True:
+            tok, tok_line = tokens.next()
+            upper = tok.upper()
+            if upper == "JOINT":
+                joint(index)
+            elif upper == "END":
+                tokens.expect("Site")
+                tokens.expect("{")
+                end_sites[index] = np.array(offset(f"{name_tok} End Site"))
+                tokens.expect("}")
+            elif tok == "}":
+                return
+            else:
+                raise BvhError(tokens.path, tok_line, f"joint {name_tok}: unexpected {tok!r}")
+
+    tokens.expect("HIERARCHY")
+    tok, line = tokens.next()
+    if tok.upper() != "ROOT":
+        raise BvhError(tokens.path, line, f"expected ROOT, found {tok!r}")
+    joint(-1)
+    if tokens.pos < len(tokens.items):
+        tok, line = tokens.peek()
+        raise BvhError(tokens.path, line, f"unexpected {tok!r} after the root joint (a second ROOT is not supported)")
+    return names, parents, offsets, channels, end_sites
+
+
+def _find_bad_line(path: str, lines: list[str], first_line: int, per_frame: int) -> BvhError:
+    """Slow path, only on error: the first data line with a wrong count or a non-number."""
+    for n, line in enumerate(lines, first_line):
+        toks = line.split()
+        if not toks:
+            continue
+        if len(toks) != per_frame:
+            return BvhError(path, n, f"frame has {len(toks)} values, the HIERARCHY declares {per_frame} channels")
+        for tok in toks:
+            try:
+                value = float(tok)
+            except ValueError:
+                return BvhError(path, n, f"not a number: {tok!r}")
+            if not np.isfinite(value):
+                return BvhError(path, n, f"non-finite value: {tok!r}")
+    return BvhError(path, None, "malformed MOTION data")
+
+
+def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tuple[float, np.ndarray]:
+    """lines[start] is the MOTION line; returns (frame_time, (T, C) data)."""
+    i = start + 1
+
+    def header(label: str) -> str:
+        nonlocal i
+        while i < len(lines) and not lines[i].strip():
+            i += 1
+        if i >= len(lines):
+            raise BvhError(path, i, f"missing '{label}' line after MOTION")
+        line = lines[i].strip()
+        if not line.lower().replace(" ", "").replace("\t", "").startswith(label.lower().replace(" ", "")):
+            raise BvhError(path, i + 1, f"expected '{label}', found {line[:40]!r}")
+        i += 1
+        return line.split(":", 1)[1].strip() if ":" in line else ""
+
+    frames_txt = header("Frames:")
+    try:
+        frames = int(frames_txt)
+    except ValueError:
+        raise BvhError(path, i, f"Frames count is not an integer: {frames_txt!r}") from None
+    if frames < 0:
+        raise BvhError(path, i, f"negative Frames count {frames}")
+    time_txt = header("Frame Time:")
+    try:
+        frame_time = float(time_txt)
+    except ValueError:
+        raise BvhError(path, i, f"Frame Time is not a number: {time_txt!r}") from None
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BvhError(path, i, f"Frame Time must be positive, got {time_txt!r}")
+    body = lines[i:]
+    first_data_line = i + 1
+    text = " ".join(body)
+    try:
+        values = np.array(text.split(), dtype=np.float64)
+    except ValueError:
+        raise _find_bad_line(path, body, first_data_line, per_frame) from None
+    want = frames * per_frame
+    if values.size != want:
+        rows = [ln for ln in body if ln.strip()]
+        if any(len(r.split()) != per_frame for r in rows):
+            raise _find_bad_line(path, body, first_data_line, per_frame)
+        raise BvhError(
+            path, len(lines),
+            f"Frames: {frames} declared but the file holds {len(rows)} frames of {per_frame} values",
+        )
+    if not np.all(np.isfinite(values)):
+        raise _find_bad_line(path, body, first_data_line, per_frame)
+    data = values.reshape(frames, per_frame)
+    # A line that holds two frames' worth while another holds none would pass the total.
+    if frames and sum(1 for ln in body if ln.strip()) != frames:
+        raise _find_bad_line(path, body, first_data_line, per_frame)
+    return frame_time, data
+
+
+def _forward_kinematics(parents, offsets, channels, motion):
+    frames, joints = motion.shape[0], len(parents)
+    local_t = np.broadcast_to(offsets, (frames, joints, 3)).copy()
+    local_r = np.broadcast_to(np.eye(3), (frames, joints, 3, 3)).copy()
+    col = 0
+    for j, chans in enumerate(channels):
+        order = ""
+        rot_cols = []
+        for c in chans:
+            low = c.lower()
+            if low in _POSITION_CHANNELS:
+                local_t[:, j, _POSITION_CHANNELS[low]] = motion[:, col]
+            else:
+                order += _ROTATION_CHANNELS[low]
+                rot_cols.append(col)
+            col += 1
+        if order:
+            local_r[:, j] = rot.euler_to_matrix(np.deg2rad(motion[:, rot_cols]), order)
+    world_p = np.zeros((frames, joints, 3))
+    world_r = np.zeros((frames, joints, 3, 3))
+    for j, p in enumerate(parents):
+        if p < 0:
+            world_p[:, j] = local_t[:, j]
+            world_r[:, j] = local_r[:, j]
+        else:
+            world_p[:, j] = world_p[:, p] + np.einsum("tij,tj->ti", world_r[:, p], local_t[:, j])
+            world_r[:, j] = world_r[:, p] @ local_r[:, j]
+    return local_t, local_r, world_p, world_r
+
+
+def parse(text: str, path: str = "<string>") -> BvhClip:
+    """Parse BVH text; `path` is only used in messages."""
+    lines = text.splitlines()
+    motion_at = next((n for n, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
+    if motion_at is None:
+        if not any(ln.strip() for ln in lines):
+            raise BvhError(path, None, "empty file")
+        raise BvhError(path, len(lines), "no MOTION section")
+    tokens = _Tokens(path, lines[:motion_at])
+    if not tokens.items:
+        raise BvhError(path, 1, "no HIERARCHY section before MOTION")
+    names, parents, offsets, channels, end_sites = _parse_hierarchy(tokens)
+    per_frame = sum(len(c) for c in channels)
+    frame_time, data = _parse_motion(path, lines, motion_at, per_frame)
+    parents_a = np.array(parents, dtype=np.int64)
+    offsets_a = np.array(offsets, dtype=np.float64)
+    local_t, local_r, world_p, world_r = _forward_kinematics(parents_a, offsets_a, channels, data)
+    return BvhClip(
+        path=path, names=tuple(names), parents=parents_a, offsets=offsets_a, end_sites=end_sites,
+        channels=tuple(channels), frame_time=frame_time, motion=data,
+        local_translations=local_t, local_rotations=local_r, world_positions=world_p, world_rotations=world_r,
+    )
+
+
+def read(path: str | os.PathLike) -> BvhClip:
+    """Read a .bvh file: its own skeleton and animation with world joint positions."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
+        raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    return parse(text, path)

@@ -1,0 +1,161 @@
+"""Action2Motion's Lie-algebra pose representation and the hierarchical rig it drives.
+
+Two kinematic views of one pose:
+- Chain view (Action2Motion): root translation + one so(3) vector per joint. Each kinematic
+  chain starts from the identity, so the vectors hold the swing of each bone away from
+  its raw rest direction; positions follow from bone lengths alone.
+- Rig view: root translation + one parent-relative rotation per joint on the SMPL tree
+  (arms children of the collars and spine3), applied to rest offsets, as an armature, BVH
+  or glTF skin does it. `joints_to_rig` picks the rotations with the least twist that
+  reproduce the joints; at the two branching joints (pelvis, spine3) the rotation is the
+  frame of the children, exact whenever the children move rigidly (as in motion capture).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import rotations as rot
+from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, NUM_JOINTS, PARENTS, RAW_OFFSETS
+
+
+def _check_joints(joints: np.ndarray, name: str = "joints") -> np.ndarray:
+    j = np.asarray(joints, dtype=np.float64)
+    if j.ndim < 2 or j.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"{name} must have shape (..., {NUM_JOINTS}, 3), got {j.shape}")
+    return j
+
+
+def joints_to_lie(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Action2Motion inverse kinematics.
+
+    joints: (..., 24, 3) world positions.
+    Returns root_translation (..., 3) and lie (..., 24, 3); lie[..., 0, :] is zero.
+    """
+    joints = _check_joints(joints)
+    lie = np.zeros_like(joints)
+    for chain in KINEMATIC_CHAINS:
+        world = np.broadcast_to(np.eye(3), joints.shape[:-2] + (3, 3))
+        for parent, child in zip(chain[:-1], chain[1:]):
+            direction = joints[..., child, :] - joints[..., parent, :]
+            swing = rot.rotation_between(np.broadcast_to(RAW_OFFSETS[child], direction.shape), direction)
+            local = np.swapaxes(world, -1, -2) @ swing
+            lie[..., child, :] = rot.so3_log(local)
+            world = swing
+    return joints[..., 0, :].copy(), lie
+
+
+def lie_to_joints(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
+    """Action2Motion forward kinematics.
+
+    root_translation (..., 3), lie (..., 24, 3), bone_lengths (24,) or (..., 24)
+    -> joints (..., 24, 3).
+    """
+    lie = _check_joints(lie, "lie")
+    lengths = np.asarray(bone_lengths, dtype=np.float64)
+    local = rot.so3_exp(lie)
+    joints = np.zeros(lie.shape, dtype=np.float64)
+    joints[..., 0, :] = root_translation
+    for chain in KINEMATIC_CHAINS:
+        world = np.broadcast_to(np.eye(3), lie.shape[:-2] + (3, 3))
+        for parent, child in zip(chain[:-1], chain[1:]):
+            world = world @ local[..., child, :, :]
+            bone = lengths[..., child, None] * RAW_OFFSETS[child]
+            joints[..., child, :] = joints[..., parent, :] + np.einsum("...ij,...j->...i", world, bone)
+    return joints
+
+
+def _branch_frame(left: np.ndarray, right: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Orthonormal frame (columns x, y, z) with x along left-right and y towards up."""
+    x = left - right
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    y = up - np.sum(up * x, axis=-1, keepdims=True) * x
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], -1)
+
+
+def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions -> parent-relative rotations of a rig with the given rest offsets.
+
+    joints (..., 24, 3), rest_offsets (24, 3) parent-relative, rest rotations identity.
+    Returns root_translation (..., 3) and local_quat_wxyz (..., 24, 4).
+    """
+    joints = _check_joints(joints)
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    lead = joints.shape[:-2]
+    world = np.zeros(lead + (NUM_JOINTS, 3, 3))
+    local = np.zeros(lead + (NUM_JOINTS, 3, 3))
+    for j in range(NUM_JOINTS):
+        parent_world = np.broadcast_to(np.eye(3), lead + (3, 3)) if PARENTS[j] < 0 else world[..., PARENTS[j], :, :]
+        kids = CHILDREN[j]
+        if j in BRANCH_FRAMES:
+            left, right, up = BRANCH_FRAMES[j]
+            offset = joints[..., (left, right, up), :] - joints[..., j, None, :]
+            now = _branch_frame(offset[..., 0, :], offset[..., 1, :], offset[..., 2, :])
+            at_rest = _branch_frame(rest[left], rest[right], rest[up])
+            world[..., j, :, :] = now @ at_rest.T
+            local[..., j, :, :] = np.swapaxes(parent_world, -1, -2) @ world[..., j, :, :]
+        elif kids:
+            child = kids[0]
+            d_parent = np.einsum("...ji,...j->...i", parent_world, joints[..., child, :] - joints[..., j, :])
+            local[..., j, :, :] = rot.rotation_between(np.broadcast_to(rest[child], d_parent.shape), d_parent)
+            world[..., j, :, :] = parent_world @ local[..., j, :, :]
+        else:
+            local[..., j, :, :] = np.eye(3)
+            world[..., j, :, :] = parent_world
+    return joints[..., 0, :].copy(), rot.matrix_to_quat_wxyz(local)
+
+
+def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray) -> np.ndarray:
+    """Hierarchical forward kinematics of the rig.
+
+    root_translation (..., 3), local_quat_wxyz (..., 24, 4), rest_offsets (24, 3)
+    -> joints (..., 24, 3).
+    """
+    q = np.asarray(local_quat_wxyz, dtype=np.float64)
+    if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
+        raise ValueError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    local = rot.quat_wxyz_to_matrix(q)
+    world = np.zeros_like(local)
+    joints = np.zeros(q.shape[:-1] + (3,))
+    joints[..., 0, :] = root_translation
+    world[..., 0, :, :] = local[..., 0, :, :]
+    for j in range(1, NUM_JOINTS):
+        p = PARENTS[j]
+        joints[..., j, :] = joints[..., p, :] + world[..., p, :, :] @ rest[j]
+        world[..., j, :, :] = world[..., p, :, :] @ local[..., j, :, :]
+    return joints
+
+
+def rig_world_rotations(local_quat_wxyz: np.ndarray) -> np.ndarray:
+    """(..., 24, 4) parent-relative quaternions -> (..., 24, 3, 3) world rotation matrices."""
+    local = rot.quat_wxyz_to_matrix(local_quat_wxyz)
+    world = np.zeros_like(local)
+    world[..., 0, :, :] = local[..., 0, :, :]
+    for j in range(1, NUM_JOINTS):
+        world[..., j, :, :] = world[..., PARENTS[j], :, :] @ local[..., j, :, :]
+    return world
+
+
+def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:
+    """A rig rest pose that fits a clip: (T, 24, 3) joints -> (24, 3) rest offsets.
+
+    Bone lengths are the clip's (mean over frames). Children of the branching joints keep
+    the clip's own shape in their branch frame (so rigid clips are reproduced exactly);
+    every other bone points along the template's rest direction (default T-pose).
+    """
+    from .skeleton import DEFAULT_REST_OFFSETS
+
+    joints = _check_joints(joints).reshape(-1, NUM_JOINTS, 3)
+    template = DEFAULT_REST_OFFSETS if template is None else np.asarray(template, dtype=np.float64)
+    offsets = joints - joints[:, PARENTS.clip(min=0), :]
+    lengths = np.linalg.norm(offsets, axis=-1).mean(axis=0)
+    rest = template / np.maximum(np.linalg.norm(template, axis=-1, keepdims=True), 1e-12) * lengths[:, None]
+    rest[0] = 0.0
+    for j, (left, right, up) in BRANCH_FRAMES.items():
+        rel = offsets[:, (left, right, up), :]
+        frame = _branch_frame(rel[:, 0], rel[:, 1], rel[:, 2])
+        # Express the children in the branch's own frame; that frame is the identity at rest.
+        local = np.einsum("tji,tkj->tki", frame, rel).mean(axis=0)
+        rest[[left, right, up]] = local
+    return rest

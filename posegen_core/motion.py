@@ -1,0 +1,170 @@
+"""`Motion`: the one data type that flows from the generator to exporters and Blender."""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from . import lie as lie_mod
+from .skeleton import JOINT_NAMES, NUM_JOINTS
+
+
+class MotionError(ValueError):
+    """A Motion was built from arrays of the wrong shape or with bad values."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Motion:
+    """A 24-joint SMPL motion in Y-up metres.
+
+    fps: frames per second (> 0).
+    joints: (T, 24, 3) world joint positions.
+    root_translation: (T, 3) pelvis position.
+    local_quat_wxyz: (T, 24, 4) unit quaternions, parent-relative rotations of the rig with
+        `rest_offsets`; rig forward kinematics gives `joints`.
+    rest_offsets: (24, 3) parent-relative rest offsets (rest rotations are the identity).
+    action, style: labels, or None.
+    metadata: free-form JSON-able facts (source file, model, seed, ...).
+    """
+
+    fps: float
+    joints: np.ndarray
+    root_translation: np.ndarray
+    local_quat_wxyz: np.ndarray
+    rest_offsets: np.ndarray
+    action: str | None = None
+    style: str | None = None
+    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        def arr(name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+                want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
+                raise MotionError(f"Motion.{name} must have shape {want}, got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                bad = np.argwhere(~np.isfinite(a))[0]
+                raise MotionError(f"Motion.{name} has a non-finite value at index {tuple(int(i) for i in bad)}")
+            a = a.copy()
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+            return a
+
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise MotionError(f"Motion.fps must be a positive number, got {self.fps!r}")
+        joints = arr("joints", (None, NUM_JOINTS, 3))
+        frames = joints.shape[0]
+        if frames < 1:
+            raise MotionError("Motion has zero frames")
+        root = arr("root_translation", (frames, 3))
+        quats = arr("local_quat_wxyz", (frames, NUM_JOINTS, 4))
+        arr("rest_offsets", (NUM_JOINTS, 3))
+        norms = np.linalg.norm(quats, axis=-1)
+        if np.max(np.abs(norms - 1.0)) > 1e-6:
+            t, j = np.unravel_index(np.argmax(np.abs(norms - 1.0)), norms.shape)
+            raise MotionError(
+                f"Motion.local_quat_wxyz is not unit length at frame {t}, joint {JOINT_NAMES[j]} (norm {norms[t, j]:.6f})"
+            )
+        if np.max(np.abs(root - joints[:, 0])) > 1e-6:
+            raise MotionError("Motion.root_translation must equal the pelvis joint positions")
+        object.__setattr__(self, "fps", float(self.fps))
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame."""
+        return (self.num_frames - 1) / self.fps
+
+    @property
+    def bone_lengths(self) -> np.ndarray:
+        """(24,) rest bone lengths in metres (pelvis: 0)."""
+        return np.linalg.norm(self.rest_offsets, axis=-1)
+
+    @classmethod
+    def from_joints(cls, joints: np.ndarray, fps: float, rest_offsets: np.ndarray | None = None, **labels: Any) -> "Motion":
+        """Build from (T, 24, 3) joint positions; rotations by rig inverse kinematics.
+
+        Without `rest_offsets` the rest pose is fitted to the clip (its own bone lengths).
+        """
+        joints = np.asarray(joints, dtype=np.float64)
+        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
+            raise MotionError(f"joints must have shape (T, {NUM_JOINTS}, 3), got {joints.shape}")
+        if not np.all(np.isfinite(joints)):
+            raise MotionError("joints contain non-finite values")
+        rest = lie_mod.rest_offsets_from_joints(joints) if rest_offsets is None else np.asarray(rest_offsets, dtype=np.float64)
+        root, quats = lie_mod.joints_to_rig(joints, rest)
+        return cls(fps=fps, joints=joints, root_translation=root, local_quat_wxyz=quats, rest_offsets=rest, **labels)
+
+    @classmethod
+    def from_rotations(
+        cls, root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
+    ) -> "Motion":
+        """Build from (T, 3) root translation and (T, 24, 4) rig rotations; joints by rig FK."""
+        q = np.asarray(local_quat_wxyz, dtype=np.float64)
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        joints = lie_mod.rig_to_joints(root_translation, q, rest_offsets)
+        return cls(fps=fps, joints=joints, root_translation=joints[:, 0], local_quat_wxyz=q, rest_offsets=rest_offsets, **labels)
+
+    @classmethod
+    def from_lie(
+        cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
+    ) -> "Motion":
+        """Build from Action2Motion's (T, 3) root and (T, 24, 3) Lie parameters.
+
+        Chain FK with the rest bone lengths, then the rig rotations; the joints are the rig's
+        FK so that rotations and joints agree exactly.
+        """
+        rest = np.asarray(rest_offsets, dtype=np.float64)
+        chain_joints = lie_mod.lie_to_joints(root_translation, lie, np.linalg.norm(rest, axis=-1))
+        root, quats = lie_mod.joints_to_rig(chain_joints, rest)
+        return cls.from_rotations(root, quats, rest, fps, **labels)
+
+    def with_labels(self, **changes: Any) -> "Motion":
+        """A copy with some fields replaced (action, style, metadata, ...)."""
+        return dataclasses.replace(self, **changes)
+
+    def save_npz(self, path: str) -> None:
+        """Write the motion to an .npz file (atomically)."""
+        import json
+
+        from ._io import atomic_write
+
+        with atomic_write(path) as f:
+            np.savez(
+                f,
+                fps=self.fps,
+                joints=self.joints,
+                root_translation=self.root_translation,
+                local_quat_wxyz=self.local_quat_wxyz,
+                rest_offsets=self.rest_offsets,
+                joint_names=np.array(JOINT_NAMES),
+                labels=json.dumps({"action": self.action, "style": self.style, "metadata": self.metadata}),
+            )
+
+    @classmethod
+    def load_npz(cls, path: str) -> "Motion":
+        """Read a motion written by save_npz; errors name the file."""
+        import json
+
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                labels = json.loads(str(data["labels"]))
+                return cls(
+                    fps=float(data["fps"]),
+                    joints=data["joints"],
+                    root_translation=data["root_translation"],
+                    local_quat_wxyz=data["local_quat_wxyz"],
+                    rest_offsets=data["rest_offsets"],
+                    action=labels.get("action"),
+                    style=labels.get("style"),
+                    metadata=labels.get("metadata", {}),
+                )
+        except MotionError as e:
+            raise MotionError(f"{path}: {e}") from None
+        except (OSError, KeyError, ValueError) as e:
+            raise MotionError(f"{path}: not a PoseGen motion file ({e})") from None
