@@ -1,0 +1,171 @@
+"""The `posegen` command line. Training commands import torch lazily; the rest is numpy."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _cmd_generate(args) -> int:
+    from .generator import Generator
+
+    gen = Generator.load(args.model)
+    os.makedirs(args.out, exist_ok=True)
+    formats = [f.strip() for f in args.format.split(",") if f.strip()]
+    unknown = sorted(set(formats) - {"npz"})
+    if unknown:
+        raise SystemExit(f"posegen generate: unknown format(s) {', '.join(unknown)}; valid: npz")
+    motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
+    stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
+    written = []
+    for i, m in enumerate(motions):
+        path = os.path.join(args.out, f"{stem}_{i:03d}.npz")
+        m.save_npz(path)
+        written.append(path)
+    if not args.no_preview:
+        from exporters.preview import write_strip
+
+        path = os.path.join(args.out, f"{stem}_preview.png")
+        write_strip(motions, path, every=max(1, args.frames // 8), title=f"{args.action} ({gen.variant}, seed {args.seed})")
+        written.append(path)
+    for p in written:
+        print(p)
+    return 0
+
+
+def _cmd_preview(args) -> int:
+    from exporters.preview import write_strip
+
+    from . import bvh, datasets, retarget
+
+    if args.input.lower().endswith(".bvh"):
+        motions = [retarget.to_smpl24(bvh.read(args.input))]
+    elif args.input.lower().endswith(".npz"):
+        from .motion import Motion
+
+        motions = [Motion.load_npz(args.input)]
+    else:
+        clips = datasets.open_dataset(args.input)
+        motions = []
+        for clip in clips:
+            if args.clip is None or args.clip in clip.name:
+                from .motion import Motion
+
+                motions.append(Motion.from_joints(clip.joints, clip.fps, action=clip.action, style=clip.style))
+                break
+        if not motions:
+            raise SystemExit(f"posegen preview: no clip matching {args.clip!r} in {args.input}")
+    write_strip(motions, args.out, every=args.every, title=os.path.basename(args.input))
+    print(args.out)
+    return 0
+
+
+def _cmd_data_stats(args) -> int:
+    from collections import Counter
+
+    from . import datasets
+
+    clips, frames = Counter(), Counter()
+    for clip in datasets.open_dataset(args.dataset):
+        key = (clip.action, clip.style or "-")
+        clips[key] += 1
+        frames[key] += clip.num_frames
+    actions = sorted({a for a, _ in clips})
+    styles = sorted({s for _, s in clips})
+    print(f"{'action':24s} " + " ".join(f"{s[:10]:>10s}" for s in styles) + f" {'clips':>7s} {'frames':>8s}")
+    for a in actions:
+        row = [clips[(a, s)] for s in styles]
+        print(f"{a:24s} " + " ".join(f"{c:10d}" for c in row) + f" {sum(row):7d} {sum(frames[(a, s)] for s in styles):8d}")
+    print(f"{'total':24s} " + " ".join(f"{sum(clips[(a, s)] for a in actions):10d}" for s in styles)
+          + f" {sum(clips.values()):7d} {sum(frames.values()):8d}")
+    return 0
+
+
+def _cmd_train(args) -> int:
+    from train.trainer import TrainConfig, train
+
+    cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
+                      seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
+                      checkpoint_every=args.checkpoint_every)
+    train(cfg, args.out)
+    if not args.no_export:
+        from train.export import export_run
+
+        print(export_run(args.out, command=" ".join(["posegen"] + sys.argv[1:])))
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from train.export import export_run
+
+    print(export_run(args.run, out_dir=args.out, command=args.command))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="sample motions with a trained model (default: the bundled one)")
+    g.add_argument("--action", required=True)
+    g.add_argument("--style", default=None)
+    g.add_argument("--count", type=int, default=1)
+    g.add_argument("--frames", type=int, default=60)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--model", default=None, help="model folder (default: bundled model)")
+    g.add_argument("--format", default="npz", help="comma-separated output formats")
+    g.add_argument("--out", default="out")
+    g.add_argument("--no-preview", action="store_true")
+    g.set_defaults(func=_cmd_generate)
+
+    v = sub.add_parser("preview", help="stick-figure strip of a BVH file, .npz motion or dataset clip")
+    v.add_argument("input")
+    v.add_argument("--clip", default=None, help="with a dataset: part of the clip name")
+    v.add_argument("--every", type=int, default=8)
+    v.add_argument("--out", default="strip.png")
+    v.set_defaults(func=_cmd_preview)
+
+    d = sub.add_parser("data", help="dataset tools")
+    dsub = d.add_subparsers(dest="data_command", required=True)
+    s = dsub.add_parser("stats", help="clips and frames per action and style")
+    s.add_argument("dataset", help="bandai2, bandai1 or a path")
+    s.set_defaults(func=_cmd_data_stats)
+
+    t = sub.add_parser("train", help="train a model (needs the train extra: torch)")
+    t.add_argument("--data", default="bandai2")
+    t.add_argument("--variant", default="full", choices=("a2m", "ipg", "gcn", "full"))
+    t.add_argument("--iterations", type=int, default=4000)
+    t.add_argument("--batch-size", type=int, default=128)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--checkpoint-every", type=int, default=250)
+    t.add_argument("--no-styles", action="store_true")
+    t.add_argument("--no-export", action="store_true")
+    t.add_argument("--out", required=True)
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("export", help="export a training run to a numpy model folder")
+    e.add_argument("run")
+    e.add_argument("--out", default=None)
+    e.add_argument("--command", default=None, help="the training command to record in the card")
+    e.set_defaults(func=_cmd_export)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .bvh import BvhError
+    from .datasets import DatasetError
+    from .generator import GenerationError, ModelFileError
+    from .motion import MotionError
+    from .retarget import RetargetError
+
+    try:
+        return args.func(args)
+    except (BvhError, DatasetError, GenerationError, ModelFileError, MotionError, RetargetError, OSError) as e:
+        print(f"posegen {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""Dataset readers giving clips of (joints, action, style), and the shared clip operations.
+
+Readers:
+- Bandai-Namco motion datasets 1 and 2 (the .tar.xz archive, or a folder it was unpacked to);
+- HumanAct12 as a folder of P..A....npy joint arrays (coarse label from the name) and as
+  ACTOR's humanact12poses.pkl;
+- any folder of BVH files, labels taken from the file name by a regular expression.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tarfile
+import zlib
+from typing import Iterator
+
+import numpy as np
+
+from . import bvh, retarget
+from .skeleton import NUM_JOINTS
+
+HUMANACT12_ACTIONS = (
+    "warm_up", "walk", "run", "jump", "drink", "lift_dumbbell", "sit", "eat",
+    "turn_steering_wheel", "phone", "boxing", "throw",
+)
+BANDAI_NAMCO_NAME = re.compile(r"dataset-(?P<set>[12])_(?P<action>.+)_(?P<style>[a-z]+)_(?P<take>\d+)\.bvh$")
+
+
+class DatasetError(ValueError):
+    """A dataset path that holds no usable clips, or a malformed dataset file."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Clip:
+    """One sequence: joints (T, 24, 3) in Y-up metres, its fps and labels."""
+
+    name: str
+    joints: np.ndarray
+    fps: float
+    action: str
+    style: str | None = None
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+
+def split_of(name: str, test_fraction: float = 0.1) -> str:
+    """'train' or 'test', fixed per clip name (a hash), so no clip is in both."""
+    return "test" if (zlib.crc32(name.encode()) % 1000) < test_fraction * 1000 else "train"
+
+
+# ---------------------------------------------------------------- Bandai-Namco
+
+def _bandai_namco_clip(name: str, text: str) -> Clip:
+    m = BANDAI_NAMCO_NAME.search(name)
+    if m is None:
+        raise DatasetError(f"{name}: not a Bandai-Namco clip name (dataset-N_content_style_take.bvh)")
+    clip = bvh.parse(text, name)
+    joints = retarget.to_smpl24_joints(clip, retarget.BANDAI_NAMCO_MAP, scale=0.01)
+    return Clip(os.path.basename(name), joints, clip.fps, m["action"], m["style"])
+
+
+def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
+    """Clips of a Bandai-Namco archive (.tar.xz) or of a folder holding its .bvh files."""
+    path = os.fspath(path)
+    if os.path.isfile(path) and (path.endswith(".tar.xz") or tarfile.is_tarfile(path)):
+        found = False
+        with tarfile.open(path, "r:*") as tar:
+            for member in tar:
+                if member.isfile() and BANDAI_NAMCO_NAME.search(member.name):
+                    found = True
+                    data = tar.extractfile(member).read().decode("utf-8", "replace")
+                    yield _bandai_namco_clip(member.name, data)
+        if not found:
+            raise DatasetError(f"{path}: archive holds no dataset-N_*.bvh clips")
+        return
+    if not os.path.isdir(path):
+        raise DatasetError(f"{path}: no such archive or folder")
+    files = sorted(
+        os.path.join(root, f) for root, _, names in os.walk(path) for f in names if BANDAI_NAMCO_NAME.search(f)
+    )
+    if not files:
+        raise DatasetError(f"{path}: folder holds no Bandai-Namco clips (dataset-N_content_style_take.bvh)")
+    for f in files:
+        with open(f, encoding="utf-8", errors="replace") as fh:
+            yield _bandai_namco_clip(f, fh.read())
+
+
+# ---------------------------------------------------------------- HumanAct12
+
+HUMANACT12_NAME = re.compile(r"P\d+G\d+R\d+F\d+T\d+A(?P<coarse>\d{2})\d{2}\.npy$")
+HUMANACT12_FPS = 20.0  # HumanAct12's sequences are sampled at 20 fps
+
+
+def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
+    """HumanAct12's folder of P01G01R01F0069T0143A0102.npy files, (T, 24, 3) each."""
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise DatasetError(f"{folder}: no such folder")
+    files = sorted(f for f in os.listdir(folder) if HUMANACT12_NAME.search(f))
+    if not files:
+        raise DatasetError(f"{folder}: no HumanAct12 files (P..G..R..F....T....A....npy)")
+    for f in files:
+        coarse = int(HUMANACT12_NAME.search(f)["coarse"])
+        if not 1 <= coarse <= len(HUMANACT12_ACTIONS):
+            raise DatasetError(f"{os.path.join(folder, f)}: coarse action {coarse:02d} outside 01..12")
+        joints = np.load(os.path.join(folder, f))
+        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
+            raise DatasetError(f"{os.path.join(folder, f)}: expected (T, 24, 3) joints, got {joints.shape}")
+        yield Clip(f, joints.astype(np.float64), HUMANACT12_FPS, HUMANACT12_ACTIONS[coarse - 1])
+
+
+def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
+    """ACTOR's humanact12poses.pkl: 'joints3D' (T, 24, 3) arrays and 'y' labels 0..11."""
+    import pickle
+
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            data = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError) as e:
+        raise DatasetError(f"{path}: cannot read the pickle ({e})") from None
+    if not isinstance(data, dict) or "joints3D" not in data or "y" not in data:
+        raise DatasetError(f"{path}: expected a dict with keys 'joints3D' and 'y'")
+    for i, (joints, label) in enumerate(zip(data["joints3D"], data["y"])):
+        joints = np.asarray(joints, dtype=np.float64)
+        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
+            raise DatasetError(f"{path}: sequence {i}: expected (T, 24, 3) joints, got {joints.shape}")
+        yield Clip(f"humanact12-{i:04d}", joints, HUMANACT12_FPS, HUMANACT12_ACTIONS[int(label)])
+
+
+# ---------------------------------------------------------------- any BVH folder
+
+def iter_bvh_folder(folder: str | os.PathLike, pattern: str = r"(?P<action>[^_/]+)") -> Iterator[Clip]:
+    """Every .bvh under `folder`, retargeted; labels from `pattern` (groups 'action', optional
+    'style') searched in the file name without extension."""
+    folder = os.fspath(folder)
+    regex = re.compile(pattern)
+    if "action" not in regex.groupindex:
+        raise DatasetError(f"label pattern {pattern!r} needs a named group (?P<action>...)")
+    files = sorted(os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs if f.lower().endswith(".bvh"))
+    if not files:
+        raise DatasetError(f"{folder}: no .bvh files")
+    for f in files:
+        stem = os.path.splitext(os.path.basename(f))[0]
+        m = regex.search(stem)
+        if m is None:
+            raise DatasetError(f"{f}: file name does not match the label pattern {pattern!r}")
+        clip = bvh.read(f)
+        joints = retarget.to_smpl24_joints(clip)
+        yield Clip(os.path.basename(f), joints, clip.fps, m["action"], m.groupdict().get("style"))
+
+
+# ---------------------------------------------------------------- clip operations
+
+def resample(joints: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
+    """(T, 24, 3) at fps_in -> (T', 24, 3) at fps_out by linear interpolation in time."""
+    if abs(fps_in - fps_out) < 1e-6 * fps_out:
+        return np.asarray(joints, dtype=np.float64)
+    frames = joints.shape[0]
+    duration = (frames - 1) / fps_in
+    t_out = np.arange(int(np.floor(duration * fps_out + 1e-6)) + 1) / fps_out
+    pos = t_out * fps_in
+    i0 = np.clip(np.floor(pos).astype(int), 0, frames - 1)
+    i1 = np.clip(i0 + 1, 0, frames - 1)
+    w = (pos - i0)[:, None, None]
+    return (1 - w) * joints[i0] + w * joints[i1]
+
+
+def crop_or_pad(joints: np.ndarray, length: int, start: int) -> np.ndarray:
+    """A `length`-frame window from `start`; short clips padded by repeating the last pose."""
+    window = joints[start:start + length]
+    if window.shape[0] < length:
+        pad = np.repeat(window[-1:], length - window.shape[0], axis=0)
+        window = np.concatenate([window, pad], axis=0)
+    return window
+
+
+DATASETS = ("bandai2", "bandai1", "humanact12", "bvh")
+
+
+def open_dataset(spec: str, shared: str | None = None) -> Iterator[Clip]:
+    """Clips of a dataset named on the command line.
+
+    spec: 'bandai2' / 'bandai1' (from ../shared, or the POSEGEN_SHARED folder), or a path:
+    a Bandai-Namco archive or folder, a HumanAct12 folder or .pkl, or a folder of BVH files.
+    """
+    from .paths import bandai_namco_source
+
+    if spec in ("bandai2", "bandai1"):
+        return iter_bandai_namco(bandai_namco_source(int(spec[-1]), shared))
+    if not os.path.exists(spec):
+        raise DatasetError(f"unknown dataset {spec!r}: not one of {', '.join(DATASETS[:2])} and no such path")
+    if spec.endswith(".pkl"):
+        return iter_humanact12_pkl(spec)
+    if os.path.isdir(spec):
+        names = os.listdir(spec)
+        if any(HUMANACT12_NAME.search(n) for n in names):
+            return iter_humanact12_npy(spec)
+        if any(BANDAI_NAMCO_NAME.search(n) for n in names) or os.path.isdir(os.path.join(spec, "data")):
+            return iter_bandai_namco(spec)
+        return iter_bvh_folder(spec)
+    return iter_bandai_namco(spec)
+

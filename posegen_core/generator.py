@@ -1,0 +1,305 @@
+"""The numpy sampler: runs weights exported by train/export.py with no torch.
+
+A model is a folder (or a .json card path) holding `card.json` (labels, fps, variant, sizes,
+training data and licence, the training command, evaluation figures, the weights' sha256)
+and `weights.npz` (the prior, decoder and initial pose generator, normalisation statistics
+and the rest skeleton). `Generator.load()` with no path loads the bundled default model.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from typing import Sequence
+
+import numpy as np
+
+from .features import FEATURE_DIM, features_to_lie
+from .motion import Motion
+
+DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
+CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
+FORMAT_VERSION = 1
+MAX_FRAMES = 10000
+
+
+class ModelFileError(ValueError):
+    """Missing, corrupt or mismatched model files; the message names the file."""
+
+
+class GenerationError(ValueError):
+    """Bad generation arguments (unknown action or style, bad frame count, ...)."""
+
+
+def _sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+class _Weights:
+    """Named float32 arrays of the exported network, with checked access."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], path: str):
+        self.arrays, self.path = arrays, path
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.arrays[name]
+        except KeyError:
+            raise ModelFileError(f"{self.path}: weights lack {name!r} (does the card match these weights?)") from None
+
+    def linear(self, prefix: str, x):
+        return x @ self[prefix + ".weight"].T + self[prefix + ".bias"]
+
+    def gru(self, prefix: str, x, h, suffix: str = ""):
+        """One GRU step with PyTorch's gate layout (r, z, n)."""
+        gi = x @ self[f"{prefix}.weight_ih{suffix}"].T + self[f"{prefix}.bias_ih{suffix}"]
+        gh = h @ self[f"{prefix}.weight_hh{suffix}"].T + self[f"{prefix}.bias_hh{suffix}"]
+        hid = h.shape[-1]
+        r = _sigmoid(gi[..., :hid] + gh[..., :hid])
+        z = _sigmoid(gi[..., hid:2 * hid] + gh[..., hid:2 * hid])
+        n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
+        return (1.0 - z) * n + z * h
+
+
+class Generator:
+    """Samples Motions for an action (and optionally a style) from a trained model."""
+
+    def __init__(self, card: dict, weights: dict[str, np.ndarray], path: str = "<memory>"):
+        self.card = card
+        self.path = path
+        self.w = _Weights(weights, path)
+        cfg = card["model"]
+        self.variant: str = cfg["variant"]
+        self.dim_z: int = int(cfg["dim_z"])
+        self.hidden: int = int(cfg["hidden"])
+        self.decoder_layers: int = int(cfg["decoder_layers"])
+        self.gcn_channels: int = int(cfg.get("gcn_channels", 0))
+        self.gcn_layers: int = int(cfg.get("gcn_layers", 0))
+        self.actions: tuple[str, ...] = tuple(card["actions"])
+        self.styles: tuple[str, ...] = tuple(card["styles"])
+        self.fps: float = float(card["fps"])
+        self.trained_frames: int = int(card["frames"])
+        self.uses_ipg = self.variant in ("ipg", "full")
+        self.uses_gcn = self.variant in ("gcn", "full")
+        self.feature_mean = self.w["feature_mean"]
+        self.feature_std = self.w["feature_std"]
+        self.rest_offsets = self.w["rest_offsets"].astype(np.float64)
+        self._check_shapes()
+
+    # ------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None) -> "Generator":
+        """Load a model folder or card; None loads the bundled default model."""
+        path = os.fspath(path) if path is not None else DEFAULT_MODEL_DIR
+        card_path = path if path.endswith(".json") else os.path.join(path, CARD_NAME)
+        folder = os.path.dirname(card_path)
+        weights_path = os.path.join(folder, WEIGHTS_NAME)
+        for p in (card_path, weights_path):
+            if not os.path.isfile(p):
+                raise ModelFileError(f"{p}: model file missing")
+        try:
+            with open(card_path, encoding="utf-8") as f:
+                card = json.load(f)
+        except (OSError, ValueError) as e:
+            raise ModelFileError(f"{card_path}: not a readable model card ({e})") from None
+        for key in ("format_version", "model", "actions", "styles", "fps", "frames", "weights_sha256"):
+            if key not in card:
+                raise ModelFileError(f"{card_path}: model card lacks {key!r}")
+        if card["format_version"] != FORMAT_VERSION:
+            raise ModelFileError(f"{card_path}: format_version {card['format_version']}, this PoseGen reads {FORMAT_VERSION}")
+        with open(weights_path, "rb") as f:
+            blob = f.read()
+        digest = hashlib.sha256(blob).hexdigest()
+        if digest != card["weights_sha256"]:
+            raise ModelFileError(
+                f"{weights_path}: sha256 {digest[:12]}... does not match the card's {str(card['weights_sha256'])[:12]}... "
+                "(corrupt file, or weights from another model)"
+            )
+        try:
+            import io
+
+            with np.load(io.BytesIO(blob), allow_pickle=False) as d:
+                weights = {k: d[k].astype(np.float32) for k in d.files}
+        except Exception as e:  # a zip or npy error from deep inside numpy
+            raise ModelFileError(f"{weights_path}: corrupt weights ({e})") from None
+        return cls(card, weights, card_path)
+
+    def _check_shapes(self) -> None:
+        p, h, z = FEATURE_DIM, self.hidden, self.dim_z
+        c = len(self.actions) + len(self.styles) + 1
+        want = {
+            "prior_embed.weight": (h, p + c), "prior_gru.weight_hh": (3 * h, h), "prior_head.mu.weight": (z, h),
+            "dec_embed.weight": (h, p + c + z), "feature_mean": (p,), "feature_std": (p,), "rest_offsets": (24, 3),
+        }
+        if self.uses_ipg:
+            want["init_decoder.2.weight"] = (p, h)
+        for name, shape in want.items():
+            got = self.w[name].shape
+            if got != shape:
+                raise ModelFileError(f"{self.path}: {name} has shape {got}, the card implies {shape}")
+
+    # ------------------------------------------------------------ labels
+    def _action_vector(self, action: str) -> np.ndarray:
+        if action not in self.actions:
+            raise GenerationError(f"unknown action {action!r}; valid actions: {', '.join(self.actions)}")
+        v = np.zeros(len(self.actions), np.float32)
+        v[self.actions.index(action)] = 1.0
+        return v
+
+    def _style_vector(self, style: str | None) -> np.ndarray:
+        v = np.zeros(len(self.styles), np.float32)
+        if style is None:
+            return v
+        if style not in self.styles:
+            valid = ", ".join(self.styles) if self.styles else "none (this model has no styles)"
+            raise GenerationError(f"unknown style {style!r}; valid styles: {valid}")
+        v[self.styles.index(style)] = 1.0
+        return v
+
+    def _check_frames(self, frames: int) -> int:
+        if not isinstance(frames, (int, np.integer)) or isinstance(frames, bool) or not 1 <= frames <= MAX_FRAMES:
+            raise GenerationError(f"frames must be an integer from 1 to {MAX_FRAMES}, got {frames!r}")
+        return int(frames)
+
+    @staticmethod
+    def relative_time(frames: int) -> np.ndarray:
+        """(T,) t / (T - 1), the condition's time counter."""
+        return (np.arange(frames, dtype=np.float32) / max(frames - 1, 1)).astype(np.float32)
+
+    def condition(self, labels: np.ndarray, frames: int) -> np.ndarray:
+        """labels (B, A + S) or (B, T, A + S) -> cond (B, T, A + S + 1)."""
+        labels = np.asarray(labels, np.float32)
+        if labels.ndim == 2:
+            labels = np.broadcast_to(labels[:, None, :], (labels.shape[0], frames, labels.shape[1]))
+        t = np.broadcast_to(self.relative_time(frames)[None, :, None], labels.shape[:2] + (1,))
+        return np.concatenate([labels, t], axis=2).astype(np.float32)
+
+    # ------------------------------------------------------------ network
+    def _pose_head(self, h):
+        w = self.w
+        if self.uses_gcn:
+            x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
+            x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(h.shape[0], 24, self.gcn_channels)
+            for i in range(self.gcn_layers):
+                pre = f"pose_head.gcn.{i}"
+                agg = np.einsum("kij,bjc->bick", w[pre + ".adjacency"], x).reshape(x.shape[0], 24, -1)
+                y = w.linear(pre + ".mix", agg)
+                mean = y.mean(-1, keepdims=True)
+                var = y.var(-1, keepdims=True)
+                y = (y - mean) / np.sqrt(var + 1e-5) * w[pre + ".norm.weight"] + w[pre + ".norm.bias"]
+                x = np.maximum(y, 0.0)
+            y = np.einsum("bjc,jcd->bjd", x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"]
+            return np.concatenate([y[:, 0], np.pi * np.tanh(y[:, 1:].reshape(h.shape[0], -1))], axis=1)
+        y = w.linear("pose_head.out", h)
+        return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
+
+    def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
+        """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32."""
+        w = self.w
+        bsz, frames, _ = cond.shape
+        cond = cond.astype(np.float32)
+        prev = np.zeros((bsz, FEATURE_DIM), np.float32)
+        h_prior = np.zeros((bsz, self.hidden), np.float32)
+        states = [np.zeros((bsz, self.hidden), np.float32) for _ in range(self.decoder_layers)]
+        out = np.zeros((bsz, frames, FEATURE_DIM), np.float32)
+        for t in range(frames):
+            if t == 0 and self.uses_ipg:
+                z = eps_init.astype(np.float32)
+                prev = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
+            else:
+                h_prior = w.gru("prior_gru", w.linear("prior_embed", np.concatenate([prev, cond[:, t]], 1)), h_prior)
+                mu, logvar = w.linear("prior_head.mu", h_prior), w.linear("prior_head.logvar", h_prior)
+                z = mu + np.exp(0.5 * logvar) * eps[:, t]
+            x = w.linear("dec_embed", np.concatenate([prev, cond[:, t], z], 1))
+            for i in range(self.decoder_layers):
+                states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
+            out[:, t] = self._pose_head(x)
+            prev = (out[:, t] - self.feature_mean) / self.feature_std
+        return out
+
+    def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The standard normal draws of `seed`: eps_init (n, Z), eps (n, T, Z)."""
+        rng = np.random.default_rng(seed)
+        eps_init = rng.standard_normal((n, self.dim_z)).astype(np.float32)
+        return eps_init, rng.standard_normal((n, frames, self.dim_z)).astype(np.float32)
+
+    def features_to_motions(self, features: np.ndarray, **labels) -> list[Motion]:
+        """(B, T, 72) features -> Motions (pelvis starts above the origin)."""
+        root, lie = features_to_lie(features)
+        return [
+            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, **labels) for i in range(features.shape[0])
+        ]
+
+    # ------------------------------------------------------------ public API
+    def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None) -> list[Motion]:
+        """n Motions of `frames` frames for an action (and style; None: any)."""
+        frames = self._check_frames(frames)
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise GenerationError(f"n must be a positive integer, got {n!r}")
+        labels = np.concatenate([self._action_vector(action), self._style_vector(style)])[None].repeat(n, 0)
+        eps_init, eps = self.noise(n, frames, seed)
+        feats = self.sample_features(self.condition(labels, frames), eps, eps_init)
+        meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
+        return [
+            m.with_labels(metadata={**meta, "sample": i})
+            for i, m in enumerate(self.features_to_motions(feats, action=action, style=style))
+        ]
+
+    def timeline(
+        self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10
+    ) -> Motion:
+        """One Motion that plays the actions in turn: [(action, frames), ...].
+
+        The recurrent state runs on through the seams and the action label cross-fades over
+        `blend_frames`, so the pose does not jump; each segment's time counter runs 0 to 1.
+        """
+        if not segments:
+            raise GenerationError("timeline needs at least one (action, frames) segment")
+        style_v = self._style_vector(style)
+        label_rows, time_rows = [], []
+        prev_v = None
+        for action, frames in segments:
+            frames = self._check_frames(frames)
+            v = np.concatenate([self._action_vector(action), style_v])
+            rows = np.repeat(v[None], frames, 0)
+            if prev_v is not None and blend_frames > 0:
+                k = min(blend_frames, frames)
+                a = (np.arange(1, k + 1) / (k + 1))[:, None]
+                rows[:k] = (1 - a) * prev_v + a * v
+            label_rows.append(rows)
+            time_rows.append(self.relative_time(frames))
+            prev_v = v
+        labels = np.concatenate(label_rows)[None]
+        total = labels.shape[1]
+        if total > MAX_FRAMES:
+            raise GenerationError(f"timeline has {total} frames, the limit is {MAX_FRAMES}")
+        cond = np.concatenate([labels, np.concatenate(time_rows)[None, :, None]], axis=2).astype(np.float32)
+        eps_init, eps = self.noise(1, total, seed)
+        feats = self.sample_features(cond, eps, eps_init)
+        motion = self.features_to_motions(feats, action="+".join(a for a, _ in segments), style=style)[0]
+        return motion.with_labels(metadata={"segments": [[a, int(f)] for a, f in segments], "seed": int(seed)})
+
+    def interpolate(
+        self, a: str, b: str, steps: int = 5, frames: int = 60, seed: int = 0, style: str | None = None
+    ) -> list[Motion]:
+        """Latent interpolation (paper section 4.3): `steps` Motions from a sample of action a
+        to one of action b. The noise moves between two draws (variance kept); where a != b
+        the action labels are interpolated too."""
+        frames = self._check_frames(frames)
+        if not isinstance(steps, (int, np.integer)) or steps < 2:
+            raise GenerationError(f"steps must be an integer of at least 2, got {steps!r}")
+        va, vb = self._action_vector(a), self._action_vector(b)
+        init, eps = self.noise(2, frames, seed)
+        alphas = np.linspace(0.0, 1.0, steps, dtype=np.float32)
+        scale = 1.0 / np.sqrt((1 - alphas) ** 2 + alphas ** 2)
+        mix = lambda x: ((1 - alphas)[:, None, None] * x[0] + alphas[:, None, None] * x[1]) * scale[:, None, None]
+        eps_mix = mix(eps)
+        init_mix = mix(init[:, None, :])[:, 0]
+        style_v = self._style_vector(style)
+        labels = np.stack([np.concatenate([(1 - al) * va + al * vb, style_v]) for al in alphas])
+        feats = self.sample_features(self.condition(labels, frames), eps_mix, init_mix)
+        motions = self.features_to_motions(feats, style=style)
+        return [
+            m.with_labels(action=a if al < 0.5 else b, metadata={"from": a, "to": b, "alpha": float(al), "seed": int(seed)})
+            for m, al in zip(motions, alphas)
+        ]

@@ -1,0 +1,95 @@
+"""Export a training run to a numpy model folder (weights.npz + card.json) for posegen_core."""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+
+import numpy as np
+import torch
+
+from posegen_core._io import atomic_write
+from posegen_core.generator import CARD_NAME, FORMAT_VERSION, WEIGHTS_NAME
+
+from . import data as data_mod
+from .model import ModelConfig, MotionVAE
+
+# Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
+_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_")
+
+DATA_CARDS = {
+    "bandai2": {
+        "name": "Bandai-Namco-Research-Motiondataset-2",
+        "licence": "CC BY-NC 4.0 (attribution required, no commercial use); weights trained on it inherit this",
+        "attribution": "Bandai Namco Research Inc., Bandai-Namco-Research-Motiondataset",
+    },
+}
+
+
+def model_state_to_arrays(model: MotionVAE, rest_offsets: np.ndarray) -> dict[str, np.ndarray]:
+    """The float32 arrays the numpy sampler reads."""
+    arrays = {
+        k: v.detach().cpu().numpy().astype(np.float32)
+        for k, v in model.state_dict().items()
+        if k.startswith(_SAMPLING_PREFIXES)
+    }
+    arrays["rest_offsets"] = np.asarray(rest_offsets, np.float32)
+    return arrays
+
+
+def write_model(folder: str, arrays: dict[str, np.ndarray], card: dict) -> str:
+    """Write weights.npz and card.json (card gets format_version and weights_sha256)."""
+    os.makedirs(folder, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    blob = buf.getvalue()
+    card = {"format_version": FORMAT_VERSION, **card, "weights_sha256": hashlib.sha256(blob).hexdigest()}
+    with atomic_write(os.path.join(folder, WEIGHTS_NAME)) as f:
+        f.write(blob)
+    with atomic_write(os.path.join(folder, CARD_NAME)) as f:
+        f.write((json.dumps(card, indent=2) + "\n").encode())
+    return folder
+
+
+def load_run(run_dir: str) -> tuple[MotionVAE, dict]:
+    """The trained model and the checkpoint state of a run folder."""
+    path = os.path.join(run_dir, "checkpoint.pt")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no checkpoint (is {run_dir} a training run?)")
+    state = torch.load(path, weights_only=False)
+    mcfg = ModelConfig(**state["model_config"])
+    stats = {k: torch.zeros_like(state["model"][k]).numpy() for k in ("feature_mean", "feature_std")}
+    model = MotionVAE(mcfg, stats["feature_mean"], stats["feature_std"])
+    model.load_state_dict(state["model"])
+    model.eval()
+    return model, state
+
+
+def export_run(run_dir: str, out_dir: str | None = None, command: str | None = None, metrics: dict | None = None) -> str:
+    """Export run_dir's checkpoint to out_dir (default run_dir/model); returns the folder."""
+    model, state = load_run(run_dir)
+    tcfg, mcfg = state["train_config"], state["model_config"]
+    windows = data_mod.load_or_build(tcfg["data"], log=None)
+    history = np.asarray(state["history"])
+    tail = history[-100:] if len(history) else np.zeros((1, 4))
+    card = {
+        "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",
+        "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")},
+        "actions": windows.actions,
+        "styles": windows.styles if tcfg["use_styles"] else [],
+        "fps": windows.fps,
+        "frames": int(windows.features.shape[1]),
+        "training": {
+            "data": DATA_CARDS.get(tcfg["data"], {"name": tcfg["data"], "licence": "see the data's own licence"}),
+            "train_windows": int(len(windows.subset("train"))),
+            "settings": tcfg,
+            "iterations_done": int(state["iteration"]),
+            "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
+                                  f"--iterations {tcfg['iterations']} --seed {tcfg['seed']} --out {run_dir}",
+            "final_loss_mean_last_100": {"total": float(tail[:, 1].mean()), "mse": float(tail[:, 2].mean()),
+                                         "kl": float(tail[:, 3].mean())},
+        },
+        "metrics": metrics or {},
+    }
+    return write_model(out_dir or os.path.join(run_dir, "model"), model_state_to_arrays(model, windows.rest_offsets), card)

@@ -1,0 +1,289 @@
+"""The conditional temporal VAE: Action2Motion, plus the paper's initial pose generator (IPG)
+and multi-scale GCN decoder, switched by `variant` (a2m, ipg, gcn, full).
+
+Shapes: B batch, T frames, P = 72 features per frame, C condition size, Z latent size.
+The condition of frame t is [one-hot action, one-hot style (zeros: any style), t / (T - 1)].
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from posegen_core.features import FEATURE_DIM
+from posegen_core.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
+
+VARIANTS = ("a2m", "ipg", "gcn", "full")
+
+
+@dataclasses.dataclass
+class ModelConfig:
+    variant: str = "full"
+    num_actions: int = 10
+    num_styles: int = 7
+    dim_z: int = 30
+    hidden: int = 128
+    decoder_layers: int = 2
+    gcn_channels: int = 32
+    gcn_scales: int = 3
+    gcn_layers: int = 3
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
+
+    @property
+    def uses_ipg(self) -> bool:
+        return self.variant in ("ipg", "full")
+
+    @property
+    def uses_gcn(self) -> bool:
+        return self.variant in ("gcn", "full")
+
+    @property
+    def cond_dim(self) -> int:
+        return self.num_actions + self.num_styles + 1
+
+
+def multiscale_adjacency(num_scales: int) -> np.ndarray:
+    """(K, 24, 24) normalised k-hop adjacencies of the skeleton (MS-G3D): exactly-k-hop
+    neighbours plus self loops, D^-1/2 A D^-1/2; scale 0 is the identity."""
+    a = np.zeros((NUM_JOINTS, NUM_JOINTS))
+    for p, c in EDGES:
+        a[p, c] = a[c, p] = 1.0
+    eye = np.eye(NUM_JOINTS)
+    reach = [eye]
+    power = eye.copy()
+    for _ in range(1, num_scales):
+        power = np.minimum(power @ (a + eye), 1.0)
+        reach.append(power)
+    scales = [eye]
+    for k in range(1, num_scales):
+        ak = reach[k] - reach[k - 1] + eye
+        d = 1.0 / np.sqrt(ak.sum(axis=1))
+        scales.append(ak * d[:, None] * d[None, :])
+    return np.stack(scales)
+
+
+class GaussianHead(nn.Module):
+    """h (..., H) -> mu, logvar (..., Z)."""
+
+    def __init__(self, hidden: int, dim_z: int):
+        super().__init__()
+        self.mu = nn.Linear(hidden, dim_z)
+        self.logvar = nn.Linear(hidden, dim_z)
+
+    def forward(self, h):
+        return self.mu(h), self.logvar(h)
+
+
+class MSGCNLayer(nn.Module):
+    """Aggregate over every skeleton scale, concatenate, mix; LayerNorm and ReLU."""
+
+    def __init__(self, adjacency: torch.Tensor, c_in: int, c_out: int):
+        super().__init__()
+        self.register_buffer("adjacency", adjacency)
+        # (24, K * 24): column k * 24 + i holds A_k[i, :], so one matmul aggregates every scale.
+        self.register_buffer("adjacency_cat", adjacency.permute(2, 0, 1).reshape(adjacency.shape[2], -1).contiguous())
+        self.mix = nn.Linear(adjacency.shape[0] * c_in, c_out)  # input ordered (channel, scale)
+        self.norm = nn.LayerNorm(c_out)
+
+    def forward(self, x):  # (B, 24, C)
+        bsz, joints, chans = x.shape
+        agg = x.transpose(1, 2).reshape(bsz * chans, joints) @ self.adjacency_cat  # (B*C, K*24)
+        agg = agg.view(bsz, chans, -1, joints).permute(0, 3, 1, 2).reshape(bsz, joints, -1)  # (B, 24, C*K)
+        return torch.relu(self.norm(self.mix(agg)))
+
+
+class PoseHead(nn.Module):
+    """Decoder output: GRU state (B, H) -> features (B, 72): root linear, bones pi * tanh."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        bones = FEATURE_DIM - 3
+        if cfg.uses_gcn:
+            e = cfg.gcn_channels
+            self.fc = nn.Sequential(nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, NUM_JOINTS * e), nn.ReLU())
+            adj = torch.tensor(multiscale_adjacency(cfg.gcn_scales), dtype=torch.float32)
+            self.gcn = nn.ModuleList(MSGCNLayer(adj, e, e) for _ in range(cfg.gcn_layers))
+            bound = 1.0 / math.sqrt(e)
+            self.joint_weight = nn.Parameter(torch.empty(NUM_JOINTS, e, 3).uniform_(-bound, bound))
+            self.joint_bias = nn.Parameter(torch.zeros(NUM_JOINTS, 3))
+        else:
+            self.out = nn.Linear(cfg.hidden, FEATURE_DIM)
+            self.bone_fc = nn.Linear(bones, bones)
+
+    def forward(self, h):
+        if self.cfg.uses_gcn:
+            x = self.fc(h).view(h.shape[0], NUM_JOINTS, self.cfg.gcn_channels)
+            for layer in self.gcn:
+                x = layer(x)
+            y = torch.einsum("bjc,jcd->bjd", x, self.joint_weight) + self.joint_bias
+            return torch.cat([y[:, 0], math.pi * torch.tanh(y[:, 1:].flatten(1))], dim=1)
+        y = self.out(h)
+        return torch.cat([y[:, :3], math.pi * torch.tanh(self.bone_fc(torch.tanh(y[:, 3:])))], dim=1)
+
+
+class MotionVAE(nn.Module):
+    """Prior E_pr, posterior E_po, decoder D; with IPG also E_f and D_f."""
+
+    def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray):
+        super().__init__()
+        self.cfg = cfg
+        p, c, h, z = FEATURE_DIM, cfg.cond_dim, cfg.hidden, cfg.dim_z
+        self.register_buffer("feature_mean", torch.tensor(feature_mean, dtype=torch.float32))
+        self.register_buffer("feature_std", torch.tensor(feature_std, dtype=torch.float32))
+        self.prior_embed = nn.Linear(p + c, h)
+        self.prior_gru = nn.GRUCell(h, h)
+        self.prior_head = GaussianHead(h, z)
+        self.post_embed = nn.Linear(p + c, h)
+        self.post_gru = nn.GRU(h, h, batch_first=True)
+        self.post_head = GaussianHead(h, z)
+        self.dec_embed = nn.Linear(p + c + z, h)
+        self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
+        self.pose_head = PoseHead(cfg)
+        if cfg.uses_ipg:
+            self.init_encoder = nn.Sequential(nn.Linear(p + c, h), nn.ReLU(), GaussianHead(h, z))
+            self.init_decoder = nn.Sequential(nn.Linear(z, h), nn.ReLU(), nn.Linear(h, p))
+
+    def normalize(self, features):
+        return (features - self.feature_mean) / self.feature_std
+
+    # -- pieces shared by training, the reference loop and sampling
+    def split_embed(self, layer: nn.Linear):
+        """A Linear over [pose, rest] as (pose weight, rest weight, bias): the pose part is
+        applied per step, the rest for all frames at once."""
+        return layer.weight[:, :FEATURE_DIM], layer.weight[:, FEATURE_DIM:], layer.bias
+
+    def decoder_step(self, x_embedded, states):
+        """One decoder step from its embedded input (B, H); returns features, new states."""
+        new = []
+        inp = x_embedded
+        for cell, s in zip(self.dec_grus, states):
+            inp = cell(inp, s)
+            new.append(inp)
+        return self.pose_head(inp), new
+
+    def initial_pose(self, first_frame_norm, cond0, eps):
+        """IPG training: (mu_f, logvar_f, z_f, p'_0) from the first frame."""
+        mu, logvar = self.init_encoder(torch.cat([first_frame_norm, cond0], dim=1))
+        z_f = mu + torch.exp(0.5 * logvar) * eps
+        return mu, logvar, z_f, self.init_decoder(z_f)
+
+    def forward(self, features, cond, eps, own_output_mask):
+        """Training pass.
+
+        features (B, T, 72) ground truth, cond (B, T, C), eps (B, T, Z) standard normal,
+        own_output_mask (B, T) bool: feed the model's own previous output at step t.
+        Returns predicted features (B, T, 72) and the summed KL terms (scalar, / B).
+        """
+        bsz, frames, _ = features.shape
+        xn = self.normalize(features)
+        post_h, _ = self.post_gru(self.post_embed(torch.cat([xn, cond], dim=2)))
+        mu_q, logvar_q = self.post_head(post_h)
+        z = mu_q + torch.exp(0.5 * logvar_q) * eps
+        wp_pose, wp_rest, bp = self.split_embed(self.prior_embed)
+        wd_pose, wd_rest, bd = self.split_embed(self.dec_embed)
+        prior_static = torch.addmm(bp, cond.flatten(0, 1), wp_rest.t()).view(bsz, frames, -1)
+        kl = features.new_zeros(())
+        start = 0
+        prev = xn.new_zeros(bsz, FEATURE_DIM)
+        h_prior = xn.new_zeros(bsz, self.cfg.hidden)
+        states = [xn.new_zeros(bsz, self.cfg.hidden) for _ in self.dec_grus]
+        outputs = []
+        if self.cfg.uses_ipg:
+            mu_f, logvar_f, z_f, prev = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
+            kl = kl + (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
+            dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f], dim=1), self.dec_embed.weight.t())
+            out, states = self.decoder_step(dec_in, states)
+            outputs.append(out)
+            prev = torch.where(own_output_mask[:, :1], self.normalize(out.detach()), xn[:, 0])
+            start = 1
+        dec_static = torch.addmm(bd, torch.cat([cond, z], dim=2).flatten(0, 1), wd_rest.t()).view(bsz, frames, -1)
+        mu_ps, logvar_ps = [], []
+        for t in range(start, frames):
+            h_prior = self.prior_gru(torch.addmm(prior_static[:, t], prev, wp_pose.t()), h_prior)
+            mu_p, logvar_p = self.prior_head(h_prior)
+            mu_ps.append(mu_p)
+            logvar_ps.append(logvar_p)
+            out, states = self.decoder_step(torch.addmm(dec_static[:, t], prev, wd_pose.t()), states)
+            outputs.append(out)
+            prev = torch.where(own_output_mask[:, t:t + 1], self.normalize(out.detach()), xn[:, t])
+        mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
+        kl = kl + gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
+        return torch.stack(outputs, 1), kl
+
+    @torch.no_grad()
+    def sample(self, cond, eps, eps_init=None):
+        """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z) for the IPG.
+        Returns features (B, T, 72)."""
+        bsz, frames, _ = cond.shape
+        prev = cond.new_zeros(bsz, FEATURE_DIM)
+        h_prior = cond.new_zeros(bsz, self.cfg.hidden)
+        states = [cond.new_zeros(bsz, self.cfg.hidden) for _ in self.dec_grus]
+        outputs = []
+        for t in range(frames):
+            if t == 0 and self.cfg.uses_ipg:
+                z = eps_init
+                prev = self.init_decoder(z)
+            else:
+                h_prior = self.prior_gru(self.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
+                mu, logvar = self.prior_head(h_prior)
+                z = mu + torch.exp(0.5 * logvar) * eps[:, t]
+            out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z], 1)), states)
+            outputs.append(out)
+            prev = self.normalize(out)
+        return torch.stack(outputs, 1)
+
+
+def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
+    """KL(N(mu_q, var_q) || N(mu_p, var_p)) per element."""
+    return 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p).pow(2)) / logvar_p.exp() - 1.0)
+
+
+def make_condition(action, style, frames: int, cfg: ModelConfig):
+    """action (B,) long, style (B,) long (-1: none) -> cond (B, T, C)."""
+    bsz = action.shape[0]
+    onehot_a = torch.nn.functional.one_hot(action, cfg.num_actions).float()
+    onehot_s = torch.zeros(bsz, cfg.num_styles)
+    has = style >= 0
+    onehot_s[has] = torch.nn.functional.one_hot(style[has], cfg.num_styles).float()
+    t = torch.arange(frames, dtype=torch.float32) / max(frames - 1, 1)
+    labels = torch.cat([onehot_a, onehot_s], 1)
+    return torch.cat([labels[:, None, :].expand(bsz, frames, -1), t[None, :, None].expand(bsz, frames, 1)], 2)
+
+
+_RAW = torch.tensor(RAW_OFFSETS, dtype=torch.float32)
+
+
+def so3_exp(v):
+    """(..., 3) -> (..., 3, 3), Rodrigues with a safe small-angle path."""
+    theta2 = (v * v).sum(-1, keepdim=True).unsqueeze(-1)
+    theta = torch.sqrt(theta2 + 1e-12)
+    x, y, zc = v.unbind(-1)
+    o = torch.zeros_like(x)
+    k = torch.stack([o, -zc, y, zc, o, -x, -y, x, o], -1).view(v.shape[:-1] + (3, 3))
+    small = theta2 < 1e-8
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-12))
+    return torch.eye(3, dtype=v.dtype) + a * k + b * (k @ k)
+
+
+def features_to_joints(features, bone_lengths):
+    """Torch FK: features (B, T, 72), bone_lengths (B, 24) -> joints (B, T, 24, 3)."""
+    root = torch.cumsum(features[..., :3], dim=-2)
+    root = torch.cat([root[..., :1], features[..., 1:2], root[..., 2:3]], -1)
+    local = so3_exp(features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)))
+    bones = bone_lengths[:, None, :, None] * _RAW.to(features.dtype)  # (B, 1, 24, 3)
+    joints = [None] * NUM_JOINTS
+    joints[0] = root
+    for chain in KINEMATIC_CHAINS:
+        world = None
+        for parent, child in zip(chain[:-1], chain[1:]):
+            world = local[..., child - 1, :, :] if world is None else world @ local[..., child - 1, :, :]
+            joints[child] = joints[parent] + (world @ bones[..., child, :, None])[..., 0]
+    return torch.stack(joints, -2)

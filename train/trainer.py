@@ -1,0 +1,161 @@
+"""Training loop with periodic checkpoints and exact resume.
+
+Every random draw of iteration i (batch, noise, teacher-forcing coins, style dropout) comes
+from generators seeded by (seed, i), so a run killed at any point and resumed from its last
+checkpoint reaches the same weights as an unbroken run.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+from posegen_core._io import atomic_write
+
+from . import data as data_mod
+from .model import ModelConfig, MotionVAE, features_to_joints, make_condition
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    data: str = "bandai2"
+    variant: str = "full"
+    iterations: int = 20000
+    batch_size: int = 128
+    lr: float = 2e-4
+    weight_decay: float = 1e-5
+    tf_ratio: float = 0.6          # probability of feeding the model's own previous output
+    lambda_kld: float = 1e-3
+    style_dropout: float = 0.1     # train "any style" (zero style vector) this often
+    use_styles: bool = True
+    seed: int = 0
+    checkpoint_every: int = 250
+    threads: int = 1
+
+
+def batch_generators(seed: int, iteration: int) -> tuple[np.random.Generator, torch.Generator]:
+    """The numpy and torch generators of one iteration."""
+    g = torch.Generator()
+    g.manual_seed(int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0]))
+    return np.random.default_rng([seed, iteration]), g
+
+
+def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainConfig, mcfg: ModelConfig, iteration: int):
+    """Tensors of one training batch: features, cond, target joints, bone lengths, eps, mask."""
+    rng, g = batch_generators(cfg.seed, iteration)
+    idx = rng.choice(train_idx, size=cfg.batch_size, replace=len(train_idx) < cfg.batch_size)
+    feats = torch.from_numpy(windows.features[idx])
+    frames = feats.shape[1]
+    style = windows.style[idx].copy()
+    if not cfg.use_styles:
+        style[:] = -1
+    else:
+        style[rng.random(len(idx)) < cfg.style_dropout] = -1
+    cond = make_condition(torch.from_numpy(windows.action[idx]), torch.from_numpy(style), frames, mcfg)
+    eps = torch.randn(cfg.batch_size, frames, mcfg.dim_z, generator=g)
+    own = torch.rand(cfg.batch_size, frames, generator=g) < cfg.tf_ratio
+    return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
+
+
+def loss_terms(model: MotionVAE, batch, lambda_kld: float):
+    """(total, mse, kl): Action2Motion's loss, MSE on joints after forward kinematics."""
+    feats, cond, target, lengths, eps, own = batch
+    pred, kl = model(feats, cond, eps, own)
+    joints = features_to_joints(pred, lengths)
+    mse = (joints - target).pow(2).mean() * feats.shape[1]  # summed over frames, as Action2Motion
+    return mse + lambda_kld * kl, mse, kl
+
+
+def _progress(it: int, total: int, started: float, first: int, msg: str) -> None:
+    done = (it - first) / max(total - first, 1)
+    rate = (it - first) / max(time.time() - started, 1e-9)
+    eta = (total - it) / max(rate, 1e-9)
+    bar = "#" * int(30 * it / total) + "-" * (30 - int(30 * it / total))
+    sys.stderr.write(f"\r[{bar}] {it}/{total} {rate:.1f} it/s eta {eta / 60:.1f} min {msg}   ")
+    sys.stderr.flush()
+
+
+def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig) -> None:
+    state = {
+        "model": model.state_dict(), "optimizer": optimizer.state_dict(), "iteration": iteration,
+        "history": history, "train_config": dataclasses.asdict(cfg), "model_config": dataclasses.asdict(mcfg),
+    }
+    with atomic_write(path) as f:
+        torch.save(state, f)
+
+
+def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVAE, ModelConfig]:
+    mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
+                       num_styles=len(windows.styles) if cfg.use_styles else 0)
+    torch.manual_seed(cfg.seed)
+    return MotionVAE(mcfg, windows.feature_mean, windows.feature_std), mcfg
+
+
+def train(cfg: TrainConfig, out_dir: str, windows: data_mod.WindowSet | None = None, stop_after: int | None = None, log=print):
+    """Train (or resume) into out_dir; returns the model. stop_after: leave early (tests)."""
+    torch.set_num_threads(cfg.threads)
+    os.makedirs(out_dir, exist_ok=True)
+    windows = windows or data_mod.load_or_build(cfg.data)
+    train_idx = windows.subset("train")
+    model, mcfg = build_model(windows, cfg)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), weight_decay=cfg.weight_decay)
+    ckpt_path = os.path.join(out_dir, "checkpoint.pt")
+    history: list[list[float]] = []
+    start = 0
+    if os.path.exists(ckpt_path):
+        state = torch.load(ckpt_path, weights_only=False)
+        if state["train_config"] != dataclasses.asdict(cfg):
+            raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        start, history = state["iteration"], state["history"]
+        log(f"resuming {out_dir} at iteration {start}")
+    with open(os.path.join(out_dir, "train_config.json"), "w") as f:
+        json.dump(dataclasses.asdict(cfg), f, indent=2)
+    started = time.time()
+    end = cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)
+    model.train()
+    for it in range(start, end):
+        batch = draw_batch(windows, train_idx, cfg, mcfg, it)
+        total, mse, kl = loss_terms(model, batch, cfg.lambda_kld)
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        optimizer.step()
+        history.append([it, float(total), float(mse), float(kl)])
+        if (it + 1) % 10 == 0 or it + 1 == end:
+            _progress(it + 1, cfg.iterations, started, start, f"loss {float(total):.4f} mse {float(mse):.4f} kl {float(kl):.2f}")
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == end:
+            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg)
+            plot_losses(history, os.path.join(out_dir, "loss.png"))
+    sys.stderr.write("\n")
+    return model
+
+
+def plot_losses(history: list, path: str) -> None:
+    """Loss curves (total, MSE, KL) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = np.asarray(history)
+    if len(h) == 0:
+        return
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for ax, col, name in zip(axes, (1, 2, 3), ("total", "MSE (joints, summed over frames)", "KL")):
+        y = h[:, col]
+        k = max(1, len(y) // 200)
+        smooth = np.convolve(y, np.ones(k) / k, mode="valid")
+        ax.plot(h[: len(smooth), 0] + k // 2, smooth)
+        ax.set_title(name)
+        ax.set_xlabel("iteration")
+        ax.set_yscale("log")
+    fig.tight_layout()
+    with atomic_write(path) as f:
+        fig.savefig(f, format="png", dpi=80)
+    plt.close(fig)
