@@ -109,7 +109,10 @@ def train(cfg: TrainConfig, out_dir: str, windows: data_mod.WindowSet | None = N
     start = 0
     if os.path.exists(ckpt_path):
         state = torch.load(ckpt_path, weights_only=False)
-        if state["train_config"] != dataclasses.asdict(cfg):
+        # The run may be extended or cut short; everything else must match to resume exactly.
+        changeable = ("iterations", "checkpoint_every")
+        saved = {k: v for k, v in state["train_config"].items() if k not in changeable}
+        if saved != {k: v for k, v in dataclasses.asdict(cfg).items() if k not in changeable}:
             raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])

@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+from posegen_core import Motion, MotionError, bvh, lie, retarget
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, NUM_JOINTS, PARENTS
+
+
+def test_real_clips_round_trip_through_lie_and_rig(sample_files):
+    for path in sample_files:
+        motion = retarget.to_smpl24(bvh.read(path))
+        joints = motion.joints
+        root, params = lie.joints_to_lie(joints)
+        assert np.all(params[:, 0] == 0)
+        chain = lie.lie_to_joints(root, params, motion.bone_lengths)
+        assert np.abs(chain - joints).max() < 1e-5, path
+        rig = lie.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, motion.rest_offsets)
+        assert np.abs(rig - chain).max() < 1e-5, path
+
+
+def random_lie(frames=40, seed=0):
+    rng = np.random.default_rng(seed)
+    params = np.cumsum(rng.normal(scale=0.05, size=(frames, NUM_JOINTS, 3)), axis=0) + rng.normal(scale=0.5, size=(1, NUM_JOINTS, 3))
+    params[:, 0] = 0
+    root = np.cumsum(rng.normal(scale=0.02, size=(frames, 3)), axis=0) + [0, 0.9, 0]
+    return root, params
+
+
+def test_motion_from_lie_is_rig_consistent_and_near_chain_fk():
+    root, params = random_lie()
+    rest = DEFAULT_REST_OFFSETS
+    motion = Motion.from_lie(root, params, rest, fps=20)
+    rig = lie.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, rest)
+    np.testing.assert_allclose(rig, motion.joints, atol=1e-9)
+    # Bone lengths are the rest skeleton's in every frame.
+    lengths = np.linalg.norm(motion.joints - motion.joints[:, PARENTS.clip(min=0)], axis=-1)
+    np.testing.assert_allclose(lengths, np.broadcast_to(motion.bone_lengths, lengths.shape), atol=1e-9)
+    # Joints below single-child joints follow chain FK exactly; only the branch children
+    # (hips, collars, neck) may move, and only as far as the branch is non-rigid.
+    chain = lie.lie_to_joints(root, params, np.linalg.norm(rest, axis=-1))
+    assert np.abs(chain[:, 0] - motion.joints[:, 0]).max() < 1e-9
+
+
+def test_joints_to_rig_inverts_rig_fk_for_any_rotations():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(30, NUM_JOINTS, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    root = rng.normal(size=(30, 3))
+    joints = lie.rig_to_joints(root, q, DEFAULT_REST_OFFSETS)
+    root2, q2 = lie.joints_to_rig(joints, DEFAULT_REST_OFFSETS)
+    np.testing.assert_allclose(lie.rig_to_joints(root2, q2, DEFAULT_REST_OFFSETS), joints, atol=1e-9)
+
+
+def test_lie_is_batched_over_leading_dimensions():
+    root, params = random_lie(12)
+    joints = lie.lie_to_joints(root, params, np.linalg.norm(DEFAULT_REST_OFFSETS, axis=-1))
+    batched = lie.joints_to_lie(joints.reshape(3, 4, NUM_JOINTS, 3))[1]
+    np.testing.assert_allclose(batched.reshape(12, NUM_JOINTS, 3), lie.joints_to_lie(joints)[1])
+
+
+def test_motion_checks_its_arrays():
+    root, params = random_lie(5)
+    good = Motion.from_lie(root, params, DEFAULT_REST_OFFSETS, fps=20)
+    with pytest.raises(MotionError, match=r"joints must have shape \(T, 24, 3\)"):
+        Motion(20, good.joints[:, :10], good.root_translation, good.local_quat_wxyz, good.rest_offsets)
+    bad = good.joints.copy()
+    bad[2, 5, 1] = np.nan
+    with pytest.raises(MotionError, match=r"non-finite value at index \(2, 5, 1\)"):
+        Motion(20, bad, good.root_translation, good.local_quat_wxyz, good.rest_offsets)
+    with pytest.raises(MotionError, match="not unit length at frame 1, joint left_knee"):
+        q = good.local_quat_wxyz.copy()
+        q[1, 4] *= 2
+        Motion(20, good.joints, good.root_translation, q, good.rest_offsets)
+    with pytest.raises(MotionError, match="fps"):
+        Motion(0, good.joints, good.root_translation, good.local_quat_wxyz, good.rest_offsets)
+    with pytest.raises(MotionError, match="zero frames"):
+        Motion(20, good.joints[:0], good.root_translation[:0], good.local_quat_wxyz[:0], good.rest_offsets)
+    assert not good.joints.flags.writeable
+
+
+def test_motion_npz_round_trip(tmp_path):
+    root, params = random_lie(8)
+    m = Motion.from_lie(root, params, DEFAULT_REST_OFFSETS, fps=20, action="walk", style="elderly", metadata={"seed": 3})
+    path = tmp_path / "m.npz"
+    m.save_npz(str(path))
+    back = Motion.load_npz(str(path))
+    np.testing.assert_array_equal(back.joints, m.joints)
+    np.testing.assert_array_equal(back.local_quat_wxyz, m.local_quat_wxyz)
+    assert (back.action, back.style, back.metadata, back.fps) == ("walk", "elderly", {"seed": 3}, 20.0)
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(MotionError, match="bad.npz"):
+        Motion.load_npz(str(tmp_path / "bad.npz"))

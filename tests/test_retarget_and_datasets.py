@@ -1,0 +1,132 @@
+import io
+import os
+import pickle
+import tarfile
+
+import numpy as np
+import pytest
+
+from posegen_core import bvh, datasets, retarget
+from posegen_core.skeleton import JOINT_NAMES
+
+
+def walk_file(sample_dir):
+    return os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")
+
+
+def test_bandai_namco_clip_is_canonical(sample_dir):
+    motion = retarget.to_smpl24(bvh.read(walk_file(sample_dir)))
+    j = motion.joints
+    assert j.shape[1:] == (24, 3)
+    np.testing.assert_allclose(j[0, 0, [0, 2]], 0, atol=1e-9)
+    assert 0.8 < j[0, 0, 1] < 1.1  # pelvis height in metres
+    assert j[0, JOINT_NAMES.index("left_hip"), 0] > j[0, JOINT_NAMES.index("right_hip"), 0]  # left is +X
+    assert j[0, JOINT_NAMES.index("head"), 1] > j[0, 0, 1] + 0.4  # Y is up
+    travel = j[-1, 0] - j[0, 0]
+    assert travel[2] > 5.0 and abs(travel[0]) < 0.2 * travel[2]  # walks forward, along +Z
+    # Made-up joints keep constant bone lengths.
+    for child, parent in ((9, 6), (22, 20), (23, 21)):
+        lengths = np.linalg.norm(j[:, child] - j[:, parent], axis=-1)
+        assert lengths.std() < 1e-9 and lengths.mean() > 0.02
+
+
+def renamed(text: str, mapping: dict[str, str]) -> str:
+    import re
+
+    return re.sub(r"\b(ROOT|JOINT) (\S+)", lambda m: f"{m[1]} {mapping.get(m[2], m[2])}", text)
+
+
+@pytest.mark.parametrize("style", ["mixamo", "cmu"])
+def test_common_skeleton_names_through_the_declared_maps(sample_dir, style):
+    text = open(walk_file(sample_dir)).read()
+    target = retarget.KNOWN_MAPS[style]
+    to_new = {src: target[smpl] for smpl, src in retarget.BANDAI_NAMCO_MAP.items()}
+    if style == "mixamo":
+        to_new = {k: "mixamorig:" + v for k, v in to_new.items()}
+    clip = bvh.parse(renamed(text, to_new), "renamed.bvh")
+    assert retarget.detect_joint_map(clip) is target
+    np.testing.assert_allclose(retarget.to_smpl24_joints(clip), retarget.to_smpl24_joints(bvh.parse(text)), atol=1e-9)
+
+
+def test_unknown_skeleton_lists_known_ones_and_explicit_map_works(sample_dir):
+    text = open(walk_file(sample_dir)).read()
+    clip = bvh.parse(renamed(text, {"Hips": "Pelvis_X"}), "odd.bvh")
+    with pytest.raises(retarget.RetargetError, match="bandai-namco, cmu, mixamo"):
+        retarget.to_smpl24(clip)
+    explicit = dict(retarget.BANDAI_NAMCO_MAP, pelvis="Pelvis_X")
+    assert retarget.to_smpl24(clip, joint_map=explicit).num_frames == clip.num_frames
+    with pytest.raises(retarget.RetargetError, match="unknown SMPL joints"):
+        retarget.to_smpl24(clip, joint_map={"tail": "Hips"})
+
+
+def test_bandai_namco_archive_and_folder_readers(tmp_path, sample_dir):
+    names = sorted(f for f in os.listdir(sample_dir) if f.startswith("dataset-2") and f.endswith(".bvh"))[:3]
+    archive = tmp_path / "mini.tar.xz"
+    with tarfile.open(archive, "w:xz") as tar:
+        for n in names:
+            tar.add(os.path.join(sample_dir, n), arcname=f"Bandai-Namco-Research-Motiondataset-2/data/{n}")
+    from_tar = list(datasets.iter_bandai_namco(archive))
+    from_dir = [c for c in datasets.iter_bandai_namco(sample_dir) if c.name in names]
+    assert [c.name for c in from_tar] == names == [c.name for c in from_dir]
+    for a, b in zip(from_tar, from_dir):
+        np.testing.assert_allclose(a.joints, b.joints)
+    assert from_tar[0].action == "raise-up-both-hands" and from_tar[0].style == "elderly"
+
+
+def test_humanact12_npy_folder(tmp_path):
+    rng = np.random.default_rng(0)
+    for name in ("P01G01R01F0069T0143A0102.npy", "P02G01R02F0001T0050A1201.npy"):
+        np.save(tmp_path / name, rng.normal(size=(30, 24, 3)).astype(np.float32))
+    np.save(tmp_path / "README.npy", np.zeros(3))  # not a clip: ignored
+    clips = list(datasets.iter_humanact12_npy(tmp_path))
+    assert [c.action for c in clips] == ["warm_up", "throw"]
+    assert clips[0].joints.shape == (30, 24, 3) and clips[0].fps == 20.0
+    np.save(tmp_path / "P03G01R01F0001T0002A1301.npy", np.zeros((5, 24, 3)))
+    with pytest.raises(datasets.DatasetError, match="outside 01..12"):
+        list(datasets.iter_humanact12_npy(tmp_path))
+
+
+def test_humanact12_pkl(tmp_path):
+    rng = np.random.default_rng(1)
+    data = {"poses": [rng.normal(size=(20, 72))] * 2, "joints3D": [rng.normal(size=(20, 24, 3)), rng.normal(size=(9, 24, 3))], "y": [3, 10]}
+    path = tmp_path / "humanact12poses.pkl"
+    path.write_bytes(pickle.dumps(data))
+    clips = list(datasets.iter_humanact12_pkl(path))
+    assert [c.action for c in clips] == ["jump", "boxing"] and clips[1].num_frames == 9
+    path.write_bytes(pickle.dumps({"poses": []}))
+    with pytest.raises(datasets.DatasetError, match="'joints3D' and 'y'"):
+        list(datasets.iter_humanact12_pkl(path))
+
+
+def test_bvh_folder_with_label_pattern(tmp_path, sample_dir):
+    for n in ("dataset-2_run_normal_001.bvh", "dataset-2_walk_elderly_001.bvh"):
+        (tmp_path / n.replace("dataset-2_", "take_")).write_bytes(open(os.path.join(sample_dir, n), "rb").read())
+    clips = list(datasets.iter_bvh_folder(tmp_path, r"take_(?P<action>[a-z-]+)_(?P<style>[a-z]+)_\d+"))
+    assert [(c.action, c.style) for c in clips] == [("run", "normal"), ("walk", "elderly")]
+    with pytest.raises(datasets.DatasetError, match="does not match"):
+        list(datasets.iter_bvh_folder(tmp_path, r"^zzz(?P<action>x)"))
+    with pytest.raises(datasets.DatasetError, match="no .bvh files"):
+        (tmp_path / "empty").mkdir()
+        list(datasets.iter_bvh_folder(tmp_path / "empty"))
+
+
+def test_resample_crop_and_pad():
+    joints = np.arange(31, dtype=float)[:, None, None] * np.ones((1, 24, 3))
+    out = datasets.resample(joints, 30.0, 20.0)
+    assert out.shape[0] == 21
+    np.testing.assert_allclose(out[:, 0, 0], np.arange(21) * 1.5)
+    short = datasets.crop_or_pad(out[:10], 60, 0)
+    assert short.shape[0] == 60 and np.all(short[10:] == out[9])
+    np.testing.assert_array_equal(datasets.crop_or_pad(out, 5, 3), out[3:8])
+
+
+def test_split_is_fixed_per_clip():
+    names = [f"dataset-2_walk_normal_{i:03d}.bvh" for i in range(500)]
+    splits = [datasets.split_of(n) for n in names]
+    assert splits == [datasets.split_of(n) for n in names]
+    assert 0.04 < splits.count("test") / len(names) < 0.2
+
+
+def test_unknown_dataset_lists_choices():
+    with pytest.raises(datasets.DatasetError, match="bandai2, bandai1"):
+        datasets.open_dataset("no-such-thing")
