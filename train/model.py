@@ -188,7 +188,9 @@ class MotionVAE(nn.Module):
         z = mu_q + torch.exp(0.5 * logvar_q) * eps
         wp_pose, wp_rest, bp = self.split_embed(self.prior_embed)
         wd_pose, wd_rest, bd = self.split_embed(self.dec_embed)
-        prior_static = torch.addmm(bp, cond.flatten(0, 1), wp_rest.t()).view(bsz, frames, -1)
+        # Per-frame views by unbind: indexing [:, t] would build a full-size zero gradient
+        # for each frame in the backward pass (quadratic in T).
+        prior_static = torch.addmm(bp, cond.flatten(0, 1), wp_rest.t()).view(bsz, frames, -1).unbind(1)
         kl = features.new_zeros(())
         start = 0
         prev = xn.new_zeros(bsz, FEATURE_DIM)
@@ -203,14 +205,14 @@ class MotionVAE(nn.Module):
             outputs.append(out)
             prev = torch.where(own_output_mask[:, :1], self.normalize(out.detach()), xn[:, 0])
             start = 1
-        dec_static = torch.addmm(bd, torch.cat([cond, z], dim=2).flatten(0, 1), wd_rest.t()).view(bsz, frames, -1)
+        dec_static = torch.addmm(bd, torch.cat([cond, z], dim=2).flatten(0, 1), wd_rest.t()).view(bsz, frames, -1).unbind(1)
         mu_ps, logvar_ps = [], []
         for t in range(start, frames):
-            h_prior = self.prior_gru(torch.addmm(prior_static[:, t], prev, wp_pose.t()), h_prior)
+            h_prior = self.prior_gru(torch.addmm(prior_static[t], prev, wp_pose.t()), h_prior)
             mu_p, logvar_p = self.prior_head(h_prior)
             mu_ps.append(mu_p)
             logvar_ps.append(logvar_p)
-            out, states = self.decoder_step(torch.addmm(dec_static[:, t], prev, wd_pose.t()), states)
+            out, states = self.decoder_step(torch.addmm(dec_static[t], prev, wd_pose.t()), states)
             outputs.append(out)
             prev = torch.where(own_output_mask[:, t:t + 1], self.normalize(out.detach()), xn[:, t])
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
@@ -257,33 +259,45 @@ def make_condition(action, style, frames: int, cfg: ModelConfig):
     return torch.cat([labels[:, None, :].expand(bsz, frames, -1), t[None, :, None].expand(bsz, frames, 1)], 2)
 
 
-_RAW = torch.tensor(RAW_OFFSETS, dtype=torch.float32)
+def _rodrigues(v):
+    """so(3) exp of (..., 3) as the 9 entries (row-major) of the matrices, each (...,).
+
+    R = I + a K + b (v v^T - |v|^2 I). Tiny 3x3 matrices are slow as tensors on CPU, so
+    forward kinematics works on separate entries: a few thousand cheap element-wise ops
+    instead of batched matmuls.
+    """
+    x, y, z = v.unbind(-1)
+    t2 = x * x + y * y + z * z
+    small = t2 < 1e-8
+    theta = torch.sqrt(t2 + 1e-12)
+    a = torch.where(small, 1 - t2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - t2 / 24, (1 - torch.cos(theta)) / (t2 + 1e-12))
+    c = 1 - b * t2
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    return (c + b * x * x, bxy - a * z, bxz + a * y,
+            bxy + a * z, c + b * y * y, byz - a * x,
+            bxz - a * y, byz + a * x, c + b * z * z)
 
 
-def so3_exp(v):
-    """(..., 3) -> (..., 3, 3), Rodrigues with a safe small-angle path."""
-    theta2 = (v * v).sum(-1, keepdim=True).unsqueeze(-1)
-    theta = torch.sqrt(theta2 + 1e-12)
-    x, y, zc = v.unbind(-1)
-    o = torch.zeros_like(x)
-    k = torch.stack([o, -zc, y, zc, o, -x, -y, x, o], -1).view(v.shape[:-1] + (3, 3))
-    small = theta2 < 1e-8
-    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-12))
-    return torch.eye(3, dtype=v.dtype) + a * k + b * (k @ k)
+def _matmul_entries(m, n):
+    """Product of two matrices given as 9-tuples of row-major entries."""
+    return tuple(m[3 * i] * n[j] + m[3 * i + 1] * n[3 + j] + m[3 * i + 2] * n[6 + j] for i in range(3) for j in range(3))
 
 
 def features_to_joints(features, bone_lengths):
     """Torch FK: features (B, T, 72), bone_lengths (B, 24) -> joints (B, T, 24, 3)."""
-    root = torch.cumsum(features[..., :3], dim=-2)
-    root = torch.cat([root[..., :1], features[..., 1:2], root[..., 2:3]], -1)
-    local = so3_exp(features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)))
-    bones = bone_lengths[:, None, :, None] * _RAW.to(features.dtype)  # (B, 1, 24, 3)
+    steps = torch.cumsum(features[..., :3], dim=-2)
+    root = (steps[..., 0], features[..., 1], steps[..., 2])
+    local = [_rodrigues(v) for v in features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).unbind(-2)]
+    lengths = bone_lengths[:, None, :].unbind(-1)  # 24 x (B, 1)
     joints = [None] * NUM_JOINTS
     joints[0] = root
     for chain in KINEMATIC_CHAINS:
         world = None
         for parent, child in zip(chain[:-1], chain[1:]):
-            world = local[..., child - 1, :, :] if world is None else world @ local[..., child - 1, :, :]
-            joints[child] = joints[parent] + (world @ bones[..., child, :, None])[..., 0]
-    return torch.stack(joints, -2)
+            world = local[child - 1] if world is None else _matmul_entries(world, local[child - 1])
+            # child = parent + world @ (length * raw offset); raw offsets are signed unit axes.
+            axis = int(np.argmax(np.abs(RAW_OFFSETS[child])))
+            scale = lengths[child] * float(RAW_OFFSETS[child, axis])
+            joints[child] = tuple(joints[parent][r] + scale * world[3 * r + axis] for r in range(3))
+    return torch.stack([torch.stack(j, -1) for j in joints], -2)

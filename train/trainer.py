@@ -129,9 +129,9 @@ def train(cfg: TrainConfig, out_dir: str, windows: data_mod.WindowSet | None = N
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         optimizer.step()
-        history.append([it, float(total), float(mse), float(kl)])
+        history.append([it, total.item(), mse.item(), kl.item()])
         if (it + 1) % 10 == 0 or it + 1 == end:
-            _progress(it + 1, cfg.iterations, started, start, f"loss {float(total):.4f} mse {float(mse):.4f} kl {float(kl):.2f}")
+            _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f}")
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == end:
             save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg)
             plot_losses(history, os.path.join(out_dir, "loss.png"))

@@ -1,0 +1,32 @@
+# PoseGen developer commands. `make test` is the README's test command and what CI runs.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: install test test-fast bench demo clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+
+install: $(BIN)/python
+	$(BIN)/pip install -q --upgrade pip
+	# torch==2.13.0 is the CPU build on this machine's disk; numpy<2 keeps bpy usable.
+	$(BIN)/pip install -q -e '.[train,test]' 'numpy<2'
+
+# Every test; shared-data tests fail instead of skipping when POSEGEN_REQUIRE_SHARED=1.
+test: install
+	$(BIN)/python -m pytest -n 2 --durations=15
+
+# The quick subset for development.
+test-fast: install
+	$(BIN)/python -m pytest -n 2 -m "not slow"
+
+bench: install
+	$(BIN)/python -m benchmarks.run $(BENCH)
+
+# The README's main command: generate with the bundled model.
+demo: install
+	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
+
+clean:
+	rm -rf $(VENV) .pytest_cache out

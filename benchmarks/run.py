@@ -1,0 +1,25 @@
+"""Run every benchmark and print one table (value, baseline run beside it, ratio, goal)."""
+from __future__ import annotations
+
+import sys
+
+from benchmarks import bench_bvh_read, bench_sampler, bench_train_step
+
+BENCHMARKS = {"bvh_read": bench_bvh_read, "sampler": bench_sampler, "train_step": bench_train_step}
+
+
+def main(names: list[str]) -> int:
+    rows = []
+    for name in names or BENCHMARKS:
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        rows += BENCHMARKS[name].run()
+    fmt = lambda v: "-" if v is None else f"{v:.3g}"
+    print(f"| benchmark | value | unit | baseline | baseline value | ratio | goal |\n|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['benchmark']} | {fmt(r['value'])} | {r['unit']} | {r['baseline']} | {fmt(r['baseline_value'])} | "
+              f"{'-' if r['ratio'] is None else f'{r['ratio']:.2f}x'} | {r['goal']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

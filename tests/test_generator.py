@@ -1,0 +1,124 @@
+"""The numpy sampler against the torch model, its API, and its errors (no trained model needed)."""
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from posegen_core.generator import GenerationError, Generator, ModelFileError  # noqa: E402
+from posegen_core.features import FEATURE_DIM  # noqa: E402
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, PARENTS  # noqa: E402
+from train.export import model_state_to_arrays, write_model  # noqa: E402
+from train.model import VARIANTS, ModelConfig, MotionVAE  # noqa: E402
+
+ACTIONS = ["walk", "run", "wave"]
+STYLES = ["normal", "elderly"]
+
+
+def random_model(variant: str, seed: int = 0) -> MotionVAE:
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    mean = rng.normal(scale=0.1, size=FEATURE_DIM)
+    std = rng.uniform(0.5, 1.5, size=FEATURE_DIM)
+    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES)), mean, std)
+    return model.eval()
+
+
+def export(model: MotionVAE, folder) -> str:
+    card = {
+        "name": "test", "model": {k: v for k, v in dataclasses.asdict(model.cfg).items() if k not in ("num_actions", "num_styles")},
+        "actions": ACTIONS, "styles": STYLES, "fps": 20.0, "frames": 60,
+    }
+    return write_model(str(folder), model_state_to_arrays(model, DEFAULT_REST_OFFSETS), card)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_numpy_sampler_matches_torch(variant, tmp_path):
+    model = random_model(variant)
+    gen = Generator.load(export(model, tmp_path))
+    labels = np.zeros((4, len(ACTIONS) + len(STYLES)), np.float32)
+    labels[np.arange(4), [0, 1, 2, 0]] = 1
+    labels[1, 3] = 1
+    cond = gen.condition(labels, 60)
+    eps_init, eps = gen.noise(4, 60, seed=7)
+    ours = gen.sample_features(cond, eps, eps_init)
+    theirs = model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)).numpy()
+    assert np.abs(ours - theirs).max() < 1e-5
+
+
+@pytest.fixture
+def gen(tmp_path):
+    return Generator.load(export(random_model("full"), tmp_path))
+
+
+def test_generate_gives_checked_motions_and_is_repeatable(gen):
+    motions = gen.generate("walk", n=3, frames=90, seed=5, style="elderly")
+    assert len(motions) == 3
+    for m in motions:
+        assert m.num_frames == 90 and m.fps == 20.0 and (m.action, m.style) == ("walk", "elderly")
+        assert np.isfinite(m.joints).all()
+        lengths = np.linalg.norm(m.joints - m.joints[:, PARENTS.clip(min=0)], axis=-1)
+        assert np.abs(lengths - m.bone_lengths).max() < 1e-6  # constant bone lengths
+    again = gen.generate("walk", n=3, frames=90, seed=5, style="elderly")
+    for a, b in zip(motions, again):
+        np.testing.assert_array_equal(a.joints, b.joints)
+    other = gen.generate("walk", n=1, frames=90, seed=6, style="elderly")[0]
+    assert not np.allclose(other.joints, motions[0].joints)
+
+
+def test_bad_generation_arguments(gen):
+    with pytest.raises(GenerationError, match="unknown action 'fly'; valid actions: walk, run, wave"):
+        gen.generate("fly")
+    with pytest.raises(GenerationError, match="valid styles: normal, elderly"):
+        gen.generate("walk", style="sleepy")
+    for frames in (0, -3, 10**6, 2.5):
+        with pytest.raises(GenerationError, match="frames must be an integer from 1"):
+            gen.generate("walk", frames=frames)
+    with pytest.raises(GenerationError, match="n must be"):
+        gen.generate("walk", n=0)
+
+
+def test_timeline_has_no_jump_at_the_seams(gen):
+    m = gen.timeline([("walk", 40), ("wave", 40), ("run", 30)], seed=1)
+    assert m.num_frames == 110 and m.action == "walk+wave+run"
+    speed = np.linalg.norm(np.diff(m.joints, axis=0), axis=-1).max(axis=1)  # (T-1,) fastest joint per frame
+    typical = np.median(speed)
+    for seam in (39, 79):
+        assert speed[seam] < 3 * typical + 1e-3, (seam, speed[seam], typical)
+
+
+def test_interpolate_within_and_between_actions(gen):
+    within = gen.interpolate("walk", "walk", steps=4, frames=30, seed=2)
+    between = gen.interpolate("walk", "run", steps=5, frames=30, seed=2)
+    assert len(within) == 4 and len(between) == 5
+    assert [m.metadata["alpha"] for m in between] == pytest.approx([0, 0.25, 0.5, 0.75, 1])
+    assert between[0].action == "walk" and between[-1].action == "run"
+    # The end points equal plain samples of each action with the same noise.
+    ends = gen.sample_features(gen.condition(np.eye(5, dtype=np.float32)[[0, 1]], 30), *gen.noise(2, 30, 2)[::-1])
+    np.testing.assert_allclose(between[-1].root_translation[:, 1], ends[1, :, 1], atol=1e-5)
+    steps = [np.abs(a.joints - b.joints).mean() for a, b in zip(between[:-1], between[1:])]
+    assert max(steps) > 0
+
+
+def test_missing_corrupt_and_mismatched_model_files(tmp_path):
+    folder = export(random_model("a2m"), tmp_path / "m")
+    with pytest.raises(ModelFileError, match="card.json: model file missing"):
+        Generator.load(tmp_path / "nowhere")
+    weights = os.path.join(folder, "weights.npz")
+    blob = open(weights, "rb").read()
+    open(weights, "wb").write(blob[:100])
+    with pytest.raises(ModelFileError, match="weights.npz: sha256 .* does not match"):
+        Generator.load(folder)
+    open(weights, "wb").write(blob)
+    card_path = os.path.join(folder, "card.json")
+    card = json.load(open(card_path))
+    card["actions"] = ["walk", "run"]  # the card says 2 actions, the weights were trained with 3
+    json.dump(card, open(card_path, "w"))
+    with pytest.raises(ModelFileError, match="prior_embed.weight has shape"):
+        Generator.load(folder)
+    open(card_path, "w").write("{not json")
+    with pytest.raises(ModelFileError, match="not a readable model card"):
+        Generator.load(folder)

@@ -1,0 +1,90 @@
+"""Training on the 24 sample clips: exact resume after SIGKILL, export, the numpy runtime."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+
+def train_cmd(sample_dir, out, iterations=16):
+    return [sys.executable, "-m", "posegen_core.cli", "train", "--data", sample_dir, "--variant", "full",
+            "--iterations", str(iterations), "--batch-size", "8", "--checkpoint-every", "2", "--out", str(out)]
+
+
+@pytest.fixture
+def env(tmp_path):
+    e = dict(os.environ, POSEGEN_CACHE=str(tmp_path / "cache"))
+    return e
+
+
+def weights(run):
+    return torch.load(os.path.join(run, "checkpoint.pt"), weights_only=False)
+
+
+@pytest.mark.slow
+def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
+    unbroken = tmp_path / "unbroken"
+    subprocess.run(train_cmd(sample_dir, unbroken), env=env, check=True, capture_output=True)
+    assert (unbroken / "loss.png").stat().st_size > 1000
+    broken = tmp_path / "broken"
+    proc = subprocess.Popen(train_cmd(sample_dir, broken), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (broken / "checkpoint.pt").exists():
+        assert proc.poll() is None and time.time() < deadline, "training ended before its first checkpoint"
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = weights(broken)["iteration"]
+    assert killed_at < 16, "the kill came too late to test resuming"
+    out = subprocess.run(train_cmd(sample_dir, broken), env=env, check=True, capture_output=True, text=True)
+    assert f"resuming {broken} at iteration {killed_at}" in out.stdout
+    a, b = weights(unbroken), weights(broken)
+    assert a["iteration"] == b["iteration"] == 16
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    # The export runs in numpy: a Generator loads it and samples.
+    from posegen_core.generator import Generator
+
+    gen = Generator.load(unbroken / "model")
+    assert gen.variant == "full" and "walk" in gen.actions and "elderly" in gen.styles
+    m = gen.generate("walk", frames=30, style="elderly")[0]
+    assert m.num_frames == 30 and np.isfinite(m.joints).all()
+
+
+def test_training_step_is_fast_path_equivalent_to_reference_loop():
+    """The batched training pass and the plain per-frame loop compute the same loss."""
+    from benchmarks.bench_train_step import make_batch, reference_loss
+    from train.model import ModelConfig, MotionVAE
+    from train.trainer import loss_terms
+
+    for variant in ("a2m", "full"):
+        torch.manual_seed(0)
+        cfg = ModelConfig(variant=variant, num_actions=4, num_styles=3)
+        model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+        batch = make_batch(cfg, batch_size=6, frames=12)
+        fast = loss_terms(model, batch, 1e-3)
+        slow = reference_loss(model, batch, 1e-3)
+        for x, y in zip(fast, slow):
+            x, y = x.item(), y.item()
+            assert abs(x - y) < 1e-4 * max(1.0, abs(y)), (variant, x, y)
+
+
+def test_torch_forward_kinematics_matches_posegen_core():
+    from posegen_core import features, lie
+    from train.model import features_to_joints
+
+    rng = np.random.default_rng(0)
+    feats = rng.normal(scale=0.8, size=(3, 7, 72))
+    feats[..., 3:] *= 2.0
+    feats[0, 2, 3:6] = 1e-9  # the small-angle branch
+    lengths = rng.uniform(0.05, 0.4, size=(3, 24))
+    ours = features_to_joints(torch.tensor(feats), torch.tensor(lengths)).numpy()
+    root, params = features.features_to_lie(feats)
+    ref = lie.lie_to_joints(root, params, lengths[:, None, :])
+    np.testing.assert_allclose(ours, ref, atol=1e-9)
