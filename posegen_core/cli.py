@@ -85,10 +85,10 @@ def _cmd_train(args) -> int:
     from train.trainer import TrainConfig, train
 
     cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
-                      seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
+                      lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
                       checkpoint_every=args.checkpoint_every)
     train(cfg, args.out)
-    if not args.no_export:
+    if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from train.export import export_run
 
         print(export_run(args.out, command=" ".join(["posegen"] + sys.argv[1:])))
@@ -134,8 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a model (needs the train extra: torch)")
     t.add_argument("--data", default="bandai2")
     t.add_argument("--variant", default="full", choices=("a2m", "ipg", "gcn", "full"))
-    t.add_argument("--iterations", type=int, default=4000)
+    t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
+    t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--checkpoint-every", type=int, default=250)

@@ -88,3 +88,56 @@ def test_torch_forward_kinematics_matches_posegen_core():
     root, params = features.features_to_lie(feats)
     ref = lie.lie_to_joints(root, params, lengths[:, None, :])
     np.testing.assert_allclose(ours, ref, atol=1e-9)
+
+
+def _ddp_gradient(rank, world, port, out_path):
+    import torch.distributed as dist
+
+    from benchmarks.bench_train_step import make_batch
+    from train.model import ModelConfig, MotionVAE
+    from train.trainer import loss_terms
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
+    net = torch.nn.parallel.DistributedDataParallel(MotionVAE(cfg, np.zeros(72), np.ones(72)))
+    batch = [x[rank::world] for x in make_batch(cfg, batch_size=8, frames=12)]
+    loss_terms(net, batch, 1e-3)[0].backward()
+    if rank == 0:
+        torch.save(torch.cat([p.grad.flatten() for p in net.module.parameters()]), out_path)
+    dist.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
+    """What DDP (gloo, 2 processes) steps with is the single-process gradient of the batch."""
+    import socket
+
+    import torch.multiprocessing as mp
+
+    from benchmarks.bench_train_step import make_batch
+    from train.model import ModelConfig, MotionVAE
+    from train.trainer import loss_terms
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_ddp_gradient, args=(2, port, str(tmp_path / "g.pt")), nprocs=2)
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    loss_terms(model, make_batch(cfg, batch_size=8, frames=12), 1e-3)[0].backward()
+    whole = torch.cat([p.grad.flatten() for p in model.parameters()])
+    ddp = torch.load(tmp_path / "g.pt")
+    assert (ddp - whole).abs().max() < 1e-4 * whole.abs().max()
+
+
+@pytest.mark.slow
+def test_torchrun_training_with_two_processes(tmp_path, sample_dir, env):
+    args = ["train", "--data", sample_dir, "--variant", "ipg", "--iterations", "4", "--batch-size", "8", "--no-export"]
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
+    r = subprocess.run([*torchrun, "-m", "posegen_core.cli", *args, "--out", str(tmp_path / "two")],
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    state = weights(tmp_path / "two")
+    assert state["iteration"] == 4 and len(state["history"]) == 4

@@ -93,3 +93,16 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
         "metrics": metrics or {},
     }
     return write_model(out_dir or os.path.join(run_dir, "model"), model_state_to_arrays(model, windows.rest_offsets), card)
+
+
+def root_speed_table(gen, windows: data_mod.WindowSet, samples: int = 64, frames: int = 60, seed: int = 0) -> dict:
+    """Mean horizontal pelvis speed (m/s) per action: training data beside generated samples."""
+    step = np.linalg.norm(windows.features[..., [0, 2]], axis=-1)[:, 1:]  # (N, T-1) metres per frame
+    table = {}
+    for a, action in enumerate(windows.actions):
+        real = float(step[windows.action == a].mean() * windows.fps)
+        motions = gen.generate(action, n=samples, frames=frames, seed=seed)
+        root = np.stack([m.root_translation for m in motions])
+        fake = float(np.linalg.norm(np.diff(root[..., [0, 2]], axis=1), axis=-1).mean() * gen.fps)
+        table[action] = {"data_m_per_s": round(real, 3), "generated_m_per_s": round(fake, 3)}
+    return table

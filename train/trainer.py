@@ -25,9 +25,10 @@ from .model import ModelConfig, MotionVAE, features_to_joints, make_condition
 class TrainConfig:
     data: str = "bandai2"
     variant: str = "full"
-    iterations: int = 20000
+    iterations: int = 3000
     batch_size: int = 128
-    lr: float = 2e-4
+    lr: float = 1e-3               # Action2Motion: 2e-4 over 50k iterations; we train ~15x shorter
+    grad_clip: float = 10.0        # max gradient norm, a guard for the higher learning rate
     weight_decay: float = 1e-5
     tf_ratio: float = 0.6          # probability of feeding the model's own previous output
     lambda_kld: float = 1e-3
@@ -96,11 +97,30 @@ def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVA
     return MotionVAE(mcfg, windows.feature_mean, windows.feature_std), mcfg
 
 
-def train(cfg: TrainConfig, out_dir: str, windows: data_mod.WindowSet | None = None, stop_after: int | None = None, log=print):
-    """Train (or resume) into out_dir; returns the model. stop_after: leave early (tests)."""
+def _distributed() -> tuple[int, int]:
+    """(rank, world size); joins the gloo process group when started by torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("gloo")
+    return dist.get_rank(), world
+
+
+def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
+    """Train (or resume) into out_dir; returns the model.
+
+    Under torchrun each of the W processes takes every W-th sample of the batch and DDP
+    averages the gradients, which equals the single-process step on the whole batch.
+    """
     torch.set_num_threads(cfg.threads)
+    rank, world = _distributed()
+    if cfg.batch_size % world:
+        raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
     os.makedirs(out_dir, exist_ok=True)
-    windows = windows or data_mod.load_or_build(cfg.data)
+    windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None)
     train_idx = windows.subset("train")
     model, mcfg = build_model(windows, cfg)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), weight_decay=cfg.weight_decay)
@@ -117,25 +137,35 @@ def train(cfg: TrainConfig, out_dir: str, windows: data_mod.WindowSet | None = N
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         start, history = state["iteration"], state["history"]
-        log(f"resuming {out_dir} at iteration {start}")
-    with open(os.path.join(out_dir, "train_config.json"), "w") as f:
-        json.dump(dataclasses.asdict(cfg), f, indent=2)
+        if rank == 0:
+            log(f"resuming {out_dir} at iteration {start}")
+    if rank == 0:
+        with open(os.path.join(out_dir, "train_config.json"), "w") as f:
+            json.dump(dataclasses.asdict(cfg), f, indent=2)
+    net = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model)
     started = time.time()
-    end = cfg.iterations if stop_after is None else min(cfg.iterations, stop_after)
     model.train()
-    for it in range(start, end):
-        batch = draw_batch(windows, train_idx, cfg, mcfg, it)
-        total, mse, kl = loss_terms(model, batch, cfg.lambda_kld)
+    for it in range(start, cfg.iterations):
+        batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
+        total, mse, kl = loss_terms(net, batch, cfg.lambda_kld)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
         history.append([it, total.item(), mse.item(), kl.item()])
-        if (it + 1) % 10 == 0 or it + 1 == end:
+        if rank != 0:
+            continue
+        if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
             _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f}")
-        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == end:
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
-    sys.stderr.write("\n")
+    if rank == 0:
+        sys.stderr.write("\n")
+    if world > 1:
+        torch.distributed.barrier()
     return model
 
 

@@ -1,0 +1,68 @@
+"""The bundled default model: loads with no torch, and its motions look like the data."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from posegen_core import bvh, datasets, retarget
+from posegen_core.generator import DEFAULT_MODEL_DIR, Generator
+from posegen_core.skeleton import PARENTS
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return Generator.load()
+
+
+def test_bundled_model_is_small_and_documented(gen):
+    size = sum(os.path.getsize(os.path.join(DEFAULT_MODEL_DIR, f)) for f in os.listdir(DEFAULT_MODEL_DIR))
+    assert size < 10 * 2**20
+    card = gen.card
+    assert gen.variant == "full" and len(gen.actions) == 10 and len(gen.styles) == 7
+    assert "CC BY-NC 4.0" in card["training"]["data"]["licence"]
+    assert card["training"]["command"].startswith("posegen train")
+    assert card["metrics"]["root_speed"]
+
+
+def test_generator_runs_without_torch():
+    code = ("import sys; sys.modules['torch'] = None\n"
+            "from posegen_core.generator import Generator\n"
+            "m = Generator.load().generate('walk', frames=30)[0]\nprint(m.num_frames)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "30"
+
+
+def test_generated_motions_are_sane(gen):
+    for action in gen.actions:
+        for m in gen.generate(action, n=2, frames=120, seed=1):
+            assert np.isfinite(m.joints).all()
+            lengths = np.linalg.norm(m.joints - m.joints[:, PARENTS.clip(min=0)], axis=-1)
+            assert np.abs(lengths - m.bone_lengths).max() < 1e-5
+            assert 0.6 < m.joints[:, 0, 1].mean() < 1.2  # the pelvis stays at standing height
+
+
+def sample_root_speeds(sample_dir):
+    speeds = {}
+    for f in sorted(os.listdir(sample_dir)):
+        m = datasets.BANDAI_NAMCO_NAME.search(f)
+        if m and m["set"] == "2":
+            clip = bvh.read(os.path.join(sample_dir, f))
+            joints = datasets.resample(retarget.to_smpl24_joints(clip), clip.fps, 20.0)
+            step = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * 20.0
+            speeds.setdefault(m["action"], []).append(step)
+    return {a: float(np.mean(v)) for a, v in speeds.items()}
+
+
+def test_root_speed_per_action_matches_the_data(gen, sample_dir):
+    real = sample_root_speeds(sample_dir)
+    assert set(real) == set(gen.actions)
+    for action, speed in real.items():
+        motions = gen.generate(action, n=32, frames=60, seed=0)
+        root = np.stack([m.root_translation for m in motions])
+        fake = np.linalg.norm(np.diff(root[..., [0, 2]], axis=1), axis=-1).mean() * gen.fps
+        if speed > 0.3:  # walking and running travel
+            assert abs(fake - speed) <= 0.5 * speed, (action, fake, speed)
+        else:  # waving and raising hands stay roughly in place
+            assert fake < 0.3, (action, fake, speed)
