@@ -13,11 +13,11 @@ def main(names: list[str]) -> int:
     for name in names or BENCHMARKS:
         print(f"running {name} ...", file=sys.stderr, flush=True)
         rows += BENCHMARKS[name].run()
-    fmt = lambda v: "-" if v is None else f"{v:.3g}"
-    print(f"| benchmark | value | unit | baseline | baseline value | ratio | goal |\n|---|---|---|---|---|---|---|")
+    fmt = lambda v, suffix="": "-" if v is None else f"{v:.3g}{suffix}"
+    print("| benchmark | value | unit | baseline | baseline value | ratio | goal |\n|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['benchmark']} | {fmt(r['value'])} | {r['unit']} | {r['baseline']} | {fmt(r['baseline_value'])} | "
-              f"{'-' if r['ratio'] is None else f'{r['ratio']:.2f}x'} | {r['goal']} |")
+              f"{fmt(r['ratio'], 'x')} | {r['goal']} |")
     return 0
 
 

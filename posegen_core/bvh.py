@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 
 import numpy as np
 
@@ -213,12 +214,13 @@ def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tu
         raise BvhError(path, i, f"Frame Time must be positive, got {time_txt!r}")
     body = lines[i:]
     first_data_line = i + 1
-    text = " ".join(body)
-    try:
-        values = np.array(text.split(), dtype=np.float64)
-    except ValueError:
-        raise _find_bad_line(path, body, first_data_line, per_frame) from None
     want = frames * per_frame
+    with warnings.catch_warnings():
+        # fromstring parses in C and stops at the first bad token; any shortfall is checked below.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        values = np.fromstring("\n".join(body), dtype=np.float64, sep=" ")
+    if values.size != want and values.size != len("\n".join(body).split()):
+        raise _find_bad_line(path, body, first_data_line, per_frame)
     if values.size != want:
         rows = [ln for ln in body if ln.strip()]
         if any(len(r.split()) != per_frame for r in rows):
@@ -240,6 +242,7 @@ def _forward_kinematics(parents, offsets, channels, motion):
     frames, joints = motion.shape[0], len(parents)
     local_t = np.broadcast_to(offsets, (frames, joints, 3)).copy()
     local_r = np.broadcast_to(np.eye(3), (frames, joints, 3, 3)).copy()
+    by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
     col = 0
     for j, chans in enumerate(channels):
         order = ""
@@ -253,7 +256,13 @@ def _forward_kinematics(parents, offsets, channels, motion):
                 rot_cols.append(col)
             col += 1
         if order:
-            local_r[:, j] = rot.euler_to_matrix(np.deg2rad(motion[:, rot_cols]), order)
+            group = by_order.setdefault(order, ([], []))
+            group[0].append(j)
+            group[1].append(rot_cols)
+    # One call per Euler order: files from the wild mostly use a single order throughout.
+    for order, (js, cols) in by_order.items():
+        angles = np.deg2rad(motion[:, np.array(cols)])  # (T, J_order, 3)
+        local_r[:, js] = rot.euler_to_matrix(angles, order)
     world_p = np.zeros((frames, joints, 3))
     world_r = np.zeros((frames, joints, 3, 3))
     for j, p in enumerate(parents):

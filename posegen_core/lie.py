@@ -127,16 +127,6 @@ def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, res
     return joints
 
 
-def rig_world_rotations(local_quat_wxyz: np.ndarray) -> np.ndarray:
-    """(..., 24, 4) parent-relative quaternions -> (..., 24, 3, 3) world rotation matrices."""
-    local = rot.quat_wxyz_to_matrix(local_quat_wxyz)
-    world = np.zeros_like(local)
-    world[..., 0, :, :] = local[..., 0, :, :]
-    for j in range(1, NUM_JOINTS):
-        world[..., j, :, :] = world[..., PARENTS[j], :, :] @ local[..., j, :, :]
-    return world
-
-
 def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:
     """A rig rest pose that fits a clip: (T, 24, 3) joints -> (24, 3) rest offsets.
 

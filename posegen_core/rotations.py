@@ -166,15 +166,16 @@ so3_log = matrix_to_axis_angle
 
 
 def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
+    """(...,) angles -> (..., 3, 3) rotations about one coordinate axis."""
     c, s = np.cos(angle), np.sin(angle)
-    o, i = np.zeros_like(angle), np.ones_like(angle)
-    if axis == 0:
-        rows = [[i, o, o], [o, c, -s], [o, s, c]]
-    elif axis == 1:
-        rows = [[c, o, s], [o, i, o], [-s, o, c]]
-    else:
-        rows = [[c, -s, o], [s, c, o], [o, o, i]]
-    return np.stack([np.stack(r, -1) for r in rows], -2)
+    m = np.zeros(np.shape(angle) + (3, 3))
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    m[..., axis, axis] = 1.0
+    m[..., i, i] = c
+    m[..., j, j] = c
+    m[..., i, j] = -s
+    m[..., j, i] = s
+    return m
 
 
 def check_euler_order(order: str) -> str:

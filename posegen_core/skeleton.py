@@ -69,7 +69,6 @@ DEFAULT_REST_OFFSETS = np.array(
     ],
     dtype=np.float64,
 )
-DEFAULT_PELVIS_HEIGHT = 0.93  # metres above the floor at rest
 
 
 def children_of(joint: int) -> list[int]:
@@ -84,16 +83,3 @@ BRANCH_FRAMES: dict[int, tuple[int, int, int]] = {0: (1, 2, 3), 9: (13, 14, 12)}
 
 # Graph edges (parent, child) of the tree, for the GCN and drawing.
 EDGES: tuple[tuple[int, int], ...] = tuple((int(PARENTS[j]), j) for j in range(1, NUM_JOINTS))
-
-
-def bone_lengths_from_offsets(rest_offsets: np.ndarray) -> np.ndarray:
-    """(..., 24, 3) parent-relative offsets -> (..., 24) bone lengths (joint 0: 0)."""
-    return np.linalg.norm(rest_offsets, axis=-1)
-
-
-def joint_index(name: str) -> int:
-    """Index of an SMPL joint name; the error lists the valid names."""
-    try:
-        return JOINT_NAMES.index(name)
-    except ValueError:
-        raise ValueError(f"unknown SMPL joint {name!r}; valid names: {', '.join(JOINT_NAMES)}") from None

@@ -86,13 +86,52 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
             "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
-                                  f"--iterations {tcfg['iterations']} --seed {tcfg['seed']} --out {run_dir}",
+                                  f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --seed {tcfg['seed']} --out {run_dir}",
             "final_loss_mean_last_100": {"total": float(tail[:, 1].mean()), "mse": float(tail[:, 2].mean()),
                                          "kl": float(tail[:, 3].mean())},
         },
-        "metrics": metrics or {},
+        "metrics": {},
     }
-    return write_model(out_dir or os.path.join(run_dir, "model"), model_state_to_arrays(model, windows.rest_offsets), card)
+    folder = out_dir or os.path.join(run_dir, "model")
+    arrays = model_state_to_arrays(model, windows.rest_offsets)
+    write_model(folder, arrays, card)
+    # Figures measured on the exported numpy model itself, then recorded in its card.
+    from posegen_core.generator import Generator
+
+    card["metrics"] = {"root_speed": root_speed_table(Generator.load(folder), windows), **(metrics or {})}
+    write_model(folder, arrays, card)
+    with open(os.path.join(folder, CARD_NAME), encoding="utf-8") as f:
+        written = json.load(f)
+    with atomic_write(os.path.join(folder, "MODEL_CARD.md")) as f:
+        f.write(model_card_markdown(written).encode())
+    return folder
+
+
+def model_card_markdown(card: dict) -> str:
+    """The card as a page for people: data and licence, command, settings, figures."""
+    t = card["training"]
+    rows = "\n".join(
+        f"| {a} | {v['data_m_per_s']:.3f} | {v['generated_m_per_s']:.3f} |" for a, v in card["metrics"]["root_speed"].items()
+    )
+    loss = t["final_loss_mean_last_100"]
+    return f"""# Model card: {card['name']}
+
+- Model: PoseGen `{card['model']['variant']}` (Action2Motion-style temporal VAE{' + initial pose generator' if card['model']['variant'] in ('ipg', 'full') else ''}{' + multi-scale GCN decoder' if card['model']['variant'] in ('gcn', 'full') else ''}), dim_z {card['model']['dim_z']}, hidden {card['model']['hidden']}.
+- Actions: {', '.join(card['actions'])}.
+- Styles (optional condition): {', '.join(card['styles']) or 'none'}.
+- Output: {card['frames']} frames at {card['fps']:g} fps per trained sequence (longer ones are generated autoregressively).
+- Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
+- Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
+- Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, Adam lr {t['settings']['lr']:g}).
+- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
+- Weights sha256: `{card['weights_sha256']}`.
+
+Mean horizontal pelvis speed per action (m/s), training data beside 64 generated 60-frame samples:
+
+| action | data | generated |
+|---|---|---|
+{rows}
+"""
 
 
 def root_speed_table(gen, windows: data_mod.WindowSet, samples: int = 64, frames: int = 60, seed: int = 0) -> dict:
