@@ -6,22 +6,33 @@ import os
 import sys
 
 
+OUTPUT_FORMATS = ("npz", "bvh")
+
+
 def _cmd_generate(args) -> int:
     from .generator import Generator
 
-    gen = Generator.load(args.model)
-    os.makedirs(args.out, exist_ok=True)
     formats = [f.strip() for f in args.format.split(",") if f.strip()]
-    unknown = sorted(set(formats) - {"npz"})
-    if unknown:
-        raise SystemExit(f"posegen generate: unknown format(s) {', '.join(unknown)}; valid: npz")
+    unknown = sorted(set(formats) - set(OUTPUT_FORMATS))
+    if unknown or not formats:
+        print(f"posegen generate: error: unknown format(s) {', '.join(unknown) or '(none)'}; "
+              f"valid: {', '.join(OUTPUT_FORMATS)}", file=sys.stderr)
+        return 2
+    gen = Generator.load(args.model)
     motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
+    os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
     written = []
     for i, m in enumerate(motions):
-        path = os.path.join(args.out, f"{stem}_{i:03d}.npz")
-        m.save_npz(path)
-        written.append(path)
+        for fmt in formats:
+            path = os.path.join(args.out, f"{stem}_{i:03d}.{fmt}")
+            if fmt == "npz":
+                m.save_npz(path)
+            else:
+                from exporters.bvh import write_bvh
+
+                write_bvh(m, path)
+            written.append(path)
     if not args.no_preview:
         from exporters.preview import write_strip
 
@@ -113,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--frames", type=int, default=60)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--model", default=None, help="model folder (default: bundled model)")
-    g.add_argument("--format", default="npz", help="comma-separated output formats")
+    g.add_argument("--format", default="npz,bvh", help=f"comma-separated output formats ({', '.join(OUTPUT_FORMATS)})")
     g.add_argument("--out", default="out")
     g.add_argument("--no-preview", action="store_true")
     g.set_defaults(func=_cmd_generate)

@@ -52,7 +52,10 @@ CMU_MAP = _sided(
      "hand": "{S}FingerBase"},
     "Left", "Right",
 )
-KNOWN_MAPS: dict[str, dict[str, str]] = {"bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP}
+SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
+KNOWN_MAPS: dict[str, dict[str, str]] = {
+    "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP, "smpl": SMPL_MAP,
+}
 
 HAND_LENGTH_RATIO = 0.34  # wrist-to-hand over elbow-to-wrist, as in SMPL's neutral body
 
