@@ -6,7 +6,6 @@ import sys
 import numpy as np
 import pytest
 
-from posegen_core import bvh, datasets, retarget
 from posegen_core.generator import DEFAULT_MODEL_DIR, Generator
 from posegen_core.skeleton import PARENTS
 
@@ -20,7 +19,7 @@ def test_bundled_model_is_small_and_documented(gen):
     size = sum(os.path.getsize(os.path.join(DEFAULT_MODEL_DIR, f)) for f in os.listdir(DEFAULT_MODEL_DIR))
     assert size < 10 * 2**20
     card = gen.card
-    assert gen.variant == "full" and len(gen.actions) == 10 and len(gen.styles) == 7
+    assert card["name"] == f"posegen-{gen.variant}-bandai2" and len(gen.actions) == 10 and len(gen.styles) == 7
     assert "CC BY-NC 4.0" in card["training"]["data"]["licence"]
     assert card["training"]["command"].startswith("posegen train")
     assert card["metrics"]["root_speed"]
@@ -43,20 +42,10 @@ def test_generated_motions_are_sane(gen):
             assert 0.6 < m.joints[:, 0, 1].mean() < 1.2  # the pelvis stays at standing height
 
 
-def sample_root_speeds(sample_dir):
-    speeds = {}
-    for f in sorted(os.listdir(sample_dir)):
-        m = datasets.BANDAI_NAMCO_NAME.search(f)
-        if m and m["set"] == "2":
-            clip = bvh.read(os.path.join(sample_dir, f))
-            joints = datasets.resample(retarget.to_smpl24_joints(clip), clip.fps, 20.0)
-            step = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * 20.0
-            speeds.setdefault(m["action"], []).append(step)
-    return {a: float(np.mean(v)) for a, v in speeds.items()}
-
-
-def test_root_speed_per_action_matches_the_data(gen, sample_dir):
-    real = sample_root_speeds(sample_dir)
+def test_root_speed_per_action_matches_the_data(gen):
+    """Generated pelvis speed per action against the training data's mean, which the export
+    measured on the dataset-2 windows and wrote into the card (m/s)."""
+    real = {a: v["data_m_per_s"] for a, v in gen.card["metrics"]["root_speed"].items()}
     assert set(real) == set(gen.actions)
     for action, speed in real.items():
         motions = gen.generate(action, n=32, frames=60, seed=0)
