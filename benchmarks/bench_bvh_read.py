@@ -12,7 +12,7 @@ def dataset2_files() -> list[str]:
     return sorted(os.path.join(folder, f) for f in os.listdir(folder) if f.endswith(".bvh"))
 
 
-def run(subset: int = 60) -> list[dict]:
+def run(subset: int = 300) -> list[dict]:
     import bvhio
 
     files = dataset2_files()

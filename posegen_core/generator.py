@@ -223,11 +223,12 @@ class Generator:
         eps_init = rng.standard_normal((n, self.dim_z)).astype(np.float32)
         return eps_init, rng.standard_normal((n, frames, self.dim_z)).astype(np.float32)
 
-    def features_to_motions(self, features: np.ndarray, **labels) -> list[Motion]:
-        """(B, T, 72) features -> Motions (pelvis starts above the origin)."""
+    def features_to_motions(self, features: np.ndarray, metadata: Sequence[dict] | None = None, **labels) -> list[Motion]:
+        """(B, T, 72) features -> Motions (pelvis starts above the origin); metadata: one dict per motion."""
         root, lie = features_to_lie(features)
         return [
-            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, **labels) for i in range(features.shape[0])
+            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, metadata=metadata[i] if metadata else {}, **labels)
+            for i in range(features.shape[0])
         ]
 
     # ------------------------------------------------------------ public API
@@ -240,10 +241,7 @@ class Generator:
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
-        return [
-            m.with_labels(metadata={**meta, "sample": i})
-            for i, m in enumerate(self.features_to_motions(feats, action=action, style=style))
-        ]
+        return self.features_to_motions(feats, [{**meta, "sample": i} for i in range(n)], action=action, style=style)
 
     def timeline(
         self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10
