@@ -10,7 +10,6 @@ def run() -> list[dict]:
     import torch
 
     from posegen_core.generator import Generator
-    from train.export import load_run  # noqa: F401  (the torch side of the same weights)
     from train.model import ModelConfig, MotionVAE
 
     gen = Generator.load()
