@@ -58,7 +58,7 @@ class _Weights:
         r = _sigmoid(gi[..., :hid] + gh[..., :hid])
         z = _sigmoid(gi[..., hid:2 * hid] + gh[..., hid:2 * hid])
         n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
-        return (1.0 - z) * n + z * h
+        return n + z * (h - n)  # = (1 - z) * n + z * h, one array op fewer
 
 
 class Generator:
@@ -193,28 +193,47 @@ class Generator:
         y = w.linear("pose_head.out", h)
         return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
 
+    def _split_embed(self, name: str, cond: np.ndarray):
+        """An embedding over [normalised pose, condition, ...] as (pose weight (72, H) acting on
+        raw features, the condition's part for every frame (B, T, H) with the bias, the rest's
+        weight (.., H) or None). Folding the normalisation into the weight saves two array ops
+        per step."""
+        weight, bias = self.w[name + ".weight"], self.w[name + ".bias"]
+        c = cond.shape[2]
+        pose = weight[:, :FEATURE_DIM].T / self.feature_std[:, None]
+        fixed = bias - (self.feature_mean / self.feature_std) @ weight[:, :FEATURE_DIM].T
+        per_frame = cond @ weight[:, FEATURE_DIM:FEATURE_DIM + c].T + fixed
+        rest = weight[:, FEATURE_DIM + c:].T if weight.shape[1] > FEATURE_DIM + c else None
+        return np.ascontiguousarray(pose), per_frame.astype(np.float32), rest
+
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32."""
         w = self.w
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
-        prev = np.zeros((bsz, FEATURE_DIM), np.float32)
+        prior_pose, prior_cond, _ = self._split_embed("prior_embed", cond)
+        dec_pose, dec_cond, dec_z = self._split_embed("dec_embed", cond)
+        head = np.concatenate([w["prior_head.mu.weight"], w["prior_head.logvar.weight"]]).T
+        head_b = np.concatenate([w["prior_head.mu.bias"], w["prior_head.logvar.bias"]])
+        # prev is the previous output in raw feature units; the "no pose" start of a2m is the
+        # normalised zero vector, i.e. the feature mean.
+        prev = np.broadcast_to(self.feature_mean, (bsz, FEATURE_DIM)).astype(np.float32)
         h_prior = np.zeros((bsz, self.hidden), np.float32)
         states = [np.zeros((bsz, self.hidden), np.float32) for _ in range(self.decoder_layers)]
         out = np.zeros((bsz, frames, FEATURE_DIM), np.float32)
         for t in range(frames):
             if t == 0 and self.uses_ipg:
                 z = eps_init.astype(np.float32)
-                prev = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
+                prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
+                prev = prev_norm * self.feature_std + self.feature_mean
             else:
-                h_prior = w.gru("prior_gru", w.linear("prior_embed", np.concatenate([prev, cond[:, t]], 1)), h_prior)
-                mu, logvar = w.linear("prior_head.mu", h_prior), w.linear("prior_head.logvar", h_prior)
-                z = mu + np.exp(0.5 * logvar) * eps[:, t]
-            x = w.linear("dec_embed", np.concatenate([prev, cond[:, t], z], 1))
+                h_prior = w.gru("prior_gru", prev @ prior_pose + prior_cond[:, t], h_prior)
+                stats = h_prior @ head + head_b
+                z = stats[:, :self.dim_z] + np.exp(0.5 * stats[:, self.dim_z:]) * eps[:, t]
+            x = prev @ dec_pose + dec_cond[:, t] + z @ dec_z
             for i in range(self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
-            out[:, t] = self._pose_head(x)
-            prev = (out[:, t] - self.feature_mean) / self.feature_std
+            out[:, t] = prev = self._pose_head(x)
         return out
 
     def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
