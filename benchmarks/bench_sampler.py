@@ -35,7 +35,7 @@ def run() -> list[dict]:
 
     ours = best(lambda: gen.sample_features(cond, eps, eps_init))
     theirs = best(lambda: model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)))
-    motions = best(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init)), repeats=1)
+    motions = best(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * n), repeats=1)
     one = best(lambda: gen.generate(gen.actions[0], n=1, frames=60), repeats=5)
     return [
         {"benchmark": f"numpy sampler, {n} x {frames} frames (features)", "value": ours, "unit": "s",

@@ -242,12 +242,12 @@ class Generator:
         eps_init = rng.standard_normal((n, self.dim_z)).astype(np.float32)
         return eps_init, rng.standard_normal((n, frames, self.dim_z)).astype(np.float32)
 
-    def features_to_motions(self, features: np.ndarray, metadata: Sequence[dict] | None = None, **labels) -> list[Motion]:
-        """(B, T, 72) features -> Motions (pelvis starts above the origin); metadata: one dict per motion."""
+    def features_to_motions(self, features: np.ndarray, labels: Sequence[dict]) -> list[Motion]:
+        """(B, T, 72) features -> Motions (pelvis starts above the origin); labels: one dict of
+        Motion fields (action, style, metadata) per motion."""
         root, lie = features_to_lie(features)
         return [
-            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, metadata=metadata[i] if metadata else {}, **labels)
-            for i in range(features.shape[0])
+            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, **labels[i]) for i in range(features.shape[0])
         ]
 
     # ------------------------------------------------------------ public API
@@ -260,7 +260,9 @@ class Generator:
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
-        return self.features_to_motions(feats, [{**meta, "sample": i} for i in range(n)], action=action, style=style)
+        return self.features_to_motions(
+            feats, [{"action": action, "style": style, "metadata": {**meta, "sample": i}} for i in range(n)]
+        )
 
     def timeline(
         self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10
@@ -293,8 +295,8 @@ class Generator:
         cond = np.concatenate([labels, np.concatenate(time_rows)[None, :, None]], axis=2).astype(np.float32)
         eps_init, eps = self.noise(1, total, seed)
         feats = self.sample_features(cond, eps, eps_init)
-        motion = self.features_to_motions(feats, action="+".join(a for a, _ in segments), style=style)[0]
-        return motion.with_labels(metadata={"segments": [[a, int(f)] for a, f in segments], "seed": int(seed)})
+        meta = {"segments": [[a, int(f)] for a, f in segments], "seed": int(seed)}
+        return self.features_to_motions(feats, [{"action": "+".join(a for a, _ in segments), "style": style, "metadata": meta}])[0]
 
     def interpolate(
         self, a: str, b: str, steps: int = 5, frames: int = 60, seed: int = 0, style: str | None = None
@@ -315,8 +317,8 @@ class Generator:
         style_v = self._style_vector(style)
         labels = np.stack([np.concatenate([(1 - al) * va + al * vb, style_v]) for al in alphas])
         feats = self.sample_features(self.condition(labels, frames), eps_mix, init_mix)
-        motions = self.features_to_motions(feats, style=style)
-        return [
-            m.with_labels(action=a if al < 0.5 else b, metadata={"from": a, "to": b, "alpha": float(al), "seed": int(seed)})
-            for m, al in zip(motions, alphas)
-        ]
+        return self.features_to_motions(feats, [
+            {"action": a if al < 0.5 else b, "style": style,
+             "metadata": {"from": a, "to": b, "alpha": float(al), "seed": int(seed)}}
+            for al in alphas
+        ])

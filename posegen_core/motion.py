@@ -124,10 +124,6 @@ class Motion:
         root, quats = lie_mod.joints_to_rig(chain_joints, rest)
         return cls.from_rotations(root, quats, rest, fps, **labels)
 
-    def with_labels(self, **changes: Any) -> "Motion":
-        """A copy with some fields replaced (action, style, metadata, ...)."""
-        return dataclasses.replace(self, **changes)
-
     def save_npz(self, path: str) -> None:
         """Write the motion to an .npz file (atomically)."""
         import json
