@@ -28,7 +28,7 @@ def make_batch(cfg: ModelConfig, batch_size: int = 128, frames: int = 60, seed: 
     return feats, cond, target, lengths, eps, own
 
 
-def reference_loss(model: MotionVAE, batch, lambda_kld: float):
+def reference_loss(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
     """The per-frame loop: every network stepped once per frame, FK and MSE per frame."""
     feats, cond, target, lengths, eps, own = batch
     bsz, frames, _ = feats.shape
@@ -41,12 +41,13 @@ def reference_loss(model: MotionVAE, batch, lambda_kld: float):
     root_xz = feats.new_zeros(bsz, 3)
     mse = feats.new_zeros(())
     kl = feats.new_zeros(())
+    kl_f = feats.new_zeros(())
     for t in range(frames):
         o, h_post = model.post_gru(model.post_embed(torch.cat([xn[:, t], cond[:, t]], 1))[:, None], h_post)
         mu_q, logvar_q = model.post_head(o[:, 0])
         if t == 0 and model.cfg.uses_ipg:
             mu_f, logvar_f, z, prev = model.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
-            kl = kl + (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
+            kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
         else:
             h_prior = model.prior_gru(model.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
             mu_p, logvar_p = model.prior_head(h_prior)
@@ -57,15 +58,15 @@ def reference_loss(model: MotionVAE, batch, lambda_kld: float):
         root_xz = root_xz + out[:, :3] * torch.tensor([1.0, 0.0, 1.0])
         mse = mse + (joints - target[:, t]).pow(2).mean()
         prev = torch.where(own[:, t:t + 1], model.normalize(out.detach()), xn[:, t])
-    return mse + lambda_kld * kl, mse, kl
+    return mse + lambda_kld * kl + lambda_f * kl_f, mse, kl, kl_f
 
 
 def _frames_per_second(loss_fn, model, batch, repeats: int) -> float:
-    loss_fn(model, batch, 1e-3)[0].backward()  # warm-up
+    loss_fn(model, batch, 1e-3, 1.0)[0].backward()  # warm-up
     started = time.perf_counter()
     for _ in range(repeats):
         model.zero_grad(set_to_none=True)
-        loss_fn(model, batch, 1e-3)[0].backward()
+        loss_fn(model, batch, 1e-3, 1.0)[0].backward()
     return repeats * batch[0].shape[0] * batch[0].shape[1] / (time.perf_counter() - started)
 
 

@@ -97,7 +97,7 @@ def _cmd_train(args) -> int:
 
     cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
-                      checkpoint_every=args.checkpoint_every)
+                      checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from train.export import export_run
@@ -149,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--lambda-f", type=float, default=1e-3, help="weight of the initial pose generator's KL L_f")
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--checkpoint-every", type=int, default=250)
     t.add_argument("--no-styles", action="store_true")

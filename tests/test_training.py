@@ -68,8 +68,8 @@ def test_training_step_is_fast_path_equivalent_to_reference_loop():
         cfg = ModelConfig(variant=variant, num_actions=4, num_styles=3)
         model = MotionVAE(cfg, np.zeros(72), np.ones(72))
         batch = make_batch(cfg, batch_size=6, frames=12)
-        fast = loss_terms(model, batch, 1e-3)
-        slow = reference_loss(model, batch, 1e-3)
+        fast = loss_terms(model, batch, 1e-3, 0.5)
+        slow = reference_loss(model, batch, 1e-3, 0.5)
         for x, y in zip(fast, slow):
             x, y = x.item(), y.item()
             assert abs(x - y) < 1e-4 * max(1.0, abs(y)), (variant, x, y)
@@ -102,7 +102,7 @@ def _ddp_gradient(rank, world, port, out_path):
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
     net = torch.nn.parallel.DistributedDataParallel(MotionVAE(cfg, np.zeros(72), np.ones(72)))
     batch = [x[rank::world] for x in make_batch(cfg, batch_size=8, frames=12)]
-    loss_terms(net, batch, 1e-3)[0].backward()
+    loss_terms(net, batch, 1e-3, 1e-3)[0].backward()
     if rank == 0:
         torch.save(torch.cat([p.grad.flatten() for p in net.module.parameters()]), out_path)
     dist.destroy_process_group()
@@ -126,7 +126,7 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
     torch.manual_seed(0)
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
     model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    loss_terms(model, make_batch(cfg, batch_size=8, frames=12), 1e-3)[0].backward()
+    loss_terms(model, make_batch(cfg, batch_size=8, frames=12), 1e-3, 1e-3)[0].backward()
     whole = torch.cat([p.grad.flatten() for p in model.parameters()])
     ddp = torch.load(tmp_path / "g.pt")
     assert (ddp - whole).abs().max() < 1e-4 * whole.abs().max()

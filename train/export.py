@@ -72,7 +72,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     tcfg, mcfg = state["train_config"], state["model_config"]
     windows = data_mod.load_or_build(tcfg["data"], log=None)
     history = np.asarray(state["history"])
-    tail = history[-100:] if len(history) else np.zeros((1, 4))
+    tail = history[-100:] if len(history) else np.zeros((1, 5))
     card = {
         "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",
         "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")},
@@ -86,9 +86,11 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
             "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
-                                  f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --seed {tcfg['seed']} --out {run_dir}",
+                                  f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
+                                  f"--seed {tcfg['seed']} --out {run_dir}",
             "final_loss_mean_last_100": {"total": float(tail[:, 1].mean()), "mse": float(tail[:, 2].mean()),
-                                         "kl": float(tail[:, 3].mean())},
+                                         "kl": float(tail[:, 3].mean()),
+                                         "kl_f": float(tail[:, 4].mean()) if tail.shape[1] > 4 else None},
         },
         "metrics": {},
     }

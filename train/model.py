@@ -179,7 +179,8 @@ class MotionVAE(nn.Module):
 
         features (B, T, 72) ground truth, cond (B, T, C), eps (B, T, Z) standard normal,
         own_output_mask (B, T) bool: feed the model's own previous output at step t.
-        Returns predicted features (B, T, 72) and the summed KL terms (scalar, / B).
+        Returns predicted features (B, T, 72), the prior KL summed over frames and the IPG's
+        KL L_f (scalars, / B; L_f is 0 without the IPG).
         """
         bsz, frames, _ = features.shape
         xn = self.normalize(features)
@@ -191,7 +192,7 @@ class MotionVAE(nn.Module):
         # Per-frame views by unbind: indexing [:, t] would build a full-size zero gradient
         # for each frame in the backward pass (quadratic in T).
         prior_static = torch.addmm(bp, cond.flatten(0, 1), wp_rest.t()).view(bsz, frames, -1).unbind(1)
-        kl = features.new_zeros(())
+        kl_f = features.new_zeros(())
         start = 0
         prev = xn.new_zeros(bsz, FEATURE_DIM)
         h_prior = xn.new_zeros(bsz, self.cfg.hidden)
@@ -199,7 +200,7 @@ class MotionVAE(nn.Module):
         outputs = []
         if self.cfg.uses_ipg:
             mu_f, logvar_f, z_f, prev = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
-            kl = kl + (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
+            kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
             dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f], dim=1), self.dec_embed.weight.t())
             out, states = self.decoder_step(dec_in, states)
             outputs.append(out)
@@ -216,8 +217,8 @@ class MotionVAE(nn.Module):
             outputs.append(out)
             prev = torch.where(own_output_mask[:, t:t + 1], self.normalize(out.detach()), xn[:, t])
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
-        kl = kl + gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
-        return torch.stack(outputs, 1), kl
+        kl = gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
+        return torch.stack(outputs, 1), kl, kl_f
 
     @torch.no_grad()
     def sample(self, cond, eps, eps_init=None):

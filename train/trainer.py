@@ -32,6 +32,7 @@ class TrainConfig:
     weight_decay: float = 1e-5
     tf_ratio: float = 0.6          # probability of feeding the model's own previous output
     lambda_kld: float = 1e-3
+    lambda_f: float = 1e-3         # weight of the IPG's KL L_f (the paper gives none)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
     use_styles: bool = True
     seed: int = 0
@@ -63,13 +64,14 @@ def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainCon
     return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
 
 
-def loss_terms(model: MotionVAE, batch, lambda_kld: float):
-    """(total, mse, kl): Action2Motion's loss, MSE on joints after forward kinematics."""
+def loss_terms(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
+    """(total, mse, kl, kl_f): Action2Motion's loss (MSE on joints after forward kinematics,
+    prior KL) plus the IPG's L_f."""
     feats, cond, target, lengths, eps, own = batch
-    pred, kl = model(feats, cond, eps, own)
+    pred, kl, kl_f = model(feats, cond, eps, own)
     joints = features_to_joints(pred, lengths)
     mse = (joints - target).pow(2).mean() * feats.shape[1]  # summed over frames, as Action2Motion
-    return mse + lambda_kld * kl, mse, kl
+    return mse + lambda_kld * kl + lambda_f * kl_f, mse, kl, kl_f
 
 
 def _progress(it: int, total: int, started: float, first: int, msg: str) -> None:
@@ -149,16 +151,16 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     model.train()
     for it in range(start, cfg.iterations):
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl = loss_terms(net, batch, cfg.lambda_kld)
+        total, mse, kl, kl_f = loss_terms(net, batch, cfg.lambda_kld, cfg.lambda_f)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
-        history.append([it, total.item(), mse.item(), kl.item()])
+        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
-            _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f}")
+            _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f} kl_f {history[-1][4]:.2f}")
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
