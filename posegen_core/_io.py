@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from typing import Iterator, BinaryIO
 
@@ -29,4 +30,32 @@ def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_folder(path: str | os.PathLike) -> Iterator[str]:
+    """Yield a temporary folder next to `path` to fill; on success it replaces `path` (an old
+    folder there is removed), on error it is removed and `path` is untouched."""
+    path = os.path.abspath(os.fspath(path))
+    parent = os.path.dirname(path)
+    if not os.path.isdir(parent):
+        raise FileNotFoundError(f"output folder does not exist: {parent}")
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise FileExistsError(f"not a folder: {path}")
+    try:
+        tmp = tempfile.mkdtemp(prefix=".tmp-", suffix=os.path.basename(path), dir=parent)
+    except PermissionError:
+        raise PermissionError(f"output folder is not writable: {parent}") from None
+    try:
+        yield tmp
+        if os.path.isdir(path):
+            old = tempfile.mkdtemp(prefix=".old-", suffix=os.path.basename(path), dir=parent)
+            os.replace(path, os.path.join(old, "x"))
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise

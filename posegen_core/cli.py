@@ -5,34 +5,28 @@ import argparse
 import os
 import sys
 
+# Kept in step with exporters.formats.FORMATS (the help text must not import the exporters).
+FORMATS = ("npz", "bvh", "glb", "openpose")
 
-OUTPUT_FORMATS = ("npz", "bvh")
+
+def _bvh_options(args):
+    from exporters.formats import BvhOptions
+
+    return BvhOptions(order=args.euler, units=args.units, naming=args.naming)
 
 
 def _cmd_generate(args) -> int:
+    from exporters.formats import parse_formats, write_motions
+
     from .generator import Generator
 
-    formats = [f.strip() for f in args.format.split(",") if f.strip()]
-    unknown = sorted(set(formats) - set(OUTPUT_FORMATS))
-    if unknown or not formats:
-        print(f"posegen generate: error: unknown format(s) {', '.join(unknown) or '(none)'}; "
-              f"valid: {', '.join(OUTPUT_FORMATS)}", file=sys.stderr)
-        return 2
+    formats = parse_formats(args.format)  # before any work, so a typo writes nothing
+    bvh_options = _bvh_options(args)
     gen = Generator.load(args.model)
     motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
     os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
-    written = []
-    for i, m in enumerate(motions):
-        for fmt in formats:
-            path = os.path.join(args.out, f"{stem}_{i:03d}.{fmt}")
-            if fmt == "npz":
-                m.save_npz(path)
-            else:
-                from exporters.bvh import write_bvh
-
-                write_bvh(m, path)
-            written.append(path)
+    written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body)
     if not args.no_preview:
         from exporters.preview import write_strip
 
@@ -40,6 +34,14 @@ def _cmd_generate(args) -> int:
         write_strip(motions, path, every=max(1, args.frames // 8), title=f"{args.action} ({gen.variant}, seed {args.seed})")
         written.append(path)
     for p in written:
+        print(p)
+    return 0
+
+
+def _cmd_convert(args) -> int:
+    from exporters.formats import convert
+
+    for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body):
         print(p)
     return 0
 
@@ -113,6 +115,13 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _add_file_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--units", default="m", choices=("m", "cm"), help="BVH units")
+    parser.add_argument("--euler", default="ZXY", choices=("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"), help="BVH rotation channel order")
+    parser.add_argument("--naming", default="smpl", choices=("smpl", "mixamo"), help="joint names in BVH and glTF")
+    parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -124,10 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--frames", type=int, default=60)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--model", default=None, help="model folder (default: bundled model)")
-    g.add_argument("--format", default="npz,bvh", help=f"comma-separated output formats ({', '.join(OUTPUT_FORMATS)})")
+    g.add_argument("--format", default="npz,bvh,glb", help=f"comma-separated output formats ({', '.join(FORMATS)})")
     g.add_argument("--out", default="out")
     g.add_argument("--no-preview", action="store_true")
+    _add_file_options(g)
     g.set_defaults(func=_cmd_generate)
+
+    c = sub.add_parser("convert", help="convert a motion file: .bvh (any known skeleton), .glb or .npz to .bvh, .glb or .npz")
+    c.add_argument("input")
+    c.add_argument("output")
+    _add_file_options(c)
+    c.set_defaults(func=_cmd_convert)
 
     v = sub.add_parser("preview", help="stick-figure strip of a BVH file, .npz motion or dataset clip")
     v.add_argument("input")
@@ -167,6 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from exporters.formats import FormatError
+    from exporters.gltf import GltfExportError
+    from exporters.openpose import PoseGuideError
+
     from .bvh import BvhError
     from .datasets import DatasetError
     from .generator import GenerationError, ModelFileError
@@ -175,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.func(args)
-    except (BvhError, DatasetError, GenerationError, ModelFileError, MotionError, RetargetError, OSError) as e:
+    except (BvhError, DatasetError, FormatError, GenerationError, GltfExportError, ModelFileError, MotionError,
+            PoseGuideError, RetargetError, OSError) as e:
         print(f"posegen {args.command}: error: {e}", file=sys.stderr)
         return 2
 

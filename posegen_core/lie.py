@@ -105,25 +105,30 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     return joints[..., 0, :].copy(), rot.matrix_to_quat_wxyz(local)
 
 
+def rig_world_matrices(local_quat_wxyz: np.ndarray) -> np.ndarray:
+    """World rotations of the rig's joints: local_quat_wxyz (..., 24, 4) -> (..., 24, 3, 3)."""
+    q = np.asarray(local_quat_wxyz, dtype=np.float64)
+    if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
+        raise ValueError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
+    world = rot.quat_wxyz_to_matrix(q)
+    for j in range(1, NUM_JOINTS):
+        world[..., j, :, :] = world[..., PARENTS[j], :, :] @ world[..., j, :, :]
+    return world
+
+
 def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray) -> np.ndarray:
     """Hierarchical forward kinematics of the rig.
 
     root_translation (..., 3), local_quat_wxyz (..., 24, 4), rest_offsets (24, 3)
     -> joints (..., 24, 3).
     """
-    q = np.asarray(local_quat_wxyz, dtype=np.float64)
-    if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
-        raise ValueError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
+    world = rig_world_matrices(local_quat_wxyz)
     rest = np.asarray(rest_offsets, dtype=np.float64)
-    local = rot.quat_wxyz_to_matrix(q)
-    world = np.zeros_like(local)
-    joints = np.zeros(q.shape[:-1] + (3,))
+    joints = np.zeros(world.shape[:-2] + (3,))
     joints[..., 0, :] = root_translation
-    world[..., 0, :, :] = local[..., 0, :, :]
     for j in range(1, NUM_JOINTS):
         p = PARENTS[j]
         joints[..., j, :] = joints[..., p, :] + world[..., p, :, :] @ rest[j]
-        world[..., j, :, :] = world[..., p, :, :] @ local[..., j, :, :]
     return joints
 
 

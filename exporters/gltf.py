@@ -1,0 +1,353 @@
+"""Motions -> one binary glTF 2.0 (.glb): a 24-joint skin, an optional skinned body mesh and
+one LINEAR animation per motion.
+
+The skeleton's nodes are the rig of `Motion`: node j has translation rest_offsets[j] and the
+animated rotation local_quat_wxyz[:, j] (stored xyzw, as glTF wants), the pelvis node also
+the animated root translation. glTF is Y-up metres like posegen_core, so nothing is converted.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from typing import Sequence
+
+import numpy as np
+
+from posegen_core._io import atomic_write
+from posegen_core.motion import Motion
+from posegen_core.rotations import quat_wxyz_to_xyzw
+from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS
+
+from .bvh import joint_names
+
+FLOAT, UINT8, UINT16, UINT32 = 5126, 5121, 5123, 5125
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+# Capsule radius (m) of the bone ending at each joint, by joint name part.
+_RADII = (("spine", 0.075), ("neck", 0.05), ("collar", 0.045), ("hip", 0.07), ("knee", 0.06),
+          ("ankle", 0.05), ("foot", 0.04), ("shoulder", 0.05), ("elbow", 0.045), ("wrist", 0.04),
+          ("hand", 0.035), ("head", 0.05))
+
+
+class GltfExportError(ValueError):
+    """The motions cannot be written as one glTF file."""
+
+
+def _bone_radius(child: int) -> float:
+    name = JOINT_NAMES[child]
+    return next(r for part, r in _RADII if part in name)
+
+
+def rest_joint_positions(rest_offsets: np.ndarray) -> np.ndarray:
+    """(24, 3) rest offsets -> (24, 3) rest (bind) positions, feet on y = 0."""
+    pos = np.zeros((NUM_JOINTS, 3))
+    for j in range(1, NUM_JOINTS):
+        pos[j] = pos[PARENTS[j]] + rest_offsets[j]
+    pos[:, 1] -= pos[:, 1].min()
+    return pos
+
+
+def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
+    """A body of limb capsules in the bind pose, skinned rigidly.
+
+    Returns (vertices (V, 3), normals (V, 3), faces (F, 3), joint (V,)): the bone from joint p
+    to its child is moved by p (the rig turns a child's offset with its parent's rotation),
+    the head sphere by the head, a leaf's tip by the leaf.
+    """
+    import trimesh
+
+    bind = rest_joint_positions(rest_offsets)
+    parts = []  # (vertices, normals, faces, joint)
+
+    def capsule(a: np.ndarray, b: np.ndarray, radius: float, joint: int) -> None:
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        if length < 1e-6:
+            return
+        mesh = trimesh.creation.capsule(height=length, radius=radius, count=[sections, sections])
+        # trimesh's capsule is centred on the origin along Z: move it to run from z = 0 to height.
+        mesh.apply_translation([0.0, 0.0, 0.5 * length])
+        align = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], axis / length)
+        align[:3, 3] = a
+        mesh.apply_transform(align)
+        # Normals point away from the capsule's axis segment (no smoothing pass needed).
+        along = np.clip((mesh.vertices - a) @ axis / length**2, 0.0, 1.0)
+        parts.append((mesh.vertices, mesh.vertices - (a + along[:, None] * axis), mesh.faces, joint))
+
+    head = JOINT_NAMES.index("head")
+    for child in range(1, NUM_JOINTS):
+        capsule(bind[PARENTS[child]], bind[child], _bone_radius(child), int(PARENTS[child]))
+        if not CHILDREN[child] and child != head:
+            capsule(bind[child], bind[child] + 0.5 * rest_offsets[child], _bone_radius(child), child)
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
+    centre = bind[head] + np.array([0.0, 0.03, 0.0])
+    sphere.apply_translation(centre)
+    parts.append((sphere.vertices, sphere.vertices - centre, sphere.faces, head))
+
+    verts, normals, faces, joint = [], [], [], []
+    base = 0
+    for v, n, f, j in parts:
+        verts.append(v)
+        normals.append(n)
+        faces.append(f + base)
+        joint.append(np.full(len(v), j))
+        base += len(v)
+    n = np.concatenate(normals)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return np.concatenate(verts), n, np.concatenate(faces), np.concatenate(joint)
+
+
+class _Buffer:
+    """The GLB binary chunk, its bufferViews and accessors."""
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+        self.size = 0
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def view(self, data: np.ndarray, target: int | None = None) -> int:
+        raw = np.ascontiguousarray(data).tobytes()
+        pad = (-self.size) % 4
+        if pad:
+            self.chunks.append(b"\0" * pad)
+            self.size += pad
+        view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(raw)}
+        if target is not None:
+            view["target"] = target
+        self.views.append(view)
+        self.chunks.append(raw)
+        self.size += len(raw)
+        return len(self.views) - 1
+
+    def accessor(self, view: int, data: np.ndarray, kind: str, component: int, offset: int = 0,
+                 bounds: bool = False, normalized: bool = False) -> int:
+        """An accessor over `data` (count, n) stored at `offset` in `view`."""
+        acc = {"bufferView": view, "componentType": component, "count": int(data.shape[0]), "type": kind}
+        if offset:
+            acc["byteOffset"] = offset
+        if normalized:
+            acc["normalized"] = True
+        if bounds:
+            flat = data.reshape(data.shape[0], -1)
+            acc["min"] = [float(v) for v in flat.min(axis=0)]
+            acc["max"] = [float(v) for v in flat.max(axis=0)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+    def add(self, data: np.ndarray, kind: str, component: int, target: int | None = None, bounds: bool = False) -> int:
+        return self.accessor(self.view(data, target), data, kind, component, bounds=bounds)
+
+    def blob(self) -> bytes:
+        pad = (-self.size) % 4
+        return b"".join(self.chunks) + b"\0" * pad
+
+
+def _check(motions: Sequence[Motion]) -> np.ndarray:
+    if isinstance(motions, Motion):
+        motions = [motions]
+    if not motions:
+        raise GltfExportError("no motions to write")
+    rest = motions[0].rest_offsets
+    for i, m in enumerate(motions):
+        if not isinstance(m, Motion):
+            raise GltfExportError(f"item {i} is a {type(m).__name__}, not a Motion")
+        if np.max(np.abs(m.rest_offsets - rest)) > 1e-6:
+            raise GltfExportError(f"motion {i} has another rest skeleton than motion 0; one .glb holds one skeleton")
+    return rest
+
+
+def animation_names(motions: Sequence[Motion]) -> list[str]:
+    """Unique animation names: the action (and style), numbered when repeated."""
+    base = [("_".join(x for x in (m.action, m.style) if x) or "motion") for m in motions]
+    return [f"{b}_{i:03d}" for i, b in enumerate(base)] if len(motions) > 1 else base
+
+
+def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming: str = "smpl") -> bytes:
+    """The .glb bytes of one or several motions that share a rest skeleton."""
+    motions = [motions] if isinstance(motions, Motion) else list(motions)
+    rest = _check(motions)
+    names = joint_names(naming)
+    buf = _Buffer()
+    bind = rest_joint_positions(rest)
+
+    # Skeleton: the pelvis node sits at its rest height; every other node at its rest offset.
+    nodes: list[dict] = []
+    for j in range(NUM_JOINTS):
+        node = {"name": names[j], "translation": [float(v) for v in (bind[0] if j == 0 else rest[j])]}
+        if CHILDREN[j]:
+            node["children"] = [c for c in CHILDREN[j]]
+        nodes.append(node)
+    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
+    inverse_bind[:, :3, 3] = -bind  # bind rotations are the identity
+    # glTF matrices are column-major: store each transposed.
+    ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
+    skin = {"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}
+    gltf: dict = {
+        "asset": {"version": "2.0", "generator": "PoseGen"},
+        "scene": 0,
+        "nodes": nodes,
+        "skins": [skin],
+    }
+    scene_nodes = [0]
+    if body:
+        verts, normals, faces, joint = body_mesh(rest)
+        joints4 = np.zeros((len(verts), 4), dtype=np.uint8)
+        joints4[:, 0] = joint
+        weights4 = np.zeros((len(verts), 4), dtype=np.float32)
+        weights4[:, 0] = 1.0
+        index_type, index_dtype = (UINT16, np.uint16) if len(verts) < 65536 else (UINT32, np.uint32)
+        prim = {
+            "attributes": {
+                "POSITION": buf.add(verts.astype(np.float32), "VEC3", FLOAT, ARRAY_BUFFER, bounds=True),
+                "NORMAL": buf.add(normals.astype(np.float32), "VEC3", FLOAT, ARRAY_BUFFER),
+                "JOINTS_0": buf.add(joints4, "VEC4", UINT8, ARRAY_BUFFER),
+                "WEIGHTS_0": buf.add(weights4, "VEC4", FLOAT, ARRAY_BUFFER),
+            },
+            "indices": buf.add(faces.astype(index_dtype).reshape(-1, 1), "SCALAR", index_type, ELEMENT_ARRAY_BUFFER),
+            "material": 0,
+        }
+        gltf["meshes"] = [{"name": "PoseGen body", "primitives": [prim]}]
+        gltf["materials"] = [{"name": "PoseGen body", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.62, 0.66, 0.72, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.7}}]
+        nodes.append({"name": "PoseGen body", "mesh": 0, "skin": 0})
+        scene_nodes.append(len(nodes) - 1)
+    gltf["scenes"] = [{"name": "PoseGen", "nodes": scene_nodes}]
+
+    animations = []
+    for name, m in zip(animation_names(motions), motions):
+        times = (np.arange(m.num_frames, dtype=np.float64) / m.fps).astype(np.float32)[:, None]
+        time_acc = buf.add(times, "SCALAR", FLOAT, bounds=True)
+        root_acc = buf.add(m.root_translation.astype(np.float32), "VEC3", FLOAT)
+        # All joints' rotations in one bufferView, joint-major, one accessor per joint.
+        quat_xyzw = quat_wxyz_to_xyzw(m.local_quat_wxyz).astype(np.float32).transpose(1, 0, 2)  # (24, T, 4)
+        quat_xyzw /= np.linalg.norm(quat_xyzw, axis=-1, keepdims=True)
+        view = buf.view(quat_xyzw)
+        samplers = [{"input": time_acc, "output": root_acc, "interpolation": "LINEAR"}]
+        channels = [{"sampler": 0, "target": {"node": 0, "path": "translation"}}]
+        for j in range(NUM_JOINTS):
+            acc = buf.accessor(view, quat_xyzw[j], "VEC4", FLOAT, offset=j * m.num_frames * 16)
+            samplers.append({"input": time_acc, "output": acc, "interpolation": "LINEAR"})
+            channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "rotation"}})
+        animations.append({"name": name, "samplers": samplers, "channels": channels})
+    gltf["animations"] = animations
+    gltf["accessors"] = buf.accessors
+    gltf["bufferViews"] = buf.views
+    binary = buf.blob()
+    gltf["buffers"] = [{"byteLength": len(binary)}]
+
+    text = json.dumps(gltf, separators=(",", ":")).encode()
+    text += b" " * ((-len(text)) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    return b"".join([
+        struct.pack("<4sII", b"glTF", 2, total),
+        struct.pack("<I4s", len(text), b"JSON"), text,
+        struct.pack("<I4s", len(binary), b"BIN\0"), binary,
+    ])
+
+
+def write_glb(motions: Motion | Sequence[Motion], path: str, body: bool = True, naming: str = "smpl") -> str:
+    """Write motions as one .glb atomically; returns the path."""
+    data = motions_to_glb(motions, body=body, naming=naming)
+    with atomic_write(path) as f:
+        f.write(data)
+    return path
+
+
+_COMPONENTS = {FLOAT: np.float32, UINT8: np.uint8, UINT16: np.uint16, UINT32: np.uint32}
+_WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:
+    if len(data) < 20 or data[:4] != b"glTF":
+        raise GltfExportError(f"{path}: not a binary glTF (.glb) file")
+    (json_len,) = struct.unpack_from("<I", data, 12)
+    gltf = json.loads(data[20:20 + json_len])
+    rest = data[20 + json_len:]
+    binary = rest[8:8 + struct.unpack_from("<I", rest, 0)[0]] if len(rest) >= 8 else b""
+    return gltf, binary
+
+
+def _read_accessor(gltf: dict, binary: bytes, index: int) -> np.ndarray:
+    acc = gltf["accessors"][index]
+    view = gltf["bufferViews"][acc["bufferView"]]
+    width = _WIDTH[acc["type"]]
+    dtype = np.dtype(_COMPONENTS[acc["componentType"]])
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    stride = view.get("byteStride", width * dtype.itemsize)
+    if acc["count"] and start + (acc["count"] - 1) * stride + width * dtype.itemsize > len(binary):
+        raise GltfExportError(f"accessor {index} runs past the end of the binary chunk")
+    rows = np.ndarray((acc["count"], width), dtype, buffer=binary, offset=start, strides=(stride, dtype.itemsize))
+    return rows.astype(np.float64)
+
+
+def read_glb(path: str) -> list[Motion]:
+    """The motions of a .glb with a 24-joint skeleton named like ours (SMPL or Mixamo names):
+    one Motion per animation, sampled at its key times. Errors name the file."""
+    with open(path, "rb") as f:
+        gltf, binary = _parse_glb(f.read(), path)
+    node_names = [n.get("name", "") for n in gltf.get("nodes", [])]
+    for naming in ("smpl", "mixamo"):
+        names = joint_names(naming)
+        if all(n in node_names for n in names):
+            break
+    else:
+        missing = [n for n in JOINT_NAMES if n not in node_names]
+        raise GltfExportError(f"{path}: no 24-joint SMPL skeleton (missing nodes: {', '.join(missing[:6])} ...)")
+    index = [node_names.index(n) for n in names]
+    nodes = [gltf["nodes"][i] for i in index]
+    if any("scale" in n and not np.allclose(n["scale"], 1.0) for n in nodes):
+        raise GltfExportError(f"{path}: scaled skeleton nodes are not supported")
+    rest_t = np.array([n.get("translation", [0.0, 0.0, 0.0]) for n in nodes], dtype=np.float64)
+    rest_q = np.array([n.get("rotation", [0.0, 0.0, 0.0, 1.0]) for n in nodes], dtype=np.float64)
+    identity_rest = np.allclose(rest_q, [0.0, 0.0, 0.0, 1.0], atol=1e-7)
+    motions = []
+    for a, anim in enumerate(gltf.get("animations", [])):
+        times, trans, quat_xyzw = None, {}, {}
+        for ch in anim["channels"]:
+            node = ch["target"].get("node")
+            if node not in index:
+                continue
+            sampler = anim["samplers"][ch["sampler"]]
+            times = _read_accessor(gltf, binary, sampler["input"])[:, 0]
+            values = _read_accessor(gltf, binary, sampler["output"])
+            (trans if ch["target"]["path"] == "translation" else quat_xyzw)[index.index(node)] = (times, values)
+        if times is None:
+            continue
+        key_times = max([*trans.values(), *quat_xyzw.values()], key=lambda tv: len(tv[0]))[0]
+        fps = round(1.0 / float(np.median(np.diff(key_times))), 3) if len(key_times) > 1 else 30.0
+
+        def at_keys(track, default, j):
+            if j not in track:
+                return np.broadcast_to(default, (len(key_times), len(default)))
+            t, v = track[j]
+            return np.stack([np.interp(key_times, t, v[:, k]) for k in range(v.shape[1])], axis=1)
+
+        local_t = np.stack([at_keys(trans, rest_t[j], j) for j in range(NUM_JOINTS)], axis=1)
+        local_q = np.stack([at_keys(quat_xyzw, rest_q[j], j) for j in range(NUM_JOINTS)], axis=1)
+        local_q /= np.linalg.norm(local_q, axis=-1, keepdims=True)
+        name = anim.get("name", f"animation {a}")
+        if identity_rest and not any(j in trans for j in range(1, NUM_JOINTS)):
+            quat_wxyz = np.concatenate([local_q[..., 3:], local_q[..., :3]], axis=-1)
+            motions.append(Motion.from_rotations(local_t[:, 0], quat_wxyz, rest_t, fps, metadata={"source": path, "animation": name}))
+        else:
+            motions.append(Motion.from_joints(_node_fk(local_t, local_q), fps, metadata={"source": path, "animation": name}))
+    if not motions:
+        raise GltfExportError(f"{path}: no animation drives the skeleton")
+    return motions
+
+
+def _node_fk(local_t: np.ndarray, local_q_xyzw: np.ndarray) -> np.ndarray:
+    """World positions (T, 24, 3) of skeleton nodes from local translations (T, 24, 3) and
+    rotations (T, 24, 4 xyzw); the pelvis's own parents are taken as the identity."""
+    from posegen_core.rotations import quat_xyzw_to_matrix
+
+    rot = quat_xyzw_to_matrix(local_q_xyzw)
+    world_r = np.zeros_like(rot)
+    pos = np.zeros(local_t.shape)
+    world_r[:, 0], pos[:, 0] = rot[:, 0], local_t[:, 0]
+    for j in range(1, NUM_JOINTS):
+        p = PARENTS[j]
+        pos[:, j] = pos[:, p] + np.einsum("tij,tj->ti", world_r[:, p], local_t[:, j])
+        world_r[:, j] = world_r[:, p] @ rot[:, j]
+    return pos
