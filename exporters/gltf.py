@@ -1,5 +1,5 @@
-"""Motions -> one binary glTF 2.0 (.glb): a 24-joint skin, an optional skinned body mesh and
-one LINEAR animation per motion.
+"""Motions -> one binary glTF 2.0 (.glb): a 24-joint skeleton, a skinned body mesh (optional;
+without it the file holds the bare joint nodes) and one LINEAR animation per motion.
 
 The skeleton's nodes are the rig of `Motion`: node j has translation rest_offsets[j] and the
 animated rotation local_quat_wxyz[:, j] (stored xyzw, as glTF wants), the pelvis node also
@@ -178,19 +178,15 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
         if CHILDREN[j]:
             node["children"] = [c for c in CHILDREN[j]]
         nodes.append(node)
-    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
-    inverse_bind[:, :3, 3] = -bind  # bind rotations are the identity
-    # glTF matrices are column-major: store each transposed.
-    ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
-    skin = {"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}
-    gltf: dict = {
-        "asset": {"version": "2.0", "generator": "PoseGen"},
-        "scene": 0,
-        "nodes": nodes,
-        "skins": [skin],
-    }
+    gltf: dict = {"asset": {"version": "2.0", "generator": "PoseGen"}, "scene": 0, "nodes": nodes}
     scene_nodes = [0]
     if body:
+        # The skin: bind rotations are the identity, so each inverse bind matrix is a translation.
+        inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
+        inverse_bind[:, :3, 3] = -bind
+        # glTF matrices are column-major: store each transposed.
+        ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
+        gltf["skins"] = [{"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}]
         verts, normals, faces, joint = body_mesh(rest)
         joints4 = np.zeros((len(verts), 4), dtype=np.uint8)
         joints4[:, 0] = joint

@@ -94,6 +94,8 @@ class Motion:
         joints = np.asarray(joints, dtype=np.float64)
         if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
             raise MotionError(f"joints must have shape (T, {NUM_JOINTS}, 3), got {joints.shape}")
+        if joints.shape[0] < 1:
+            raise MotionError("Motion has zero frames")
         if not np.all(np.isfinite(joints)):
             raise MotionError("joints contain non-finite values")
         rest = lie_mod.rest_offsets_from_joints(joints) if rest_offsets is None else np.asarray(rest_offsets, dtype=np.float64)

@@ -1,0 +1,113 @@
+"""Other tools read our BVH and glTF files as we meant them: Blender's importers (bpy 5.0.1),
+bvhio, three.js (BVHLoader, GLTFLoader in Node) and the Khronos glTF validator.
+
+Each tool runs in its own process (tests/tools/, tools/node/) and prints world joint
+positions per frame, compared here with the Motion's joints.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from exporters.bvh import write_bvh
+from exporters.gltf import read_glb, write_glb
+from posegen_core import Generator, bvh, retarget
+from posegen_core.skeleton import JOINT_NAMES
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NODE_TOOLS = os.path.join(ROOT, "tools", "node")
+TOOLS = os.path.join(ROOT, "tests", "tools")
+
+
+def node_tool(script: str, *args: str) -> dict:
+    if not os.path.isdir(os.path.join(NODE_TOOLS, "node_modules", "three")) or shutil.which("node") is None:
+        pytest.fail("node or tools/node/node_modules missing: run `make install`")
+    r = subprocess.run(["node", os.path.join(NODE_TOOLS, script), *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return [json.loads(line) for line in r.stdout.splitlines() if line.strip()]
+
+
+def blender_positions(path: str, fps: float | None = None) -> dict:
+    args = [sys.executable, os.path.join(TOOLS, "blender_positions.py"), path] + ([str(int(fps))] if fps else [])
+    r = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    line = next(line for line in r.stdout.splitlines() if line.startswith("POSITIONS"))
+    return json.loads(line[len("POSITIONS"):])
+
+
+def in_smpl_order(names: list[str], frames) -> np.ndarray:
+    """(T, J, 3) tool positions by tool joint name -> (T, 24, 3) in SMPL order."""
+    a = np.asarray(frames, dtype=np.float64)
+    return a[:, [names.index(n) for n in JOINT_NAMES]]
+
+
+@pytest.fixture(scope="module")
+def generated():
+    return Generator.load().generate("walk", n=2, frames=40, seed=3)
+
+
+@pytest.fixture
+def real_clip(sample_dir):
+    return retarget.to_smpl24(bvh.read(os.path.join(sample_dir, "dataset-2_raise-up-both-hands_normal_001.bvh")))
+
+
+@pytest.mark.parametrize("order,units", [("ZXY", "m"), ("XYZ", "cm")])
+def test_bvh_reads_the_same_in_blender_bvhio_and_threejs(tmp_path, generated, real_clip, order, units):
+    scale = 100.0 if units == "cm" else 1.0
+    for motion in (generated[0], real_clip):
+        path = write_bvh(motion, str(tmp_path / "m.bvh"), order=order, units=units)
+        ours = bvh.read(path)
+        assert np.abs(ours.world_positions[:, [ours.index(n) for n in JOINT_NAMES]] / scale - motion.joints).max() < 1e-4
+
+        got = blender_positions(path)
+        frames = got["animations"][next(iter(got["animations"]))]
+        blender = in_smpl_order(got["names"], frames) / scale
+        assert blender.shape == motion.joints.shape and abs(got["fps"] - motion.fps) < 1e-6
+        assert np.abs(blender - motion.joints).max() < 1e-4, "Blender's BVH importer"
+
+        r = subprocess.run([sys.executable, os.path.join(TOOLS, "bvhio_positions.py"), path], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        got = json.loads(r.stdout)
+        assert np.abs(in_smpl_order(got["names"], got["frames"]) / scale - motion.joints).max() < 1e-4, "bvhio"
+
+        (got,) = node_tool("three_positions.mjs", path, str(motion.fps))
+        three = in_smpl_order(got["names"], got["frames"]) / scale
+        assert three.shape == motion.joints.shape
+        assert np.abs(three - motion.joints).max() < 1e-4, "three.js BVHLoader"
+
+
+def test_glb_passes_the_khronos_validator_with_no_issues(tmp_path, generated, real_clip):
+    paths = [write_glb(generated, str(tmp_path / "two.glb")),
+             write_glb(generated[0], str(tmp_path / "bones.glb"), body=False),
+             write_glb(real_clip, str(tmp_path / "clip.glb"), naming="mixamo")]
+    reports = node_tool("validate_gltf.mjs", *paths)
+    assert len(reports) == 3
+    for report in reports:
+        assert (report["errors"], report["warnings"]) == (0, 0), report
+    # With a body every node is used; the bare skeleton's leaf joints are "empty nodes" (infos).
+    assert reports[0]["infos"] == reports[2]["infos"] == 0, reports
+    assert {m["code"] for m in reports[1]["messages"]} == {"NODE_EMPTY"}, reports[1]
+
+
+def test_glb_reads_the_same_in_blender_threejs_and_our_reader(tmp_path, generated):
+    path = write_glb(generated, str(tmp_path / "walks.glb"))
+    ours = read_glb(path)
+    assert [m.metadata["animation"] for m in ours] == ["walk_000", "walk_001"]
+    for m, back in zip(generated, ours):
+        assert back.fps == m.fps and np.abs(back.joints - m.joints).max() < 1e-4
+
+    got = blender_positions(path, fps=generated[0].fps)
+    assert sorted(got["animations"]) == ["walk_000", "walk_001"]
+    for m, name in zip(generated, ["walk_000", "walk_001"]):
+        blender = in_smpl_order(got["names"], got["animations"][name])
+        assert blender.shape == m.joints.shape
+        assert np.abs(blender - m.joints).max() < 1e-4, f"Blender's glTF importer, {name}"
+
+    for k, m in enumerate(generated):
+        (got,) = node_tool("three_positions.mjs", path, str(m.fps), str(k))
+        assert got["animations"] == ["walk_000", "walk_001"]
+        assert np.abs(in_smpl_order(got["names"], got["frames"]) - m.joints).max() < 1e-4, "three.js GLTFLoader"

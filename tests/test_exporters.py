@@ -1,0 +1,173 @@
+"""glTF writer and reader, pose guides, and the format dispatch behind `posegen generate
+--format` and `posegen convert`."""
+import json
+import os
+import struct
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from exporters import openpose
+from exporters.formats import FormatError, convert, parse_formats, read_motions
+from exporters.gltf import GltfExportError, motions_to_glb, read_glb, write_glb
+from posegen_core import Motion, bvh, retarget
+from posegen_core.cli import main
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
+from tests.test_bvh_writer import some_motion
+
+
+def glb_json(data: bytes) -> dict:
+    (length,) = struct.unpack_from("<I", data, 12)
+    return json.loads(data[20:20 + length])
+
+
+def test_glb_layout_skin_and_animations():
+    a, b = some_motion(), some_motion()
+    gltf = glb_json(motions_to_glb([a, b]))
+    names = [n["name"] for n in gltf["nodes"]]
+    assert names[:24] == list(JOINT_NAMES) and names[24] == "PoseGen body"
+    assert gltf["skins"][0]["joints"] == list(range(24))
+    assert [x["name"] for x in gltf["animations"]] == ["motion_000", "motion_001"]
+    for anim in gltf["animations"]:
+        assert len(anim["channels"]) == 25 and {s["interpolation"] for s in anim["samplers"]} == {"LINEAR"}
+        paths = {(c["target"]["node"], c["target"]["path"]) for c in anim["channels"]}
+        assert (0, "translation") in paths and all((j, "rotation") in paths for j in range(24))
+    prim = gltf["meshes"][0]["primitives"][0]
+    assert {"POSITION", "NORMAL", "JOINTS_0", "WEIGHTS_0"} <= set(prim["attributes"])
+
+
+def test_body_mesh_moves_with_its_bones():
+    """Skinning by the file's own data: every body vertex stays at a fixed distance from the
+    joint it is bound to, in every frame."""
+    from exporters.gltf import body_mesh, rest_joint_positions
+    from posegen_core.lie import rig_world_matrices
+
+    motion = some_motion()
+    verts, normals, faces, joint = body_mesh(motion.rest_offsets)
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0) and faces.max() < len(verts)
+    bind = rest_joint_positions(motion.rest_offsets)
+    world = rig_world_matrices(motion.local_quat_wxyz)  # (T, 24, 3, 3)
+    local = verts - bind[joint]
+    posed = motion.joints[:, joint] + np.einsum("tvij,vj->tvi", world[:, joint], local)
+    assert np.allclose(np.linalg.norm(posed - motion.joints[:, joint], axis=-1), np.linalg.norm(local, axis=-1))
+    # Feet reach the floor at rest, the head is the highest part.
+    assert abs(verts[:, 1].min()) < 0.1 and joint[np.argmax(verts[:, 1])] == JOINT_NAMES.index("head")
+
+
+def test_glb_bad_input_writes_nothing(tmp_path):
+    motion = some_motion()
+    other = Motion.from_rotations(motion.root_translation, motion.local_quat_wxyz, DEFAULT_REST_OFFSETS * 1.1, motion.fps)
+    with pytest.raises(GltfExportError, match="no motions"):
+        write_glb([], str(tmp_path / "a.glb"))
+    with pytest.raises(GltfExportError, match="another rest skeleton"):
+        write_glb([motion, other], str(tmp_path / "a.glb"))
+    with pytest.raises(GltfExportError, match="not a Motion"):
+        write_glb([motion, np.zeros(3)], str(tmp_path / "a.glb"))
+    with pytest.raises(FileNotFoundError, match="output folder does not exist"):
+        write_glb(motion, str(tmp_path / "missing" / "a.glb"))
+    assert os.listdir(tmp_path) == []
+    bad = tmp_path / "bad.glb"
+    bad.write_bytes(b"not a glb at all")
+    with pytest.raises(GltfExportError, match="bad.glb: not a binary glTF"):
+        read_glb(str(bad))
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_folder(tmp_path):
+    os.chmod(tmp_path, 0o500)
+    try:
+        with pytest.raises(PermissionError, match="not writable"):
+            write_glb(some_motion(), str(tmp_path / "a.glb"))
+    finally:
+        os.chmod(tmp_path, 0o700)
+
+
+def test_nan_and_empty_motions_are_refused_before_writing():
+    motion = some_motion()
+    joints = motion.joints.copy()
+    joints[3, 5, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        Motion.from_joints(joints, fps=20)
+    with pytest.raises(ValueError, match="zero frames"):
+        Motion.from_joints(np.zeros((0, 24, 3)), fps=20)
+
+
+def test_camera_projection_and_orientation():
+    cam = openpose.PinholeCamera(width=640, height=480, focal=500.0, position=(0.0, 1.0, 3.0), target=(0.0, 1.0, 0.0))
+    px, vis = cam.project(np.array([[0.0, 1.0, 0.0], [0.5, 1.0, 0.0], [0.0, 2.0, 0.0], [0.0, 1.0, 5.0]]))
+    assert np.allclose(px[0], [320, 240]) and vis[0]
+    assert np.allclose(px[1], [320 + 500 * 0.5 / 3, 240]) and np.allclose(px[2], [320, 240 - 500 / 3])
+    assert not vis[3]  # behind the camera
+    with pytest.raises(openpose.PoseGuideError, match="same point"):
+        openpose.PinholeCamera(position=(0, 1, 0), target=(0, 1, 0))
+
+
+def test_openpose_keypoints_layouts(sample_dir):
+    motion = retarget.to_smpl24(bvh.read(os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")))
+    cam = openpose.fit_camera(motion)
+    coco, body25 = openpose.keypoints_2d(motion, cam, "coco18"), openpose.keypoints_2d(motion, cam, "body25")
+    assert coco.shape == (motion.num_frames, 18, 3) and body25.shape == (motion.num_frames, 25, 3)
+    assert (coco[..., 2] == 1).all(), "the fitted camera keeps every keypoint in view"
+    names = openpose.LAYOUTS["coco18"]
+    c = {n: coco[0, names.index(n), :2] for n in names}
+    # The body faces the camera: its right side is on the image's left, the head on top.
+    assert c["right_shoulder"][0] < c["left_shoulder"][0] and c["right_hip"][0] < c["left_hip"][0]
+    assert c["nose"][1] < c["neck"][1] < 0.5 * (c["right_hip"][1] + c["left_hip"][1]) < c["right_ankle"][1]
+    # Shared keypoints agree between layouts; BODY_25's mid hip is the pelvis.
+    b_names = openpose.LAYOUTS["body25"]
+    for n in names:
+        assert np.allclose(body25[:, b_names.index(n)], coco[:, names.index(n)])
+    mid = cam.project(motion.joints[:, 0])[0]
+    assert np.allclose(body25[:, b_names.index("mid_hip"), :2], mid)
+    with pytest.raises(openpose.PoseGuideError, match="valid: coco18, body25"):
+        openpose.keypoints_2d(motion, cam, "h36m")
+
+
+def test_pose_guide_folder(tmp_path):
+    motion = some_motion()
+    folder = openpose.write_pose_guides(motion, str(tmp_path / "guides"))
+    files = sorted(os.listdir(os.path.join(folder, "coco18")))
+    assert len(files) == motion.num_frames and files[0] == "frame_000000_keypoints.json"
+    frame = json.load(open(os.path.join(folder, "body25", files[0].replace("coco18", "body25"))))
+    assert len(frame["people"]) == 1 and len(frame["people"][0]["pose_keypoints_2d"]) == 75
+    kp = np.array(json.load(open(os.path.join(folder, "coco18", files[0])))["people"][0]["pose_keypoints_2d"]).reshape(18, 3)
+    img = np.asarray(Image.open(os.path.join(folder, "images", "frame_000000.png")).convert("RGB"))
+    assert img.shape == (512, 512, 3) and (img[0, 0] == 0).all()
+    for k in range(18):  # each keypoint disc has its OpenPose colour
+        x, y = int(round(kp[k, 0])), int(round(kp[k, 1]))
+        assert np.abs(img[y, x].astype(int) - openpose.COCO_COLOURS[k]).max() <= 2, k
+    # Rewriting replaces the folder; a failure leaves the old one and no temporary folder.
+    with pytest.raises(openpose.PoseGuideError):
+        openpose.write_pose_guides(motion, folder, layouts=("coco18", "nope"))
+    assert sorted(os.listdir(tmp_path)) == ["guides"] and len(os.listdir(os.path.join(folder, "images"))) == motion.num_frames
+
+
+def test_formats_and_convert_round_trip(tmp_path, sample_dir):
+    assert parse_formats("bvh, GLB,bvh") == ["bvh", "glb"]
+    with pytest.raises(FormatError, match="valid: npz, bvh, glb, openpose"):
+        parse_formats("bvh,fbx")
+    src = os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")  # Bandai-Namco skeleton
+    (glb,) = convert(src, str(tmp_path / "walk.glb"))
+    (npz,) = convert(glb, str(tmp_path / "walk.npz"))
+    (back,) = convert(npz, str(tmp_path / "walk.bvh"))
+    original = read_motions(src)[0]
+    for path in (glb, npz, back):
+        (m,) = read_motions(path)
+        assert m.num_frames == original.num_frames and np.abs(m.joints - original.joints).max() < 1e-4, path
+    with pytest.raises(FormatError, match="unknown file type '.fbx'"):
+        convert(src, str(tmp_path / "walk.fbx"))
+
+
+def test_cli_generate_every_format_and_errors(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["generate", "--action", "wave-right-hand", "--count", "2", "--frames", "12",
+                 "--format", "npz,bvh,glb,openpose", "--out", str(out), "--naming", "mixamo", "--units", "cm"]) == 0
+    listed = capsys.readouterr().out.split()
+    assert sorted(os.listdir(out)) == sorted(os.path.basename(p) for p in listed)
+    assert len(read_glb(str(out / "wave-right-hand.glb"))) == 2
+    assert bvh.read(str(out / "wave-right-hand_001.bvh")).names[0] == "mixamorig:Hips"
+    assert main(["generate", "--action", "walk", "--format", "bvh,gif", "--out", str(tmp_path / "none")]) == 2
+    assert "valid: npz, bvh, glb, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    assert main(["convert", str(tmp_path / "missing.bvh"), str(tmp_path / "x.glb")]) == 2
+    assert "no such file" in capsys.readouterr().err
