@@ -8,10 +8,14 @@ BIN := $(VENV)/bin
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-install: $(BIN)/python
+install: $(BIN)/python tools/node/node_modules/.package-lock.json
 	$(BIN)/pip install -q --upgrade pip
 	# torch==2.13.0 is the CPU build on this machine's disk; numpy<2 keeps bpy usable.
-	$(BIN)/pip install -q -e '.[train,test]' 'numpy<2'
+	$(BIN)/pip install -q -e '.[train,export,test]' 'numpy<2'
+
+# The Node tools the tests read files with: the Khronos glTF validator and three.js.
+tools/node/node_modules/.package-lock.json: tools/node/package.json tools/node/package-lock.json
+	cd tools/node && npm ci --no-audit --no-fund --silent
 
 # Every test; shared-data tests fail instead of skipping when POSEGEN_REQUIRE_SHARED=1.
 test: install
