@@ -1,15 +1,17 @@
-"""Export of one 10,000-frame motion."""
+"""Export of one 10,000-frame motion: BVH (against Blender's own BVH exporter on the same
+animation, run right after in a bpy process) and GLB."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import tempfile
 import time
 
 import numpy as np
 
 
-def run(frames: int = 10_000) -> list[dict]:
-    from exporters.bvh import write_bvh
+def long_motion(frames: int):
     from posegen_core import Motion
     from posegen_core.skeleton import DEFAULT_REST_OFFSETS
 
@@ -17,10 +19,38 @@ def run(frames: int = 10_000) -> list[dict]:
     lie = np.cumsum(rng.normal(scale=0.02, size=(frames, 24, 3)), axis=0)
     lie[:, 0] = 0
     root = np.cumsum(rng.normal(scale=0.01, size=(frames, 3)), axis=0) + [0, 0.9, 0]
-    motion = Motion.from_lie(root, lie, DEFAULT_REST_OFFSETS, fps=20)
-    with tempfile.TemporaryDirectory() as tmp:
+    return Motion.from_lie(root, lie, DEFAULT_REST_OFFSETS, fps=20)
+
+
+def _best_of(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
         started = time.perf_counter()
-        write_bvh(motion, os.path.join(tmp, "long.bvh"))
-        bvh_s = time.perf_counter() - started
-    return [{"benchmark": f"BVH export, one {frames}-frame motion", "value": bvh_s, "unit": "s", "baseline": "-",
-             "baseline_value": None, "ratio": None, "goal": "<= 0.5 s"}]
+        fn()
+        times.append(time.perf_counter() - started)
+    return min(times)
+
+
+def run(frames: int = 10_000, repeats: int = 3) -> list[dict]:
+    from exporters.bvh import write_bvh
+    from exporters.gltf import write_glb
+
+    motion = long_motion(frames)
+    with tempfile.TemporaryDirectory() as tmp:
+        bvh_path = os.path.join(tmp, "long.bvh")
+        bvh_s = _best_of(lambda: write_bvh(motion, bvh_path), repeats)
+        glb_s = _best_of(lambda: write_glb(motion, os.path.join(tmp, "long.glb")), repeats)
+        script = os.path.join(os.path.dirname(__file__), "blender_bvh_export.py")
+        r = subprocess.run([sys.executable, script, bvh_path, os.path.join(tmp, "blender.bvh")],
+                           capture_output=True, text=True, timeout=1800)
+        line = next((l for l in r.stdout.splitlines() if l.startswith("SECONDS")), None)
+        if line is None:
+            raise RuntimeError(f"Blender's BVH export failed: {r.stderr[-1000:]}")
+        blender_s = float(line.split()[1])
+    return [
+        {"benchmark": f"BVH export, one {frames}-frame motion", "value": bvh_s, "unit": "s",
+         "baseline": "Blender 5.0.1 BVH exporter (bpy), same animation", "baseline_value": blender_s,
+         "ratio": blender_s / bvh_s, "goal": "<= 0.5 s; >= 5x"},
+        {"benchmark": f"GLB export, one {frames}-frame motion (with body)", "value": glb_s, "unit": "s", "baseline": "-",
+         "baseline_value": None, "ratio": None, "goal": "<= 0.5 s"},
+    ]
