@@ -54,7 +54,11 @@ def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
     to its child is moved by p (the rig turns a child's offset with its parent's rotation),
     the head sphere by the head, a leaf's tip by the leaf.
     """
-    import trimesh
+    try:
+        import trimesh
+    except ImportError:
+        raise GltfExportError("the body mesh needs trimesh (pip install trimesh; the built Blender add-on carries it); "
+                              "write the skeleton alone without the body") from None
 
     bind = rest_joint_positions(rest_offsets)
     parts = []  # (vertices, normals, faces, joint)

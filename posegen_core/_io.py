@@ -8,6 +8,12 @@ import tempfile
 from typing import Iterator, BinaryIO
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
     """Open a temporary file next to `path` for binary writing; rename it on success.
@@ -24,6 +30,7 @@ def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
     except PermissionError:
         raise PermissionError(f"output folder is not writable: {folder}") from None
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual mode
         with os.fdopen(fd, "wb") as f:
             yield f
         os.replace(tmp, path)
@@ -48,6 +55,7 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[str]:
     except PermissionError:
         raise PermissionError(f"output folder is not writable: {parent}") from None
     try:
+        os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
         if os.path.isdir(path):
             old = tempfile.mkdtemp(prefix=".old-", suffix=os.path.basename(path), dir=parent)

@@ -1,0 +1,95 @@
+"""Headless batch generation and export.
+
+    blender -b -P blender_addon/batch.py -- --action walk --count 10 --format glb,bvh,blend --out DIR
+    python blender_addon/batch.py --action walk --count 10 --format glb,bvh,blend --out DIR   (bpy module)
+
+Builds one keyed PoseGen rig per sample (as the panel's Generate does), then writes each
+rig's motion as BVH (PoseGen's writer), all of them as one GLB, and the scene as a .blend.
+Prints one progress line per step; bad flags print one error line and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+FORMATS = ("glb", "bvh", "blend")
+
+
+def _import_addon():
+    """The add-on's modules, from a checkout (this file's folder) or the installed package."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    root = os.path.dirname(here)
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    package = os.path.basename(here)
+    import importlib
+
+    return importlib.import_module(package + ".operations"), importlib.import_module(package + ".rig")
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="blender -b -P blender_addon/batch.py --", description=__doc__.split("\n\n")[0])
+    p.add_argument("--action", required=True)
+    p.add_argument("--style", default=None)
+    p.add_argument("--count", type=int, default=1)
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=int, default=0, help="scene frame rate (0: the model's)")
+    p.add_argument("--model", default=None, help="model folder (default: the bundled model)")
+    p.add_argument("--body", action="store_true", help="add the skinned body mesh to each rig and to the GLB")
+    p.add_argument("--format", default="glb,bvh,blend", help=f"comma-separated: {', '.join(FORMATS)}")
+    p.add_argument("--out", required=True)
+    return p.parse_args(argv)
+
+
+def main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    formats = [f.strip().lower() for f in args.format.split(",") if f.strip()]
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        print(f"posegen batch: error: unknown format(s) {', '.join(unknown) or '(none)'}; valid: {', '.join(FORMATS)}",
+              file=sys.stderr)
+        return 2
+    import bpy
+
+    operations, rig = _import_addon()
+    from exporters.bvh import write_bvh
+    from exporters.gltf import write_glb
+
+    started = time.perf_counter()
+    try:
+        os.makedirs(args.out, exist_ok=True)
+        if not os.access(args.out, os.W_OK):
+            raise PermissionError(f"output folder is not writable: {args.out}")
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        context = bpy.context
+        print(f"[posegen] Blender {bpy.app.version_string}: generating {args.count} x {args.action} ({args.frames} frames)", flush=True)
+        operations.generate(context, args.action, args.style, args.frames, args.count, args.seed, args.fps,
+                            body=args.body, model=args.model)
+        rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
+        motions = [rig.motion_from_rig(o) for o in rigs]
+        stem = args.action + (f"_{args.style}" if args.style else "")
+        for fmt in formats:
+            if fmt == "bvh":
+                for i, m in enumerate(motions):
+                    print(f"[posegen] {write_bvh(m, os.path.join(args.out, f'{stem}_{i:03d}.bvh'))}", flush=True)
+            elif fmt == "glb":
+                print(f"[posegen] {write_glb(motions, os.path.join(args.out, f'{stem}.glb'), body=args.body)}", flush=True)
+            else:
+                path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))
+                bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False)
+                print(f"[posegen] {path}", flush=True)
+    except operations.USER_ERRORS as e:
+        print(f"posegen batch: error: {e}", file=sys.stderr)
+        return 2
+    print(f"[posegen] done in {time.perf_counter() - started:.2f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    code = main(argv)
+    if code:
+        sys.exit(code)

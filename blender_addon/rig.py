@@ -1,0 +1,221 @@
+"""The Blender side of PoseGen: a 24-bone armature for a Motion and its keyframes.
+
+Every bone's rest frame is posegen_core's Y-up frame carried into Blender's Z-up (bones point
+up, roll 0: bone X = world X, bone Y = world Z, bone Z = world -Y). So a Motion's
+parent-relative quaternions are the pose bones' rotation_quaternion as they are (both WXYZ),
+and the pelvis location is the root translation less its rest position, in the same frame.
+
+Keys are written in bulk (foreach_set on keyframe points), on layered actions with slots
+(Blender 4.4 and later) or on action.fcurves (3.4 to 4.3).
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from exporters.gltf import rest_joint_positions
+from posegen_core.motion import Motion
+from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+
+RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
+BONE_LENGTH = 0.08
+LINEAR = 1  # the enum value of 'LINEAR' in Keyframe.interpolation
+
+# Y-up posegen_core coordinates -> Blender Z-up: (x, y, z) -> (x, -z, y).
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+class RigError(ValueError):
+    """The object is not a PoseGen rig, or its data cannot be read back."""
+
+
+def layered_actions() -> bool:
+    """True on Blender 4.4+ (actions with slots and layers)."""
+    return bpy.app.version >= (4, 4, 0)
+
+
+def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
+    """A new armature object for the motion's rest skeleton (no animation yet)."""
+    collection = collection or bpy.context.scene.collection
+    arm = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, arm)
+    collection.objects.link(obj)
+    obj[RIG_TAG] = 1
+    obj["posegen_rest_offsets"] = [float(v) for v in motion.rest_offsets.reshape(-1)]
+    bind = rest_joint_positions(motion.rest_offsets) @ Y_UP_TO_Z_UP.T
+    view_layer = bpy.context.view_layer
+    previous = view_layer.objects.active
+    view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        bones = []
+        for j in range(NUM_JOINTS):
+            b = arm.edit_bones.new(JOINT_NAMES[j])
+            b.head = bind[j]
+            b.tail = bind[j] + np.array([0.0, 0.0, BONE_LENGTH])
+            b.roll = 0.0
+            if j:
+                b.parent = bones[PARENTS[j]]
+            bones.append(b)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = previous
+    for pb in obj.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+    arm.display_type = "STICK"
+    obj.show_in_front = True
+    return obj
+
+
+def rest_offsets_of(obj) -> np.ndarray:
+    """(24, 3) rest offsets a PoseGen rig was built with."""
+    return np.asarray(obj["posegen_rest_offsets"], dtype=np.float64).reshape(NUM_JOINTS, 3)
+
+
+def is_posegen_rig(obj) -> bool:
+    return obj is not None and obj.type == "ARMATURE" and RIG_TAG in obj.keys() and \
+        all(n in obj.pose.bones for n in JOINT_NAMES)
+
+
+def _channels(motion: Motion, fps: float, start_frame: float) -> list[tuple[str, int, str, np.ndarray]]:
+    """(data path, index, bone, keys (T, 2) of frame and value) for every animated channel."""
+    frames = start_frame + np.arange(motion.num_frames) * (fps / motion.fps)
+    bind = rest_joint_positions(motion.rest_offsets)
+    location = motion.root_translation - bind[0]  # in the pelvis bone's frame = Y-up
+    out = []
+    for i in range(3):
+        out.append((f'pose.bones["pelvis"].location', i, "pelvis", np.stack([frames, location[:, i]], 1)))
+    for j, name in enumerate(JOINT_NAMES):
+        for i in range(4):
+            out.append((f'pose.bones["{name}"].rotation_quaternion', i, name,
+                        np.stack([frames, motion.local_quat_wxyz[:, j, i]], 1)))
+    return out
+
+
+def new_action(obj, name: str):
+    """A new action assigned to obj; returns it and a function (path, index, group) -> F-curve."""
+    action = bpy.data.actions.new(name)
+    if obj.animation_data is None:
+        obj.animation_data_create()
+    if layered_actions():
+        slot = action.slots.new(id_type="OBJECT", name=obj.name)
+        strip = action.layers.new("PoseGen").strips.new(type="KEYFRAME")
+        bag = strip.channelbag(slot, ensure=True)
+        obj.animation_data.action = action
+        obj.animation_data.action_slot = slot
+        groups = {}
+
+        def new_fcurve(path, index, group):
+            fc = bag.fcurves.new(path, index=index)
+            if group not in groups:
+                groups[group] = bag.groups.new(group)
+            fc.group = groups[group]
+            return fc
+    else:
+        obj.animation_data.action = action
+
+        def new_fcurve(path, index, group):
+            return action.fcurves.new(path, index=index, action_group=group)
+    return action, new_fcurve
+
+
+def key_motion(obj, motion: Motion, fps: float | None = None, start_frame: float = 0.0, name: str | None = None):
+    """Key the motion on a PoseGen rig as a new action, in bulk; returns the action.
+
+    fps: the scene rate the keys are placed for (default: the motion's own); frame i of the
+    motion lands on start_frame + i * fps / motion.fps.
+    """
+    fps = fps or motion.fps
+    action, new_fcurve = new_action(obj, name or (motion.action or "PoseGen"))
+    interpolation = np.full(motion.num_frames, LINEAR, dtype=np.int32)
+    for path, index, bone, keys in _channels(motion, fps, start_frame):
+        fc = new_fcurve(path, index, bone)
+        fc.keyframe_points.add(len(keys))
+        fc.keyframe_points.foreach_set("co", keys.astype(np.float32).ravel())
+        fc.keyframe_points.foreach_set("interpolation", interpolation)
+        fc.update()
+    action["posegen_fps"] = float(motion.fps)
+    action["posegen_scene_fps"] = float(fps)
+    action["posegen_start_frame"] = float(start_frame)
+    return action
+
+
+def add_body(rig):
+    """The capsule body of exporters.gltf as a mesh skinned to the rig (vertex groups named
+    after the bones, an Armature modifier); returns the mesh object."""
+    from exporters.gltf import body_mesh
+
+    verts, _normals, faces, joint = body_mesh(rest_offsets_of(rig))
+    verts = verts @ Y_UP_TO_Z_UP.T
+    mesh = bpy.data.meshes.new(rig.name + " body")
+    mesh.from_pydata(verts.tolist(), [], faces.tolist())
+    mesh.update()
+    mesh.validate()
+    body = bpy.data.objects.new(mesh.name, mesh)
+    for coll in rig.users_collection:
+        coll.objects.link(body)
+    for j, name in enumerate(JOINT_NAMES):
+        members = np.nonzero(joint == j)[0].tolist()
+        if members:
+            body.vertex_groups.new(name=name).add(members, 1.0, "REPLACE")
+    body.parent = rig
+    body.modifiers.new("PoseGen rig", "ARMATURE").object = rig
+    return body
+
+
+def rig_fcurves(obj):
+    """The F-curves of the rig's current action (either API)."""
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        raise RigError(f"{obj.name} has no animation to export")
+    if layered_actions():
+        from bpy_extras import anim_utils
+
+        bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+        if bag is None:
+            raise RigError(f"{obj.name}'s action has no keys for it")
+        return ad.action, bag.fcurves
+    return ad.action, ad.action.fcurves
+
+
+def motion_from_rig(obj) -> Motion:
+    """Read a PoseGen rig's current action back as a Motion (the keys as they are now)."""
+    if not is_posegen_rig(obj):
+        raise RigError(f"{getattr(obj, 'name', None)!r} is not a PoseGen rig (select one made by PoseGen)")
+    action, fcurves = rig_fcurves(obj)
+    rest = rest_offsets_of(obj)
+    by_path = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+    pelvis = by_path.get(('pose.bones["pelvis"].location', 0))
+    if pelvis is None:
+        raise RigError(f"{obj.name}'s action was not made by PoseGen (no pelvis location keys)")
+    count = len(pelvis.keyframe_points)
+
+    def values(path: str, index: int) -> np.ndarray:
+        fc = by_path.get((path, index))
+        if fc is None or len(fc.keyframe_points) != count:
+            raise RigError(f"{obj.name}: channel {path}[{index}] is missing or keyed on other frames")
+        co = np.zeros(2 * count, dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        return co[1::2].astype(np.float64)
+
+    location = np.stack([values('pose.bones["pelvis"].location', i) for i in range(3)], 1)
+    quats = np.stack([np.stack([values(f'pose.bones["{n}"].rotation_quaternion', i) for i in range(4)], 1)
+                      for n in JOINT_NAMES], 1)
+    root = location + rest_joint_positions(rest)[0]
+    fps = float(action.get("posegen_fps", bpy.context.scene.render.fps / bpy.context.scene.render.fps_base))
+    return Motion.from_rotations(root, quats, rest, fps, action=action.name)
+
+
+def world_joints(obj, frame: float) -> np.ndarray:
+    """(24, 3) world positions of the rig's joints at a scene frame, in Y-up metres."""
+    scene = bpy.context.scene
+    scene.frame_set(int(np.floor(frame)), subframe=float(frame - np.floor(frame)))
+    mw = obj.matrix_world
+    heads = np.array([list(mw @ obj.pose.bones[n].head) for n in JOINT_NAMES])
+    return heads @ Y_UP_TO_Z_UP  # inverse of the (orthogonal) Y-up -> Z-up map
+
+
+def place(obj, x_offset: float) -> None:
+    """Move a rig sideways (Blender X) so several samples stand side by side."""
+    obj.matrix_world = Matrix.Translation((x_offset, 0.0, 0.0))

@@ -1,0 +1,124 @@
+"""The Blender add-on for real: the zip built by Blender's extension tool, installed into
+bpy 5.0.1 with Blender's installer, its operators run (layered actions); and the batch script
+through Debian's Blender 3.4.1 (`blender -b`, legacy action.fcurves) and under the bpy module."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from exporters.gltf import read_glb
+from posegen_core import Generator, bvh
+from posegen_core.skeleton import JOINT_NAMES, PARENTS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """(zip path, staged add-on folder) built by tools/build_addon.py."""
+    tmp = tmp_path_factory.mktemp("addon")
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "build_addon.py"), "--out", str(tmp / "dist"),
+                        "--stage", str(tmp / "stage")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Success parsing TOML" in r.stdout  # blender_ext.py validate
+    return r.stdout.strip().splitlines()[-1], str(tmp / "stage" / "posegen")
+
+
+def test_extension_installs_and_its_operators_work_in_bpy(built, tmp_path):
+    zip_path, _ = built
+    out = tmp_path / "out"
+    out.mkdir()
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user")}
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", "blender_addon_check.py"), zip_path, str(out)],
+                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path))
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+    assert rep["enabled"] and {"generate", "interpolate", "timeline", "export"} <= set(rep["operators"])
+
+    # Two rigs side by side whose joints follow the Generator's motions (same seed) exactly.
+    assert rep["generate"] == [True, ""] and len(rep["rigs"]) == 2 and len(rep["meshes"]) == 2
+    expected = Generator.load().generate("walk", n=2, frames=30, seed=4)
+    assert rep["scene_fps"] == expected[0].fps and rep["frame_range"] == [0, 29]
+    for i, name in enumerate(sorted(rep["rig_joints"])):
+        rig = rep["rig_joints"][name]
+        joints = np.asarray(rig["frames"])[:, [rig["names"].index(n) for n in JOINT_NAMES]]
+        joints[..., 0] -= rig["x"]
+        assert rig["x"] == pytest.approx(1.0 * i)
+        assert np.abs(joints - expected[i].joints).max() < 1e-4, name
+    assert sorted(rep["bone_names"]) == sorted(JOINT_NAMES)
+    assert all(rep["parents"][n] == (JOINT_NAMES[PARENTS[j]] if j else None) for j, n in enumerate(JOINT_NAMES))
+
+    # PoseGen's export operator writes files our readers take back to the same motion.
+    assert rep["export_bvh"] == [True, ""] and rep["export_glb"] == [True, ""]
+    clip = bvh.read(str(out / "ours.bvh"))
+    assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - expected[0].joints).max() < 1e-4
+    assert np.abs(read_glb(str(out / "ours.glb"))[0].joints - expected[0].joints).max() < 1e-4
+
+    # Blender's own exporters take the rig, and their files re-import to the same pose.
+    assert rep["blender_files"] == ["blender.bvh", "blender.glb"]
+    rig0 = rep["rig_joints"][sorted(rep["rig_joints"])[0]]
+    frame10 = np.asarray(rig0["frames"][10])
+    assert rep["reimport_bvh_bones"] == rep["reimport_glb_bones"] == 24
+    assert np.abs(np.asarray(rep["reimport_bvh"]) - frame10).max() < 1e-4
+    glb = np.asarray(rep["reimport_glb"])[[rep["reimport_glb_names"].index(n) for n in rig0["names"]]]
+    assert np.abs(glb - frame10).max() < 1e-4
+
+    # Bad input: a message, nothing changed, nothing written.
+    assert rep["export_non_rig"][0] is False and "is not a PoseGen rig" in rep["export_non_rig"][1]
+    assert rep["generate_on_non_rig"][0] is False and "not a PoseGen rig" in rep["generate_on_non_rig"][1]
+    assert rep["export_missing_folder"][0] is False and "does not exist" in rep["export_missing_folder"][1]
+    assert rep["objects_unchanged"] and rep["no_stray_files"] == ["blender.bvh", "blender.glb", "ours.bvh", "ours.glb"]
+
+    # A new action on the selected rig; interpolation rigs; a timeline of 20 + 25 frames.
+    assert rep["generate_on_rig"] == [True, ""] and rep["actions_added"] == 1
+    assert rep["interpolate"] == [True, ""] and rep["interpolate_rigs"] == 3
+    assert rep["timeline"] == [True, ""] and rep["timeline_frames"] == 45
+
+
+def _check_batch_output(out, count, frames):
+    names = sorted(os.listdir(out))
+    assert names == ["walk.blend", "walk.glb"] + [f"walk_{i:03d}.bvh" for i in range(count)]
+    expected = Generator.load().generate("walk", n=count, frames=frames, seed=2)
+    motions = read_glb(os.path.join(out, "walk.glb"))
+    assert len(motions) == count
+    for m, e in zip(motions, expected):
+        assert np.abs(m.joints - e.joints).max() < 1e-4
+    clip = bvh.read(os.path.join(out, f"walk_{count - 1:03d}.bvh"))
+    assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - expected[-1].joints).max() < 1e-4
+
+
+def test_batch_runs_in_debian_blender_341_on_the_legacy_api(built, tmp_path):
+    blender = shutil.which("blender")
+    if blender is None:
+        pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+    _, staged = built
+    out = tmp_path / "out"
+    flags = ["--action", "walk", "--count", "3", "--frames", "24", "--seed", "2", "--body", "--format", "glb,bvh,blend"]
+    r = subprocess.run([blender, "-b", "--factory-startup", "-P", os.path.join(staged, "batch.py"), "--", *flags, "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "Blender 3.4" in r.stdout and "[posegen] done" in r.stdout
+    _check_batch_output(str(out), 3, 24)
+    r = subprocess.run([blender, "-b", "--factory-startup", "-P", os.path.join(staged, "batch.py"), "--",
+                        "--action", "fly", "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=600)
+    assert r.returncode != 0 and "unknown action 'fly'" in r.stderr and "Traceback" not in r.stderr + r.stdout
+
+
+def test_batch_under_the_bpy_module_with_the_same_flags(tmp_path):
+    out = tmp_path / "out"
+    flags = ["--action", "walk", "--count", "2", "--frames", "24", "--seed", "2", "--format", "glb,bvh,blend"]
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), *flags, "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Blender 5.0" in r.stdout
+    _check_batch_output(str(out), 2, 24)
+    for bad, message in ((["--frames", "0"], "frames must be"), (["--format", "fbx"], "unknown format"),
+                         (["--out", str(out / "walk.glb")], "")):
+        r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), "--action", "walk", "--out",
+                            str(tmp_path / "bad"), *bad], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)

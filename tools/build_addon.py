@@ -1,0 +1,62 @@
+"""Build the Blender add-on zip: stage blender_addon/ with posegen_core (and its bundled
+default model), exporters and trimesh under lib/, then build and validate the zip with
+Blender's own extension tool (blender_ext.py from the bpy module).
+
+    python tools/build_addon.py [--out dist]   -> dist/posegen-<version>.zip, build/addon/posegen/
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
+
+
+def blender_ext() -> str:
+    import importlib.util
+
+    spec = importlib.util.find_spec("bpy")
+    if spec is None:
+        raise SystemExit("build_addon: the bpy module is needed for Blender's extension tool (make install)")
+    base = list(spec.submodule_search_locations or [os.path.dirname(spec.origin)])[0]
+    version = next(d for d in os.listdir(base) if d[:1].isdigit())
+    return os.path.join(base, version, "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py")
+
+
+def stage(folder: str) -> str:
+    """Copy the add-on and what it carries into folder/posegen; returns that path."""
+    import trimesh
+
+    target = os.path.join(folder, "posegen")
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(os.path.join(ROOT, "blender_addon"), target, ignore=IGNORE)
+    lib = os.path.join(target, "lib")
+    for package in ("posegen_core", "exporters"):
+        shutil.copytree(os.path.join(ROOT, package), os.path.join(lib, package), ignore=IGNORE)
+    # trimesh is pure Python on numpy: its package folder is all the body mesh needs.
+    shutil.copytree(os.path.dirname(trimesh.__file__), os.path.join(lib, "trimesh"), ignore=IGNORE)
+    return target
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default=os.path.join(ROOT, "dist"))
+    p.add_argument("--stage", default=os.path.join(ROOT, "build", "addon"))
+    args = p.parse_args(argv)
+    source = stage(args.stage)
+    os.makedirs(args.out, exist_ok=True)
+    tool = blender_ext()
+    subprocess.run([sys.executable, tool, "build", "--source-dir", source, "--output-dir", args.out], check=True)
+    zips = sorted(f for f in os.listdir(args.out) if f.startswith("posegen-") and f.endswith(".zip"))
+    path = os.path.join(args.out, zips[-1])
+    subprocess.run([sys.executable, tool, "validate", path], check=True)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
