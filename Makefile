@@ -12,7 +12,6 @@ install: $(BIN)/python tools/node/node_modules/.package-lock.json
 	$(BIN)/pip install -q --upgrade pip
 	# torch==2.13.0 is the CPU build on this machine's disk; numpy<2 keeps bpy usable.
 	$(BIN)/pip install -q -e '.[train,export,test]' 'numpy<2'
-
 	# Debian's Blender 3.4.1: the tests run the batch script through a real `blender -b`.
 	command -v blender >/dev/null || (apt-get install -y -q blender python3-numpy >/dev/null || \
 		(apt-get update -q >/dev/null && apt-get install -y -q blender python3-numpy >/dev/null))

@@ -1,0 +1,26 @@
+"""Blender (bpy 5.0.1 module): bulk keyframing of 24 bones x 1000 frames against
+keyframe_insert on the same data, and Generate of one 60-frame sample from click to keyed rig.
+The measurements run in one bpy process (benchmarks/blender_keyframes.py)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+
+def run(frames: int = 1000) -> list[dict]:
+    script = os.path.join(os.path.dirname(__file__), "blender_keyframes.py")
+    r = subprocess.run([sys.executable, script, str(frames)], capture_output=True, text=True, timeout=1800)
+    line = next((l for l in r.stdout.splitlines() if l.startswith("RESULT")), None)
+    if line is None:
+        raise RuntimeError(f"blender_keyframes.py failed: {r.stderr[-2000:]}")
+    res = json.loads(line[len("RESULT"):])
+    return [
+        {"benchmark": f"keyframing 24 bones x {frames} frames (foreach_set)", "value": res["bulk_s"], "unit": "s",
+         "baseline": "pose_bone.keyframe_insert, same data", "baseline_value": res["keyframe_insert_s"],
+         "ratio": res["keyframe_insert_s"] / res["bulk_s"], "goal": ">= 20x"},
+        {"benchmark": "Generate, one 60-frame sample, click to keyed rig (bpy)", "value": res["click_s"], "unit": "s",
+         "baseline": "first click (loads the model)", "baseline_value": res["first_click_s"], "ratio": None,
+         "goal": "<= 0.3 s"},
+    ]

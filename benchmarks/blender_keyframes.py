@@ -1,0 +1,55 @@
+"""Inside bpy: bulk keyframing against keyframe_insert on the same data, and Generate from
+click to keyed rig. Prints RESULT <json>. Run by bench_blender.py."""
+import json
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import bpy  # noqa: E402
+
+import blender_addon  # noqa: E402
+from blender_addon import rig  # noqa: E402
+from exporters.gltf import rest_joint_positions  # noqa: E402
+from posegen_core import Generator  # noqa: E402
+from posegen_core.skeleton import JOINT_NAMES  # noqa: E402
+
+frames = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+bpy.ops.wm.read_factory_settings(use_empty=True)
+motion = Generator.load().generate("walk", frames=frames, seed=0)[0]
+
+obj = rig.build_rig(motion)
+started = time.perf_counter()
+rig.key_motion(obj, motion)
+bulk = time.perf_counter() - started
+
+obj2 = rig.build_rig(motion, name="keyframe_insert rig")
+obj2.animation_data_create()
+obj2.animation_data.action = bpy.data.actions.new("keyframe_insert")
+location = motion.root_translation - rest_joint_positions(motion.rest_offsets)[0]
+bones = [obj2.pose.bones[n] for n in JOINT_NAMES]
+started = time.perf_counter()
+for f in range(frames):
+    for j, pb in enumerate(bones):
+        pb.rotation_quaternion = motion.local_quat_wxyz[f, j]
+        pb.keyframe_insert("rotation_quaternion", frame=f)
+    bones[0].location = location[f]
+    bones[0].keyframe_insert("location", frame=f)
+insert = time.perf_counter() - started
+
+blender_addon.register()
+scene = bpy.context.scene
+scene.posegen.action, scene.posegen.frames, scene.posegen.count = "walk", 60, 1
+started = time.perf_counter()
+bpy.ops.posegen.generate()
+first_click = time.perf_counter() - started  # includes loading the model once
+clicks = []
+for seed in range(1, 6):
+    scene.posegen.seed = seed
+    started = time.perf_counter()
+    bpy.ops.posegen.generate()
+    clicks.append(time.perf_counter() - started)
+print("RESULT" + json.dumps({"frames": frames, "bulk_s": bulk, "keyframe_insert_s": insert,
+                             "first_click_s": first_click, "click_s": min(clicks)}))
