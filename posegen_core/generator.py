@@ -7,7 +7,6 @@ and the rest skeleton). `Generator.load()` with no path loads the bundled defaul
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from typing import Sequence
@@ -16,6 +15,7 @@ import numpy as np
 
 from .features import FEATURE_DIM, features_to_lie
 from .motion import Motion
+from .nn import ModelFileError, NamedWeights, load_npz_checked
 
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
@@ -23,42 +23,8 @@ FORMAT_VERSION = 1
 MAX_FRAMES = 10000
 
 
-class ModelFileError(ValueError):
-    """Missing, corrupt or mismatched model files; the message names the file."""
-
-
 class GenerationError(ValueError):
     """Bad generation arguments (unknown action or style, bad frame count, ...)."""
-
-
-def _sigmoid(x):
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
-
-
-class _Weights:
-    """Named float32 arrays of the exported network, with checked access."""
-
-    def __init__(self, arrays: dict[str, np.ndarray], path: str):
-        self.arrays, self.path = arrays, path
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        try:
-            return self.arrays[name]
-        except KeyError:
-            raise ModelFileError(f"{self.path}: weights lack {name!r} (does the card match these weights?)") from None
-
-    def linear(self, prefix: str, x):
-        return x @ self[prefix + ".weight"].T + self[prefix + ".bias"]
-
-    def gru(self, prefix: str, x, h, suffix: str = ""):
-        """One GRU step with PyTorch's gate layout (r, z, n)."""
-        gi = x @ self[f"{prefix}.weight_ih{suffix}"].T + self[f"{prefix}.bias_ih{suffix}"]
-        gh = h @ self[f"{prefix}.weight_hh{suffix}"].T + self[f"{prefix}.bias_hh{suffix}"]
-        hid = h.shape[-1]
-        r = _sigmoid(gi[..., :hid] + gh[..., :hid])
-        z = _sigmoid(gi[..., hid:2 * hid] + gh[..., hid:2 * hid])
-        n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
-        return n + z * (h - n)  # = (1 - z) * n + z * h, one array op fewer
 
 
 class Generator:
@@ -67,7 +33,7 @@ class Generator:
     def __init__(self, card: dict, weights: dict[str, np.ndarray], path: str = "<memory>"):
         self.card = card
         self.path = path
-        self.w = _Weights(weights, path)
+        self.w = NamedWeights(weights, path)
         cfg = card["model"]
         self.variant: str = cfg["variant"]
         self.dim_z: int = int(cfg["dim_z"])
@@ -107,21 +73,7 @@ class Generator:
                 raise ModelFileError(f"{card_path}: model card lacks {key!r}")
         if card["format_version"] != FORMAT_VERSION:
             raise ModelFileError(f"{card_path}: format_version {card['format_version']}, this PoseGen reads {FORMAT_VERSION}")
-        with open(weights_path, "rb") as f:
-            blob = f.read()
-        digest = hashlib.sha256(blob).hexdigest()
-        if digest != card["weights_sha256"]:
-            raise ModelFileError(
-                f"{weights_path}: sha256 {digest[:12]}... does not match the card's {str(card['weights_sha256'])[:12]}... "
-                "(corrupt file, or weights from another model)"
-            )
-        try:
-            import io
-
-            with np.load(io.BytesIO(blob), allow_pickle=False) as d:
-                weights = {k: d[k].astype(np.float32) for k in d.files}
-        except Exception as e:  # a zip or npy error from deep inside numpy
-            raise ModelFileError(f"{weights_path}: corrupt weights ({e})") from None
+        weights = load_npz_checked(weights_path, card["weights_sha256"])
         return cls(card, weights, card_path)
 
     def _check_shapes(self) -> None:

@@ -1,0 +1,60 @@
+"""Exported network weights in numpy: checked loading and the layers the samplers and the
+classifier share (PyTorch's layouts, so a state dict exports as it is)."""
+from __future__ import annotations
+
+import hashlib
+import io
+
+import numpy as np
+
+
+class ModelFileError(ValueError):
+    """Missing, corrupt or mismatched model files; the message names the file."""
+
+
+def load_npz_checked(path: str, sha256: str) -> dict[str, np.ndarray]:
+    """The float32 arrays of an .npz whose sha256 must be `sha256` (from its card)."""
+    with open(path, "rb") as f:
+        blob = f.read()
+    digest = hashlib.sha256(blob).hexdigest()
+    if digest != sha256:
+        raise ModelFileError(
+            f"{path}: sha256 {digest[:12]}... does not match the card's {str(sha256)[:12]}... "
+            "(corrupt file, or weights from another model)"
+        )
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as d:
+            return {k: d[k].astype(np.float32) for k in d.files}
+    except Exception as e:  # a zip or npy error from deep inside numpy
+        raise ModelFileError(f"{path}: corrupt weights ({e})") from None
+
+
+def sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+class NamedWeights:
+    """Named float32 arrays of an exported network, with checked access."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], path: str):
+        self.arrays, self.path = arrays, path
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.arrays[name]
+        except KeyError:
+            raise ModelFileError(f"{self.path}: weights lack {name!r} (does the card match these weights?)") from None
+
+    def linear(self, prefix: str, x):
+        """x (..., in) -> (..., out) with torch's Linear layout."""
+        return x @ self[prefix + ".weight"].T + self[prefix + ".bias"]
+
+    def gru(self, prefix: str, x, h, suffix: str = ""):
+        """One GRU step with PyTorch's gate layout (r, z, n): x (B, in), h (B, H) -> (B, H)."""
+        gi = x @ self[f"{prefix}.weight_ih{suffix}"].T + self[f"{prefix}.bias_ih{suffix}"]
+        gh = h @ self[f"{prefix}.weight_hh{suffix}"].T + self[f"{prefix}.bias_hh{suffix}"]
+        hid = h.shape[-1]
+        r = sigmoid(gi[..., :hid] + gh[..., :hid])
+        z = sigmoid(gi[..., hid:2 * hid] + gh[..., hid:2 * hid])
+        n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
+        return n + z * (h - n)  # = (1 - z) * n + z * h, one array op fewer
