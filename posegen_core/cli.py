@@ -7,6 +7,7 @@ import sys
 
 # Kept in step with exporters.formats.FORMATS (the help text must not import the exporters).
 FORMATS = ("npz", "bvh", "glb", "openpose")
+DEFAULT_CLASSIFIER = "models/classifier-bandai2"
 
 
 def _bvh_options(args):
@@ -108,6 +109,69 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _cmd_train_classifier(args) -> int:
+    from train.classifier import export_classifier, train_classifier
+
+    model, card = train_classifier(args.data, iterations=args.iterations, seed=args.seed, threads=args.threads)
+    card["command"] = " ".join(["posegen"] + sys.argv[1:]) if sys.argv[1:2] == ["train-classifier"] else card["command"]
+    print(export_classifier(model, card.pop("labels", None) or _labels_of(args.data), args.out, card))
+    print(f"test accuracy: {card['test_accuracy_windows']:.3f} (windows), {card['test_accuracy_clips']:.3f} (clips)")
+    return 0
+
+
+def _labels_of(data: str) -> list[str]:
+    from train import data as data_mod
+
+    return data_mod.load_or_build(data, log=None).actions
+
+
+def _cmd_eval(args) -> int:
+    from train import evaluate
+
+    if args.protocol == "bandai":
+        report = evaluate.evaluate_bandai(args.models or "models", args.classifier, data=args.data or "bandai2", samples=args.samples,
+                                          repetitions=args.repetitions, seed=args.seed)
+    elif args.protocol == "humanact12":
+        if not args.data:
+            raise evaluate.EvaluationError("--protocol humanact12 needs --data PATH (a HumanAct12 folder or humanact12poses.pkl)")
+        from .paths import shared_dir
+
+        clf = args.classifier if args.classifier != DEFAULT_CLASSIFIER else os.path.join(
+            shared_dir(), "models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
+        report = evaluate.evaluate_humanact12(args.data, clf, args.models, samples=args.samples,
+                                              repetitions=args.repetitions, seed=args.seed)
+    else:
+        raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12")
+    report["command"] = " ".join(["posegen"] + sys.argv[1:]) if sys.argv[1:2] == ["eval"] else None
+    for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}"):
+        print(p)
+    print(evaluate.markdown_table(report), end="")
+    return 0
+
+
+def _cmd_interpolate(args) -> int:
+    from exporters.preview import write_strip
+
+    from .generator import Generator
+
+    gen = Generator.load(args.model)
+    motions = gen.interpolate(args.from_action, args.to_action, steps=args.steps, frames=args.frames, seed=args.seed,
+                              style=args.style)
+    kind = "within" if args.from_action == args.to_action else "between"
+    titles = [f"alpha {m.metadata['alpha']:.2f} ({m.action})" for m in motions]
+    write_strip(motions, args.out, every=args.every, title=f"{args.from_action} -> {args.to_action} ({kind} actions)",
+                titles=titles)
+    print(args.out)
+    if args.motions:
+        from exporters.formats import parse_formats, write_motions
+
+        os.makedirs(args.motions, exist_ok=True)
+        stem = f"{args.from_action}-to-{args.to_action}"
+        for p in write_motions(motions, args.motions, stem, parse_formats(args.format)):
+            print(p)
+    return 0
+
+
 def _cmd_export(args) -> int:
     from train.export import export_run
 
@@ -173,6 +237,41 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True)
     t.set_defaults(func=_cmd_train)
 
+    tc = sub.add_parser("train-classifier", help="train the evaluation classifier (Action2Motion's architecture)")
+    tc.add_argument("--data", default="bandai2")
+    tc.add_argument("--iterations", type=int, default=2000)
+    tc.add_argument("--seed", type=int, default=0)
+    tc.add_argument("--threads", type=int, default=1)
+    tc.add_argument("--out", default=DEFAULT_CLASSIFIER)
+    tc.set_defaults(func=_cmd_train_classifier)
+
+    ev = sub.add_parser("eval", help="the paper's Table 1 (Action2Motion's protocol) for every model in a folder")
+    ev.add_argument("--models", default=None,
+                    help="folder of model folders (bandai: default models/; humanact12: default none, ground truth only)")
+    ev.add_argument("--report", default="reports", help="folder for the JSON and Markdown report")
+    ev.add_argument("--protocol", default="bandai", help="bandai (our data and classifier) or humanact12")
+    ev.add_argument("--data", default=None, help="bandai: dataset (default bandai2); humanact12: its folder or .pkl")
+    ev.add_argument("--classifier", default=DEFAULT_CLASSIFIER,
+                    help="classifier folder (humanact12: default the released one in ../shared)")
+    ev.add_argument("--samples", type=int, default=3000)
+    ev.add_argument("--repetitions", type=int, default=20)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.set_defaults(func=_cmd_eval)
+
+    ip = sub.add_parser("interpolate", help="latent interpolation strips (paper section 4.3, figures 9 and 10)")
+    ip.add_argument("--from", dest="from_action", required=True)
+    ip.add_argument("--to", dest="to_action", required=True)
+    ip.add_argument("--steps", type=int, default=5)
+    ip.add_argument("--frames", type=int, default=64)
+    ip.add_argument("--every", type=int, default=8)
+    ip.add_argument("--seed", type=int, default=0)
+    ip.add_argument("--style", default=None)
+    ip.add_argument("--model", default=None)
+    ip.add_argument("--out", default="interpolation.png")
+    ip.add_argument("--motions", default=None, help="also write the motions into this folder")
+    ip.add_argument("--format", default="npz,bvh", help="formats of --motions")
+    ip.set_defaults(func=_cmd_interpolate)
+
     e = sub.add_parser("export", help="export a training run to a numpy model folder")
     e.add_argument("run")
     e.add_argument("--out", default=None)
@@ -189,14 +288,15 @@ def main(argv: list[str] | None = None) -> int:
 
     from .bvh import BvhError
     from .datasets import DatasetError
+    from .metrics import EvaluationError
     from .generator import GenerationError, ModelFileError
     from .motion import MotionError
     from .retarget import RetargetError
 
     try:
         return args.func(args)
-    except (BvhError, DatasetError, FormatError, GenerationError, GltfExportError, ModelFileError, MotionError,
-            PoseGuideError, RetargetError, OSError) as e:
+    except (BvhError, DatasetError, EvaluationError, FormatError, GenerationError, GltfExportError, ModelFileError,
+            MotionError, PoseGuideError, RetargetError, OSError) as e:
         print(f"posegen {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,73 @@
+"""Action2Motion's action classifier in numpy: GRU(72 -> 128, 2 layers) over the joint
+sequence -> Linear(128 -> 30) -> tanh (the 30-d feature FID is computed on) -> Linear(30 -> C).
+
+The GRU starts from zeros, so features are deterministic. Input: (B, T, 24, 3) joints in
+metres with the root of frame 0 subtracted (done here).
+
+A classifier is a folder with `classifier.json` (labels, the data it was trained on, its
+test accuracy, the weights' sha256) and `classifier.npz` (torch's state-dict names:
+recurrent.weight_ih_l0 ..., linear1.*, linear2.*).
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from .nn import ModelFileError, NamedWeights, load_npz_checked
+
+CARD_NAME, WEIGHTS_NAME = "classifier.json", "classifier.npz"
+
+
+def classifier_input(joints: np.ndarray) -> np.ndarray:
+    """(B, T, 24, 3) joints -> (B, T, 72) with frame 0's root subtracted."""
+    j = np.asarray(joints, dtype=np.float32)
+    return (j - j[:, :1, :1, :]).reshape(j.shape[0], j.shape[1], -1)
+
+
+class ActionClassifier:
+    def __init__(self, card: dict, weights: dict[str, np.ndarray], path: str = "<memory>"):
+        self.card, self.path = card, path
+        self.w = NamedWeights(weights, path)
+        self.labels: tuple[str, ...] = tuple(card["labels"])
+        self.layers = sum(1 for k in weights if k.startswith("recurrent.weight_ih_l"))
+        self.hidden = self.w["recurrent.weight_hh_l0"].shape[1]
+        if self.w["linear2.weight"].shape[0] != len(self.labels):
+            raise ModelFileError(f"{path}: {self.w['linear2.weight'].shape[0]} outputs for {len(self.labels)} labels")
+
+    @classmethod
+    def load(cls, folder: str) -> "ActionClassifier":
+        card_path, weights_path = os.path.join(folder, CARD_NAME), os.path.join(folder, WEIGHTS_NAME)
+        for p in (card_path, weights_path):
+            if not os.path.isfile(p):
+                raise ModelFileError(f"{p}: classifier file missing")
+        try:
+            with open(card_path, encoding="utf-8") as f:
+                card = json.load(f)
+            card["labels"], card["weights_sha256"]
+        except (OSError, ValueError, KeyError) as e:
+            raise ModelFileError(f"{card_path}: not a readable classifier card ({e})") from None
+        return cls(card, load_npz_checked(weights_path, card["weights_sha256"]), card_path)
+
+    def features(self, joints: np.ndarray, batch: int = 1000) -> np.ndarray:
+        """(B, T, 24, 3) joints -> (B, 30) tanh features."""
+        x = classifier_input(joints)
+        out = []
+        for s in range(0, x.shape[0], batch):
+            seq = x[s:s + batch]
+            h = [np.zeros((seq.shape[0], self.hidden), np.float32) for _ in range(self.layers)]
+            for t in range(seq.shape[1]):
+                inp = seq[:, t]
+                for k in range(self.layers):
+                    h[k] = inp = self.w.gru("recurrent", inp, h[k], suffix=f"_l{k}")
+            out.append(np.tanh(self.w.linear("linear1", h[-1])))
+        return np.concatenate(out).astype(np.float32)
+
+    def logits(self, features: np.ndarray) -> np.ndarray:
+        """(B, 30) features -> (B, C) class scores."""
+        return self.w.linear("linear2", features)
+
+    def predict(self, joints: np.ndarray) -> np.ndarray:
+        """(B, T, 24, 3) -> (B,) label indices."""
+        return np.argmax(self.logits(self.features(joints)), axis=1)

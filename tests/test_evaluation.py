@@ -1,0 +1,164 @@
+"""Evaluation: the measures, the classifiers (ours and the released HumanAct12 one, torch and
+numpy), `posegen eval` and `posegen interpolate`."""
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from posegen_core import metrics
+from posegen_core.classifier import ActionClassifier
+from posegen_core.cli import main
+from tests.conftest import require_shared
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLASSIFIER = os.path.join(ROOT, "models", "classifier-bandai2")
+
+
+def test_frechet_distance_against_closed_forms():
+    # Diagonal covariances: |mu1 - mu2|^2 + sum (sqrt a - sqrt b)^2.
+    a, b = np.array([1.0, 4.0, 9.0]), np.array([4.0, 1.0, 1.0])
+    mu1, mu2 = np.array([0.0, 1.0, 2.0]), np.array([1.0, 1.0, 0.0])
+    want = 1 + 4 + ((np.sqrt(a) - np.sqrt(b)) ** 2).sum()
+    assert metrics.frechet_distance(mu1, np.diag(a), mu2, np.diag(b)) == pytest.approx(want)
+    # Full covariances: tr sqrt(C1 C2) from the eigenvalues of the (non-symmetric) product.
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(5, 5)), rng.normal(size=(5, 5))
+    c1, c2 = x @ x.T + np.eye(5), y @ y.T + np.eye(5)
+    tr_root = np.sqrt(np.linalg.eigvals(c1 @ c2).real).sum()
+    assert metrics.frechet_distance(np.zeros(5), c1, np.zeros(5), c2) == pytest.approx(np.trace(c1 + c2) - 2 * tr_root)
+    f = rng.normal(size=(500, 4))
+    assert abs(metrics.fid(f, f)) < 1e-9 and metrics.fid(f, f + 1.0) == pytest.approx(4.0, rel=1e-6)
+
+
+def test_diversity_multimodality_skating_jitter():
+    rng = np.random.default_rng(0)
+    feats = np.concatenate([np.zeros((50, 3)), np.full((50, 3), 2.0)])
+    labels = np.repeat([0, 1], 50)
+    assert metrics.multimodality(feats, labels, rng) == 0.0  # same-label samples coincide
+    div = metrics.diversity(feats, rng, pairs=2000)
+    assert div == pytest.approx(np.sqrt(12) * 0.5, rel=0.1)  # half the pairs are 2 * sqrt(3) apart
+    # A foot sliding on the floor at 0.5 m/s skates at 0.5 m/s; lifted, it does not count.
+    fps, t = 20.0, np.arange(40)
+    joints = np.zeros((1, 40, 24, 3))
+    joints[0, :, :, 0] = (0.5 / fps * t)[:, None]
+    assert metrics.foot_skating(joints, fps) == pytest.approx(0.5)
+    lifted = joints.copy()
+    lifted[0, :, [7, 10], 1] = 0.3  # the left foot is in the air while it moves
+    lifted[0, :, [8, 11], 0] = 0.0  # the right foot stands still on the floor
+    assert metrics.foot_skating(lifted, fps) == pytest.approx(0.0)
+    assert metrics.jitter(joints, fps) == pytest.approx(0.0, abs=1e-9)  # constant velocity
+    fall = np.zeros((1, 40, 24, 3))
+    fall[0, :, :, 1] = (-0.5 * 9.81 * (t / fps) ** 2)[:, None]
+    assert metrics.jitter(fall, fps) == pytest.approx(9.81)
+    mean, half = metrics.mean_interval([1.0, 2.0, 3.0])
+    assert mean == 2.0 and half == pytest.approx(1.96 / np.sqrt(3))
+
+
+def test_released_humanact12_classifier_loads_and_numpy_matches_torch():
+    from train.classifier import load_a2m_checkpoint, predict
+
+    path = require_shared("models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
+    model = load_a2m_checkpoint(path)  # strict load: the architecture matches the saved weights
+    assert model.recurrent.num_layers == 2 and model.recurrent.hidden_size == 128 and model.linear2.out_features == 12
+    from posegen_core import datasets
+
+    arrays = {k: v.detach().numpy() for k, v in model.state_dict().items()}
+    numpy_clf = ActionClassifier({"labels": list(datasets.HUMANACT12_ACTIONS)}, arrays)
+    joints = np.random.default_rng(0).normal(scale=0.3, size=(16, 60, 24, 3)).astype(np.float32)
+    feats_t, logits_t = predict(model, joints)
+    feats_n = numpy_clf.features(joints)
+    assert feats_n.shape == (16, 30) and np.abs(feats_n - feats_t).max() < 1e-5
+    assert np.abs(numpy_clf.logits(feats_n) - logits_t).max() < 1e-4
+
+
+def test_our_classifier_is_committed_and_works(sample_dir):
+    from train.classifier import MotionClassifier, predict
+
+    clf = ActionClassifier.load(CLASSIFIER)
+    assert clf.card["test_accuracy_clips"] > 0.8 and clf.card["test_clips"] > 100
+    model = MotionClassifier(len(clf.labels))
+    model.load_state_dict({k: torch.from_numpy(v) for k, v in clf.w.arrays.items()})
+    from posegen_core import bvh, retarget
+
+    motion = retarget.to_smpl24(bvh.read(os.path.join(sample_dir, "dataset-2_run_normal_001.bvh")))
+    from posegen_core.datasets import resample
+
+    joints = resample(motion.joints, motion.fps, 20.0)[None, :60].astype(np.float32)
+    assert np.abs(clf.features(joints) - predict(model.eval(), joints)[0]).max() < 1e-5
+    assert clf.labels[int(clf.predict(joints)[0])] == "run"
+
+
+def _dataset2_sample(sample_dir, tmp_path):
+    folder = tmp_path / "bandai2-sample"
+    folder.mkdir()
+    for f in os.listdir(sample_dir):
+        if f.startswith("dataset-2_"):
+            os.symlink(os.path.join(sample_dir, f), folder / f)
+    return str(folder)
+
+
+@pytest.mark.slow
+def test_eval_writes_a_table_for_every_model(sample_dir, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copytree(os.path.join(ROOT, "posegen_core", "models", "default"), models / "bundled")
+    data = _dataset2_sample(sample_dir, tmp_path)
+    code = main(["eval", "--models", str(models), "--data", data, "--classifier", CLASSIFIER, "--samples", "100",
+                 "--repetitions", "3", "--report", str(tmp_path / "reports")])
+    assert code == 0, capsys.readouterr().err
+    report = json.load(open(tmp_path / "reports" / "table1-bandai.json"))
+    assert set(report["rows"]) == {"ground truth (test clips)", "bundled"} and report["repetitions"] == 3
+    for row in report["rows"].values():
+        s = row["summary"]
+        assert 0 <= s["accuracy"]["mean"] <= 1 and s["fid"]["mean"] >= 0 and s["diversity"]["mean"] > 0
+        assert s["foot_skating"]["mean"] >= 0 and s["jitter"]["mean"] > 0
+    table = open(tmp_path / "reports" / "table1-bandai.md").read()
+    assert table.splitlines()[0].startswith("| method | Accuracy") and "| bundled (" in table
+
+
+def test_eval_bad_input(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "half").mkdir()
+    (empty / "half" / "card.json").write_text("{}")  # no weights.npz
+    assert main(["eval", "--models", str(empty), "--report", str(tmp_path / "r")]) == 2
+    assert "no model folders" in capsys.readouterr().err
+    assert main(["eval", "--protocol", "kinetics", "--models", str(empty)]) == 2
+    assert "valid: bandai, humanact12" in capsys.readouterr().err
+    assert main(["eval", "--protocol", "humanact12", "--data", str(empty)]) == 2
+    assert "no HumanAct12 files" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_humanact12_protocol_runs_on_humanact12_shaped_data(tmp_path, capsys):
+    """Ground truth through the released classifier, on files in HumanAct12's naming and shape."""
+    require_shared("models", "a2m-humanact12-classifier")
+    folder = tmp_path / "humanact12"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(24):
+        walk = np.cumsum(rng.normal(scale=0.01, size=(70, 24, 3)), axis=0)
+        np.save(folder / f"P01G01R01F{i:04d}T0070A{1 + i % 12:02d}01.npy", walk)
+    assert main(["eval", "--protocol", "humanact12", "--data", str(folder), "--samples", "24", "--repetitions", "2",
+                 "--report", str(tmp_path / "r")]) == 0
+    report = json.load(open(tmp_path / "r" / "table1-humanact12.json"))
+    assert report["clips"] == 24 and list(report["rows"]) == ["ground truth"]
+    assert main(["eval", "--protocol", "humanact12", "--data", str(folder), "--models", os.path.join(ROOT, "models"),
+                 "--report", str(tmp_path / "r2")]) == 2
+    assert "are not HumanAct12's" in capsys.readouterr().err
+
+
+def test_interpolate_command_draws_strips_and_writes_motions(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "fig.png"
+    assert main(["interpolate", "--from", "walk", "--to", "run", "--steps", "3", "--frames", "32",
+                 "--out", str(out), "--motions", str(tmp_path / "m")]) == 0
+    img = Image.open(out)
+    assert img.height >= 3 * 120 and img.width >= 4 * 120  # 3 rows, 32 / 8 = 4 figures each
+    assert sorted(os.listdir(tmp_path / "m")) == [f"walk-to-run_{i:03d}.{e}" for i in range(3) for e in ("bvh", "npz")]
+    assert main(["interpolate", "--from", "walk", "--to", "walk", "--steps", "4", "--out", str(tmp_path / "w.png")]) == 0

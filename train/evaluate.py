@@ -1,0 +1,219 @@
+"""The paper's Table 1 with Action2Motion's protocol, on our data and classifier, plus foot
+skating and jitter; and the HumanAct12 protocol with the released classifier.
+
+Per repetition each model samples `samples` sequences (an equal number per action, any
+style, 60 frames) with fresh noise; the ground-truth row draws as many windows of the
+held-out test clips. FID compares the classifier features of each set with those of the
+training windows. Sampling and classifier features run in torch here for speed; the numpy
+classifier gives the same features (tests).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+import torch
+
+from posegen_core import datasets, metrics
+from posegen_core.metrics import EvaluationError
+from posegen_core.generator import Generator
+from posegen_core.nn import ModelFileError
+
+from .classifier import MotionClassifier, load_a2m_checkpoint, predict
+from .model import ModelConfig, MotionVAE, features_to_joints, make_condition
+
+MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter")
+HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
+           "foot_skating": "Foot skating (m/s) ↓", "jitter": "Jitter (m/s²) ↓"}
+ROW_ORDER = ("a2m", "full", "ipg", "gcn")
+
+
+def torch_generator(gen: Generator) -> MotionVAE:
+    """The numpy Generator's weights in the torch model, for fast batched sampling."""
+    cfg = ModelConfig(variant=gen.variant, num_actions=len(gen.actions), num_styles=len(gen.styles), dim_z=gen.dim_z,
+                      hidden=gen.hidden, decoder_layers=gen.decoder_layers,
+                      **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers") if k in gen.card["model"]})
+    model = MotionVAE(cfg, gen.feature_mean, gen.feature_std)
+    state = {k: torch.from_numpy(v) for k, v in gen.w.arrays.items() if k != "rest_offsets"}
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if unexpected or any(not k.startswith(("post_", "init_encoder")) for k in missing):
+        raise ModelFileError(f"{gen.path}: weights do not fit the {gen.variant} model (missing {missing[:3]}, extra {unexpected[:3]})")
+    return model.eval()
+
+
+@torch.no_grad()
+def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_lengths: np.ndarray, seed: int,
+                  batch: int = 1000) -> np.ndarray:
+    """(N,) action indices -> (N, T, 24, 3) joints sampled with any style."""
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for s in range(0, len(labels), batch):
+        a = torch.from_numpy(labels[s:s + batch])
+        cond = make_condition(a, torch.full_like(a, -1), frames, model.cfg)
+        eps = torch.randn(len(a), frames, model.cfg.dim_z, generator=g)
+        eps_init = torch.randn(len(a), model.cfg.dim_z, generator=g)
+        feats = model.sample(cond, eps, eps_init)
+        out.append(features_to_joints(feats, torch.from_numpy(bone_lengths).float().expand(len(a), -1)).numpy())
+    return np.concatenate(out)
+
+
+def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
+            rng: np.random.Generator) -> dict:
+    feats, logits = predict(classifier, joints)
+    return {
+        "accuracy": metrics.accuracy(logits, labels),
+        "fid": metrics.frechet_distance(*reference, *metrics.gaussian(feats)),
+        "diversity": metrics.diversity(feats, rng),
+        "multimodality": metrics.multimodality(feats, labels, rng),
+        "foot_skating": metrics.foot_skating(joints, fps),
+        "jitter": metrics.jitter(joints, fps),
+    }
+
+
+def find_models(folder: str) -> dict[str, str]:
+    """{row name: model folder} for every model folder (card.json + weights.npz) in `folder`."""
+    if not os.path.isdir(folder):
+        raise EvaluationError(f"{folder}: no such models folder")
+    found = {}
+    for name in sorted(os.listdir(folder)):
+        sub = os.path.join(folder, name)
+        if os.path.isfile(os.path.join(sub, "card.json")) and os.path.isfile(os.path.join(sub, "weights.npz")):
+            found[name] = sub
+    if not found:
+        raise EvaluationError(f"{folder}: no model folders (each needs card.json and weights.npz)")
+    return found
+
+
+def _summarise(runs: list[dict]) -> dict:
+    return {m: dict(zip(("mean", "interval"), metrics.mean_interval([r[m] for r in runs]))) for m in MEASURES}
+
+
+def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2", samples: int = 3000,
+                    repetitions: int = 20, seed: int = 0, log=print) -> dict:
+    """Table 1 on a Bandai-Namco dataset: ground truth and every model in models_dir."""
+    from posegen_core.classifier import ActionClassifier
+
+    from . import data as data_mod
+
+    torch.set_num_threads(max(1, os.cpu_count() or 1))
+    folders = find_models(models_dir)
+    clf_np = ActionClassifier.load(classifier_dir)
+    classifier = MotionClassifier(len(clf_np.labels))
+    classifier.load_state_dict({k: torch.from_numpy(v) for k, v in clf_np.w.arrays.items()})
+    classifier.eval()
+    windows = data_mod.load_or_build(data, log=log)
+    if list(clf_np.labels) != list(windows.actions):
+        raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
+    train_idx, test_idx = windows.subset("train"), windows.subset("test")
+    reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
+    per_class = samples // len(windows.actions)
+    labels = np.repeat(np.arange(len(windows.actions)), per_class)
+    rows: dict[str, dict] = {}
+    started = time.time()
+    runs = []
+    for r in range(repetitions):
+        rng = np.random.default_rng([seed, r, 0])
+        idx = rng.choice(test_idx, len(labels))
+        runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
+    rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None}
+    for name, folder in folders.items():
+        gen = Generator.load(folder)
+        if list(gen.actions) != list(windows.actions):
+            raise EvaluationError(f"{folder}: its actions are not {data}'s")
+        model = torch_generator(gen)
+        lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
+        runs = []
+        for r in range(repetitions):
+            rng = np.random.default_rng([seed, r, 1])
+            joints = sample_joints(model, labels, windows.joints.shape[1], lengths, seed=seed * 1000 + r)
+            runs.append(measure(classifier, joints, labels, reference, gen.fps, rng))
+        rows[name] = {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+        if log:
+            log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
+                f"({time.time() - started:.0f} s)")
+    return {
+        "protocol": "bandai", "data": data, "samples": len(labels), "repetitions": repetitions, "seed": seed,
+        "classifier": {k: clf_np.card.get(k) for k in ("data", "test_accuracy_windows", "test_accuracy_clips", "test_clips")},
+        "reference": f"classifier features of the {len(train_idx)} training windows",
+        "rows": rows, "seconds": time.time() - started,
+    }
+
+
+def humanact12_windows(path: str, frames: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """HumanAct12 clips as (N, frames, 24, 3) joints (a random crop per clip, short clips
+    padded with their last pose, as Action2Motion) and (N,) coarse labels 0..11."""
+    rng = np.random.default_rng(seed)
+    joints, labels = [], []
+    reader = datasets.iter_humanact12_pkl if str(path).endswith(".pkl") else datasets.iter_humanact12_npy
+    for clip in reader(path):
+        start = int(rng.integers(0, max(clip.num_frames - frames, 0) + 1))
+        joints.append(datasets.crop_or_pad(clip.joints, frames, start))
+        labels.append(datasets.HUMANACT12_ACTIONS.index(clip.action))
+    if not joints:
+        raise EvaluationError(f"{path}: no HumanAct12 clips")
+    return np.stack(joints).astype(np.float32), np.array(labels)
+
+
+def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | None = None, samples: int = 3000,
+                        repetitions: int = 20, seed: int = 0, log=print) -> dict:
+    """The HumanAct12 protocol: ground truth, and every model in models_dir trained on
+    HumanAct12's 12 actions (others are refused: the classifier knows only these)."""
+    classifier = load_a2m_checkpoint(classifier_path)
+    joints, labels = humanact12_windows(data_path, seed=seed)
+    feats, _ = predict(classifier, joints)
+    reference = metrics.gaussian(feats)
+    started = time.time()
+    rows = {}
+    runs = []
+    for r in range(repetitions):
+        rng = np.random.default_rng([seed, r, 0])
+        idx = rng.choice(len(labels), min(samples, len(labels)), replace=False)
+        runs.append(measure(classifier, joints[idx], labels[idx], reference, datasets.HUMANACT12_FPS, rng))
+    rows["ground truth"] = {"summary": _summarise(runs), "folder": None}
+    for name, folder in (find_models(models_dir).items() if models_dir else []):
+        gen = Generator.load(folder)
+        if list(gen.actions) != list(datasets.HUMANACT12_ACTIONS):
+            raise EvaluationError(f"{folder}: its actions ({', '.join(gen.actions[:3])}, ...) are not HumanAct12's "
+                                  f"({', '.join(datasets.HUMANACT12_ACTIONS)})")
+        model = torch_generator(gen)
+        per = np.repeat(np.arange(12), samples // 12)
+        runs = []
+        for r in range(repetitions):
+            rng = np.random.default_rng([seed, r, 1])
+            gj = sample_joints(model, per, 60, np.linalg.norm(gen.rest_offsets, axis=-1), seed=seed * 1000 + r)
+            runs.append(measure(classifier, gj, per, reference, gen.fps, rng))
+        rows[name] = {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+    return {"protocol": "humanact12", "data": data_path, "clips": int(len(labels)), "samples": samples,
+            "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
+            "rows": rows, "seconds": time.time() - started}
+
+
+def markdown_table(report: dict) -> str:
+    """The report as a Markdown table shaped like the paper's Table 1 (mean ± 95% interval)."""
+    def order(item):
+        name, row = item
+        if row["folder"] is None:
+            return (0, name)
+        variant = row.get("variant", "")
+        return (1 + (ROW_ORDER.index(variant) if variant in ROW_ORDER else len(ROW_ORDER)), name)
+
+    lines = ["| method | " + " | ".join(HEADERS[m] for m in MEASURES) + " |", "|---" * (len(MEASURES) + 1) + "|"]
+    for name, row in sorted(report["rows"].items(), key=order):
+        s = row["summary"]
+        label = name if row["folder"] is None else f"{name} ({row['variant']})"
+        lines.append(f"| {label} | " + " | ".join(f"{s[m]['mean']:.3f} ± {s[m]['interval']:.3f}" for m in MEASURES) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict, folder: str, name: str) -> list[str]:
+    from posegen_core._io import atomic_write
+
+    os.makedirs(folder, exist_ok=True)
+    json_path, md_path = os.path.join(folder, f"{name}.json"), os.path.join(folder, f"{name}.md")
+    with atomic_write(json_path) as f:
+        f.write((json.dumps(report, indent=2) + "\n").encode())
+    with atomic_write(md_path) as f:
+        f.write(markdown_table(report).encode())
+    return [json_path, md_path]
