@@ -6,9 +6,9 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
-
 import numpy as np
+
+from benchmarks.timing import best_of
 
 
 def long_motion(frames: int):
@@ -22,15 +22,6 @@ def long_motion(frames: int):
     return Motion.from_lie(root, lie, DEFAULT_REST_OFFSETS, fps=20)
 
 
-def _best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return min(times)
-
-
 def run(frames: int = 10_000, repeats: int = 3) -> list[dict]:
     from exporters.bvh import write_bvh
     from exporters.gltf import write_glb
@@ -38,8 +29,8 @@ def run(frames: int = 10_000, repeats: int = 3) -> list[dict]:
     motion = long_motion(frames)
     with tempfile.TemporaryDirectory() as tmp:
         bvh_path = os.path.join(tmp, "long.bvh")
-        bvh_s = _best_of(lambda: write_bvh(motion, bvh_path), repeats)
-        glb_s = _best_of(lambda: write_glb(motion, os.path.join(tmp, "long.glb")), repeats)
+        bvh_s = best_of(lambda: write_bvh(motion, bvh_path), repeats)
+        glb_s = best_of(lambda: write_glb(motion, os.path.join(tmp, "long.glb")), repeats)
         script = os.path.join(os.path.dirname(__file__), "blender_bvh_export.py")
         r = subprocess.run([sys.executable, script, bvh_path, os.path.join(tmp, "blender.bvh")],
                            capture_output=True, text=True, timeout=1800)

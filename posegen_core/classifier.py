@@ -10,12 +10,11 @@ recurrent.weight_ih_l0 ..., linear1.*, linear2.*).
 """
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
 
-from .nn import ModelFileError, NamedWeights, load_npz_checked
+from .nn import ModelFileError, NamedWeights, load_card_and_weights
 
 CARD_NAME, WEIGHTS_NAME = "classifier.json", "classifier.npz"
 
@@ -38,17 +37,9 @@ class ActionClassifier:
 
     @classmethod
     def load(cls, folder: str) -> "ActionClassifier":
-        card_path, weights_path = os.path.join(folder, CARD_NAME), os.path.join(folder, WEIGHTS_NAME)
-        for p in (card_path, weights_path):
-            if not os.path.isfile(p):
-                raise ModelFileError(f"{p}: classifier file missing")
-        try:
-            with open(card_path, encoding="utf-8") as f:
-                card = json.load(f)
-            card["labels"], card["weights_sha256"]
-        except (OSError, ValueError, KeyError) as e:
-            raise ModelFileError(f"{card_path}: not a readable classifier card ({e})") from None
-        return cls(card, load_npz_checked(weights_path, card["weights_sha256"]), card_path)
+        card_path = os.path.join(folder, CARD_NAME)
+        card, weights = load_card_and_weights(card_path, os.path.join(folder, WEIGHTS_NAME), ("labels",), "classifier")
+        return cls(card, weights, card_path)
 
     def features(self, joints: np.ndarray, batch: int = 1000) -> np.ndarray:
         """(B, T, 24, 3) joints -> (B, 30) tanh features."""

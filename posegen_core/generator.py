@@ -7,7 +7,6 @@ and the rest skeleton). `Generator.load()` with no path loads the bundled defaul
 """
 from __future__ import annotations
 
-import json
 import os
 from typing import Sequence
 
@@ -15,7 +14,7 @@ import numpy as np
 
 from .features import FEATURE_DIM, features_to_lie
 from .motion import Motion
-from .nn import ModelFileError, NamedWeights, load_npz_checked
+from .nn import ModelFileError, NamedWeights, load_card_and_weights
 
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
@@ -60,20 +59,9 @@ class Generator:
         card_path = path if path.endswith(".json") else os.path.join(path, CARD_NAME)
         folder = os.path.dirname(card_path)
         weights_path = os.path.join(folder, WEIGHTS_NAME)
-        for p in (card_path, weights_path):
-            if not os.path.isfile(p):
-                raise ModelFileError(f"{p}: model file missing")
-        try:
-            with open(card_path, encoding="utf-8") as f:
-                card = json.load(f)
-        except (OSError, ValueError) as e:
-            raise ModelFileError(f"{card_path}: not a readable model card ({e})") from None
-        for key in ("format_version", "model", "actions", "styles", "fps", "frames", "weights_sha256"):
-            if key not in card:
-                raise ModelFileError(f"{card_path}: model card lacks {key!r}")
+        card, weights = load_card_and_weights(card_path, weights_path, ("format_version", "model", "actions", "styles", "fps", "frames"))
         if card["format_version"] != FORMAT_VERSION:
             raise ModelFileError(f"{card_path}: format_version {card['format_version']}, this PoseGen reads {FORMAT_VERSION}")
-        weights = load_npz_checked(weights_path, card["weights_sha256"])
         return cls(card, weights, card_path)
 
     def _check_shapes(self) -> None:

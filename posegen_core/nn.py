@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
+import os
 
 import numpy as np
 
@@ -27,6 +29,22 @@ def load_npz_checked(path: str, sha256: str) -> dict[str, np.ndarray]:
             return {k: d[k].astype(np.float32) for k in d.files}
     except Exception as e:  # a zip or npy error from deep inside numpy
         raise ModelFileError(f"{path}: corrupt weights ({e})") from None
+
+
+def load_card_and_weights(card_path: str, weights_path: str, required: tuple[str, ...], what: str = "model"):
+    """(card dict, float32 arrays) of a JSON card and its .npz, whose sha256 the card holds."""
+    for p in (card_path, weights_path):
+        if not os.path.isfile(p):
+            raise ModelFileError(f"{p}: {what} file missing")
+    try:
+        with open(card_path, encoding="utf-8") as f:
+            card = json.load(f)
+    except (OSError, ValueError) as e:
+        raise ModelFileError(f"{card_path}: not a readable {what} card ({e})") from None
+    for key in required + ("weights_sha256",):
+        if key not in card:
+            raise ModelFileError(f"{card_path}: {what} card lacks {key!r}")
+    return card, load_npz_checked(weights_path, card["weights_sha256"])
 
 
 def sigmoid(x):
