@@ -145,6 +145,14 @@ def _cmd_eval(args) -> int:
     report["command"] = " ".join(["posegen"] + sys.argv[1:]) if sys.argv[1:2] == ["eval"] else None
     for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}"):
         print(p)
+    if args.update_cards:
+        from train.export import record_metrics
+
+        for row in report["rows"].values():
+            if row["folder"]:
+                record_metrics(row["folder"], "table1", {
+                    "protocol": args.protocol, "samples": report["samples"], "repetitions": report["repetitions"],
+                    "command": report["command"], "summary": row["summary"]})
     print(evaluate.markdown_table(report), end="")
     return 0
 
@@ -256,6 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--samples", type=int, default=3000)
     ev.add_argument("--repetitions", type=int, default=20)
     ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--update-cards", action="store_true", help="record each model's row in its model card")
     ev.set_defaults(func=_cmd_eval)
 
     ip = sub.add_parser("interpolate", help="latent interpolation strips (paper section 4.3, figures 9 and 10)")

@@ -109,6 +109,19 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     return folder
 
 
+def record_metrics(folder: str, key: str, value) -> None:
+    """Add a measured figure to a model folder's card (card.json and MODEL_CARD.md); the
+    weights and their sha256 stay as they are."""
+    path = os.path.join(folder, CARD_NAME)
+    with open(path, encoding="utf-8") as f:
+        card = json.load(f)
+    card.setdefault("metrics", {})[key] = value
+    with atomic_write(path) as f:
+        f.write((json.dumps(card, indent=2) + "\n").encode())
+    with atomic_write(os.path.join(folder, "MODEL_CARD.md")) as f:
+        f.write(model_card_markdown(card).encode())
+
+
 def model_card_markdown(card: dict) -> str:
     """The card as a page for people: data and licence, command, settings, figures."""
     t = card["training"]
@@ -133,7 +146,16 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 | action | data | generated |
 |---|---|---|
 {rows}
-"""
+{_table1_markdown(card["metrics"].get("table1"))}"""
+
+
+def _table1_markdown(table1: dict | None) -> str:
+    if not table1:
+        return ""
+    s = table1["summary"]
+    cells = " | ".join(f"{s[m]['mean']:.3f} ± {s[m]['interval']:.3f}" for m in s)
+    return (f"\nEvaluation ({table1['protocol']} protocol, {table1['samples']} samples x {table1['repetitions']} repetitions, "
+            f"mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(s) + " |\n|" + "---|" * len(s) + f"\n| {cells} |\n")
 
 
 def root_speed_table(gen, windows: data_mod.WindowSet, samples: int = 64, frames: int = 60, seed: int = 0) -> dict:
