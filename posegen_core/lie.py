@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import rotations as rot
-from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, NUM_JOINTS, PARENTS, RAW_OFFSETS
+from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, LEVELS, NUM_JOINTS, PARENTS, RAW_OFFSETS
 
 
 def _check_joints(joints: np.ndarray, name: str = "joints") -> np.ndarray:
@@ -84,24 +84,30 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     lead = joints.shape[:-2]
     world = np.zeros(lead + (NUM_JOINTS, 3, 3))
     local = np.zeros(lead + (NUM_JOINTS, 3, 3))
-    for j in range(NUM_JOINTS):
-        parent_world = np.broadcast_to(np.eye(3), lead + (3, 3)) if PARENTS[j] < 0 else world[..., PARENTS[j], :, :]
-        kids = CHILDREN[j]
-        if j in BRANCH_FRAMES:
-            left, right, up = BRANCH_FRAMES[j]
-            offset = joints[..., (left, right, up), :] - joints[..., j, None, :]
-            now = _branch_frame(offset[..., 0, :], offset[..., 1, :], offset[..., 2, :])
-            at_rest = _branch_frame(rest[left], rest[right], rest[up])
-            world[..., j, :, :] = now @ at_rest.T
-            local[..., j, :, :] = np.swapaxes(parent_world, -1, -2) @ world[..., j, :, :]
-        elif kids:
-            child = kids[0]
-            d_parent = np.einsum("...ji,...j->...i", parent_world, joints[..., child, :] - joints[..., j, :])
-            local[..., j, :, :] = rot.rotation_between(np.broadcast_to(rest[child], d_parent.shape), d_parent)
-            world[..., j, :, :] = parent_world @ local[..., j, :, :]
-        else:
-            local[..., j, :, :] = np.eye(3)
-            world[..., j, :, :] = parent_world
+    local[..., :, :, :] = np.eye(3)  # leaves keep the identity
+    for level in LEVELS:
+        # One array operation for the level's single-child joints; branch joints one by one.
+        single = [j for j in level if j not in BRANCH_FRAMES and CHILDREN[j]]
+        for j in level:
+            if j in BRANCH_FRAMES:
+                left, right, up = BRANCH_FRAMES[j]
+                offset = joints[..., (left, right, up), :] - joints[..., j, None, :]
+                now = _branch_frame(offset[..., 0, :], offset[..., 1, :], offset[..., 2, :])
+                at_rest = _branch_frame(rest[left], rest[right], rest[up])
+                world[..., j, :, :] = now @ at_rest.T
+                if PARENTS[j] >= 0:
+                    local[..., j, :, :] = np.swapaxes(world[..., PARENTS[j], :, :], -1, -2) @ world[..., j, :, :]
+                else:
+                    local[..., j, :, :] = world[..., j, :, :]
+            elif not CHILDREN[j]:
+                world[..., j, :, :] = world[..., PARENTS[j], :, :]
+        if single:
+            js = np.array(single)
+            kids = np.array([CHILDREN[j][0] for j in single])
+            parent_world = world[..., PARENTS[js], :, :]
+            d_parent = np.einsum("...ji,...j->...i", parent_world, joints[..., kids, :] - joints[..., js, :])
+            local[..., js, :, :] = rot.rotation_between(np.broadcast_to(rest[kids], d_parent.shape), d_parent)
+            world[..., js, :, :] = parent_world @ local[..., js, :, :]
     return joints[..., 0, :].copy(), rot.matrix_to_quat_wxyz(local)
 
 
@@ -111,8 +117,8 @@ def rig_world_matrices(local_quat_wxyz: np.ndarray) -> np.ndarray:
     if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
         raise ValueError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
     world = rot.quat_wxyz_to_matrix(q)
-    for j in range(1, NUM_JOINTS):
-        world[..., j, :, :] = world[..., PARENTS[j], :, :] @ world[..., j, :, :]
+    for level in LEVELS[1:]:
+        world[..., level, :, :] = world[..., PARENTS[level], :, :] @ world[..., level, :, :]
     return world
 
 
@@ -126,9 +132,9 @@ def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, res
     rest = np.asarray(rest_offsets, dtype=np.float64)
     joints = np.zeros(world.shape[:-2] + (3,))
     joints[..., 0, :] = root_translation
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        joints[..., j, :] = joints[..., p, :] + world[..., p, :, :] @ rest[j]
+    for level in LEVELS[1:]:
+        parents = PARENTS[level]
+        joints[..., level, :] = joints[..., parents, :] + np.einsum("...ij,...j->...i", world[..., parents, :, :], rest[level])
     return joints
 
 

@@ -83,3 +83,15 @@ BRANCH_FRAMES: dict[int, tuple[int, int, int]] = {0: (1, 2, 3), 9: (13, 14, 12)}
 
 # Graph edges (parent, child) of the tree, for the GCN and drawing.
 EDGES: tuple[tuple[int, int], ...] = tuple((int(PARENTS[j]), j) for j in range(1, NUM_JOINTS))
+
+
+def _depths() -> np.ndarray:
+    depth = np.zeros(NUM_JOINTS, dtype=np.int64)
+    for j in range(1, NUM_JOINTS):
+        depth[j] = depth[PARENTS[j]] + 1
+    return depth
+
+
+# Joints grouped by depth in the tree (root first): a level's joints depend only on earlier
+# levels, so tree passes can handle a whole level in one array operation.
+LEVELS: tuple[np.ndarray, ...] = tuple(np.nonzero(_depths() == d)[0] for d in range(int(_depths().max()) + 1))
