@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import sys
 
-from benchmarks import bench_blender, bench_bvh_read, bench_export, bench_sampler, bench_train_step
+from benchmarks import bench_blender, bench_bvh_read, bench_eval, bench_export, bench_sampler, bench_train_step
 
-BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "export": bench_export, "sampler": bench_sampler, "train_step": bench_train_step}
+BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "eval": bench_eval, "export": bench_export, "sampler": bench_sampler, "train_step": bench_train_step}
 
 
 def main(names: list[str]) -> int:
