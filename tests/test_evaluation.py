@@ -108,7 +108,7 @@ def test_eval_writes_a_table_for_every_model(sample_dir, tmp_path, capsys, monke
     shutil.copytree(os.path.join(ROOT, "posegen_core", "models", "default"), models / "bundled")
     data = _dataset2_sample(sample_dir, tmp_path)
     code = main(["eval", "--models", str(models), "--data", data, "--classifier", CLASSIFIER, "--samples", "100",
-                 "--repetitions", "3", "--report", str(tmp_path / "reports")])
+                 "--repetitions", "3", "--report", str(tmp_path / "reports"), "--update-cards"])
     assert code == 0, capsys.readouterr().err
     report = json.load(open(tmp_path / "reports" / "table1-bandai.json"))
     assert set(report["rows"]) == {"ground truth (test clips)", "bundled"} and report["repetitions"] == 3
@@ -118,6 +118,12 @@ def test_eval_writes_a_table_for_every_model(sample_dir, tmp_path, capsys, monke
         assert s["foot_skating"]["mean"] >= 0 and s["jitter"]["mean"] > 0
     table = open(tmp_path / "reports" / "table1-bandai.md").read()
     assert table.splitlines()[0].startswith("| method | Accuracy") and "| bundled (" in table
+    # --update-cards: the row is in the model's card, which still loads (weights untouched).
+    from posegen_core import Generator
+
+    card = Generator.load(str(models / "bundled")).card
+    assert card["metrics"]["table1"]["summary"] == report["rows"]["bundled"]["summary"]
+    assert "Evaluation (bandai protocol, 100 samples x 3 repetitions" in open(models / "bundled" / "MODEL_CARD.md").read()
 
 
 def test_eval_bad_input(tmp_path, capsys):
