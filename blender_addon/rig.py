@@ -85,7 +85,7 @@ def _channels(motion: Motion, fps: float, start_frame: float) -> list[tuple[str,
     location = motion.root_translation - bind[0]  # in the pelvis bone's frame = Y-up
     out = []
     for i in range(3):
-        out.append((f'pose.bones["pelvis"].location', i, "pelvis", np.stack([frames, location[:, i]], 1)))
+        out.append(('pose.bones["pelvis"].location', i, "pelvis", np.stack([frames, location[:, i]], 1)))
     for j, name in enumerate(JOINT_NAMES):
         for i in range(4):
             out.append((f'pose.bones["{name}"].rotation_quaternion', i, name,
@@ -205,15 +205,6 @@ def motion_from_rig(obj) -> Motion:
     root = location + rest_joint_positions(rest)[0]
     fps = float(action.get("posegen_fps", bpy.context.scene.render.fps / bpy.context.scene.render.fps_base))
     return Motion.from_rotations(root, quats, rest, fps, action=action.name)
-
-
-def world_joints(obj, frame: float) -> np.ndarray:
-    """(24, 3) world positions of the rig's joints at a scene frame, in Y-up metres."""
-    scene = bpy.context.scene
-    scene.frame_set(int(np.floor(frame)), subframe=float(frame - np.floor(frame)))
-    mw = obj.matrix_world
-    heads = np.array([list(mw @ obj.pose.bones[n].head) for n in JOINT_NAMES])
-    return heads @ Y_UP_TO_Z_UP  # inverse of the (orthogonal) Y-up -> Z-up map
 
 
 def place(obj, x_offset: float) -> None:
