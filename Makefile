@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: install test test-fast bench demo addon clean
+.PHONY: install test test-fast bench demo addon eval clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -11,7 +11,7 @@ $(BIN)/python:
 install: $(BIN)/python tools/node/node_modules/.package-lock.json
 	$(BIN)/pip install -q --upgrade pip
 	# torch==2.13.0 is the CPU build on this machine's disk; numpy<2 keeps bpy usable.
-	$(BIN)/pip install -q -e '.[train,export,test]' 'numpy<2'
+	$(BIN)/pip install -q -e '.[train,test]' 'numpy<2'
 	# Debian's Blender 3.4.1: the tests run the batch script through a real `blender -b`.
 	command -v blender >/dev/null || (apt-get install -y -q blender python3-numpy >/dev/null || \
 		(apt-get update -q >/dev/null && apt-get install -y -q blender python3-numpy >/dev/null))
@@ -34,6 +34,10 @@ bench: install
 # The README's main command: generate with the bundled model.
 demo: install
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
+
+# The paper's Table 1 on dataset-2 for every model in models/ -> reports/ (and each model card).
+eval: install
+	$(BIN)/posegen eval --models models --report reports --update-cards
 
 # The Blender add-on zip, built and validated by Blender's own extension tool.
 addon: install
