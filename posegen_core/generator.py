@@ -50,6 +50,17 @@ class Generator:
         self.feature_std = self.w["feature_std"]
         self.rest_offsets = self.w["rest_offsets"].astype(np.float64)
         self._check_shapes()
+        self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
+
+    def _gcn_layer(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Layer i of the GCN as (mix weight by scale (C, K*C_out), adjacency rows (24, 24*K),
+        bias): y = adjacency rows @ (x @ weight), batched, as train/model.py's MSGCNLayer."""
+        pre = f"pose_head.gcn.{i}"
+        adjacency, weight = self.w[pre + ".adjacency"], self.w[pre + ".mix.weight"]
+        scales, joints, _ = adjacency.shape
+        by_scale = weight.reshape(weight.shape[0], -1, scales).transpose(1, 2, 0).reshape(weight.shape[1] // scales, -1)
+        rows = adjacency.transpose(1, 2, 0).reshape(joints, joints * scales)
+        return np.ascontiguousarray(by_scale), np.ascontiguousarray(rows), self.w[pre + ".mix.bias"]
 
     # ------------------------------------------------------------ loading
     @classmethod
@@ -120,10 +131,9 @@ class Generator:
         if self.uses_gcn:
             x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
             x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(h.shape[0], 24, self.gcn_channels)
-            for i in range(self.gcn_layers):
+            for i, (by_scale, rows, bias) in enumerate(self._gcn):
                 pre = f"pose_head.gcn.{i}"
-                agg = np.einsum("kij,bjc->bick", w[pre + ".adjacency"], x).reshape(x.shape[0], 24, -1)
-                y = w.linear(pre + ".mix", agg)
+                y = np.matmul(rows, (x @ by_scale).reshape(x.shape[0], rows.shape[1], -1)) + bias
                 mean = y.mean(-1, keepdims=True)
                 var = y.var(-1, keepdims=True)
                 y = (y - mean) / np.sqrt(var + 1e-5) * w[pre + ".norm.weight"] + w[pre + ".norm.bias"]

@@ -26,9 +26,21 @@ def load_npz_checked(path: str, sha256: str) -> dict[str, np.ndarray]:
         )
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as d:
-            return {k: d[k].astype(np.float32) for k in d.files}
+            return {k: flush_tiny(d[k].astype(np.float32)) for k in d.files}
     except Exception as e:  # a zip or npy error from deep inside numpy
         raise ModelFileError(f"{path}: corrupt weights ({e})") from None
+
+
+# Weights of dead units decay towards 0 in training, down to 1e-37 and below; their
+# products with activations are subnormal floats, on which BLAS runs 5-10x slower.
+DEAD_WEIGHT = 1e-20
+
+
+def flush_tiny(a: np.ndarray) -> np.ndarray:
+    """Values below DEAD_WEIGHT in magnitude set to 0 (in place): no result changes by more
+    than 1e-17, and matmuls keep their speed."""
+    a[np.abs(a) < DEAD_WEIGHT] = 0.0
+    return a
 
 
 def load_card_and_weights(card_path: str, weights_path: str, required: tuple[str, ...], what: str = "model"):

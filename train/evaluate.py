@@ -98,6 +98,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
+    torch.set_flush_denormal(True)  # subnormal products of decayed weights slow CPU matmuls
     folders = find_models(models_dir)
     clf_np = ActionClassifier.load(classifier_dir)
     classifier = MotionClassifier(len(clf_np.labels))

@@ -11,6 +11,7 @@ import torch
 
 from posegen_core._io import atomic_write
 from posegen_core.generator import CARD_NAME, FORMAT_VERSION, WEIGHTS_NAME
+from posegen_core.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
@@ -30,7 +31,7 @@ DATA_CARDS = {
 def model_state_to_arrays(model: MotionVAE, rest_offsets: np.ndarray) -> dict[str, np.ndarray]:
     """The float32 arrays the numpy sampler reads."""
     arrays = {
-        k: v.detach().cpu().numpy().astype(np.float32)
+        k: flush_tiny(v.detach().cpu().numpy().astype(np.float32))
         for k, v in model.state_dict().items()
         if k.startswith(_SAMPLING_PREFIXES)
     }

@@ -118,6 +118,9 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     averages the gradients, which equals the single-process step on the whole batch.
     """
     torch.set_num_threads(cfg.threads)
+    # Weights of dead units decay to ~1e-37; without flushing, their subnormal products make
+    # CPU matmuls many times slower.
+    torch.set_flush_denormal(True)
     rank, world = _distributed()
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
