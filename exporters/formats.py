@@ -25,6 +25,14 @@ class BvhOptions:
     naming: str = "smpl"
 
 
+@dataclasses.dataclass(frozen=True)
+class GuideOptions:
+    """Pose guides: image size and the field of view of the camera fitted to each motion."""
+    width: int = 512
+    height: int = 512
+    fov_deg: float = 40.0
+
+
 def parse_formats(spec: str) -> list[str]:
     """'bvh,glb' -> ['bvh', 'glb']; unknown names raise FormatError listing the valid ones."""
     formats = [f.strip().lower() for f in spec.split(",") if f.strip()]
@@ -35,11 +43,11 @@ def parse_formats(spec: str) -> list[str]:
 
 
 def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: Sequence[str],
-                  bvh: BvhOptions = BvhOptions(), body: bool = True) -> list[str]:
+                  bvh: BvhOptions = BvhOptions(), body: bool = True, guides: GuideOptions = GuideOptions()) -> list[str]:
     """Write motions in each format into out_dir (which must exist); returns the paths."""
     from .bvh import write_bvh
     from .gltf import write_glb
-    from .openpose import write_pose_guides
+    from .openpose import fit_camera, write_pose_guides
 
     written = []
     for fmt in formats:
@@ -54,7 +62,8 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
             elif fmt == "bvh":
                 written.append(write_bvh(m, path + ".bvh", order=bvh.order, units=bvh.units, naming=bvh.naming))
             elif fmt == "openpose":
-                written.append(write_pose_guides(m, path + "_openpose"))
+                camera = fit_camera(m, guides.width, guides.height, guides.fov_deg)
+                written.append(write_pose_guides(m, path + "_openpose", camera=camera))
     return written
 
 

@@ -16,18 +16,31 @@ def _bvh_options(args):
     return BvhOptions(order=args.euler, units=args.units, naming=args.naming)
 
 
+def _guide_options(args):
+    from exporters.formats import GuideOptions
+
+    try:
+        width, height = (int(v) for v in args.guide_size.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"posegen: error: --guide-size must look like 512x512, got {args.guide_size!r}") from None
+    if width < 1 or height < 1 or not 1 <= args.guide_fov < 180:
+        raise SystemExit("posegen: error: --guide-size needs positive sides and --guide-fov 1 to 179 degrees")
+    return GuideOptions(width, height, args.guide_fov)
+
+
 def _cmd_generate(args) -> int:
     from exporters.formats import parse_formats, write_motions
 
     from .generator import Generator
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
-    bvh_options = _bvh_options(args)
+    bvh_options, guide_options = _bvh_options(args), _guide_options(args)
     gen = Generator.load(args.model)
     motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
     os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
-    written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body)
+    written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body,
+                            guides=guide_options)
     if not args.no_preview:
         from exporters.preview import write_strip
 
@@ -209,6 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default="out")
     g.add_argument("--no-preview", action="store_true")
     _add_file_options(g)
+    g.add_argument("--guide-size", default="512x512", help="openpose: image size WxH in pixels")
+    g.add_argument("--guide-fov", type=float, default=40.0, help="openpose: camera field of view (degrees)")
     g.set_defaults(func=_cmd_generate)
 
     c = sub.add_parser("convert", help="convert a motion file: .bvh (any known skeleton), .glb or .npz to .bvh, .glb or .npz")

@@ -73,14 +73,17 @@ def test_glb_bad_input_writes_nothing(tmp_path):
         read_glb(str(bad))
 
 
-@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root can write anywhere")
 def test_unwritable_folder(tmp_path):
+    """A read-only folder (root may write anywhere, except into sysfs)."""
+    folder = "/sys" if os.geteuid() == 0 else str(tmp_path)
     os.chmod(tmp_path, 0o500)
     try:
-        with pytest.raises(PermissionError, match="not writable"):
-            write_glb(some_motion(), str(tmp_path / "a.glb"))
+        for write in (lambda p: write_glb(some_motion(), p), lambda p: openpose.write_pose_guides(some_motion(), p)):
+            with pytest.raises(PermissionError, match="not writable"):
+                write(os.path.join(folder, "out.glb"))
     finally:
         os.chmod(tmp_path, 0o700)
+    assert os.listdir(tmp_path) == []
 
 
 def test_nan_and_empty_motions_are_refused_before_writing():
@@ -162,11 +165,13 @@ def test_formats_and_convert_round_trip(tmp_path, sample_dir):
 def test_cli_generate_every_format_and_errors(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["generate", "--action", "wave-right-hand", "--count", "2", "--frames", "12",
-                 "--format", "npz,bvh,glb,openpose", "--out", str(out), "--naming", "mixamo", "--units", "cm"]) == 0
+                 "--format", "npz,bvh,glb,openpose", "--out", str(out), "--naming", "mixamo", "--units", "cm",
+                 "--guide-size", "320x240"]) == 0
     listed = capsys.readouterr().out.split()
     assert sorted(os.listdir(out)) == sorted(os.path.basename(p) for p in listed)
     assert len(read_glb(str(out / "wave-right-hand.glb"))) == 2
     assert bvh.read(str(out / "wave-right-hand_001.bvh")).names[0] == "mixamorig:Hips"
+    assert Image.open(out / "wave-right-hand_000_openpose" / "images" / "frame_000011.png").size == (320, 240)
     assert main(["generate", "--action", "walk", "--format", "bvh,gif", "--out", str(tmp_path / "none")]) == 2
     assert "valid: npz, bvh, glb, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
     assert main(["convert", str(tmp_path / "missing.bvh"), str(tmp_path / "x.glb")]) == 2
