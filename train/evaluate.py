@@ -22,7 +22,7 @@ from posegen_core.generator import Generator
 from posegen_core.nn import ModelFileError
 
 from .classifier import MotionClassifier, load_a2m_checkpoint, predict
-from .model import ModelConfig, MotionVAE, features_to_joints, make_condition
+from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
 
 MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter")
 HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
@@ -90,6 +90,7 @@ def _summarise(runs: list[dict]) -> dict:
     return {m: dict(zip(("mean", "interval"), metrics.mean_interval([r[m] for r in runs]))) for m in MEASURES}
 
 
+@flushing_denormals
 def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2", samples: int = 3000,
                     repetitions: int = 20, seed: int = 0, log=print) -> dict:
     """Table 1 on a Bandai-Namco dataset: ground truth and every model in models_dir."""
@@ -98,7 +99,6 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
-    torch.set_flush_denormal(True)  # subnormal products of decayed weights slow CPU matmuls
     folders = find_models(models_dir)
     clf_np = ActionClassifier.load(classifier_dir)
     classifier = MotionClassifier(len(clf_np.labels))
@@ -157,6 +157,7 @@ def humanact12_windows(path: str, frames: int = 60, seed: int = 0) -> tuple[np.n
     return np.stack(joints).astype(np.float32), np.array(labels)
 
 
+@flushing_denormals
 def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | None = None, samples: int = 3000,
                         repetitions: int = 20, seed: int = 0, log=print) -> dict:
     """The HumanAct12 protocol: ground truth, and every model in models_dir trained on

@@ -7,6 +7,7 @@ The condition of frame t is [one-hot action, one-hot style (zeros: any style), t
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -17,6 +18,20 @@ from posegen_core.features import FEATURE_DIM
 from posegen_core.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
 
 VARIANTS = ("a2m", "ipg", "gcn", "full")
+
+
+def flushing_denormals(fn):
+    """Run fn with torch flushing subnormal floats to zero, then restore the default. Weights
+    of dead units decay to ~1e-37, and their subnormal products make CPU matmuls many times
+    slower."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        torch.set_flush_denormal(True)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_flush_denormal(False)
+    return wrapper
 
 
 @dataclasses.dataclass

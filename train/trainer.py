@@ -18,7 +18,7 @@ import torch
 from posegen_core._io import atomic_write
 
 from . import data as data_mod
-from .model import ModelConfig, MotionVAE, features_to_joints, make_condition
+from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
 
 
 @dataclasses.dataclass
@@ -111,6 +111,7 @@ def _distributed() -> tuple[int, int]:
     return dist.get_rank(), world
 
 
+@flushing_denormals
 def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     """Train (or resume) into out_dir; returns the model.
 
@@ -118,9 +119,6 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     averages the gradients, which equals the single-process step on the whole batch.
     """
     torch.set_num_threads(cfg.threads)
-    # Weights of dead units decay to ~1e-37; without flushing, their subnormal products make
-    # CPU matmuls many times slower.
-    torch.set_flush_denormal(True)
     rank, world = _distributed()
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
