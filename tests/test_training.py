@@ -100,12 +100,18 @@ def _ddp_gradient(rank, world, port, out_path):
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
     torch.manual_seed(0)
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
-    net = torch.nn.parallel.DistributedDataParallel(MotionVAE(cfg, np.zeros(72), np.ones(72)))
-    batch = [x[rank::world] for x in make_batch(cfg, batch_size=8, frames=12)]
+    net = torch.nn.parallel.DistributedDataParallel(MotionVAE(cfg, np.zeros(72), np.ones(72)).double())
+    batch = [x[rank::world] for x in _as_float64(make_batch(cfg, batch_size=8, frames=12))]
     loss_terms(net, batch, 1e-3, 1e-3)[0].backward()
     if rank == 0:
         torch.save(torch.cat([p.grad.flatten() for p in net.module.parameters()]), out_path)
     dist.destroy_process_group()
+
+
+def _as_float64(batch):
+    # In float64 the sharded and whole-batch gradients agree to rounding; in float32 the
+    # batch-size-dependent matmul kernels of the GCN layers alone differ by ~1e-3 relative.
+    return [x.double() if x.is_floating_point() else x for x in batch]
 
 
 @pytest.mark.slow
@@ -125,11 +131,11 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
     mp.spawn(_ddp_gradient, args=(2, port, str(tmp_path / "g.pt")), nprocs=2)
     torch.manual_seed(0)
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
-    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    loss_terms(model, make_batch(cfg, batch_size=8, frames=12), 1e-3, 1e-3)[0].backward()
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72)).double()
+    loss_terms(model, _as_float64(make_batch(cfg, batch_size=8, frames=12)), 1e-3, 1e-3)[0].backward()
     whole = torch.cat([p.grad.flatten() for p in model.parameters()])
     ddp = torch.load(tmp_path / "g.pt")
-    assert (ddp - whole).abs().max() < 1e-4 * whole.abs().max()
+    assert (ddp - whole).abs().max() < 1e-10 * whole.abs().max()
 
 
 @pytest.mark.slow
