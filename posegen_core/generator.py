@@ -52,15 +52,17 @@ class Generator:
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
 
-    def _gcn_layer(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Layer i of the GCN as (mix weight by scale (C, K*C_out), adjacency rows (24, 24*K),
-        bias): y = adjacency rows @ (x @ weight), batched, as train/model.py's MSGCNLayer."""
+    def _gcn_layer(self, i: int) -> dict[str, np.ndarray]:
+        """Layer i of the GCN for joint-major activations (24, B, C): the stacked adjacency
+        (K*24, 24), the mix weight of each scale (K, C, C_out), bias and LayerNorm affine.
+        y = sum_k (A_k @ x) @ W_k: one product over the joints, K over the channels, no copies."""
         pre = f"pose_head.gcn.{i}"
         adjacency, weight = self.w[pre + ".adjacency"], self.w[pre + ".mix.weight"]
         scales, joints, _ = adjacency.shape
-        by_scale = weight.reshape(weight.shape[0], -1, scales).transpose(1, 2, 0).reshape(weight.shape[1] // scales, -1)
-        rows = adjacency.transpose(1, 2, 0).reshape(joints, joints * scales)
-        return np.ascontiguousarray(by_scale), np.ascontiguousarray(rows), self.w[pre + ".mix.bias"]
+        by_scale = weight.reshape(weight.shape[0], -1, scales).transpose(2, 1, 0)  # (K, C, C_out)
+        return {"adjacency": np.ascontiguousarray(adjacency.reshape(scales * joints, joints)),
+                "weight": np.ascontiguousarray(by_scale), "bias": self.w[pre + ".mix.bias"],
+                "norm_weight": self.w[pre + ".norm.weight"], "norm_bias": self.w[pre + ".norm.bias"]}
 
     # ------------------------------------------------------------ loading
     @classmethod
@@ -129,17 +131,24 @@ class Generator:
     def _pose_head(self, h):
         w = self.w
         if self.uses_gcn:
+            bsz, joints = h.shape[0], 24
             x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
-            x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(h.shape[0], 24, self.gcn_channels)
-            for i, (by_scale, rows, bias) in enumerate(self._gcn):
-                pre = f"pose_head.gcn.{i}"
-                y = np.matmul(rows, (x @ by_scale).reshape(x.shape[0], rows.shape[1], -1)) + bias
-                mean = y.mean(-1, keepdims=True)
-                var = y.var(-1, keepdims=True)
-                y = (y - mean) / np.sqrt(var + 1e-5) * w[pre + ".norm.weight"] + w[pre + ".norm.bias"]
-                x = np.maximum(y, 0.0)
-            y = np.einsum("bjc,jcd->bjd", x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"]
-            return np.concatenate([y[:, 0], np.pi * np.tanh(y[:, 1:].reshape(h.shape[0], -1))], axis=1)
+            x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(bsz, joints, self.gcn_channels)
+            x = np.ascontiguousarray(x.transpose(1, 0, 2))  # joint-major (24, B, C)
+            for layer in self._gcn:
+                weight = layer["weight"]
+                agg = (layer["adjacency"] @ x.reshape(joints, -1)).reshape(len(weight), joints * bsz, -1)
+                y = agg[0] @ weight[0]
+                for k in range(1, len(weight)):
+                    y += agg[k] @ weight[k]
+                y += layer["bias"]
+                # LayerNorm over channels, with ufunc reductions (np.var's overhead shows at B = 1)
+                inv = 1.0 / y.shape[1]
+                y -= np.add.reduce(y, axis=1, keepdims=True) * inv
+                scale = 1.0 / np.sqrt(np.add.reduce(y * y, axis=1, keepdims=True) * inv + 1e-5)
+                x = np.maximum(y * scale * layer["norm_weight"] + layer["norm_bias"], 0.0).reshape(joints, bsz, -1)
+            y = np.matmul(x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"][:, None, :]  # (24, B, 3)
+            return np.concatenate([y[0], np.pi * np.tanh(y[1:].transpose(1, 0, 2).reshape(bsz, -1))], axis=1)
         y = w.linear("pose_head.out", h)
         return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
 

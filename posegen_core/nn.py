@@ -84,7 +84,7 @@ class NamedWeights:
         gi = x @ self[f"{prefix}.weight_ih{suffix}"].T + self[f"{prefix}.bias_ih{suffix}"]
         gh = h @ self[f"{prefix}.weight_hh{suffix}"].T + self[f"{prefix}.bias_hh{suffix}"]
         hid = h.shape[-1]
-        r = sigmoid(gi[..., :hid] + gh[..., :hid])
-        z = sigmoid(gi[..., hid:2 * hid] + gh[..., hid:2 * hid])
+        rz = sigmoid(gi[..., :2 * hid] + gh[..., :2 * hid])  # both gates in one pass
+        r, z = rz[..., :hid], rz[..., hid:]
         n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
         return n + z * (h - n)  # = (1 - z) * n + z * h, one array op fewer
