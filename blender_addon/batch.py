@@ -55,8 +55,7 @@ def main(argv: list[str]) -> int:
     import bpy
 
     operations, rig = _import_addon()
-    from exporters.bvh import write_bvh
-    from exporters.gltf import write_glb
+    from exporters.formats import write_motions
 
     started = time.perf_counter()
     try:
@@ -71,16 +70,12 @@ def main(argv: list[str]) -> int:
         rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
         motions = [rig.motion_from_rig(o) for o in rigs]
         stem = args.action + (f"_{args.style}" if args.style else "")
-        for fmt in formats:
-            if fmt == "bvh":
-                for i, m in enumerate(motions):
-                    print(f"[posegen] {write_bvh(m, os.path.join(args.out, f'{stem}_{i:03d}.bvh'))}", flush=True)
-            elif fmt == "glb":
-                print(f"[posegen] {write_glb(motions, os.path.join(args.out, f'{stem}.glb'), body=args.body)}", flush=True)
-            else:
-                path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))
-                bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False)
-                print(f"[posegen] {path}", flush=True)
+        for path in write_motions(motions, args.out, stem, [f for f in formats if f != "blend"], body=args.body):
+            print(f"[posegen] {path}", flush=True)
+        if "blend" in formats:
+            path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))
+            bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False)
+            print(f"[posegen] {path}", flush=True)
     except operations.USER_ERRORS as e:
         print(f"posegen batch: error: {e}", file=sys.stderr)
         return 2

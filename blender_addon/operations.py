@@ -4,7 +4,6 @@ scene is as it was."""
 from __future__ import annotations
 
 import contextlib
-import os
 
 import bpy
 
@@ -115,7 +114,4 @@ def export(obj, path: str, fmt: str, body: bool = True) -> str:
     path = bpy.path.abspath(path)
     if not path.lower().endswith("." + fmt):
         path += "." + fmt
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise FileNotFoundError(f"output folder does not exist: {folder}")
     return write_bvh(motion, path) if fmt == "bvh" else write_glb(motion, path, body=body)

@@ -148,8 +148,7 @@ class _Buffer:
 
 
 def _check(motions: Sequence[Motion]) -> np.ndarray:
-    if isinstance(motions, Motion):
-        motions = [motions]
+    """The shared rest offsets of a non-empty list of Motions."""
     if not motions:
         raise GltfExportError("no motions to write")
     rest = motions[0].rest_offsets

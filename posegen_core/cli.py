@@ -5,8 +5,6 @@ import argparse
 import os
 import sys
 
-# Kept in step with exporters.formats.FORMATS (the help text must not import the exporters).
-FORMATS = ("npz", "bvh", "glb", "openpose")
 DEFAULT_CLASSIFIER = "models/classifier-bandai2"
 
 
@@ -118,7 +116,7 @@ def _cmd_train(args) -> int:
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from train.export import export_run
 
-        print(export_run(args.out, command=" ".join(["posegen"] + sys.argv[1:])))
+        print(export_run(args.out, command=args.invocation))
     return 0
 
 
@@ -126,16 +124,10 @@ def _cmd_train_classifier(args) -> int:
     from train.classifier import export_classifier, train_classifier
 
     model, card = train_classifier(args.data, iterations=args.iterations, seed=args.seed, threads=args.threads)
-    card["command"] = " ".join(["posegen"] + sys.argv[1:]) if sys.argv[1:2] == ["train-classifier"] else card["command"]
-    print(export_classifier(model, card.pop("labels", None) or _labels_of(args.data), args.out, card))
+    card["command"] = args.invocation
+    print(export_classifier(model, args.out, card))
     print(f"test accuracy: {card['test_accuracy_windows']:.3f} (windows), {card['test_accuracy_clips']:.3f} (clips)")
     return 0
-
-
-def _labels_of(data: str) -> list[str]:
-    from train import data as data_mod
-
-    return data_mod.load_or_build(data, log=None).actions
 
 
 def _cmd_eval(args) -> int:
@@ -155,7 +147,7 @@ def _cmd_eval(args) -> int:
                                               repetitions=args.repetitions, seed=args.seed)
     else:
         raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12")
-    report["command"] = " ".join(["posegen"] + sys.argv[1:]) if sys.argv[1:2] == ["eval"] else None
+    report["command"] = args.invocation
     for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}"):
         print(p)
     if args.update_cards:
@@ -208,8 +200,10 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from exporters.formats import FORMATS
+
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="subcommand", required=True)
 
     g = sub.add_parser("generate", help="sample motions with a trained model (default: the bundled one)")
     g.add_argument("--action", required=True)
@@ -305,7 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.invocation = " ".join(["posegen", *argv])  # recorded in model cards and reports
     from exporters.formats import FormatError
     from exporters.gltf import GltfExportError
     from exporters.openpose import PoseGuideError
@@ -321,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (BvhError, DatasetError, EvaluationError, FormatError, GenerationError, GltfExportError, ModelFileError,
             MotionError, PoseGuideError, RetargetError, OSError) as e:
-        print(f"posegen {args.command}: error: {e}", file=sys.stderr)
+        print(f"posegen {args.subcommand}: error: {e}", file=sys.stderr)
         return 2
 
 

@@ -53,13 +53,14 @@ def load_a2m_checkpoint(path: str) -> MotionClassifier:
     return model.eval()
 
 
-def export_classifier(model: MotionClassifier, labels, folder: str, card: dict) -> str:
-    """Write classifier.npz and classifier.json for posegen_core.classifier."""
+def export_classifier(model: MotionClassifier, folder: str, card: dict) -> str:
+    """Write classifier.npz and classifier.json (the card, with its "labels") for
+    posegen_core.classifier."""
     os.makedirs(folder, exist_ok=True)
     buf = io.BytesIO()
     np.savez_compressed(buf, **{k: v.detach().numpy().astype(np.float32) for k, v in model.state_dict().items()})
     blob = buf.getvalue()
-    card = {"labels": list(labels), **card, "weights_sha256": hashlib.sha256(blob).hexdigest()}
+    card = {**card, "weights_sha256": hashlib.sha256(blob).hexdigest()}
     with atomic_write(os.path.join(folder, WEIGHTS_NAME)) as f:
         f.write(blob)
     with atomic_write(os.path.join(folder, CARD_NAME)) as f:
@@ -107,6 +108,7 @@ def train_classifier(data: str = "bandai2", iterations: int = 2000, batch_size: 
     clip_correct = [np.bincount(pred[clips == c], minlength=len(windows.actions)).argmax() == truth[clips == c][0]
                     for c in np.unique(clips)]
     card = {
+        "labels": list(windows.actions),
         "architecture": "Action2Motion: GRU(72 -> 128, 2 layers, zero start) -> Linear(128 -> 30) -> tanh -> Linear(30 -> C)",
         "data": data, "train_windows": int(len(train_idx)), "test_windows": int(len(test_idx)),
         "test_clips": int(len(clip_correct)),

@@ -86,6 +86,25 @@ def find_models(folder: str) -> dict[str, str]:
     return found
 
 
+def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, samples: int,
+              frames: int, repetitions: int, seed: int) -> dict:
+    """One model's row: `repetitions` times, samples // len(actions) sequences per action with
+    fresh noise, measured against the reference features."""
+    gen = Generator.load(folder)
+    if list(gen.actions) != list(actions):
+        raise EvaluationError(f"{folder}: its actions ({', '.join(gen.actions[:3])}, ...) are not {data_name}'s "
+                              f"({', '.join(actions)})")
+    model = torch_generator(gen)
+    lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
+    labels = np.repeat(np.arange(len(actions)), samples // len(actions))
+    runs = []
+    for r in range(repetitions):
+        rng = np.random.default_rng([seed, r, 1])
+        joints = sample_joints(model, labels, frames, lengths, seed=seed * 1000 + r)
+        runs.append(measure(classifier, joints, labels, reference, gen.fps, rng))
+    return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+
+
 def _summarise(runs: list[dict]) -> dict:
     return {m: dict(zip(("mean", "interval"), metrics.mean_interval([r[m] for r in runs]))) for m in MEASURES}
 
@@ -109,8 +128,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
-    per_class = samples // len(windows.actions)
-    labels = np.repeat(np.arange(len(windows.actions)), per_class)
+    labels = np.repeat(np.arange(len(windows.actions)), samples // len(windows.actions))
     rows: dict[str, dict] = {}
     started = time.time()
     runs = []
@@ -120,17 +138,8 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None}
     for name, folder in folders.items():
-        gen = Generator.load(folder)
-        if list(gen.actions) != list(windows.actions):
-            raise EvaluationError(f"{folder}: its actions are not {data}'s")
-        model = torch_generator(gen)
-        lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
-        runs = []
-        for r in range(repetitions):
-            rng = np.random.default_rng([seed, r, 1])
-            joints = sample_joints(model, labels, windows.joints.shape[1], lengths, seed=seed * 1000 + r)
-            runs.append(measure(classifier, joints, labels, reference, gen.fps, rng))
-        rows[name] = {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+        rows[name] = model_row(folder, windows.actions, data, classifier, reference, samples, windows.joints.shape[1],
+                               repetitions, seed)
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
@@ -175,21 +184,16 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
         runs.append(measure(classifier, joints[idx], labels[idx], reference, datasets.HUMANACT12_FPS, rng))
     rows["ground truth"] = {"summary": _summarise(runs), "folder": None}
     for name, folder in (find_models(models_dir).items() if models_dir else []):
-        gen = Generator.load(folder)
-        if list(gen.actions) != list(datasets.HUMANACT12_ACTIONS):
-            raise EvaluationError(f"{folder}: its actions ({', '.join(gen.actions[:3])}, ...) are not HumanAct12's "
-                                  f"({', '.join(datasets.HUMANACT12_ACTIONS)})")
-        model = torch_generator(gen)
-        per = np.repeat(np.arange(12), samples // 12)
-        runs = []
-        for r in range(repetitions):
-            rng = np.random.default_rng([seed, r, 1])
-            gj = sample_joints(model, per, 60, np.linalg.norm(gen.rest_offsets, axis=-1), seed=seed * 1000 + r)
-            runs.append(measure(classifier, gj, per, reference, gen.fps, rng))
-        rows[name] = {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+        rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, samples,
+                               joints.shape[1], repetitions, seed)
     return {"protocol": "humanact12", "data": data_path, "clips": int(len(labels)), "samples": samples,
             "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
             "rows": rows, "seconds": time.time() - started}
+
+
+def summary_cells(summary: dict) -> list[str]:
+    """'mean ± interval' of each measure of a row's summary, in MEASURES order."""
+    return [f"{summary[m]['mean']:.3f} ± {summary[m]['interval']:.3f}" for m in MEASURES]
 
 
 def markdown_table(report: dict) -> str:
@@ -205,7 +209,7 @@ def markdown_table(report: dict) -> str:
     for name, row in sorted(report["rows"].items(), key=order):
         s = row["summary"]
         label = name if row["folder"] is None else f"{name} ({row['variant']})"
-        lines.append(f"| {label} | " + " | ".join(f"{s[m]['mean']:.3f} ± {s[m]['interval']:.3f}" for m in MEASURES) + " |")
+        lines.append(f"| {label} | " + " | ".join(summary_cells(s)) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -153,10 +153,11 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 def _table1_markdown(table1: dict | None) -> str:
     if not table1:
         return ""
-    s = table1["summary"]
-    cells = " | ".join(f"{s[m]['mean']:.3f} ± {s[m]['interval']:.3f}" for m in s)
+    from .evaluate import HEADERS, MEASURES, summary_cells
+
     return (f"\nEvaluation ({table1['protocol']} protocol, {table1['samples']} samples x {table1['repetitions']} repetitions, "
-            f"mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(s) + " |\n|" + "---|" * len(s) + f"\n| {cells} |\n")
+            f"mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(HEADERS[m] for m in MEASURES)
+            + " |\n|" + "---|" * len(MEASURES) + f"\n| {' | '.join(summary_cells(table1['summary']))} |\n")
 
 
 def root_speed_table(gen, windows: data_mod.WindowSet, samples: int = 64, frames: int = 60, seed: int = 0) -> dict:
