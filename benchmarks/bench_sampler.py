@@ -1,9 +1,41 @@
-"""The numpy sampler (what Blender and the CLI run) against the torch model on the same batch."""
+"""The numpy sampler (what Blender and the CLI run) against the torch model on the same batch,
+and against itself on OpenBLAS's generic kernel (what OpenBLAS picks on CPUs it does not know)."""
 from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 
 from benchmarks.timing import best_of
+
+N, FRAMES = 1000, 60
+
+
+def batch(gen):
+    """The benchmark's batch: cond (N, T, C), eps (N, T, Z), eps_init (N, Z); actions in turn."""
+    labels = np.zeros((N, len(gen.actions) + len(gen.styles)), np.float32)
+    labels[np.arange(N), np.arange(N) % len(gen.actions)] = 1
+    eps_init, eps = gen.noise(N, FRAMES, seed=0)
+    return gen.condition(labels, FRAMES), eps, eps_init
+
+
+def time_numpy_sampler() -> float:
+    from posegen_core.generator import Generator
+
+    gen = Generator.load()
+    cond, eps, eps_init = batch(gen)
+    return best_of(lambda: gen.sample_features(cond, eps, eps_init))
+
+
+def time_in_subprocess(coretype: str) -> float:
+    """time_numpy_sampler() in a fresh process whose OpenBLAS uses the named kernel."""
+    code = "import json, benchmarks.bench_sampler as b; print(json.dumps(b.time_numpy_sampler()))"
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, OPENBLAS_CORETYPE=coretype),
+                         check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def run() -> list[dict]:
@@ -15,20 +47,22 @@ def run() -> list[dict]:
     gen = Generator.load()
     torch.set_num_threads(2)
     model = torch_generator(gen)
-    n, frames = 1000, 60
-    labels = np.zeros((n, len(gen.actions) + len(gen.styles)), np.float32)
-    labels[np.arange(n), np.arange(n) % len(gen.actions)] = 1
-    cond = gen.condition(labels, frames)
-    eps_init, eps = gen.noise(n, frames, seed=0)
+    cond, eps, eps_init = batch(gen)
 
     ours = best_of(lambda: gen.sample_features(cond, eps, eps_init))
     theirs = best_of(lambda: model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)))
-    motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * n), repeats=1)
+    generic = time_in_subprocess("Prescott")
+    motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * N), repeats=1)
     one = best_of(lambda: gen.generate(gen.actions[0], n=1, frames=60), repeats=5)
+    kernel = os.environ.get("OPENBLAS_CORETYPE", "OpenBLAS's own choice")
     return [
-        {"benchmark": f"numpy sampler, {n} x {frames} frames (features)", "value": ours, "unit": "s",
-         "baseline": "torch sampler, same batch", "baseline_value": theirs, "ratio": theirs / ours, "goal": "<= 1.5 s"},
-        {"benchmark": f"numpy sampler, {n} x {frames} frames to Motions", "value": motions, "unit": "s",
+        {"benchmark": f"numpy sampler, {N} x {FRAMES} frames (features; OpenBLAS kernel {kernel})", "value": ours,
+         "unit": "s", "baseline": "torch sampler, same batch", "baseline_value": theirs, "ratio": theirs / ours,
+         "goal": "<= 1.5 s"},
+        {"benchmark": "the same, OpenBLAS kernel chosen from the CPU flags", "value": ours, "unit": "s",
+         "baseline": "OpenBLAS generic kernel (Prescott, forced)", "baseline_value": generic, "ratio": generic / ours,
+         "goal": "-"},
+        {"benchmark": f"numpy sampler, {N} x {FRAMES} frames to Motions", "value": motions, "unit": "s",
          "baseline": "-", "baseline_value": None, "ratio": None, "goal": "-"},
         {"benchmark": "generate() one 60-frame Motion", "value": one * 1000, "unit": "ms",
          "baseline": "-", "baseline_value": None, "ratio": None, "goal": "<= 20 ms"},

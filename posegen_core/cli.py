@@ -111,7 +111,8 @@ def _cmd_train(args) -> int:
 
     cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
-                      checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f)
+                      checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
+                      init_from=args.init_from)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from train.export import export_run
@@ -245,6 +246,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")
+    t.add_argument("--lr-final", type=float, default=0.0,
+                   help="cosine-decay the learning rate from --lr to this over the run (default: constant)")
+    t.add_argument("--init-from", default="", metavar="CHECKPOINT",
+                   help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--lambda-f", type=float, default=1e-3, help="weight of the initial pose generator's KL L_f")
     t.add_argument("--threads", type=int, default=1)

@@ -52,16 +52,23 @@ class Generator:
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
 
-    def _gcn_layer(self, i: int) -> dict[str, np.ndarray]:
-        """Layer i of the GCN for joint-major activations (24, B, C): the stacked adjacency
-        (K*24, 24), the mix weight of each scale (K, C, C_out), bias and LayerNorm affine.
-        y = sum_k (A_k @ x) @ W_k: one product over the joints, K over the channels, no copies."""
+    def _gcn_layer(self, i: int) -> dict[str, np.ndarray | None]:
+        """Layer i of the GCN for joint-major activations (24, B, C), as
+        y = x @ W_0 + sum_k (A_k @ x) @ W_k for the scales k > 0: the identity scale 0 needs no
+        product over the joints, the others are one product with the stacked adjacency
+        (24 (K-1), 24), then one per scale over the channels (weights (C, C_out)), no copies.
+        LayerNorm's mean over the output channels is linear in y, so the weights and bias come
+        centred over them and y leaves the products with mean zero."""
         pre = f"pose_head.gcn.{i}"
         adjacency, weight = self.w[pre + ".adjacency"], self.w[pre + ".mix.weight"]
         scales, joints, _ = adjacency.shape
         by_scale = weight.reshape(weight.shape[0], -1, scales).transpose(2, 1, 0)  # (K, C, C_out)
-        return {"adjacency": np.ascontiguousarray(adjacency.reshape(scales * joints, joints)),
-                "weight": np.ascontiguousarray(by_scale), "bias": self.w[pre + ".mix.bias"],
+        by_scale = by_scale - by_scale.mean(axis=2, keepdims=True)
+        bias = self.w[pre + ".mix.bias"]
+        first = 1 if np.array_equal(adjacency[0], np.eye(joints, dtype=adjacency.dtype)) else 0
+        return {"self_weight": np.ascontiguousarray(by_scale[0]) if first else None,
+                "adjacency": np.ascontiguousarray(adjacency[first:].reshape(-1, joints)),
+                "weight": np.ascontiguousarray(by_scale[first:]), "bias": bias - bias.mean(),
                 "norm_weight": self.w[pre + ".norm.weight"], "norm_bias": self.w[pre + ".norm.bias"]}
 
     # ------------------------------------------------------------ loading
@@ -136,17 +143,19 @@ class Generator:
             x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(bsz, joints, self.gcn_channels)
             x = np.ascontiguousarray(x.transpose(1, 0, 2))  # joint-major (24, B, C)
             for layer in self._gcn:
+                flat = x.reshape(joints * bsz, -1)
                 weight = layer["weight"]
                 agg = (layer["adjacency"] @ x.reshape(joints, -1)).reshape(len(weight), joints * bsz, -1)
-                y = agg[0] @ weight[0]
-                for k in range(1, len(weight)):
-                    y += agg[k] @ weight[k]
+                terms = ([(flat, layer["self_weight"])] if layer["self_weight"] is not None else []) + list(zip(agg, weight))
+                y = terms[0][0] @ terms[0][1]
+                for a, wk in terms[1:]:
+                    y += a @ wk
                 y += layer["bias"]
-                # LayerNorm over channels, with ufunc reductions (np.var's overhead shows at B = 1)
-                inv = 1.0 / y.shape[1]
-                y -= np.add.reduce(y, axis=1, keepdims=True) * inv
-                scale = 1.0 / np.sqrt(np.add.reduce(y * y, axis=1, keepdims=True) * inv + 1e-5)
-                x = np.maximum(y * scale * layer["norm_weight"] + layer["norm_bias"], 0.0).reshape(joints, bsz, -1)
+                # LayerNorm of the already centred y, in place (np.var's overhead shows at B = 1)
+                y *= (1.0 / np.sqrt(np.einsum("ij,ij->i", y, y) * (1.0 / y.shape[1]) + 1e-5))[:, None]
+                y *= layer["norm_weight"]
+                y += layer["norm_bias"]
+                x = np.maximum(y, 0.0, out=y).reshape(joints, bsz, -1)
             y = np.matmul(x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"][:, None, :]  # (24, B, 3)
             return np.concatenate([y[0], np.pi * np.tanh(y[1:].transpose(1, 0, 2).reshape(bsz, -1))], axis=1)
         y = w.linear("pose_head.out", h)

@@ -24,6 +24,10 @@ def random_model(variant: str, seed: int = 0) -> MotionVAE:
     mean = rng.normal(scale=0.1, size=FEATURE_DIM)
     std = rng.uniform(0.5, 1.5, size=FEATURE_DIM)
     model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES)), mean, std)
+    with torch.no_grad():  # LayerNorms start as the identity affine; make theirs count in the parity test
+        for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.normal_(0.0, 0.2)
     return model.eval()
 
 

@@ -147,3 +147,34 @@ def test_torchrun_training_with_two_processes(tmp_path, sample_dir, env):
     assert r.returncode == 0, r.stderr[-2000:]
     state = weights(tmp_path / "two")
     assert state["iteration"] == 4 and len(state["history"]) == 4
+
+
+def test_cosine_learning_rate_runs_from_lr_to_lr_final():
+    from train.trainer import TrainConfig, learning_rate
+
+    cfg = TrainConfig(iterations=101, lr=1e-3, lr_final=1e-5)
+    lrs = [learning_rate(cfg, i) for i in range(101)]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-5)
+    assert lrs[50] == pytest.approx((1e-3 + 1e-5) / 2)
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert {learning_rate(TrainConfig(lr=3e-4), i) for i in (0, 1500, 2999)} == {3e-4}
+
+
+@pytest.mark.slow
+def test_init_from_continues_an_earlier_run_and_the_card_says_so(tmp_path, sample_dir, env):
+    first, second = tmp_path / "first", tmp_path / "second"
+    subprocess.run(train_cmd(sample_dir, first, iterations=2), env=env, check=True, capture_output=True)
+    cmd = train_cmd(sample_dir, second, iterations=2) + ["--init-from", str(first / "checkpoint.pt"), "--lr-final", "1e-5"]
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    assert f"starting from the weights of {first / 'checkpoint.pt'} (iteration 2)" in out.stdout
+    import json
+
+    card = json.loads((second / "model" / "card.json").read_text())
+    (earlier,) = card["training"]["started_from"]
+    assert earlier["iterations"] == 2 and earlier["train_config"]["lr_final"] == 0.0
+    text = (second / "model" / "MODEL_CARD.md").read_text()
+    assert "cosine-decayed to 1e-05" in text and "Started from the weights of a run of 2 iterations" in text
+    # Another model's checkpoint is refused by name.
+    other = [a if a != "full" else "a2m" for a in train_cmd(sample_dir, tmp_path / "third", iterations=2)]
+    r = subprocess.run(other + ["--init-from", str(first / "checkpoint.pt")], env=env, capture_output=True, text=True)
+    assert r.returncode != 0 and f"--init-from {first / 'checkpoint.pt'} holds another model" in r.stderr

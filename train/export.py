@@ -86,6 +86,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "train_windows": int(len(windows.subset("train"))),
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
+            "started_from": state.get("lineage", []),
             "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
                                   f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
                                   f"--seed {tcfg['seed']} --out {run_dir}",
@@ -138,8 +139,8 @@ def model_card_markdown(card: dict) -> str:
 - Output: {card['frames']} frames at {card['fps']:g} fps per trained sequence (longer ones are generated autoregressively).
 - Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
 - Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
-- Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, Adam lr {t['settings']['lr']:g}).
-- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
+- Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, {_lr_text(t['settings'])}).
+{_lineage_markdown(t.get('started_from', []))}- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
 - Weights sha256: `{card['weights_sha256']}`.
 
 Mean horizontal pelvis speed per action (m/s), training data beside 64 generated 60-frame samples:
@@ -148,6 +149,20 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 |---|---|---|
 {rows}
 {_table1_markdown(card["metrics"].get("table1"))}"""
+
+
+def _lr_text(settings: dict) -> str:
+    if settings.get("lr_final", 0) > 0:
+        return f"Adam lr {settings['lr']:g} cosine-decayed to {settings['lr_final']:g}"
+    return f"Adam lr {settings['lr']:g}"
+
+
+def _lineage_markdown(lineage: list) -> str:
+    """One line per earlier run the weights started from (posegen train --init-from)."""
+    return "".join(
+        f"- Started from the weights of a run of {run['iterations']} iterations ({run['train_config']['variant']}, "
+        f"batch {run['train_config']['batch_size']}, {_lr_text(run['train_config'])}, lambda_f {run['train_config'].get('lambda_f', 1e-3):g}).\n"
+        for run in lineage)
 
 
 def _table1_markdown(table1: dict | None) -> str:

@@ -28,6 +28,7 @@ class TrainConfig:
     iterations: int = 3000
     batch_size: int = 128
     lr: float = 1e-3               # Action2Motion: 2e-4 over 50k iterations; we train ~15x shorter
+    lr_final: float = 0.0          # > 0: cosine decay from lr to lr_final over the run (0: constant lr)
     grad_clip: float = 10.0        # max gradient norm, a guard for the higher learning rate
     weight_decay: float = 1e-5
     tf_ratio: float = 0.6          # probability of feeding the model's own previous output
@@ -38,6 +39,15 @@ class TrainConfig:
     seed: int = 0
     checkpoint_every: int = 250
     threads: int = 1
+    init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
+
+
+def learning_rate(cfg: TrainConfig, iteration: int) -> float:
+    """The lr of one iteration: constant, or cosine from cfg.lr down to cfg.lr_final."""
+    if cfg.lr_final <= 0:
+        return cfg.lr
+    progress = iteration / max(cfg.iterations - 1, 1)
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * progress))
 
 
 def batch_generators(seed: int, iteration: int) -> tuple[np.random.Generator, torch.Generator]:
@@ -83,10 +93,13 @@ def _progress(it: int, total: int, started: float, first: int, msg: str) -> None
     sys.stderr.flush()
 
 
-def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig) -> None:
+def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig,
+                    lineage: list) -> None:
+    """lineage: the settings and iteration counts of the runs this one started from (--init-from)."""
     state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(), "iteration": iteration,
         "history": history, "train_config": dataclasses.asdict(cfg), "model_config": dataclasses.asdict(mcfg),
+        "lineage": lineage,
     }
     with atomic_write(path) as f:
         torch.save(state, f)
@@ -129,19 +142,29 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), weight_decay=cfg.weight_decay)
     ckpt_path = os.path.join(out_dir, "checkpoint.pt")
     history: list[list[float]] = []
+    lineage: list[dict] = []
     start = 0
     if os.path.exists(ckpt_path):
         state = torch.load(ckpt_path, weights_only=False)
-        # The run may be extended or cut short; everything else must match to resume exactly.
-        changeable = ("iterations", "checkpoint_every")
-        saved = {k: v for k, v in state["train_config"].items() if k not in changeable}
+        # The run may be cut short or extended (with a constant lr) and use another thread count (which
+        # changes float rounding only); everything else must match to resume exactly.
+        changeable = ("iterations", "checkpoint_every", "threads")
+        saved = {**dataclasses.asdict(TrainConfig()), **state["train_config"]}  # settings added since: defaults
+        saved = {k: v for k, v in saved.items() if k not in changeable}
         if saved != {k: v for k, v in dataclasses.asdict(cfg).items() if k not in changeable}:
             raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
-        start, history = state["iteration"], state["history"]
+        start, history, lineage = state["iteration"], state["history"], state.get("lineage", [])
         if rank == 0:
             log(f"resuming {out_dir} at iteration {start}")
+    elif cfg.init_from:
+        state = _load_init(cfg.init_from, mcfg)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        lineage = state.get("lineage", []) + [{"train_config": state["train_config"], "iterations": state["iteration"]}]
+        if rank == 0:
+            log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
     if rank == 0:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
@@ -151,6 +174,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     started = time.time()
     model.train()
     for it in range(start, cfg.iterations):
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
         total, mse, kl, kl_f = loss_terms(net, batch, cfg.lambda_kld, cfg.lambda_f)
         optimizer.zero_grad(set_to_none=True)
@@ -163,13 +188,23 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
             _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f} kl_f {history[-1][4]:.2f}")
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
-            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg)
+            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
     if rank == 0:
         sys.stderr.write("\n")
     if world > 1:
         torch.distributed.barrier()
     return model
+
+
+def _load_init(path: str, mcfg: ModelConfig) -> dict:
+    """The state of an earlier run's checkpoint, checked to hold the same model."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"--init-from {path}: no such checkpoint")
+    state = torch.load(path, weights_only=False)
+    if state["model_config"] != dataclasses.asdict(mcfg):
+        raise ValueError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
+    return state
 
 
 def plot_losses(history: list, path: str) -> None:
