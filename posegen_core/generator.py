@@ -161,26 +161,31 @@ class Generator:
         y = w.linear("pose_head.out", h)
         return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
 
-    def _split_embed(self, name: str, cond: np.ndarray):
-        """An embedding over [normalised pose, condition, ...] as (pose weight (72, H) acting on
-        raw features, the condition's part for every frame (B, T, H) with the bias, the rest's
-        weight (.., H) or None). Folding the normalisation into the weight saves two array ops
-        per step."""
-        weight, bias = self.w[name + ".weight"], self.w[name + ".bias"]
+    def _input_gates(self, embed: str, gru: str, cond: np.ndarray):
+        """The GRU's input gates gi = embed([normalised pose, condition, ...]) @ W_ih^T + b_ih
+        with the linear embedding folded into W_ih, as (pose weight (72, 3H) acting on raw
+        features, the condition's part of every frame (B, T, 3H) with both biases, the rest's
+        weight (.., 3H) or None). Folding the embedding and the normalisation in saves a
+        product and two array ops per step."""
+        weight, bias = self.w[embed + ".weight"].astype(np.float64), self.w[embed + ".bias"].astype(np.float64)
+        w_ih, b_ih = self.w[gru + ".weight_ih"].astype(np.float64).T, self.w[gru + ".bias_ih"].astype(np.float64)
         c = cond.shape[2]
-        pose = weight[:, :FEATURE_DIM].T / self.feature_std[:, None]
-        fixed = bias - (self.feature_mean / self.feature_std) @ weight[:, :FEATURE_DIM].T
-        per_frame = cond @ weight[:, FEATURE_DIM:FEATURE_DIM + c].T + fixed
-        rest = weight[:, FEATURE_DIM + c:].T if weight.shape[1] > FEATURE_DIM + c else None
-        return np.ascontiguousarray(pose), per_frame.astype(np.float32), rest
+        pose = (weight[:, :FEATURE_DIM].T / self.feature_std[:, None]) @ w_ih
+        fixed = (bias - (self.feature_mean / self.feature_std) @ weight[:, :FEATURE_DIM].T) @ w_ih + b_ih
+        per_frame = cond @ (weight[:, FEATURE_DIM:FEATURE_DIM + c].T @ w_ih).astype(np.float32) + fixed.astype(np.float32)
+        rest = weight[:, FEATURE_DIM + c:].T @ w_ih if weight.shape[1] > FEATURE_DIM + c else None
+        f32 = lambda x: None if x is None else np.ascontiguousarray(x, dtype=np.float32)
+        return f32(pose), per_frame.astype(np.float32), f32(rest)
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32."""
         w = self.w
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
-        prior_pose, prior_cond, _ = self._split_embed("prior_embed", cond)
-        dec_pose, dec_cond, dec_z = self._split_embed("dec_embed", cond)
+        prior_pose, prior_cond, _ = self._input_gates("prior_embed", "prior_gru", cond)
+        dec_pose, dec_cond, dec_z = self._input_gates("dec_embed", "dec_grus.0", cond)
+        gates = prior_cond.shape[2]
+        pose_gates = np.concatenate([prior_pose, dec_pose], axis=1)  # (72, 6H): one product per step for both
         head = np.concatenate([w["prior_head.mu.weight"], w["prior_head.logvar.weight"]]).T
         head_b = np.concatenate([w["prior_head.mu.bias"], w["prior_head.logvar.bias"]])
         # prev is the previous output in raw feature units; the "no pose" start of a2m is the
@@ -194,12 +199,14 @@ class Generator:
                 z = eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
+                from_pose = prev @ pose_gates
             else:
-                h_prior = w.gru("prior_gru", prev @ prior_pose + prior_cond[:, t], h_prior)
+                from_pose = prev @ pose_gates
+                h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[:, t], h_prior)
                 stats = h_prior @ head + head_b
                 z = stats[:, :self.dim_z] + np.exp(0.5 * stats[:, self.dim_z:]) * eps[:, t]
-            x = prev @ dec_pose + dec_cond[:, t] + z @ dec_z
-            for i in range(self.decoder_layers):
+            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[:, t] + z @ dec_z, states[0])
+            for i in range(1, self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
             out[:, t] = prev = self._pose_head(x)
         return out
@@ -214,9 +221,7 @@ class Generator:
         """(B, T, 72) features -> Motions (pelvis starts above the origin); labels: one dict of
         Motion fields (action, style, metadata) per motion."""
         root, lie = features_to_lie(features)
-        return [
-            Motion.from_lie(root[i], lie[i], self.rest_offsets, self.fps, **labels[i]) for i in range(features.shape[0])
-        ]
+        return Motion.many_from_lie(root, lie, self.rest_offsets, self.fps, labels)
 
     # ------------------------------------------------------------ public API
     def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None) -> list[Motion]:

@@ -2,12 +2,19 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from . import lie as lie_mod
 from .skeleton import JOINT_NAMES, NUM_JOINTS
+
+
+def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarray, np.ndarray]:
+    """(..., T, 24, 4) rig rotations made unit, and the joints (..., T, 24, 3) of their FK."""
+    q = np.asarray(local_quat_wxyz, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q, lie_mod.rig_to_joints(root_translation, q, rest_offsets)
 
 
 class MotionError(ValueError):
@@ -107,9 +114,7 @@ class Motion:
         cls, root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
     ) -> "Motion":
         """Build from (T, 3) root translation and (T, 24, 4) rig rotations; joints by rig FK."""
-        q = np.asarray(local_quat_wxyz, dtype=np.float64)
-        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-        joints = lie_mod.rig_to_joints(root_translation, q, rest_offsets)
+        q, joints = _unit_rig(local_quat_wxyz, root_translation, rest_offsets)
         return cls(fps=fps, joints=joints, root_translation=joints[:, 0], local_quat_wxyz=q, rest_offsets=rest_offsets, **labels)
 
     @classmethod
@@ -121,10 +126,31 @@ class Motion:
         Chain FK with the rest bone lengths, then the rig rotations; the joints are the rig's
         FK so that rotations and joints agree exactly.
         """
+        return cls.many_from_lie(np.asarray(root_translation)[None], np.asarray(lie)[None], rest_offsets, fps, [labels])[0]
+
+    @classmethod
+    def many_from_lie(
+        cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float,
+        labels: Sequence[dict[str, Any]], chunk: int = 64,
+    ) -> list["Motion"]:
+        """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
+        labels per motion. The kinematics run on `chunk` motions at a time (one array
+        operation per tree level for all of them, memory bounded)."""
+        root_translation, lie = np.asarray(root_translation), np.asarray(lie)
+        if not (root_translation.shape[0] == lie.shape[0] == len(labels)):
+            raise MotionError(f"many_from_lie: {root_translation.shape[0]} roots, {lie.shape[0]} Lie sequences and "
+                              f"{len(labels)} label dicts; they must be one per motion")
         rest = np.asarray(rest_offsets, dtype=np.float64)
-        chain_joints = lie_mod.lie_to_joints(root_translation, lie, np.linalg.norm(rest, axis=-1))
-        root, quats = lie_mod.joints_to_rig(chain_joints, rest)
-        return cls.from_rotations(root, quats, rest, fps, **labels)
+        lengths = np.linalg.norm(rest, axis=-1)
+        motions = []
+        for start in range(0, len(labels), chunk):
+            part = slice(start, start + chunk)
+            chain_joints = lie_mod.lie_to_joints(root_translation[part], lie[part], lengths)
+            root, quats = lie_mod.joints_to_rig(chain_joints, rest)
+            q, joints = _unit_rig(quats, root, rest)
+            motions += [cls(fps=fps, joints=joints[i], root_translation=joints[i, :, 0], local_quat_wxyz=q[i],
+                            rest_offsets=rest, **labels[start + i]) for i in range(len(q))]
+        return motions
 
     def save_npz(self, path: str) -> None:
         """Write the motion to an .npz file (atomically)."""

@@ -68,6 +68,15 @@ class NamedWeights:
 
     def __init__(self, arrays: dict[str, np.ndarray], path: str):
         self.arrays, self.path = arrays, path
+        self._by_layer: dict[str, tuple] = {}
+
+    def transposed(self, *names: str) -> tuple:
+        """Contiguous (in, out) copies of Linear/GRU weights, and the biases, made once: the
+        samplers call the same layers every frame, where lookups and strided views show."""
+        key = "|".join(names)
+        if key not in self._by_layer:
+            self._by_layer[key] = tuple(np.ascontiguousarray(self[n].T) for n in names)
+        return self._by_layer[key]
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -77,12 +86,18 @@ class NamedWeights:
 
     def linear(self, prefix: str, x):
         """x (..., in) -> (..., out) with torch's Linear layout."""
-        return x @ self[prefix + ".weight"].T + self[prefix + ".bias"]
+        weight, bias = self.transposed(prefix + ".weight", prefix + ".bias")
+        return x @ weight + bias
 
     def gru(self, prefix: str, x, h, suffix: str = ""):
         """One GRU step with PyTorch's gate layout (r, z, n): x (B, in), h (B, H) -> (B, H)."""
-        gi = x @ self[f"{prefix}.weight_ih{suffix}"].T + self[f"{prefix}.bias_ih{suffix}"]
-        gh = h @ self[f"{prefix}.weight_hh{suffix}"].T + self[f"{prefix}.bias_hh{suffix}"]
+        w_ih, b_ih = self.transposed(f"{prefix}.weight_ih{suffix}", f"{prefix}.bias_ih{suffix}")
+        return self.gru_from_input_gates(prefix, x @ w_ih + b_ih, h, suffix)
+
+    def gru_from_input_gates(self, prefix: str, gi, h, suffix: str = ""):
+        """The GRU step given its input's gate pre-activations gi (B, 3H) = x W_ih^T + b_ih."""
+        w_hh, b_hh = self.transposed(f"{prefix}.weight_hh{suffix}", f"{prefix}.bias_hh{suffix}")
+        gh = h @ w_hh + b_hh
         hid = h.shape[-1]
         rz = sigmoid(gi[..., :2 * hid] + gh[..., :2 * hid])  # both gates in one pass
         r, z = rz[..., :hid], rz[..., hid:]
