@@ -51,6 +51,15 @@ class Generator:
         self.rest_offsets = self.w["rest_offsets"].astype(np.float64)
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
+        self._prior_gates = self._input_gates("prior_embed", "prior_gru")
+        self._dec_gates = self._input_gates("dec_embed", "dec_grus.0")
+        # (72, 6H): one product per frame for both GRUs that read the previous pose
+        self._pose_gates = np.concatenate([self._prior_gates["pose"], self._dec_gates["pose"]], axis=1)
+        # The prior's mu and log variance heads as one (H, 2Z) product; the log variance
+        # weights halved, so that exp gives the standard deviation.
+        self._prior_head = (
+            np.concatenate([self.w["prior_head.mu.weight"], 0.5 * self.w["prior_head.logvar.weight"]]).T.copy(),
+            np.concatenate([self.w["prior_head.mu.bias"], 0.5 * self.w["prior_head.logvar.bias"]]))
 
     def _gcn_layer(self, i: int) -> dict[str, np.ndarray | None]:
         """Layer i of the GCN for joint-major activations (24, B, C), as
@@ -161,33 +170,32 @@ class Generator:
         y = w.linear("pose_head.out", h)
         return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
 
-    def _input_gates(self, embed: str, gru: str, cond: np.ndarray):
-        """The GRU's input gates gi = embed([normalised pose, condition, ...]) @ W_ih^T + b_ih
-        with the linear embedding folded into W_ih, as (pose weight (72, 3H) acting on raw
-        features, the condition's part of every frame (B, T, 3H) with both biases, the rest's
-        weight (.., 3H) or None). Folding the embedding and the normalisation in saves a
-        product and two array ops per step."""
+    def _input_gates(self, embed: str, gru: str) -> dict[str, np.ndarray | None]:
+        """A GRU's input gates gi = embed([normalised pose, condition, rest]) @ W_ih^T + b_ih
+        with the linear embedding folded into W_ih: weights (.., 3H) for the raw (not
+        normalised) pose, for the condition and for the rest (None if there is none), and
+        one bias. Folding the embedding and the normalisation in saves a product and two
+        array ops per frame."""
         weight, bias = self.w[embed + ".weight"].astype(np.float64), self.w[embed + ".bias"].astype(np.float64)
         w_ih, b_ih = self.w[gru + ".weight_ih"].astype(np.float64).T, self.w[gru + ".bias_ih"].astype(np.float64)
-        c = cond.shape[2]
-        pose = (weight[:, :FEATURE_DIM].T / self.feature_std[:, None]) @ w_ih
-        fixed = (bias - (self.feature_mean / self.feature_std) @ weight[:, :FEATURE_DIM].T) @ w_ih + b_ih
-        per_frame = cond @ (weight[:, FEATURE_DIM:FEATURE_DIM + c].T @ w_ih).astype(np.float32) + fixed.astype(np.float32)
-        rest = weight[:, FEATURE_DIM + c:].T @ w_ih if weight.shape[1] > FEATURE_DIM + c else None
-        f32 = lambda x: None if x is None else np.ascontiguousarray(x, dtype=np.float32)
-        return f32(pose), per_frame.astype(np.float32), f32(rest)
+        c = len(self.actions) + len(self.styles) + 1
+        pose = weight[:, :FEATURE_DIM].T / self.feature_std[:, None]
+        f32 = lambda x: np.ascontiguousarray(x @ w_ih, dtype=np.float32)
+        return {"pose": f32(pose), "cond": f32(weight[:, FEATURE_DIM:FEATURE_DIM + c].T),
+                "rest": f32(weight[:, FEATURE_DIM + c:].T) if weight.shape[1] > FEATURE_DIM + c else None,
+                "bias": (f32(bias - self.feature_mean @ pose) + b_ih).astype(np.float32)}
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32."""
         w = self.w
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
-        prior_pose, prior_cond, _ = self._input_gates("prior_embed", "prior_gru", cond)
-        dec_pose, dec_cond, dec_z = self._input_gates("dec_embed", "dec_grus.0", cond)
+        prior, dec = self._prior_gates, self._dec_gates
+        by_frame = np.ascontiguousarray(cond.transpose(1, 0, 2))  # (T, B, C): each frame's rows contiguous
+        prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
+        dec_cond = by_frame @ dec["cond"] + dec["bias"]
         gates = prior_cond.shape[2]
-        pose_gates = np.concatenate([prior_pose, dec_pose], axis=1)  # (72, 6H): one product per step for both
-        head = np.concatenate([w["prior_head.mu.weight"], w["prior_head.logvar.weight"]]).T
-        head_b = np.concatenate([w["prior_head.mu.bias"], w["prior_head.logvar.bias"]])
+        head, head_b = self._prior_head
         # prev is the previous output in raw feature units; the "no pose" start of a2m is the
         # normalised zero vector, i.e. the feature mean.
         prev = np.broadcast_to(self.feature_mean, (bsz, FEATURE_DIM)).astype(np.float32)
@@ -195,17 +203,17 @@ class Generator:
         states = [np.zeros((bsz, self.hidden), np.float32) for _ in range(self.decoder_layers)]
         out = np.zeros((bsz, frames, FEATURE_DIM), np.float32)
         for t in range(frames):
-            if t == 0 and self.uses_ipg:
+            from_ipg = t == 0 and self.uses_ipg
+            if from_ipg:
                 z = eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
-                from_pose = prev @ pose_gates
-            else:
-                from_pose = prev @ pose_gates
-                h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[:, t], h_prior)
-                stats = h_prior @ head + head_b
-                z = stats[:, :self.dim_z] + np.exp(0.5 * stats[:, self.dim_z:]) * eps[:, t]
-            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[:, t] + z @ dec_z, states[0])
+            from_pose = prev @ self._pose_gates
+            if not from_ipg:
+                h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
+                stats = h_prior @ head + head_b  # mu and half the log variance
+                z = stats[:, :self.dim_z] + np.exp(stats[:, self.dim_z:]) * eps[:, t]
+            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ dec["rest"], states[0])
             for i in range(1, self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
             out[:, t] = prev = self._pose_head(x)

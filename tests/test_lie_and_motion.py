@@ -89,3 +89,19 @@ def test_motion_npz_round_trip(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(MotionError, match="bad.npz"):
         Motion.load_npz(str(tmp_path / "bad.npz"))
+
+
+def test_many_from_lie_equals_one_motion_at_a_time_across_chunks():
+    pairs = [random_lie(frames=12, seed=s) for s in range(5)]
+    roots, params = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+    labels = [{"action": "walk", "metadata": {"sample": i}} for i in range(5)]
+    batch = Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels, chunk=2)
+    rest_lengths = np.linalg.norm(DEFAULT_REST_OFFSETS, axis=-1)
+    for i, m in enumerate(batch):
+        root, quats = lie.joints_to_rig(lie.lie_to_joints(roots[i], params[i], rest_lengths), DEFAULT_REST_OFFSETS)
+        one = Motion.from_rotations(root, quats, DEFAULT_REST_OFFSETS, 20)
+        np.testing.assert_allclose(m.joints, one.joints, atol=1e-12)
+        np.testing.assert_allclose(m.local_quat_wxyz, one.local_quat_wxyz, atol=1e-12)
+        assert m.metadata == {"sample": i} and m.action == "walk"
+    with pytest.raises(MotionError, match="5 roots, 5 Lie sequences and 4 label dicts"):
+        Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels[:4])
