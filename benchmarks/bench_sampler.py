@@ -50,6 +50,7 @@ def run() -> list[dict]:
     cond, eps, eps_init = batch(gen)
 
     ours = best_of(lambda: gen.sample_features(cond, eps, eps_init))
+    unsplit = best_of(lambda: gen._sample_part(cond, eps, eps_init))
     theirs = best_of(lambda: model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)))
     generic = time_in_subprocess("Prescott")
     motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * N), repeats=1)
@@ -62,6 +63,9 @@ def run() -> list[dict]:
         {"benchmark": "the same, OpenBLAS kernel chosen from the CPU flags", "value": ours, "unit": "s",
          "baseline": "OpenBLAS generic kernel (Prescott, forced)", "baseline_value": generic, "ratio": generic / ours,
          "goal": "-"},
+        {"benchmark": "the same, split over the cores (threads, BLAS on one thread)", "value": ours, "unit": "s",
+         "baseline": "the whole batch in one thread (BLAS on its own threads)", "baseline_value": unsplit,
+         "ratio": unsplit / ours, "goal": "-"},
         {"benchmark": f"numpy sampler, {N} x {FRAMES} frames to Motions", "value": motions, "unit": "s",
          "baseline": "-", "baseline_value": None, "ratio": None, "goal": "-"},
         {"benchmark": "generate() one 60-frame Motion", "value": one * 1000, "unit": "ms",

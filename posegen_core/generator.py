@@ -8,6 +8,7 @@ and the rest skeleton). `Generator.load()` with no path loads the bundled defaul
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import numpy as np
@@ -20,6 +21,13 @@ DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mo
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
 FORMAT_VERSION = 1
 MAX_FRAMES = 10000
+# Batches of at least this many sequences per core are split over the cores (see sample_features).
+SPLIT_ROWS = 64
+
+try:  # optional: absent in Blender's Python, where batches are small
+    from threadpoolctl import threadpool_limits
+except ImportError:
+    threadpool_limits = None
 
 
 class GenerationError(ValueError):
@@ -186,7 +194,22 @@ class Generator:
                 "bias": (f32(bias - self.feature_mean @ pose) + b_ih).astype(np.float32)}
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
-        """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32."""
+        """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32.
+
+        Large batches run as one part per core in threads, with BLAS held to one thread
+        meanwhile: the per-frame products are too small for BLAS to spread well, and numpy's
+        element-wise work is single-threaded (1.4x faster on 2 cores). Needs threadpoolctl.
+        """
+        workers = min(os.cpu_count() or 1, cond.shape[0] // SPLIT_ROWS)
+        if threadpool_limits is None or workers < 2:
+            return self._sample_part(cond, eps, eps_init)
+        parts = np.array_split(np.arange(cond.shape[0]), workers)
+        init = (lambda p: None) if eps_init is None else (lambda p: eps_init[p])
+        with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+            return np.concatenate(list(pool.map(lambda p: self._sample_part(cond[p], eps[p], init(p)), parts)))
+
+    def _sample_part(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None) -> np.ndarray:
+        """sample_features of one part of a batch, in this thread."""
         w = self.w
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)

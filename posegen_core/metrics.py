@@ -75,6 +75,15 @@ def foot_skating(joints: np.ndarray, fps: float, contact_height: float = 0.05) -
     return float(speed[contact].mean()) if contact.any() else 0.0
 
 
+def leg_swing(joints: np.ndarray) -> float:
+    """How far the legs swing (m): the standard deviation over frames of the horizontal
+    distance between the two ankles, averaged over sequences. joints (B, T, 24, 3), Y-up.
+    Stepping opens and closes that distance by tens of centimetres; gliding keeps it fixed."""
+    j = np.asarray(joints, np.float64)
+    apart = np.linalg.norm(j[:, :, FEET[0], [0, 2]] - j[:, :, FEET[1], [0, 2]], axis=-1)  # (B, T)
+    return float(apart.std(axis=1).mean())
+
+
 def jitter(joints: np.ndarray, fps: float) -> float:
     """Mean joint acceleration magnitude (m/s^2): |x[t+1] - 2 x[t] + x[t-1]| * fps^2."""
     j = np.asarray(joints, np.float64)

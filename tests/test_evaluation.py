@@ -53,6 +53,13 @@ def test_diversity_multimodality_skating_jitter():
     fall = np.zeros((1, 40, 24, 3))
     fall[0, :, :, 1] = (-0.5 * 9.81 * (t / fps) ** 2)[:, None]
     assert metrics.jitter(fall, fps) == pytest.approx(9.81)
+    # Ankles 0.2 m apart that open to 0.6 m and close again swing by the std of that distance.
+    apart = 0.4 + 0.2 * np.sin(2 * np.pi * t / 20)
+    steps = np.zeros((2, 40, 24, 3))
+    steps[0, :, 7, 0], steps[0, :, 8, 0] = apart / 2, -apart / 2
+    steps[1, :, 7, 2], steps[1, :, 8, 2] = 0.1, -0.1  # the second sequence stands still
+    assert metrics.leg_swing(steps) == pytest.approx((0.2 / np.sqrt(2)) / 2)
+    assert metrics.leg_swing(joints) == 0.0  # both feet slide together: no swing
     mean, half = metrics.mean_interval([1.0, 2.0, 3.0])
     assert mean == 2.0 and half == pytest.approx(1.96 / np.sqrt(3))
 

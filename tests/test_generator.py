@@ -126,3 +126,24 @@ def test_missing_corrupt_and_mismatched_model_files(tmp_path):
     open(card_path, "w").write("{not json")
     with pytest.raises(ModelFileError, match="not a readable model card"):
         Generator.load(folder)
+
+
+def test_a_batch_split_over_threads_samples_what_one_part_does(monkeypatch):
+    from posegen_core import generator
+
+    assert generator.threadpool_limits is not None, "threadpoolctl (a dependency) is missing"
+    monkeypatch.setattr(generator.os, "cpu_count", lambda: 2)
+    gen = Generator.load()
+    parts = []
+    one_part = gen._sample_part
+    monkeypatch.setattr(gen, "_sample_part", lambda c, e, i: parts.append(len(c)) or one_part(c, e, i))
+    n = 2 * generator.SPLIT_ROWS
+    labels = np.zeros((n, len(gen.actions) + len(gen.styles)), np.float32)
+    labels[np.arange(n), np.arange(n) % len(gen.actions)] = 1
+    cond = gen.condition(labels, 20)
+    eps_init, eps = gen.noise(n, 20, seed=1)
+    split = gen.sample_features(cond, eps, eps_init)
+    assert sorted(parts) == [generator.SPLIT_ROWS, generator.SPLIT_ROWS]
+    whole = one_part(cond, eps, eps_init)
+    assert np.abs(split - whole).max() < 1e-5
+    assert np.array_equal(split, gen.sample_features(cond, eps, eps_init))  # same output run after run

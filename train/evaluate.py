@@ -24,9 +24,9 @@ from posegen_core.nn import ModelFileError
 from .classifier import MotionClassifier, load_a2m_checkpoint, predict
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
 
-MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter")
+MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter", "leg_swing")
 HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
-           "foot_skating": "Foot skating (m/s) ↓", "jitter": "Jitter (m/s²) ↓"}
+           "foot_skating": "Foot skating (m/s) ↓", "jitter": "Jitter (m/s²) ↓", "leg_swing": "Leg swing (m) →"}
 ROW_ORDER = ("a2m", "full", "ipg", "gcn")
 
 
@@ -69,6 +69,7 @@ def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray
         "multimodality": metrics.multimodality(feats, labels, rng),
         "foot_skating": metrics.foot_skating(joints, fps),
         "jitter": metrics.jitter(joints, fps),
+        "leg_swing": metrics.leg_swing(joints),
     }
 
 
@@ -193,7 +194,8 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
 
 def summary_cells(summary: dict) -> list[str]:
     """'mean ± interval' of each measure of a row's summary, in MEASURES order."""
-    return [f"{summary[m]['mean']:.3f} ± {summary[m]['interval']:.3f}" for m in MEASURES]
+    # "-" for measures added after the summary was made (cards of older evaluations)
+    return [f"{summary[m]['mean']:.3f} ± {summary[m]['interval']:.3f}" if m in summary else "-" for m in MEASURES]
 
 
 def markdown_table(report: dict) -> str:
