@@ -198,7 +198,8 @@ class Generator:
 
         Large batches run as one part per core in threads, with BLAS held to one thread
         meanwhile: the per-frame products are too small for BLAS to spread well, and numpy's
-        element-wise work is single-threaded (1.4x faster on 2 cores). Needs threadpoolctl.
+        element-wise work is single-threaded (benchmarks/bench_sampler.py measures the gain).
+        Needs threadpoolctl.
         """
         workers = min(os.cpu_count() or 1, cond.shape[0] // SPLIT_ROWS)
         if threadpool_limits is None or workers < 2:
