@@ -144,6 +144,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     history: list[list[float]] = []
     lineage: list[dict] = []
     start = 0
+    state = None
     if os.path.exists(ckpt_path):
         state = torch.load(ckpt_path, weights_only=False)
         # The run may be cut short or extended (with a constant lr) and use another thread count (which
@@ -153,18 +154,17 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         saved = {k: v for k, v in saved.items() if k not in changeable}
         if saved != {k: v for k, v in dataclasses.asdict(cfg).items() if k not in changeable}:
             raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
         start, history, lineage = state["iteration"], state["history"], state.get("lineage", [])
         if rank == 0:
             log(f"resuming {out_dir} at iteration {start}")
     elif cfg.init_from:
         state = _load_init(cfg.init_from, mcfg)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
         lineage = state.get("lineage", []) + [{"train_config": state["train_config"], "iterations": state["iteration"]}]
         if rank == 0:
             log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
     if rank == 0:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
