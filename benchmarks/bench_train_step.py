@@ -24,12 +24,13 @@ def make_batch(cfg: ModelConfig, batch_size: int = 128, frames: int = 60, seed: 
     lengths = torch.rand(batch_size, 24, generator=g) * 0.3 + 0.05
     target = features_to_joints(feats, lengths).detach()
     eps = torch.randn(batch_size, frames, cfg.dim_z, generator=g)
-    own = torch.rand(batch_size, frames, generator=g) < 0.6
+    own = (torch.rand(batch_size, 1, generator=g) < 0.6).expand(-1, frames)
     return feats, cond, target, lengths, eps, own
 
 
-def reference_loss(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
-    """The per-frame loop: every network stepped once per frame, FK and MSE per frame."""
+def reference_loss(model: MotionVAE, batch, cfg):
+    """The per-frame loop: every network stepped once per frame, FK and MSE per frame.
+    cfg: the trainer's TrainConfig (loss weights, feedback detached or not)."""
     feats, cond, target, lengths, eps, own = batch
     bsz, frames, _ = feats.shape
     hid = model.cfg.hidden
@@ -40,6 +41,8 @@ def reference_loss(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
     prev = feats.new_zeros(bsz, 72)
     root_xz = feats.new_zeros(bsz, 3)
     mse = feats.new_zeros(())
+    mse_vel = feats.new_zeros(())
+    last_joints = None
     kl = feats.new_zeros(())
     kl_f = feats.new_zeros(())
     for t in range(frames):
@@ -57,16 +60,23 @@ def reference_loss(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
         joints = features_to_joints(out[:, None], lengths)[:, 0] + root_xz[:, None, :]
         root_xz = root_xz + out[:, :3] * torch.tensor([1.0, 0.0, 1.0])
         mse = mse + (joints - target[:, t]).pow(2).mean()
-        prev = torch.where(own[:, t:t + 1], model.normalize(out.detach()), xn[:, t])
-    return mse + lambda_kld * kl + lambda_f * kl_f, mse, kl, kl_f
+        if last_joints is not None:
+            mse_vel = mse_vel + ((joints - last_joints) - (target[:, t] - target[:, t - 1])).pow(2).mean()
+        last_joints = joints
+        fed = model.normalize(out.detach() if cfg.detach_feedback else out)
+        prev = torch.where(own[:, t:t + 1], fed, xn[:, t])
+    return mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel, mse, kl, kl_f, mse_vel
 
 
 def _frames_per_second(loss_fn, model, batch, repeats: int) -> float:
-    loss_fn(model, batch, 1e-3, 1.0)[0].backward()  # warm-up
+    from train.trainer import TrainConfig
+
+    cfg = TrainConfig(lambda_f=1.0)
+    loss_fn(model, batch, cfg)[0].backward()  # warm-up
     started = time.perf_counter()
     for _ in range(repeats):
         model.zero_grad(set_to_none=True)
-        loss_fn(model, batch, 1e-3, 1.0)[0].backward()
+        loss_fn(model, batch, cfg)[0].backward()
     return repeats * batch[0].shape[0] * batch[0].shape[1] / (time.perf_counter() - started)
 
 

@@ -112,7 +112,9 @@ def _cmd_train(args) -> int:
     cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
-                      init_from=args.init_from)
+                      init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
+                      tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
+                      monitor_every=args.monitor_every)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from train.export import export_run
@@ -189,7 +191,7 @@ def _cmd_interpolate(args) -> int:
 def _cmd_export(args) -> int:
     from train.export import export_run
 
-    print(export_run(args.run, out_dir=args.out, command=args.command))
+    print(export_run(args.run, out_dir=args.out, command=args.command, last=args.last))
     return 0
 
 
@@ -252,8 +254,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--lambda-f", type=float, default=1e-3, help="weight of the initial pose generator's KL L_f")
+    t.add_argument("--lambda-kld", type=float, default=1e-3, help="weight of the prior KL (Action2Motion: 1e-3)")
+    t.add_argument("--lambda-vel", type=float, default=1.0, help="weight of the joint-velocity MSE (against jitter)")
+    t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")
+    t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
+                   help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")
+    t.add_argument("--detach-feedback", action="store_true", help="no gradient through the fed-back outputs")
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--checkpoint-every", type=int, default=250)
+    t.add_argument("--monitor-every", type=int, default=250,
+                   help="free-running monitor every this many iterations (0: off); it picks the exported weights")
     t.add_argument("--no-styles", action="store_true")
     t.add_argument("--no-export", action="store_true")
     t.add_argument("--out", required=True)
@@ -299,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("run")
     e.add_argument("--out", default=None)
     e.add_argument("--command", default=None, help="the training command to record in the card")
+    e.add_argument("--last", action="store_true",
+                   help="export the last checkpoint, not the weights of the best free-running monitor score")
     e.set_defaults(func=_cmd_export)
     return p
 

@@ -56,6 +56,10 @@ class Generator:
         self.uses_gcn = self.variant in ("gcn", "full")
         self.feature_mean = self.w["feature_mean"]
         self.feature_std = self.w["feature_std"]
+        # Features the decoder does not predict (constant in the training data) are held at
+        # their mean; models exported before 2026-12-15 predict all of them.
+        active = weights.get("feature_active")
+        self.fixed_features = np.flatnonzero(active < 0.5) if active is not None else np.zeros(0, np.int64)
         self.rest_offsets = self.w["rest_offsets"].astype(np.float64)
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
@@ -108,6 +112,8 @@ class Generator:
             "prior_embed.weight": (h, p + c), "prior_gru.weight_hh": (3 * h, h), "prior_head.mu.weight": (z, h),
             "dec_embed.weight": (h, p + c + z), "feature_mean": (p,), "feature_std": (p,), "rest_offsets": (24, 3),
         }
+        if "feature_active" in self.w.arrays:
+            want["feature_active"] = (p,)
         if self.uses_ipg:
             want["init_decoder.2.weight"] = (p, h)
         for name, shape in want.items():
@@ -132,6 +138,10 @@ class Generator:
             raise GenerationError(f"unknown style {style!r}; valid styles: {valid}")
         v[self.styles.index(style)] = 1.0
         return v
+
+    def label_vector(self, action: str, style: str | None = None) -> np.ndarray:
+        """(A + S,) the one-hot action and style (zeros: any style) of the condition."""
+        return np.concatenate([self._action_vector(action), self._style_vector(style)])
 
     def _check_frames(self, frames: int) -> int:
         if not isinstance(frames, (int, np.integer)) or isinstance(frames, bool) or not 1 <= frames <= MAX_FRAMES:
@@ -240,7 +250,9 @@ class Generator:
             x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ dec["rest"], states[0])
             for i in range(1, self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
-            out[:, t] = prev = self._pose_head(x)
+            prev = self._pose_head(x)
+            prev[:, self.fixed_features] = self.feature_mean[self.fixed_features]
+            out[:, t] = prev
         return out
 
     def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -261,7 +273,7 @@ class Generator:
         frames = self._check_frames(frames)
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise GenerationError(f"n must be a positive integer, got {n!r}")
-        labels = np.concatenate([self._action_vector(action), self._style_vector(style)])[None].repeat(n, 0)
+        labels = self.label_vector(action, style)[None].repeat(n, 0)
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}

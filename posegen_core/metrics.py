@@ -84,6 +84,111 @@ def leg_swing(joints: np.ndarray) -> float:
     return float(apart.std(axis=1).mean())
 
 
+_J = {name: i for i, name in enumerate(JOINT_NAMES)}
+# A swing counts as a step or a wave when the signal rises and falls again by this much (m).
+SWING_THRESHOLD = 0.03
+
+
+def ankle_distance(joints: np.ndarray) -> np.ndarray:
+    """(..., T, 24, 3) Y-up joints -> (..., T) horizontal distance between the ankles (m)."""
+    j = np.asarray(joints, np.float64)
+    return np.linalg.norm(j[..., _J["left_ankle"], :][..., [0, 2]] - j[..., _J["right_ankle"], :][..., [0, 2]], axis=-1)
+
+
+def count_swings(signal: np.ndarray, threshold: float = SWING_THRESHOLD) -> np.ndarray:
+    """(..., T) -> (...,) the number of peaks that rise at least `threshold` above the lowest
+    point since the previous peak and fall at least `threshold` below them afterwards: a
+    hysteresis count that ignores wobbles smaller than the threshold."""
+    x = np.asarray(signal, np.float64)
+    flat = x.reshape(-1, x.shape[-1])
+    low, high = flat[:, 0].copy(), flat[:, 0].copy()
+    rising = np.zeros(len(flat), bool)  # a rise of >= threshold from `low` is under way, `high` its top
+    count = np.zeros(len(flat), np.int64)
+    for v in flat.T[1:]:
+        high = np.where(rising, np.maximum(high, v), high)
+        peaked = rising & (v <= high - threshold)
+        count += peaked
+        low = np.where(peaked, v, np.minimum(low, v))
+        start = ~rising & (v >= low + threshold)
+        rising = (rising & ~peaked) | start
+        high = np.where(start, v, high)
+    return count.reshape(x.shape[:-1])
+
+
+def steps_per_window(joints: np.ndarray) -> float:
+    """Mean number of steps per sequence: swings of the ankle distance. joints (B, T, 24, 3)."""
+    return float(count_swings(ankle_distance(joints)).mean())
+
+
+def relative_speed(joints: np.ndarray, joint: str, fps: float) -> float:
+    """Mean speed (m/s) of a joint relative to the pelvis. joints (B, T, 24, 3)."""
+    j = np.asarray(joints, np.float64)
+    rel = j[:, :, _J[joint]] - j[:, :, _J["pelvis"]]
+    return float(np.linalg.norm(np.diff(rel, axis=1), axis=-1).mean() * fps)
+
+
+def heading(joints: np.ndarray) -> np.ndarray:
+    """(..., T, 24, 3) -> (..., T) the body's yaw about +Y (radians, unwrapped over frames) from
+    the hip line: 0 facing +Z, positive turning left (towards +X)."""
+    j = np.asarray(joints, np.float64)
+    left = j[..., _J["left_hip"], :] - j[..., _J["right_hip"], :]
+    # forward = left x up = (-left_z, 0, left_x)
+    return np.unwrap(np.arctan2(-left[..., 2], left[..., 0]), axis=-1)
+
+
+def heading_change_deg(joints: np.ndarray) -> float:
+    """Mean signed heading change from first to last frame (degrees, + left). joints (B, T, 24, 3)."""
+    h = heading(joints)
+    return float(np.degrees(h[:, -1] - h[:, 0]).mean())
+
+
+def wrist_sway(joints: np.ndarray, side: str = "right") -> np.ndarray:
+    """(..., T, 24, 3) -> (..., T) the wrist's sideways position (m) relative to spine3 along
+    the body's left axis (the hip line): the signal a wave swings."""
+    j = np.asarray(joints, np.float64)
+    left = j[..., _J["left_hip"], :] - j[..., _J["right_hip"], :]
+    left[..., 1] = 0.0
+    left /= np.maximum(np.linalg.norm(left, axis=-1, keepdims=True), 1e-9)
+    return np.sum((j[..., _J[f"{side}_wrist"], :] - j[..., _J["spine3"], :]) * left, axis=-1)
+
+
+def waves_per_window(joints: np.ndarray, side: str = "right") -> float:
+    """Mean number of side-to-side wrist swings per sequence. joints (B, T, 24, 3)."""
+    return float(count_swings(wrist_sway(joints, side)).mean())
+
+
+def pose_diversity(joints: np.ndarray, rng: np.random.Generator | None = None, pairs: int = 200) -> float:
+    """Mean distance (m) between the pelvis-relative joints of two samples, over frames,
+    joints and all pairs (or `pairs` random pairs when there are many). joints (B, T, 24, 3)."""
+    j = np.asarray(joints, np.float64)
+    rel = j - j[:, :, :1]
+    n = len(rel)
+    if n < 2:
+        return 0.0
+    a, b = np.triu_indices(n, 1)
+    if len(a) > pairs:
+        pick = (rng or np.random.default_rng(0)).choice(len(a), pairs, replace=False)
+        a, b = a[pick], b[pick]
+    return float(np.mean([np.linalg.norm(rel[i] - rel[k], axis=-1).mean() for i, k in zip(a, b)]))
+
+
+def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
+    """The per-action motion measures of a set of sequences of one action (B, T, 24, 3):
+    leg swing, steps, ankle and wrist speeds relative to the pelvis, heading change, wrist
+    waves, sample diversity, jitter and foot skating."""
+    return {
+        "leg_swing": leg_swing(joints),
+        "steps": steps_per_window(joints),
+        "ankle_speed": 0.5 * (relative_speed(joints, "left_ankle", fps) + relative_speed(joints, "right_ankle", fps)),
+        "turn_deg": heading_change_deg(joints),
+        "right_wrist_waves": waves_per_window(joints, "right"),
+        "right_wrist_speed": relative_speed(joints, "right_wrist", fps),
+        "pose_diversity": pose_diversity(joints),
+        "jitter": jitter(joints, fps),
+        "foot_skating": foot_skating(joints, fps),
+    }
+
+
 def jitter(joints: np.ndarray, fps: float) -> float:
     """Mean joint acceleration magnitude (m/s^2): |x[t+1] - 2 x[t] + x[t-1]| * fps^2."""
     j = np.asarray(joints, np.float64)

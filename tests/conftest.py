@@ -26,3 +26,14 @@ def sample_dir() -> str:
 @pytest.fixture
 def sample_files(sample_dir) -> list[str]:
     return sorted(os.path.join(sample_dir, f) for f in os.listdir(sample_dir) if f.endswith(".bvh"))
+
+
+@pytest.fixture
+def dataset2_sample_dir(sample_dir, tmp_path) -> str:
+    """A folder of the sample's dataset-2 clips (two per action), which open_dataset reads."""
+    folder = tmp_path / "bandai2-sample"
+    folder.mkdir()
+    for f in os.listdir(sample_dir):
+        if f.startswith("dataset-2_"):
+            os.symlink(os.path.join(sample_dir, f), folder / f)
+    return str(folder)

@@ -98,22 +98,13 @@ def test_our_classifier_is_committed_and_works(sample_dir):
     assert clf.labels[int(clf.predict(joints)[0])] == "run"
 
 
-def _dataset2_sample(sample_dir, tmp_path):
-    folder = tmp_path / "bandai2-sample"
-    folder.mkdir()
-    for f in os.listdir(sample_dir):
-        if f.startswith("dataset-2_"):
-            os.symlink(os.path.join(sample_dir, f), folder / f)
-    return str(folder)
-
-
 @pytest.mark.slow
-def test_eval_writes_a_table_for_every_model(sample_dir, tmp_path, capsys, monkeypatch):
+def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
     models = tmp_path / "models"
     models.mkdir()
     shutil.copytree(os.path.join(ROOT, "posegen_core", "models", "default"), models / "bundled")
-    data = _dataset2_sample(sample_dir, tmp_path)
+    data = dataset2_sample_dir
     code = main(["eval", "--models", str(models), "--data", data, "--classifier", CLASSIFIER, "--samples", "100",
                  "--repetitions", "3", "--report", str(tmp_path / "reports"), "--update-cards"])
     assert code == 0, capsys.readouterr().err

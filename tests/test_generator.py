@@ -23,7 +23,9 @@ def random_model(variant: str, seed: int = 0) -> MotionVAE:
     rng = np.random.default_rng(seed)
     mean = rng.normal(scale=0.1, size=FEATURE_DIM)
     std = rng.uniform(0.5, 1.5, size=FEATURE_DIM)
-    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES)), mean, std)
+    active = np.ones(FEATURE_DIM, bool)
+    active[[3, 6, 10, 36, 37, 38, 39, 42]] = False  # the twists dataset-2 never sets
+    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES)), mean, std, active)
     with torch.no_grad():  # LayerNorms start as the identity affine; make theirs count in the parity test
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
             norm.weight.uniform_(0.5, 1.5)
@@ -51,6 +53,10 @@ def test_numpy_sampler_matches_torch(variant, tmp_path):
     ours = gen.sample_features(cond, eps, eps_init)
     theirs = model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)).numpy()
     assert np.abs(ours - theirs).max() < 1e-5
+    # The features the model does not predict stay at the data's mean in every frame.
+    fixed = ~model.feature_active.numpy()
+    np.testing.assert_array_equal(gen.fixed_features, np.flatnonzero(fixed))
+    np.testing.assert_allclose(ours[..., fixed], np.broadcast_to(model.feature_mean.numpy()[fixed], ours[..., fixed].shape), atol=1e-7)
 
 
 @pytest.fixture

@@ -13,7 +13,8 @@ torch = pytest.importorskip("torch")
 
 def train_cmd(sample_dir, out, iterations=16):
     return [sys.executable, "-m", "posegen_core.cli", "train", "--data", sample_dir, "--variant", "full",
-            "--iterations", str(iterations), "--batch-size", "8", "--checkpoint-every", "2", "--out", str(out)]
+            "--iterations", str(iterations), "--batch-size", "8", "--checkpoint-every", "2", "--monitor-every", "8",
+            "--out", str(out)]
 
 
 @pytest.fixture
@@ -48,6 +49,18 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     assert a["iteration"] == b["iteration"] == 16
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
+    # The free-running monitor ran at 8 and 16 in both, with the same figures.
+    assert [r["iteration"] for r in a["monitor"]] == [8, 16] and a["monitor"] == b["monitor"]
+    assert (unbroken / "monitor.png").stat().st_size > 1000
+    # The export holds the weights of the best monitor score, and its card says which.
+    import json
+
+    best = min(a["monitor"], key=lambda r: r["score"])
+    card = json.loads((unbroken / "model" / "card.json").read_text())
+    assert card["training"]["exported_iteration"] == best["iteration"]
+    assert card["training"]["exported_because"] == "best free-running monitor score"
+    # The twists the swing-only Lie features never set are held fixed (dataset-2 adds two near-constant ones).
+    assert {3, 6, 10, 36, 37, 38, 39, 42} <= set(card["training"]["fixed_features"])
     # The export runs in numpy: a Generator loads it and samples.
     from posegen_core.generator import Generator
 
@@ -61,18 +74,27 @@ def test_training_step_is_fast_path_equivalent_to_reference_loop():
     """The batched training pass and the plain per-frame loop compute the same loss."""
     from benchmarks.bench_train_step import make_batch, reference_loss
     from train.model import ModelConfig, MotionVAE
-    from train.trainer import loss_terms
+    from train.trainer import TrainConfig, loss_terms
 
-    for variant in ("a2m", "full"):
+    for variant, detach in (("a2m", False), ("full", False), ("full", True)):
         torch.manual_seed(0)
         cfg = ModelConfig(variant=variant, num_actions=4, num_styles=3)
-        model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+        active = np.ones(72, bool)
+        active[[3, 6, 40]] = False
+        model = MotionVAE(cfg, np.zeros(72), np.ones(72), active)
         batch = make_batch(cfg, batch_size=6, frames=12)
-        fast = loss_terms(model, batch, 1e-3, 0.5)
-        slow = reference_loss(model, batch, 1e-3, 0.5)
+        tcfg = TrainConfig(lambda_kld=1e-3, lambda_f=0.5, lambda_vel=2.0, detach_feedback=detach)
+        fast = loss_terms(model, batch, tcfg)
+        slow = reference_loss(model, batch, tcfg)
+        grads = []
+        for loss in (fast[0], slow[0]):
+            model.zero_grad()
+            loss.backward(retain_graph=True)
+            grads.append(torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None]))
         for x, y in zip(fast, slow):
             x, y = x.item(), y.item()
             assert abs(x - y) < 1e-4 * max(1.0, abs(y)), (variant, x, y)
+        assert (grads[0] - grads[1]).abs().max() < 1e-3 * grads[1].abs().max(), variant
 
 
 def test_torch_forward_kinematics_matches_posegen_core():
@@ -95,14 +117,14 @@ def _ddp_gradient(rank, world, port, out_path):
 
     from benchmarks.bench_train_step import make_batch
     from train.model import ModelConfig, MotionVAE
-    from train.trainer import loss_terms
+    from train.trainer import TrainConfig, loss_terms
 
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
     torch.manual_seed(0)
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
     net = torch.nn.parallel.DistributedDataParallel(MotionVAE(cfg, np.zeros(72), np.ones(72)).double())
     batch = [x[rank::world] for x in _as_float64(make_batch(cfg, batch_size=8, frames=12))]
-    loss_terms(net, batch, 1e-3, 1e-3)[0].backward()
+    loss_terms(net, batch, TrainConfig())[0].backward()
     if rank == 0:
         torch.save(torch.cat([p.grad.flatten() for p in net.module.parameters()]), out_path)
     dist.destroy_process_group()
@@ -123,7 +145,7 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
 
     from benchmarks.bench_train_step import make_batch
     from train.model import ModelConfig, MotionVAE
-    from train.trainer import loss_terms
+    from train.trainer import TrainConfig, loss_terms
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -132,7 +154,7 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
     torch.manual_seed(0)
     cfg = ModelConfig(variant="full", num_actions=4, num_styles=3)
     model = MotionVAE(cfg, np.zeros(72), np.ones(72)).double()
-    loss_terms(model, _as_float64(make_batch(cfg, batch_size=8, frames=12)), 1e-3, 1e-3)[0].backward()
+    loss_terms(model, _as_float64(make_batch(cfg, batch_size=8, frames=12)), TrainConfig())[0].backward()
     whole = torch.cat([p.grad.flatten() for p in model.parameters()])
     ddp = torch.load(tmp_path / "g.pt")
     assert (ddp - whole).abs().max() < 1e-10 * whole.abs().max()

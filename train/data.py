@@ -21,6 +21,16 @@ from posegen_core.features import FEATURE_DIM, lie_to_features
 CACHE_VERSION = 3
 
 
+# Features whose standard deviation over the training frames is below this are constant
+# for the model: the swing-only Lie vectors never set some twists (hips, spine1, collars).
+ACTIVE_STD_MIN = 1e-2
+
+
+def active_features(features: np.ndarray) -> np.ndarray:
+    """(..., 72) training features -> (72,) bool: the features that vary in the data."""
+    return features.reshape(-1, FEATURE_DIM).std(axis=0) >= ACTIVE_STD_MIN
+
+
 @dataclasses.dataclass
 class WindowSet:
     """Windows of one dataset, with what training and export need."""

@@ -35,10 +35,12 @@ def torch_generator(gen: Generator) -> MotionVAE:
     cfg = ModelConfig(variant=gen.variant, num_actions=len(gen.actions), num_styles=len(gen.styles), dim_z=gen.dim_z,
                       hidden=gen.hidden, decoder_layers=gen.decoder_layers,
                       **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers") if k in gen.card["model"]})
-    model = MotionVAE(cfg, gen.feature_mean, gen.feature_std)
-    state = {k: torch.from_numpy(v) for k, v in gen.w.arrays.items() if k != "rest_offsets"}
+    active = np.ones(len(gen.feature_mean), bool)
+    active[gen.fixed_features] = False
+    model = MotionVAE(cfg, gen.feature_mean, gen.feature_std, active)
+    state = {k: torch.from_numpy(v) for k, v in gen.w.arrays.items() if k not in ("rest_offsets", "feature_active")}
     missing, unexpected = model.load_state_dict(state, strict=False)
-    if unexpected or any(not k.startswith(("post_", "init_encoder")) for k in missing):
+    if unexpected or any(not k.startswith(("post_", "init_encoder", "feature_active")) for k in missing):
         raise ModelFileError(f"{gen.path}: weights do not fit the {gen.variant} model (missing {missing[:3]}, extra {unexpected[:3]})")
     return model.eval()
 
@@ -103,7 +105,50 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
         rng = np.random.default_rng([seed, r, 1])
         joints = sample_joints(model, labels, frames, lengths, seed=seed * 1000 + r)
         runs.append(measure(classifier, joints, labels, reference, gen.fps, rng))
-    return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant}
+    return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
+            "per_action": generated_action_measures(gen, frames, seed=seed)}
+
+
+ACTION_MEASURES = ("leg_swing", "steps", "ankle_speed", "turn_deg", "right_wrist_waves", "right_wrist_speed",
+                   "pose_diversity", "jitter", "foot_skating")
+ACTION_HEADERS = {"leg_swing": "leg swing (m)", "steps": "steps / 3 s", "ankle_speed": "ankle speed (m/s)",
+                  "turn_deg": "turn (deg)", "right_wrist_waves": "R-wrist waves / 3 s",
+                  "right_wrist_speed": "R-wrist speed (m/s)", "pose_diversity": "diversity (m)",
+                  "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)"}
+
+
+def data_action_measures(windows, idx: np.ndarray, per_action: int = 300, seed: int = 0) -> dict:
+    """{action: measures} of up to `per_action` of the windows `idx` of each action."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for a, action in enumerate(windows.actions):
+        mine = idx[windows.action[idx] == a]
+        out[action] = metrics.action_measures(windows.joints[rng.choice(mine, min(per_action, len(mine)), replace=False)],
+                                              windows.fps)
+    return out
+
+
+def generated_action_measures(gen: Generator, frames: int, samples: int = 64, seed: int = 0,
+                              long_frames: int = 200) -> dict:
+    """The per-action measures of `samples` generated Motions per action, taken on
+    Motion.joints (what users receive), plus two checks on walks: the leg swing of the last
+    `frames` frames of `long_frames`-frame walks, and how far (m) the joints move when the
+    per-frame noise is zeroed (0: the latent is unused)."""
+    out: dict = {"actions": {}}
+    for action in gen.actions:
+        motions = gen.generate(action, n=samples, frames=frames, seed=seed)
+        out["actions"][action] = metrics.action_measures(np.stack([m.joints for m in motions]), gen.fps)
+    if "walk" in gen.actions:
+        long = gen.generate("walk", n=16, frames=long_frames, seed=seed)
+        out["long_walk_leg_swing_last"] = metrics.leg_swing(np.stack([m.joints[-frames:] for m in long]))
+        labels = gen.label_vector("walk")[None].repeat(16, 0)
+        eps_init, eps = gen.noise(16, frames, seed)
+        cond = gen.condition(labels, frames)
+        with_noise, without = (gen.features_to_motions(gen.sample_features(cond, e, eps_init), [{}] * 16)
+                               for e in (eps, np.zeros_like(eps)))
+        out["noise_effect_m"] = float(np.mean([np.linalg.norm(a.joints - b.joints, axis=-1).mean()
+                                               for a, b in zip(with_noise, without)]))
+    return out
 
 
 def _summarise(runs: list[dict]) -> dict:
@@ -137,7 +182,8 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(test_idx, len(labels))
         runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
-    rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None}
+    rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None,
+                                         "per_action": {"actions": data_action_measures(windows, test_idx, seed=seed)}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, samples, windows.joints.shape[1],
                                repetitions, seed)
@@ -215,6 +261,32 @@ def markdown_table(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def per_action_markdown(report: dict) -> str:
+    """For every model, a table of the per-action measures: data / generated in each cell."""
+    truth = next((row for row in report["rows"].values() if row["folder"] is None and "per_action" in row), None)
+    if truth is None:
+        return ""
+    data = truth["per_action"]["actions"]
+    parts = [f"\nPer-action measures on Motion.joints (cells: held-out data / generated; {len(data)} actions):\n"]
+    for name, row in report["rows"].items():
+        if row["folder"] is None or "per_action" not in row:
+            continue
+        gen = row["per_action"]
+        lines = [f"\n### {name} ({row['variant']})\n",
+                 "| action | " + " | ".join(ACTION_HEADERS[m] for m in ACTION_MEASURES) + " |",
+                 "|---" * (len(ACTION_MEASURES) + 1) + "|"]
+        for action, measures in gen["actions"].items():
+            cells = [f"{data[action][m]:.3g} / {measures[m]:.3g}" if action in data else f"{measures[m]:.3g}"
+                     for m in ACTION_MEASURES]
+            lines.append(f"| {action} | " + " | ".join(cells) + " |")
+        if "noise_effect_m" in gen:
+            lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {gen['long_walk_leg_swing_last']:.3f} m "
+                         f"(data's 60-frame walks: {data.get('walk', {}).get('leg_swing', float('nan')):.3f}); "
+                         f"zeroing the per-frame noise moves a walk's joints by {gen['noise_effect_m']:.4f} m on average.")
+        parts.append("\n".join(lines) + "\n")
+    return "".join(parts)
+
+
 def write_report(report: dict, folder: str, name: str) -> list[str]:
     from posegen_core._io import atomic_write
 
@@ -223,5 +295,5 @@ def write_report(report: dict, folder: str, name: str) -> list[str]:
     with atomic_write(json_path) as f:
         f.write((json.dumps(report, indent=2) + "\n").encode())
     with atomic_write(md_path) as f:
-        f.write(markdown_table(report).encode())
+        f.write((markdown_table(report) + per_action_markdown(report)).encode())
     return [json_path, md_path]

@@ -15,6 +15,7 @@ from posegen_core.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
+from .trainer import BEST_NAME
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
 _SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_")
@@ -53,23 +54,32 @@ def write_model(folder: str, arrays: dict[str, np.ndarray], card: dict) -> str:
     return folder
 
 
-def load_run(run_dir: str) -> tuple[MotionVAE, dict]:
-    """The trained model and the checkpoint state of a run folder."""
+def load_run(run_dir: str, last: bool = False) -> tuple[MotionVAE, dict, dict | None]:
+    """The trained model of a run folder, the run's checkpoint state, and the monitor row of
+    the weights chosen: those of the best free-running monitor score (best.pt) unless `last`
+    or the run has no monitor, else the last checkpoint's (row None)."""
     path = os.path.join(run_dir, "checkpoint.pt")
     if not os.path.exists(path):
         raise FileNotFoundError(f"{path}: no checkpoint (is {run_dir} a training run?)")
     state = torch.load(path, weights_only=False)
+    weights, row = state["model"], None
+    best_path = os.path.join(run_dir, BEST_NAME)
+    if not last and os.path.exists(best_path):
+        best = torch.load(best_path, weights_only=False)
+        weights, row = best["model"], best["monitor"]
     mcfg = ModelConfig(**state["model_config"])
-    stats = {k: torch.zeros_like(state["model"][k]).numpy() for k in ("feature_mean", "feature_std")}
+    stats = {k: torch.zeros_like(weights[k]).numpy() for k in ("feature_mean", "feature_std")}
     model = MotionVAE(mcfg, stats["feature_mean"], stats["feature_std"])
-    model.load_state_dict(state["model"])
+    model.load_state_dict(weights)
     model.eval()
-    return model, state
+    return model, state, row
 
 
-def export_run(run_dir: str, out_dir: str | None = None, command: str | None = None, metrics: dict | None = None) -> str:
-    """Export run_dir's checkpoint to out_dir (default run_dir/model); returns the folder."""
-    model, state = load_run(run_dir)
+def export_run(run_dir: str, out_dir: str | None = None, command: str | None = None, metrics: dict | None = None,
+               last: bool = False) -> str:
+    """Export run_dir's chosen weights (see load_run) to out_dir (default run_dir/model);
+    returns the folder."""
+    model, state, row = load_run(run_dir, last)
     tcfg, mcfg = state["train_config"], state["model_config"]
     windows = data_mod.load_or_build(tcfg["data"], log=None)
     history = np.asarray(state["history"])
@@ -86,6 +96,10 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "train_windows": int(len(windows.subset("train"))),
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
+            "exported_iteration": int(row["iteration"]) if row else int(state["iteration"]),
+            "exported_because": "best free-running monitor score" if row else "last checkpoint",
+            "monitor": row,
+            "fixed_features": [int(i) for i in np.flatnonzero(~model.feature_active.numpy())],
             "started_from": state.get("lineage", []),
             "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
                                   f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
@@ -140,7 +154,7 @@ def model_card_markdown(card: dict) -> str:
 - Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
 - Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
 - Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, {_lr_text(t['settings'])}).
-{_lineage_markdown(t.get('started_from', []))}- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
+{_lineage_markdown(t.get('started_from', []))}{_chosen_markdown(t)}- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
 - Weights sha256: `{card['weights_sha256']}`.
 
 Mean horizontal pelvis speed per action (m/s), training data beside 64 generated 60-frame samples:
@@ -149,6 +163,19 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 |---|---|---|
 {rows}
 {_table1_markdown(card["metrics"].get("table1"))}"""
+
+
+def _chosen_markdown(training: dict) -> str:
+    """Which weights were exported and why, and the features held fixed (cards before 2026-12-15 lack both)."""
+    text = ""
+    if "exported_iteration" in training:
+        text += f"- Exported weights: iteration {training['exported_iteration']} ({training['exported_because']}"
+        row = training.get("monitor")
+        text += f", score {row['score']:.3f}).\n" if row else ").\n"
+    if training.get("fixed_features"):
+        text += (f"- Features held at their data mean (constant in the data, not predicted): "
+                 f"{', '.join(map(str, training['fixed_features']))}.\n")
+    return text
 
 
 def _lr_text(settings: dict) -> str:

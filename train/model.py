@@ -156,12 +156,18 @@ class PoseHead(nn.Module):
 class MotionVAE(nn.Module):
     """Prior E_pr, posterior E_po, decoder D; with IPG also E_f and D_f."""
 
-    def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray):
+    def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
+                 feature_active: np.ndarray | None = None):
+        """feature_active (72,) bool: the features the decoder predicts; the others (constant in
+        the data: twists the swing-only Lie representation never sets) are held at their mean,
+        so they are neither learnt nor fed back (normalised, they are exactly 0). None: all."""
         super().__init__()
         self.cfg = cfg
         p, c, h, z = FEATURE_DIM, cfg.cond_dim, cfg.hidden, cfg.dim_z
         self.register_buffer("feature_mean", torch.tensor(feature_mean, dtype=torch.float32))
         self.register_buffer("feature_std", torch.tensor(feature_std, dtype=torch.float32))
+        active = np.ones(FEATURE_DIM, bool) if feature_active is None else np.asarray(feature_active, bool)
+        self.register_buffer("feature_active", torch.tensor(active))
         self.prior_embed = nn.Linear(p + c, h)
         self.prior_gru = nn.GRUCell(h, h)
         self.prior_head = GaussianHead(h, z)
@@ -191,7 +197,13 @@ class MotionVAE(nn.Module):
         for cell, s in zip(self.dec_grus, states):
             inp = cell(inp, s)
             new.append(inp)
-        return self.pose_head(inp), new
+        return torch.where(self.feature_active, self.pose_head(inp), self.feature_mean), new
+
+    def feedback(self, out, truth_norm, own_output, detach: bool):
+        """The next step's normalised input: the model's own output where own_output (B, 1),
+        else the ground truth. Not detached, the loss reaches earlier frames through it."""
+        own = self.normalize(out.detach() if detach else out)
+        return torch.where(own_output, own, truth_norm)
 
     def initial_pose(self, first_frame_norm, cond0, eps):
         """IPG training: (mu_f, logvar_f, z_f, p'_0) from the first frame."""
@@ -199,11 +211,12 @@ class MotionVAE(nn.Module):
         z_f = mu + torch.exp(0.5 * logvar) * eps
         return mu, logvar, z_f, self.init_decoder(z_f)
 
-    def forward(self, features, cond, eps, own_output_mask):
+    def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False):
         """Training pass.
 
         features (B, T, 72) ground truth, cond (B, T, C), eps (B, T, Z) standard normal,
-        own_output_mask (B, T) bool: feed the model's own previous output at step t.
+        own_output_mask (B, T) bool: feed the model's own previous output at step t
+        (detached from the graph if detach_feedback).
         Returns predicted features (B, T, 72), the prior KL summed over frames and the IPG's
         KL L_f (scalars, / B; L_f is 0 without the IPG).
         """
@@ -229,7 +242,7 @@ class MotionVAE(nn.Module):
             dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f], dim=1), self.dec_embed.weight.t())
             out, states = self.decoder_step(dec_in, states)
             outputs.append(out)
-            prev = torch.where(own_output_mask[:, :1], self.normalize(out.detach()), xn[:, 0])
+            prev = self.feedback(out, xn[:, 0], own_output_mask[:, :1], detach_feedback)
             start = 1
         dec_static = torch.addmm(bd, torch.cat([cond, z], dim=2).flatten(0, 1), wd_rest.t()).view(bsz, frames, -1).unbind(1)
         mu_ps, logvar_ps = [], []
@@ -240,7 +253,7 @@ class MotionVAE(nn.Module):
             logvar_ps.append(logvar_p)
             out, states = self.decoder_step(torch.addmm(dec_static[t], prev, wd_pose.t()), states)
             outputs.append(out)
-            prev = torch.where(own_output_mask[:, t:t + 1], self.normalize(out.detach()), xn[:, t])
+            prev = self.feedback(out, xn[:, t], own_output_mask[:, t:t + 1], detach_feedback)
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
         kl = gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
         return torch.stack(outputs, 1), kl, kl_f
@@ -279,7 +292,8 @@ def make_condition(action, style, frames: int, cfg: ModelConfig):
     onehot_a = torch.nn.functional.one_hot(action, cfg.num_actions).float()
     onehot_s = torch.zeros(bsz, cfg.num_styles)
     has = style >= 0
-    onehot_s[has] = torch.nn.functional.one_hot(style[has], cfg.num_styles).float()
+    if has.any():  # one_hot of an empty tensor fails when there are no styles
+        onehot_s[has] = torch.nn.functional.one_hot(style[has], cfg.num_styles).float()
     t = torch.arange(frames, dtype=torch.float32) / max(frames - 1, 1)
     labels = torch.cat([onehot_a, onehot_s], 1)
     return torch.cat([labels[:, None, :].expand(bsz, frames, -1), t[None, :, None].expand(bsz, frames, 1)], 2)

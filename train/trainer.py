@@ -18,6 +18,7 @@ import torch
 from posegen_core._io import atomic_write
 
 from . import data as data_mod
+from . import monitor
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
 
 
@@ -32,12 +33,17 @@ class TrainConfig:
     grad_clip: float = 10.0        # max gradient norm, a guard for the higher learning rate
     weight_decay: float = 1e-5
     tf_ratio: float = 0.6          # probability of feeding the model's own previous output
+    tf_mode: str = "sequence"      # "sequence": one coin per sequence, all its frames on own outputs or none
+                                   # (Action2Motion's trainer); "frame": a coin per frame
+    detach_feedback: bool = False  # cut the gradient through fed-back outputs (Action2Motion keeps it)
+    lambda_vel: float = 1.0        # weight of the joint-velocity MSE (against jitter in free running)
     lambda_kld: float = 1e-3
     lambda_f: float = 1e-3         # weight of the IPG's KL L_f (the paper gives none)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
     use_styles: bool = True
     seed: int = 0
     checkpoint_every: int = 250
+    monitor_every: int = 250       # free-running monitor (train/monitor.py) every this many iterations; 0: off
     threads: int = 1
     init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
 
@@ -70,18 +76,23 @@ def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainCon
         style[rng.random(len(idx)) < cfg.style_dropout] = -1
     cond = make_condition(torch.from_numpy(windows.action[idx]), torch.from_numpy(style), frames, mcfg)
     eps = torch.randn(cfg.batch_size, frames, mcfg.dim_z, generator=g)
-    own = torch.rand(cfg.batch_size, frames, generator=g) < cfg.tf_ratio
+    if cfg.tf_mode == "sequence":
+        own = (torch.rand(cfg.batch_size, 1, generator=g) < cfg.tf_ratio).expand(-1, frames)
+    else:
+        own = torch.rand(cfg.batch_size, frames, generator=g) < cfg.tf_ratio
     return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
 
 
-def loss_terms(model: MotionVAE, batch, lambda_kld: float, lambda_f: float):
-    """(total, mse, kl, kl_f): Action2Motion's loss (MSE on joints after forward kinematics,
-    prior KL) plus the IPG's L_f."""
+def loss_terms(model: MotionVAE, batch, cfg: TrainConfig):
+    """(total, mse, kl, kl_f, mse_vel): Action2Motion's loss (MSE on joints after forward
+    kinematics, prior KL), the IPG's L_f and the MSE of the joints' frame-to-frame steps."""
     feats, cond, target, lengths, eps, own = batch
-    pred, kl, kl_f = model(feats, cond, eps, own)
+    pred, kl, kl_f = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback)
     joints = features_to_joints(pred, lengths)
-    mse = (joints - target).pow(2).mean() * feats.shape[1]  # summed over frames, as Action2Motion
-    return mse + lambda_kld * kl + lambda_f * kl_f, mse, kl, kl_f
+    frames = feats.shape[1]
+    mse = (joints - target).pow(2).mean() * frames  # summed over frames, as Action2Motion
+    mse_vel = (joints.diff(dim=1) - target.diff(dim=1)).pow(2).mean() * (frames - 1)
+    return mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel, mse, kl, kl_f, mse_vel
 
 
 def _progress(it: int, total: int, started: float, first: int, msg: str) -> None:
@@ -94,12 +105,13 @@ def _progress(it: int, total: int, started: float, first: int, msg: str) -> None
 
 
 def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig,
-                    lineage: list) -> None:
-    """lineage: the settings and iteration counts of the runs this one started from (--init-from)."""
+                    lineage: list, monitor_rows: list) -> None:
+    """lineage: the settings and iteration counts of the runs this one started from (--init-from);
+    monitor_rows: the free-running monitor's rows so far."""
     state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(), "iteration": iteration,
         "history": history, "train_config": dataclasses.asdict(cfg), "model_config": dataclasses.asdict(mcfg),
-        "lineage": lineage,
+        "lineage": lineage, "monitor": monitor_rows,
     }
     with atomic_write(path) as f:
         torch.save(state, f)
@@ -109,7 +121,8 @@ def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVA
     mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
                        num_styles=len(windows.styles) if cfg.use_styles else 0)
     torch.manual_seed(cfg.seed)
-    return MotionVAE(mcfg, windows.feature_mean, windows.feature_std), mcfg
+    active = data_mod.active_features(windows.features[windows.subset("train")])
+    return MotionVAE(mcfg, windows.feature_mean, windows.feature_std, active), mcfg
 
 
 def _distributed() -> tuple[int, int]:
@@ -143,6 +156,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     ckpt_path = os.path.join(out_dir, "checkpoint.pt")
     history: list[list[float]] = []
     lineage: list[dict] = []
+    monitor_rows: list[dict] = []
     start = 0
     state = None
     if os.path.exists(ckpt_path):
@@ -155,6 +169,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if saved != {k: v for k, v in dataclasses.asdict(cfg).items() if k not in changeable}:
             raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
         start, history, lineage = state["iteration"], state["history"], state.get("lineage", [])
+        monitor_rows = state.get("monitor", [])
         if rank == 0:
             log(f"resuming {out_dir} at iteration {start}")
     elif cfg.init_from:
@@ -168,6 +183,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     if rank == 0:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
+    reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
@@ -177,24 +193,51 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f = loss_terms(net, batch, cfg.lambda_kld, cfg.lambda_f)
+        total, mse, kl, kl_f, mse_vel = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
-        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item()])
+        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
             _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f} kl_f {history[-1][4]:.2f}")
+        if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
+            _monitor_step(model, windows, reference, it + 1, monitor_rows, out_dir, cfg, log)
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
-            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage)
+            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
     if rank == 0:
         sys.stderr.write("\n")
     if world > 1:
         torch.distributed.barrier()
     return model
+
+
+BEST_NAME = "best.pt"
+
+
+def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict, iteration: int, rows: list,
+                  out_dir: str, cfg: TrainConfig, log) -> None:
+    """Run the free-running monitor, log and plot it, and keep the weights of the best score so
+    far in best.pt (what `posegen export` exports)."""
+    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1], seed=cfg.seed)
+    row["iteration"] = iteration
+    row["score"] = monitor.score(row, reference)
+    best = min((r["score"] for r in rows), default=float("inf"))
+    rows.append(row)
+    if row["score"] < best:
+        with atomic_write(os.path.join(out_dir, BEST_NAME)) as f:
+            torch.save({"model": model.state_dict(), "iteration": iteration, "monitor": row}, f)
+    with atomic_write(os.path.join(out_dir, "monitor.json")) as f:
+        f.write(json.dumps({"data": reference, "rows": rows}, indent=1).encode())
+    monitor.plot(rows, reference, os.path.join(out_dir, "monitor.png"))
+    walk = row["actions"].get("walk", {})
+    sys.stderr.write("\n")
+    log(f"monitor {iteration}: score {row['score']:.3f}{' (best)' if row['score'] < best else ''}, walk leg swing "
+        f"{walk.get('leg_swing', 0):.3f} m (data {reference.get('walk', {}).get('leg_swing', 0):.3f}), steps "
+        f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}")
 
 
 def _load_init(path: str, mcfg: ModelConfig) -> dict:

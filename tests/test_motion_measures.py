@@ -1,0 +1,104 @@
+"""The per-action motion measures (posegen_core.metrics) on signals with known answers, on
+real dataset-2 windows, and the free-running monitor's probes on a model."""
+import numpy as np
+import pytest
+
+from posegen_core import metrics
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
+
+J = {n: i for i, n in enumerate(JOINT_NAMES)}
+
+
+def rest_joints(frames: int) -> np.ndarray:
+    """(T, 24, 3) the default rest skeleton, pelvis 1 m up, facing +Z."""
+    world = np.zeros((24, 3))
+    for j in range(1, 24):
+        world[j] = world[PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
+    world[:, 1] += 1.0 - world[0, 1]
+    return np.repeat(world[None], frames, axis=0)
+
+
+def test_count_swings_counts_peaks_above_the_threshold_only():
+    t = np.arange(60) / 20.0
+    steps = 0.2 + 0.1 * np.sin(2 * np.pi * 1.5 * t)  # 4.5 cycles in 3 s: 4 or 5 full peaks
+    wobble = 0.2 + 0.01 * np.sin(2 * np.pi * 3 * t)  # 1 cm wobble: no step
+    counts = metrics.count_swings(np.stack([steps, wobble, np.full(60, 0.3)]))
+    assert counts.tolist()[1:] == [0, 0]
+    assert counts[0] in (4, 5)
+    assert metrics.count_swings(np.array([0.0, 0.05, 0.0, 0.05, 0.0])) == 2
+
+
+def test_heading_turns_left_positive_and_wrist_sway_follows_the_body():
+    frames = 40
+    joints = rest_joints(frames)
+    angles = np.linspace(0.0, np.pi / 2, frames)  # a quarter turn to the left (+Z towards +X)
+    c, s = np.cos(angles), np.sin(angles)
+    rot = np.zeros((frames, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 2], rot[:, 1, 1], rot[:, 2, 0], rot[:, 2, 2] = c, s, 1, -s, c
+    turned = np.einsum("tij,tkj->tki", rot, joints)
+    assert metrics.heading_change_deg(turned[None]) == pytest.approx(90.0, abs=1e-6)
+    assert metrics.heading_change_deg(turned[None, ::-1]) == pytest.approx(-90.0, abs=1e-6)
+    # The right wrist sits on the body's right (negative along its left axis) whatever the heading.
+    sway = metrics.wrist_sway(turned)
+    assert np.all(sway < -0.3) and np.ptp(sway) < 1e-9
+
+
+def test_waves_steps_speeds_and_diversity_on_made_up_motion():
+    frames, fps = 60, 20.0
+    base = rest_joints(frames)
+    t = np.arange(frames) / fps
+    wave = base.copy()
+    wave[:, J["right_wrist"], 0] += 0.15 * np.sin(2 * np.pi * 1.0 * t)  # 3 side-to-side swings in 3 s
+    walk = base.copy()
+    swing = 0.3 * np.sin(2 * np.pi * 1.0 * t)
+    walk[:, J["left_ankle"], 2] += swing
+    walk[:, J["right_ankle"], 2] -= swing
+    m_wave = metrics.action_measures(np.stack([wave, wave]), fps)
+    m_walk = metrics.action_measures(np.stack([walk, base]), fps)
+    assert m_wave["right_wrist_waves"] == 3 and m_wave["steps"] == 0 and m_wave["leg_swing"] < 1e-9
+    assert m_wave["pose_diversity"] == 0.0
+    assert m_wave["right_wrist_speed"] == pytest.approx(np.abs(np.diff(wave[:, J["right_wrist"], 0])).mean() * fps)
+    # The ankle distance peaks twice per cycle of the legs: 6 steps in 3 s for the walking one.
+    assert m_walk["steps"] == pytest.approx((6 + 0) / 2, abs=0.5)
+    assert m_walk["ankle_speed"] > 0.25 and m_walk["leg_swing"] > 0.05  # means over a walking and a still sample
+    assert m_walk["pose_diversity"] > 0.01
+
+
+def test_dataset2_windows_move_as_their_actions_say(dataset2_sample_dir, tmp_path, monkeypatch):
+    """On real motion capture (the sample's dataset-2 clips) the measures tell the actions apart."""
+    pytest.importorskip("torch")
+    from train import data, monitor
+
+    monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
+    windows = data.load_or_build(dataset2_sample_dir, log=None)
+    ref = monitor.data_reference(windows, windows.subset("all"), per_action=100)
+    for action in ("walk", "run", "walk-turn-left", "walk-turn-right"):
+        assert ref[action]["steps"] >= 4 and ref[action]["leg_swing"] > 0.05, action
+    assert ref["run"]["steps"] > ref["walk"]["steps"]
+    assert ref["walk-turn-left"]["turn_deg"] > 45 and ref["walk-turn-right"]["turn_deg"] < -45
+    assert abs(ref["walk"]["turn_deg"]) < 15
+    for action in ("wave-right-hand", "wave-both-hands"):
+        assert ref[action]["right_wrist_waves"] >= 2 and ref[action]["leg_swing"] < 0.02, action
+
+
+def test_monitor_probes_a_model(tmp_path):
+    torch = pytest.importorskip("torch")
+    from train import monitor
+    from train.model import ModelConfig, MotionVAE
+
+    torch.manual_seed(0)
+    actions = ["walk", "wave-right-hand", "sit"]
+    model = MotionVAE(ModelConfig(variant="ipg", num_actions=3, num_styles=0), np.zeros(72), np.full(72, 0.1))
+    row = monitor.measure(model, actions, DEFAULT_REST_OFFSETS, 20.0, 30)
+    assert set(row["actions"]) == {"walk", "wave-right-hand"}
+    assert 0.0 <= row["saturation"] <= 1.0 and row["noise_effect_m"] > 0.0
+    assert row == monitor.measure(model, actions, DEFAULT_REST_OFFSETS, 20.0, 30), "the monitor is not repeatable"
+    # With the prior's log variance driven to -inf the noise cannot matter.
+    with torch.no_grad():
+        model.prior_head.logvar.bias.fill_(-60.0)
+        model.prior_head.logvar.weight.zero_()
+    assert monitor.measure(model, actions, DEFAULT_REST_OFFSETS, 20.0, 30)["noise_effect_m"] < 1e-6
+    ref = {a: dict(m) for a, m in row["actions"].items()}
+    assert monitor.score(row, ref) == pytest.approx(0.0, abs=1e-12)
+    monitor.plot([{**row, "iteration": 1, "score": 0.0}], ref, str(tmp_path / "m.png"))
+    assert (tmp_path / "m.png").stat().st_size > 1000

@@ -1,0 +1,167 @@
+"""The free-running monitor: what the training loss cannot see.
+
+Every few hundred iterations the model samples on its own (no ground truth fed in), for the
+actions that show whether it moves like the data: locomotion (leg swing, steps, ankle speed,
+turning), waves (wrist swings and speed), how much samples of one action differ, and two
+probes of the network itself: how much the per-frame noise changes a walk (0: the latent is
+unused) and how many candidate units of the first decoder GRU are saturated. The measures
+are taken on the rig joints users receive (Motion.joints), beside the same measures of the
+training windows, and a score (mean absolute log-ratio to the data) picks the checkpoint
+that is exported. The monitor draws from its own seeded generators, so exact resume holds.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from posegen_core import metrics
+from posegen_core.features import features_to_lie
+from posegen_core.motion import Motion
+
+from .model import MotionVAE, make_condition
+
+# Actions and the measures that tell whether each moves like its data (dataset-2 names).
+LOCOMOTION = ("walk", "run", "walk-turn-left", "walk-turn-right")
+WAVES = ("wave-right-hand", "wave-both-hands")
+LOCOMOTION_MEASURES = ("leg_swing", "steps", "ankle_speed")
+WAVE_MEASURES = ("right_wrist_waves", "right_wrist_speed")
+SHARED_MEASURES = ("pose_diversity", "jitter")
+SAMPLES = 16
+LONG_FRAMES = 200
+SATURATED = math.atanh(0.99)  # |pre-activation| beyond which tanh is within 1% of +-1
+
+
+def monitored_actions(actions: list[str]) -> list[str]:
+    return [a for a in LOCOMOTION + WAVES if a in actions]
+
+
+def data_reference(windows, train_idx: np.ndarray, per_action: int = 300, seed: int = 0) -> dict[str, dict[str, float]]:
+    """The measures of up to `per_action` training windows of each monitored action."""
+    rng = np.random.default_rng(seed)
+    ref = {}
+    for action in monitored_actions(windows.actions):
+        idx = train_idx[windows.action[train_idx] == windows.actions.index(action)]
+        idx = rng.choice(idx, min(per_action, len(idx)), replace=False)
+        ref[action] = metrics.action_measures(windows.joints[idx], windows.fps)
+    return ref
+
+
+def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
+    """(B, T, 72) features -> (B, T, 24, 3) rig joints, as the numpy Generator builds them."""
+    root, lie = features_to_lie(features.numpy())
+    motions = Motion.many_from_lie(root, lie, rest_offsets, fps, [{}] * len(root))
+    return np.stack([m.joints for m in motions])
+
+
+class _SaturationProbe:
+    """Counts the saturated candidate (n) units of a GRUCell over the steps it runs."""
+
+    def __init__(self, cell: torch.nn.GRUCell):
+        self.cell, self.saturated, self.total = cell, 0, 0
+        self.handle = cell.register_forward_hook(self)
+
+    def __call__(self, cell, inputs, output):
+        x, h = inputs
+        hid = cell.hidden_size
+        gi = x @ cell.weight_ih.t() + cell.bias_ih
+        gh = h @ cell.weight_hh.t() + cell.bias_hh
+        r = torch.sigmoid(gi[:, :hid] + gh[:, :hid])
+        n_pre = gi[:, 2 * hid:] + r * gh[:, 2 * hid:]
+        self.saturated += int((n_pre.abs() > SATURATED).sum())
+        self.total += n_pre.numel()
+
+    def close(self) -> float:
+        self.handle.remove()
+        return self.saturated / max(self.total, 1)
+
+
+@torch.no_grad()
+def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps: float, frames: int,
+            seed: int = 0) -> dict:
+    """Free-running measures of the model: {"actions": {action: measures}, "noise_effect_m",
+    "saturation", "long_walk_leg_swing"}. The same seed gives the same noise at every call."""
+    was_training = model.training
+    model.eval()
+    cfg = model.cfg
+    g = torch.Generator().manual_seed(seed)
+    monitored = monitored_actions(actions)
+    labels = torch.tensor([actions.index(a) for a in monitored for _ in range(SAMPLES)])
+    cond = make_condition(labels, torch.full_like(labels, -1), frames, cfg)
+    eps = torch.randn(len(labels), frames, cfg.dim_z, generator=g)
+    eps_init = torch.randn(len(labels), cfg.dim_z, generator=g)
+    probe = _SaturationProbe(model.dec_grus[0])
+    try:
+        joints = _to_joints(model.sample(cond, eps, eps_init), rest_offsets, fps)
+    finally:
+        saturation = probe.close()
+    out: dict = {"actions": {}, "saturation": saturation}
+    for i, action in enumerate(monitored):
+        out["actions"][action] = metrics.action_measures(joints[i * SAMPLES:(i + 1) * SAMPLES], fps)
+    if "walk" in monitored:
+        i = monitored.index("walk")
+        rows = slice(i * SAMPLES, (i + 1) * SAMPLES)
+        still = _to_joints(model.sample(cond[rows], torch.zeros_like(eps[rows]), eps_init[rows]), rest_offsets, fps)
+        out["noise_effect_m"] = float(np.linalg.norm(still - joints[rows], axis=-1).mean())
+        long_cond = make_condition(labels[rows][:8], torch.full((8,), -1), LONG_FRAMES, cfg)
+        long_eps = torch.randn(8, LONG_FRAMES, cfg.dim_z, generator=g)
+        long_joints = _to_joints(model.sample(long_cond, long_eps, eps_init[rows][:8]), rest_offsets, fps)
+        out["long_walk_leg_swing"] = metrics.leg_swing(long_joints[:, -frames:])
+    model.train(was_training)
+    return out
+
+
+def score(row: dict, reference: dict) -> float:
+    """Mean absolute log-ratio of the generated measures to the data's (0: like the data);
+    turning counts as the relative error of the signed heading change."""
+    errors = []
+    for action, ref in reference.items():
+        got = row["actions"][action]
+        names = SHARED_MEASURES + (LOCOMOTION_MEASURES if action in LOCOMOTION else WAVE_MEASURES)
+        for name in names:
+            errors.append(abs(math.log((got[name] + 1e-3) / (ref[name] + 1e-3))))
+        if action in ("walk-turn-left", "walk-turn-right"):
+            errors.append(min(abs(got["turn_deg"] - ref["turn_deg"]) / max(abs(ref["turn_deg"]), 1.0), 3.0))
+    return float(np.mean(errors))
+
+
+def plot(rows: list[dict], reference: dict, path: str) -> None:
+    """Each measure's ratio to the data over the iterations, one line per action, plus the
+    score, the noise effect and the decoder saturation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from posegen_core._io import atomic_write
+
+    if not rows:
+        return
+    its = [r["iteration"] for r in rows]
+    names = LOCOMOTION_MEASURES + WAVE_MEASURES + SHARED_MEASURES + ("turn_deg",)
+    fig, axes = plt.subplots(3, 4, figsize=(16, 9))
+    for ax, name in zip(axes.flat, names):
+        for action, ref in reference.items():
+            if name in LOCOMOTION_MEASURES and action not in LOCOMOTION or name in WAVE_MEASURES and action not in WAVES:
+                continue
+            if name == "turn_deg" and "turn" not in action:
+                continue
+            ratio = [r["actions"][action][name] / ref[name] if ref[name] else float("nan") for r in rows]
+            ax.plot(its, ratio, label=action)
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_title(f"{name} (generated / data)")
+        ax.set_xlabel("iteration")
+    axes.flat[0].legend(fontsize=7)
+    extras = (("score", "score (0: like the data)"), ("noise_effect_m", "noise effect on walks (m)"),
+              ("saturation", "decoder GRU-1 saturated share"))
+    for ax, (key, title) in zip(axes.flat[len(names):], extras):
+        ax.plot(its, [r.get(key, float("nan")) for r in rows])
+        ax.set_title(title)
+        ax.set_xlabel("iteration")
+    for ax in axes.flat[len(names) + len(extras):]:
+        ax.axis("off")
+    fig.tight_layout()
+    with atomic_write(path) as f:
+        fig.savefig(f, format="png", dpi=72)
+    plt.close(fig)
