@@ -8,13 +8,14 @@ import contextlib
 import bpy
 
 from exporters.formats import FormatError
-from exporters.gltf import GltfExportError
-from posegen_core.generator import GenerationError, Generator, ModelFileError
-from posegen_core.motion import Motion, MotionError
+from posegen_core.errors import PoseGenError
+from posegen_core.generator import Generator
+from posegen_core.motion import Motion
 
 from . import rig as rig_mod
 
-USER_ERRORS = (GenerationError, ModelFileError, MotionError, FormatError, GltfExportError, rig_mod.RigError, OSError)
+# Every user-facing PoseGen error subclasses PoseGenError; OSError covers unwritable or missing paths.
+USER_ERRORS = (PoseGenError, OSError)
 SPACING = 1.0  # metres between rigs placed side by side
 
 _generators: dict[str | None, Generator] = {}

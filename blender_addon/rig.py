@@ -14,9 +14,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from exporters.gltf import rest_joint_positions
+from posegen_core.kinematics import rest_joint_positions
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.errors import PoseGenError
 
 RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
 BONE_LENGTH = 0.08
@@ -26,7 +27,7 @@ LINEAR = 1  # the enum value of 'LINEAR' in Keyframe.interpolation
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-class RigError(ValueError):
+class RigError(PoseGenError):
     """The object is not a PoseGen rig, or its data cannot be read back."""
 
 
@@ -144,7 +145,7 @@ def key_motion(obj, motion: Motion, fps: float | None = None, start_frame: float
 def add_body(rig):
     """The capsule body of exporters.gltf as a mesh skinned to the rig (vertex groups named
     after the bones, an Armature modifier); returns the mesh object."""
-    from exporters.gltf import body_mesh
+    from exporters.body import body_mesh
 
     verts, _normals, faces, joint = body_mesh(rest_offsets_of(rig))
     verts = verts @ Y_UP_TO_Z_UP.T

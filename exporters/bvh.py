@@ -9,6 +9,7 @@ from posegen_core._io import atomic_write
 from posegen_core.motion import Motion
 from posegen_core.retarget import MIXAMO_MAP
 from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
+from posegen_core.errors import PoseGenError
 
 UNITS = {"m": 1.0, "cm": 100.0}
 NAMINGS = ("smpl", "mixamo")
@@ -20,7 +21,7 @@ def joint_names(naming: str) -> list[str]:
         return list(JOINT_NAMES)
     if naming == "mixamo":
         return ["mixamorig:" + MIXAMO_MAP[n] for n in JOINT_NAMES]
-    raise ValueError(f"unknown joint naming {naming!r}; valid: {', '.join(NAMINGS)}")
+    raise PoseGenError(f"unknown joint naming {naming!r}; valid: {', '.join(NAMINGS)}")
 
 
 def _hierarchy(names: list[str], offsets: np.ndarray, order: str) -> tuple[list[str], list[int]]:
@@ -57,7 +58,7 @@ def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", nam
     """The BVH file text of a Motion (Y-up; `units` 'm' or 'cm'; Euler `order` of the channels)."""
     order = rot.check_euler_order(order)
     if units not in UNITS:
-        raise ValueError(f"unknown units {units!r}; valid: {', '.join(UNITS)}")
+        raise PoseGenError(f"unknown units {units!r}; valid: {', '.join(UNITS)}")
     scale = UNITS[units]
     names = joint_names(naming)
     lines, file_order = _hierarchy(names, motion.rest_offsets * scale, order)

@@ -7,6 +7,7 @@ import os
 from typing import Sequence
 
 from posegen_core.motion import Motion
+from posegen_core.errors import PoseGenError
 
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
 # of keypoint JSON and guide images per motion.
@@ -14,7 +15,7 @@ FORMATS = ("npz", "bvh", "glb", "openpose")
 FILE_EXTENSIONS = (".npz", ".bvh", ".glb")
 
 
-class FormatError(ValueError):
+class FormatError(PoseGenError):
     """An unknown format or file extension."""
 
 

@@ -15,90 +15,20 @@ import numpy as np
 
 from posegen_core._io import atomic_write
 from posegen_core.motion import Motion
-from posegen_core.rotations import quat_wxyz_to_xyzw
-from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.kinematics import rest_joint_positions, rig_to_joints
+from posegen_core.rotations import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
 
+from .body import body_mesh
 from .bvh import joint_names
+from posegen_core.errors import PoseGenError
 
 FLOAT, UINT8, UINT16, UINT32 = 5126, 5121, 5123, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 # Capsule radius (m) of the bone ending at each joint, by joint name part.
-_RADII = (("spine", 0.075), ("neck", 0.05), ("collar", 0.045), ("hip", 0.07), ("knee", 0.06),
-          ("ankle", 0.05), ("foot", 0.04), ("shoulder", 0.05), ("elbow", 0.045), ("wrist", 0.04),
-          ("hand", 0.035), ("head", 0.05))
-
-
-class GltfExportError(ValueError):
+class GltfError(PoseGenError):
     """The motions cannot be written as one glTF file."""
-
-
-def _bone_radius(child: int) -> float:
-    name = JOINT_NAMES[child]
-    return next(r for part, r in _RADII if part in name)
-
-
-def rest_joint_positions(rest_offsets: np.ndarray) -> np.ndarray:
-    """(24, 3) rest offsets -> (24, 3) rest (bind) positions, feet on y = 0."""
-    pos = np.zeros((NUM_JOINTS, 3))
-    for j in range(1, NUM_JOINTS):
-        pos[j] = pos[PARENTS[j]] + rest_offsets[j]
-    pos[:, 1] -= pos[:, 1].min()
-    return pos
-
-
-def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
-    """A body of limb capsules in the bind pose, skinned rigidly.
-
-    Returns (vertices (V, 3), normals (V, 3), faces (F, 3), joint (V,)): the bone from joint p
-    to its child is moved by p (the rig turns a child's offset with its parent's rotation),
-    the head sphere by the head, a leaf's tip by the leaf.
-    """
-    try:
-        import trimesh
-    except ImportError:
-        raise GltfExportError("the body mesh needs trimesh (pip install trimesh; the built Blender add-on carries it); "
-                              "write the skeleton alone without the body") from None
-
-    bind = rest_joint_positions(rest_offsets)
-    parts = []  # (vertices, normals, faces, joint)
-
-    def capsule(a: np.ndarray, b: np.ndarray, radius: float, joint: int) -> None:
-        axis = b - a
-        length = float(np.linalg.norm(axis))
-        if length < 1e-6:
-            return
-        mesh = trimesh.creation.capsule(height=length, radius=radius, count=[sections, sections])
-        # trimesh's capsule is centred on the origin along Z: move it to run from z = 0 to height.
-        mesh.apply_translation([0.0, 0.0, 0.5 * length])
-        align = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], axis / length)
-        align[:3, 3] = a
-        mesh.apply_transform(align)
-        # Normals point away from the capsule's axis segment (no smoothing pass needed).
-        along = np.clip((mesh.vertices - a) @ axis / length**2, 0.0, 1.0)
-        parts.append((mesh.vertices, mesh.vertices - (a + along[:, None] * axis), mesh.faces, joint))
-
-    head = JOINT_NAMES.index("head")
-    for child in range(1, NUM_JOINTS):
-        capsule(bind[PARENTS[child]], bind[child], _bone_radius(child), int(PARENTS[child]))
-        if not CHILDREN[child] and child != head:
-            capsule(bind[child], bind[child] + 0.5 * rest_offsets[child], _bone_radius(child), child)
-    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
-    centre = bind[head] + np.array([0.0, 0.03, 0.0])
-    sphere.apply_translation(centre)
-    parts.append((sphere.vertices, sphere.vertices - centre, sphere.faces, head))
-
-    verts, normals, faces, joint = [], [], [], []
-    base = 0
-    for v, n, f, j in parts:
-        verts.append(v)
-        normals.append(n)
-        faces.append(f + base)
-        joint.append(np.full(len(v), j))
-        base += len(v)
-    n = np.concatenate(normals)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return np.concatenate(verts), n, np.concatenate(faces), np.concatenate(joint)
 
 
 class _Buffer:
@@ -150,13 +80,13 @@ class _Buffer:
 def _check(motions: Sequence[Motion]) -> np.ndarray:
     """The shared rest offsets of a non-empty list of Motions."""
     if not motions:
-        raise GltfExportError("no motions to write")
+        raise GltfError("no motions to write")
     rest = motions[0].rest_offsets
     for i, m in enumerate(motions):
         if not isinstance(m, Motion):
-            raise GltfExportError(f"item {i} is a {type(m).__name__}, not a Motion")
+            raise GltfError(f"item {i} is a {type(m).__name__}, not a Motion")
         if np.max(np.abs(m.rest_offsets - rest)) > 1e-6:
-            raise GltfExportError(f"motion {i} has another rest skeleton than motion 0; one .glb holds one skeleton")
+            raise GltfError(f"motion {i} has another rest skeleton than motion 0; one .glb holds one skeleton")
     return rest
 
 
@@ -259,7 +189,7 @@ _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:
     if len(data) < 20 or data[:4] != b"glTF":
-        raise GltfExportError(f"{path}: not a binary glTF (.glb) file")
+        raise GltfError(f"{path}: not a binary glTF (.glb) file")
     (json_len,) = struct.unpack_from("<I", data, 12)
     gltf = json.loads(data[20:20 + json_len])
     rest = data[20 + json_len:]
@@ -275,7 +205,7 @@ def _read_accessor(gltf: dict, binary: bytes, index: int) -> np.ndarray:
     start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
     stride = view.get("byteStride", width * dtype.itemsize)
     if acc["count"] and start + (acc["count"] - 1) * stride + width * dtype.itemsize > len(binary):
-        raise GltfExportError(f"accessor {index} runs past the end of the binary chunk")
+        raise GltfError(f"accessor {index} runs past the end of the binary chunk")
     rows = np.ndarray((acc["count"], width), dtype, buffer=binary, offset=start, strides=(stride, dtype.itemsize))
     return rows.astype(np.float64)
 
@@ -292,11 +222,11 @@ def read_glb(path: str) -> list[Motion]:
             break
     else:
         missing = [n for n in JOINT_NAMES if n not in node_names]
-        raise GltfExportError(f"{path}: no 24-joint SMPL skeleton (missing nodes: {', '.join(missing[:6])} ...)")
+        raise GltfError(f"{path}: no 24-joint SMPL skeleton (missing nodes: {', '.join(missing[:6])} ...)")
     index = [node_names.index(n) for n in names]
     nodes = [gltf["nodes"][i] for i in index]
     if any("scale" in n and not np.allclose(n["scale"], 1.0) for n in nodes):
-        raise GltfExportError(f"{path}: scaled skeleton nodes are not supported")
+        raise GltfError(f"{path}: scaled skeleton nodes are not supported")
     rest_t = np.array([n.get("translation", [0.0, 0.0, 0.0]) for n in nodes], dtype=np.float64)
     rest_q = np.array([n.get("rotation", [0.0, 0.0, 0.0, 1.0]) for n in nodes], dtype=np.float64)
     identity_rest = np.allclose(rest_q, [0.0, 0.0, 0.0, 1.0], atol=1e-7)
@@ -330,23 +260,7 @@ def read_glb(path: str) -> list[Motion]:
             quat_wxyz = np.concatenate([local_q[..., 3:], local_q[..., :3]], axis=-1)
             motions.append(Motion.from_rotations(local_t[:, 0], quat_wxyz, rest_t, fps, metadata={"source": path, "animation": name}))
         else:
-            motions.append(Motion.from_joints(_node_fk(local_t, local_q), fps, metadata={"source": path, "animation": name}))
+            motions.append(Motion.from_joints(rig_to_joints(local_t[:, 0], quat_xyzw_to_wxyz(local_q), local_t), fps, metadata={"source": path, "animation": name}))
     if not motions:
-        raise GltfExportError(f"{path}: no animation drives the skeleton")
+        raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
-
-
-def _node_fk(local_t: np.ndarray, local_q_xyzw: np.ndarray) -> np.ndarray:
-    """World positions (T, 24, 3) of skeleton nodes from local translations (T, 24, 3) and
-    rotations (T, 24, 4 xyzw); the pelvis's own parents are taken as the identity."""
-    from posegen_core.rotations import quat_xyzw_to_matrix
-
-    rot = quat_xyzw_to_matrix(local_q_xyzw)
-    world_r = np.zeros_like(rot)
-    pos = np.zeros(local_t.shape)
-    world_r[:, 0], pos[:, 0] = rot[:, 0], local_t[:, 0]
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        pos[:, j] = pos[:, p] + np.einsum("tij,tj->ti", world_r[:, p], local_t[:, j])
-        world_r[:, j] = world_r[:, p] @ rot[:, j]
-    return pos

@@ -13,9 +13,10 @@ import os
 import numpy as np
 
 from posegen_core._io import atomic_folder
-from posegen_core.lie import rig_world_matrices
+from posegen_core.kinematics import rig_world_matrices
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.errors import PoseGenError
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 
@@ -59,7 +60,7 @@ COCO_COLOURS = ((255, 0, 0), (255, 85, 0), (255, 170, 0), (255, 255, 0), (170, 2
                 (85, 0, 255), (170, 0, 255), (255, 0, 255), (255, 0, 170), (255, 0, 85))
 
 
-class PoseGuideError(ValueError):
+class PoseGuideError(PoseGenError):
     """Bad camera or layout settings."""
 
 

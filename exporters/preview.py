@@ -9,6 +9,7 @@ from PIL import Image, ImageDraw
 from posegen_core._io import atomic_write
 from posegen_core.motion import Motion
 from posegen_core.skeleton import EDGES, JOINT_NAMES
+from posegen_core.errors import PoseGenError
 
 _LEFT, _RIGHT, _CENTRE = (40, 110, 220), (220, 60, 50), (60, 60, 60)
 
@@ -27,9 +28,9 @@ def render_strip(
     comparable; the row's label shows the motion's action.
     """
     if not motions:
-        raise ValueError("render_strip needs at least one motion")
+        raise PoseGenError("render_strip needs at least one motion")
     if every < 1:
-        raise ValueError(f"every must be at least 1, got {every}")
+        raise PoseGenError(f"--every must be at least 1, got {every}")
     a = np.deg2rad(view_deg)
     label_h = 16
     cols = max(len(range(0, m.num_frames, every)) for m in motions)

@@ -13,12 +13,13 @@ import warnings
 import numpy as np
 
 from . import rotations as rot
+from .errors import PoseGenError
 
 _ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
 
 
-class BvhError(ValueError):
+class BvhError(PoseGenError):
     """A BVH file that cannot be read; the message names the file and line."""
 
     def __init__(self, path: str, line: int | None, message: str):

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import bvh, retarget
 from .skeleton import NUM_JOINTS
+from .errors import PoseGenError
 
 HUMANACT12_ACTIONS = (
     "warm_up", "walk", "run", "jump", "drink", "lift_dumbbell", "sit", "eat",
@@ -27,7 +28,7 @@ HUMANACT12_ACTIONS = (
 BANDAI_NAMCO_NAME = re.compile(r"dataset-(?P<set>[12])_(?P<action>.+)_(?P<style>[a-z]+)_(?P<take>\d+)\.bvh$")
 
 
-class DatasetError(ValueError):
+class DatasetError(PoseGenError):
     """A dataset path that holds no usable clips, or a malformed dataset file."""
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from .features import FEATURE_DIM, features_to_lie
 from .motion import Motion
 from .nn import ModelFileError, NamedWeights, load_card_and_weights
+from .errors import PoseGenError
 
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
@@ -30,7 +31,7 @@ except ImportError:
     threadpool_limits = None
 
 
-class GenerationError(ValueError):
+class GenerationError(PoseGenError):
     """Bad generation arguments (unknown action or style, bad frame count, ...)."""
 
 

@@ -111,33 +111,6 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     return joints[..., 0, :].copy(), rot.matrix_to_quat_wxyz(local)
 
 
-def rig_world_matrices(local_quat_wxyz: np.ndarray) -> np.ndarray:
-    """World rotations of the rig's joints: local_quat_wxyz (..., 24, 4) -> (..., 24, 3, 3)."""
-    q = np.asarray(local_quat_wxyz, dtype=np.float64)
-    if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
-        raise ValueError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
-    world = rot.quat_wxyz_to_matrix(q)
-    for level in LEVELS[1:]:
-        world[..., level, :, :] = world[..., PARENTS[level], :, :] @ world[..., level, :, :]
-    return world
-
-
-def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray) -> np.ndarray:
-    """Hierarchical forward kinematics of the rig.
-
-    root_translation (..., 3), local_quat_wxyz (..., 24, 4), rest_offsets (24, 3)
-    -> joints (..., 24, 3).
-    """
-    world = rig_world_matrices(local_quat_wxyz)
-    rest = np.asarray(rest_offsets, dtype=np.float64)
-    joints = np.zeros(world.shape[:-2] + (3,))
-    joints[..., 0, :] = root_translation
-    for level in LEVELS[1:]:
-        parents = PARENTS[level]
-        joints[..., level, :] = joints[..., parents, :] + np.einsum("...ij,...j->...i", world[..., parents, :, :], rest[level])
-    return joints
-
-
 def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:
     """A rig rest pose that fits a clip: (T, 24, 3) joints -> (24, 3) rest offsets.
 

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from .skeleton import JOINT_NAMES
+from .errors import PoseGenError
 
-class EvaluationError(ValueError):
+class EvaluationError(PoseGenError):
     """Missing models or data, or an unknown protocol."""
 
 

@@ -6,18 +6,20 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from . import kinematics
 from . import lie as lie_mod
 from .skeleton import JOINT_NAMES, NUM_JOINTS
+from .errors import PoseGenError
 
 
 def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarray, np.ndarray]:
     """(..., T, 24, 4) rig rotations made unit, and the joints (..., T, 24, 3) of their FK."""
     q = np.asarray(local_quat_wxyz, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return q, lie_mod.rig_to_joints(root_translation, q, rest_offsets)
+    return q, kinematics.rig_to_joints(root_translation, q, rest_offsets)
 
 
-class MotionError(ValueError):
+class MotionError(PoseGenError):
     """A Motion was built from arrays of the wrong shape or with bad values."""
 
 

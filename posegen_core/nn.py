@@ -8,9 +8,10 @@ import json
 import os
 
 import numpy as np
+from .errors import PoseGenError
 
 
-class ModelFileError(ValueError):
+class ModelFileError(PoseGenError):
     """Missing, corrupt or mismatched model files; the message names the file."""
 
 

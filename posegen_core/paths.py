@@ -3,12 +3,24 @@ from __future__ import annotations
 
 import os
 
+from .errors import PoseGenError
+
 _REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class MissingDataError(PoseGenError):
+    """Shared material (a dataset archive) is not where PoseGen looks for it."""
 
 
 def shared_dir(shared: str | None = None) -> str:
     """The read-only shared folder: `shared`, $POSEGEN_SHARED, or ../shared beside the repo."""
     return shared or os.environ.get("POSEGEN_SHARED") or os.path.join(os.path.dirname(_REPO), "shared")
+
+
+def models_dir() -> str:
+    """The research models (ablation variants, the evaluation classifier): $POSEGEN_MODELS or
+    the repository's models/ folder, wherever the command runs from."""
+    return os.environ.get("POSEGEN_MODELS") or os.path.join(_REPO, "models")
 
 
 def cache_dir() -> str:
@@ -25,9 +37,7 @@ def bandai_namco_source(which: int, shared: str | None = None) -> str:
         return unpacked
     archive = os.path.join(shared_dir(shared), "data", "bandai-namco", f"bandai-namco-motiondataset-{which}.tar.xz")
     if not os.path.exists(archive):
-        from .datasets import DatasetError
-
-        raise DatasetError(f"Bandai-Namco dataset-{which} not found: no {unpacked} and no {archive}")
+        raise MissingDataError(f"Bandai-Namco dataset-{which} not found: no {unpacked} and no {archive}")
     return archive
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from .bvh import BvhClip
 from .motion import Motion
 from .skeleton import JOINT_NAMES
+from .errors import PoseGenError
 
 # The joints every map must provide; spine3 and the hands may be made up.
 OPTIONAL_JOINTS = ("spine3", "left_hand", "right_hand")
@@ -60,7 +61,7 @@ KNOWN_MAPS: dict[str, dict[str, str]] = {
 HAND_LENGTH_RATIO = 0.34  # wrist-to-hand over elbow-to-wrist, as in SMPL's neutral body
 
 
-class RetargetError(ValueError):
+class RetargetError(PoseGenError):
     """The clip's skeleton cannot be mapped to SMPL-24."""
 
 

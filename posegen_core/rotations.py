@@ -8,6 +8,7 @@ matrix-product order: "ZXY" means R = Rz(a0) @ Rx(a1) @ Ry(a2), the way BVH chan
 from __future__ import annotations
 
 import numpy as np
+from .errors import PoseGenError
 
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
@@ -179,10 +180,10 @@ def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
 
 
 def check_euler_order(order: str) -> str:
-    """Upper-cased order, or a ValueError listing the six valid orders."""
+    """Upper-cased order, or a PoseGenError listing the six valid orders."""
     o = str(order).upper()
     if o not in EULER_ORDERS:
-        raise ValueError(f"unknown Euler order {order!r}; valid orders: {', '.join(EULER_ORDERS)}")
+        raise PoseGenError(f"unknown Euler order {order!r}; valid orders: {', '.join(EULER_ORDERS)}")
     return o
 
 

@@ -6,11 +6,11 @@ import numpy as np
 from PIL import Image
 
 from posegen_core import Motion
-from posegen_core.cli import main
+from posegen.cli import main
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "posegen_core.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "posegen.cli", *args], capture_output=True, text=True)
 
 
 def test_preview_of_a_bvh_file_draws_every_kth_frame(tmp_path, sample_dir):

@@ -10,7 +10,7 @@ import torch
 
 from posegen_core import metrics
 from posegen_core.classifier import ActionClassifier
-from posegen_core.cli import main
+from posegen.cli import main
 from tests.conftest import require_shared
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -10,9 +10,9 @@ from PIL import Image
 
 from exporters import openpose
 from exporters.formats import FormatError, convert, parse_formats, read_motions
-from exporters.gltf import GltfExportError, motions_to_glb, read_glb, write_glb
+from exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
 from posegen_core import Motion, bvh, retarget
-from posegen_core.cli import main
+from posegen.cli import main
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 from tests.test_bvh_writer import some_motion
 
@@ -40,8 +40,9 @@ def test_glb_layout_skin_and_animations():
 def test_body_mesh_moves_with_its_bones():
     """Skinning by the file's own data: every body vertex stays at a fixed distance from the
     joint it is bound to, in every frame."""
-    from exporters.gltf import body_mesh, rest_joint_positions
-    from posegen_core.lie import rig_world_matrices
+    from exporters.body import body_mesh
+    from posegen_core.kinematics import rest_joint_positions
+    from posegen_core.kinematics import rig_world_matrices
 
     motion = some_motion()
     verts, normals, faces, joint = body_mesh(motion.rest_offsets)
@@ -58,18 +59,18 @@ def test_body_mesh_moves_with_its_bones():
 def test_glb_bad_input_writes_nothing(tmp_path):
     motion = some_motion()
     other = Motion.from_rotations(motion.root_translation, motion.local_quat_wxyz, DEFAULT_REST_OFFSETS * 1.1, motion.fps)
-    with pytest.raises(GltfExportError, match="no motions"):
+    with pytest.raises(GltfError, match="no motions"):
         write_glb([], str(tmp_path / "a.glb"))
-    with pytest.raises(GltfExportError, match="another rest skeleton"):
+    with pytest.raises(GltfError, match="another rest skeleton"):
         write_glb([motion, other], str(tmp_path / "a.glb"))
-    with pytest.raises(GltfExportError, match="not a Motion"):
+    with pytest.raises(GltfError, match="not a Motion"):
         write_glb([motion, np.zeros(3)], str(tmp_path / "a.glb"))
     with pytest.raises(FileNotFoundError, match="output folder does not exist"):
         write_glb(motion, str(tmp_path / "missing" / "a.glb"))
     assert os.listdir(tmp_path) == []
     bad = tmp_path / "bad.glb"
     bad.write_bytes(b"not a glb at all")
-    with pytest.raises(GltfExportError, match="bad.glb: not a binary glTF"):
+    with pytest.raises(GltfError, match="bad.glb: not a binary glTF"):
         read_glb(str(bad))
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from posegen_core import Motion, MotionError, bvh, lie, retarget
+from posegen_core import Motion, MotionError, bvh, kinematics, lie, retarget
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, NUM_JOINTS, PARENTS
 
 
@@ -13,7 +13,7 @@ def test_real_clips_round_trip_through_lie_and_rig(sample_files):
         assert np.all(params[:, 0] == 0)
         chain = lie.lie_to_joints(root, params, motion.bone_lengths)
         assert np.abs(chain - joints).max() < 1e-5, path
-        rig = lie.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, motion.rest_offsets)
+        rig = kinematics.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, motion.rest_offsets)
         assert np.abs(rig - chain).max() < 1e-5, path
 
 
@@ -29,7 +29,7 @@ def test_motion_from_lie_is_rig_consistent_and_near_chain_fk():
     root, params = random_lie()
     rest = DEFAULT_REST_OFFSETS
     motion = Motion.from_lie(root, params, rest, fps=20)
-    rig = lie.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, rest)
+    rig = kinematics.rig_to_joints(motion.root_translation, motion.local_quat_wxyz, rest)
     np.testing.assert_allclose(rig, motion.joints, atol=1e-9)
     # Bone lengths are the rest skeleton's in every frame.
     lengths = np.linalg.norm(motion.joints - motion.joints[:, PARENTS.clip(min=0)], axis=-1)
@@ -45,9 +45,9 @@ def test_joints_to_rig_inverts_rig_fk_for_any_rotations():
     q = rng.normal(size=(30, NUM_JOINTS, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     root = rng.normal(size=(30, 3))
-    joints = lie.rig_to_joints(root, q, DEFAULT_REST_OFFSETS)
+    joints = kinematics.rig_to_joints(root, q, DEFAULT_REST_OFFSETS)
     root2, q2 = lie.joints_to_rig(joints, DEFAULT_REST_OFFSETS)
-    np.testing.assert_allclose(lie.rig_to_joints(root2, q2, DEFAULT_REST_OFFSETS), joints, atol=1e-9)
+    np.testing.assert_allclose(kinematics.rig_to_joints(root2, q2, DEFAULT_REST_OFFSETS), joints, atol=1e-9)
 
 
 def test_lie_is_batched_over_leading_dimensions():

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 
 def train_cmd(sample_dir, out, iterations=16):
-    return [sys.executable, "-m", "posegen_core.cli", "train", "--data", sample_dir, "--variant", "full",
+    return [sys.executable, "-m", "posegen.cli", "train", "--data", sample_dir, "--variant", "full",
             "--iterations", str(iterations), "--batch-size", "8", "--checkpoint-every", "2", "--monitor-every", "8",
             "--out", str(out)]
 
@@ -164,7 +164,7 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
 def test_torchrun_training_with_two_processes(tmp_path, sample_dir, env):
     args = ["train", "--data", sample_dir, "--variant", "ipg", "--iterations", "4", "--batch-size", "8", "--no-export"]
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
-    r = subprocess.run([*torchrun, "-m", "posegen_core.cli", *args, "--out", str(tmp_path / "two")],
+    r = subprocess.run([*torchrun, "-m", "posegen.cli", *args, "--out", str(tmp_path / "two")],
                        env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     state = weights(tmp_path / "two")

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from posegen_core.errors import PoseGenError
 from posegen_core.features import FEATURE_DIM
 from posegen_core.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
 
@@ -48,7 +49,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
+            raise PoseGenError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
 
     @property
     def uses_ipg(self) -> bool:

@@ -16,10 +16,15 @@ import numpy as np
 import torch
 
 from posegen_core._io import atomic_write
+from posegen_core.errors import PoseGenError
 
 from . import data as data_mod
 from . import monitor
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
+
+
+class TrainingError(PoseGenError):
+    """A run that cannot start or resume as asked (other settings, another model's checkpoint)."""
 
 
 @dataclasses.dataclass
@@ -147,7 +152,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     torch.set_num_threads(cfg.threads)
     rank, world = _distributed()
     if cfg.batch_size % world:
-        raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
+        raise TrainingError(f"batch size {cfg.batch_size} does not split over {world} processes")
     os.makedirs(out_dir, exist_ok=True)
     windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None)
     train_idx = windows.subset("train")
@@ -167,7 +172,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         saved = {**dataclasses.asdict(TrainConfig()), **state["train_config"]}  # settings added since: defaults
         saved = {k: v for k, v in saved.items() if k not in changeable}
         if saved != {k: v for k, v in dataclasses.asdict(cfg).items() if k not in changeable}:
-            raise ValueError(f"{ckpt_path} was written with other settings: {state['train_config']}")
+            raise TrainingError(f"{ckpt_path} was written with other settings: {state['train_config']}")
         start, history, lineage = state["iteration"], state["history"], state.get("lineage", [])
         monitor_rows = state.get("monitor", [])
         if rank == 0:
@@ -246,7 +251,7 @@ def _load_init(path: str, mcfg: ModelConfig) -> dict:
         raise FileNotFoundError(f"--init-from {path}: no such checkpoint")
     state = torch.load(path, weights_only=False)
     if state["model_config"] != dataclasses.asdict(mcfg):
-        raise ValueError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
+        raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
 
 

@@ -5,7 +5,9 @@ import argparse
 import os
 import sys
 
-DEFAULT_CLASSIFIER = "models/classifier-bandai2"
+from posegen_core.paths import models_dir
+
+DEFAULT_CLASSIFIER = os.path.join(models_dir(), "classifier-bandai2")
 
 
 def _bvh_options(args):
@@ -29,7 +31,7 @@ def _guide_options(args):
 def _cmd_generate(args) -> int:
     from exporters.formats import parse_formats, write_motions
 
-    from .generator import Generator
+    from posegen_core.generator import Generator
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
     bvh_options, guide_options = _bvh_options(args), _guide_options(args)
@@ -61,12 +63,12 @@ def _cmd_convert(args) -> int:
 def _cmd_preview(args) -> int:
     from exporters.preview import write_strip
 
-    from . import bvh, datasets, retarget
+    from posegen_core import bvh, datasets, retarget
 
     if args.input.lower().endswith(".bvh"):
         motions = [retarget.to_smpl24(bvh.read(args.input))]
     elif args.input.lower().endswith(".npz"):
-        from .motion import Motion
+        from posegen_core.motion import Motion
 
         motions = [Motion.load_npz(args.input)]
     else:
@@ -74,7 +76,7 @@ def _cmd_preview(args) -> int:
         motions = []
         for clip in clips:
             if args.clip is None or args.clip in clip.name:
-                from .motion import Motion
+                from posegen_core.motion import Motion
 
                 motions.append(Motion.from_joints(clip.joints, clip.fps, action=clip.action, style=clip.style))
                 break
@@ -88,7 +90,7 @@ def _cmd_preview(args) -> int:
 def _cmd_data_stats(args) -> int:
     from collections import Counter
 
-    from . import datasets
+    from posegen_core import datasets
 
     clips, frames = Counter(), Counter()
     for clip in datasets.open_dataset(args.dataset):
@@ -137,12 +139,12 @@ def _cmd_eval(args) -> int:
     from train import evaluate
 
     if args.protocol == "bandai":
-        report = evaluate.evaluate_bandai(args.models or "models", args.classifier, data=args.data or "bandai2", samples=args.samples,
+        report = evaluate.evaluate_bandai(args.models or models_dir(), args.classifier, data=args.data or "bandai2", samples=args.samples,
                                           repetitions=args.repetitions, seed=args.seed)
     elif args.protocol == "humanact12":
         if not args.data:
             raise evaluate.EvaluationError("--protocol humanact12 needs --data PATH (a HumanAct12 folder or humanact12poses.pkl)")
-        from .paths import shared_dir
+        from posegen_core.paths import shared_dir
 
         clf = args.classifier if args.classifier != DEFAULT_CLASSIFIER else os.path.join(
             shared_dir(), "models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
@@ -168,7 +170,7 @@ def _cmd_eval(args) -> int:
 def _cmd_interpolate(args) -> int:
     from exporters.preview import write_strip
 
-    from .generator import Generator
+    from posegen_core.generator import Generator
 
     gen = Generator.load(args.model)
     motions = gen.interpolate(args.from_action, args.to_action, steps=args.steps, frames=args.frames, seed=args.seed,
@@ -319,21 +321,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.invocation = " ".join(["posegen", *argv])  # recorded in model cards and reports
-    from exporters.formats import FormatError
-    from exporters.gltf import GltfExportError
-    from exporters.openpose import PoseGuideError
-
-    from .bvh import BvhError
-    from .datasets import DatasetError
-    from .metrics import EvaluationError
-    from .generator import GenerationError, ModelFileError
-    from .motion import MotionError
-    from .retarget import RetargetError
+    from posegen_core.errors import PoseGenError
 
     try:
         return args.func(args)
-    except (BvhError, DatasetError, EvaluationError, FormatError, GenerationError, GltfExportError, ModelFileError,
-            MotionError, PoseGuideError, RetargetError, OSError) as e:
+    except (PoseGenError, OSError) as e:
         print(f"posegen {args.subcommand}: error: {e}", file=sys.stderr)
         return 2
 

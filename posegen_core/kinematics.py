@@ -1,0 +1,50 @@
+"""Forward kinematics of the rig: the one place where parent-relative rotations and offsets on
+the SMPL tree become world rotations and joint positions. Motion, the glTF reader and writer,
+and the Blender rig use it; the Lie representation's chain kinematics live in lie.py.
+
+Y-up metres; quaternions WXYZ.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import rotations as rot
+from .errors import PoseGenError
+from .skeleton import LEVELS, NUM_JOINTS, PARENTS
+
+
+def rest_joint_positions(rest_offsets: np.ndarray) -> np.ndarray:
+    """(24, 3) rest offsets -> (24, 3) rest (bind) positions, feet on y = 0."""
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    pos = np.zeros((NUM_JOINTS, 3))
+    for level in LEVELS[1:]:
+        pos[level] = pos[PARENTS[level]] + rest[level]
+    pos[:, 1] -= pos[:, 1].min()
+    return pos
+
+
+def rig_world_matrices(local_quat_wxyz: np.ndarray) -> np.ndarray:
+    """World rotations of the rig's joints: local_quat_wxyz (..., 24, 4) -> (..., 24, 3, 3)."""
+    q = np.asarray(local_quat_wxyz, dtype=np.float64)
+    if q.ndim < 2 or q.shape[-2:] != (NUM_JOINTS, 4):
+        raise PoseGenError(f"local_quat_wxyz must have shape (..., {NUM_JOINTS}, 4), got {q.shape}")
+    world = rot.quat_wxyz_to_matrix(q)
+    for level in LEVELS[1:]:
+        world[..., level, :, :] = world[..., PARENTS[level], :, :] @ world[..., level, :, :]
+    return world
+
+
+def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray) -> np.ndarray:
+    """Hierarchical forward kinematics of the rig.
+
+    root_translation (..., 3), local_quat_wxyz (..., 24, 4), rest_offsets (24, 3) or, for
+    offsets that change per frame (glTF node translations), (..., 24, 3) -> joints (..., 24, 3).
+    """
+    world = rig_world_matrices(local_quat_wxyz)
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    joints = np.zeros(world.shape[:-2] + (3,))
+    joints[..., 0, :] = root_translation
+    for level in LEVELS[1:]:
+        parents = PARENTS[level]
+        joints[..., level, :] = joints[..., parents, :] + np.einsum("...ij,...j->...i", world[..., parents, :, :], rest[..., level, :])
+    return joints

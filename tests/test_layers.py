@@ -1,0 +1,106 @@
+"""The import contract: each layer imports only the layers below it and its allowed
+third-party packages, and no module imports itself back through others (no cycles).
+
+    posegen (the CLI)  ->  train (torch), exporters (file formats)  ->  posegen_core (numpy)
+    blender_addon      ->  exporters, posegen_core
+"""
+import ast
+import os
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OURS = ("posegen", "posegen_core", "exporters", "train", "blender_addon")
+ALLOWED = {
+    "posegen_core": {"posegen_core", "numpy", "threadpoolctl"},
+    "exporters": {"exporters", "posegen_core", "numpy", "PIL", "trimesh"},
+    "train": {"train", "posegen_core", "numpy", "torch", "matplotlib"},
+    "blender_addon": {"blender_addon", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
+    "posegen": {"posegen", "train", "exporters", "posegen_core", "numpy"},
+}
+
+
+def modules():
+    """{module name: path} of every Python file in our packages."""
+    found = {}
+    for package in OURS:
+        for folder, _, files in os.walk(os.path.join(ROOT, package)):
+            if "lib" in os.path.relpath(folder, ROOT).split(os.sep):
+                continue
+            for f in files:
+                if f.endswith(".py"):
+                    rel = os.path.relpath(os.path.join(folder, f), ROOT)[:-3].replace(os.sep, ".")
+                    found[rel.removesuffix(".__init__")] = os.path.join(folder, f)
+    return found
+
+
+def imports_of(name: str, path: str) -> set[str]:
+    """Absolute names of everything the module imports, at top level or inside functions."""
+    with open(path, encoding="utf-8") as f:
+        tree = ast.parse(f.read(), path)
+    package = name if path.endswith("__init__.py") else name.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                prefix = ".".join(base + ([node.module] if node.module else []))
+                # "from . import x" imports the submodule x
+                out.update(f"{prefix}.{a.name}" for a in node.names) if not node.module else out.add(prefix)
+            else:
+                out.add(node.module)
+    return out
+
+
+GRAPH = {name: imports_of(name, path) for name, path in modules().items()}
+
+
+@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def test_each_layer_imports_only_what_it_may(layer):
+    bad = []
+    for name, imported in GRAPH.items():
+        if name.split(".")[0] != layer:
+            continue
+        for target in imported:
+            top = target.split(".")[0]
+            if top in sys.stdlib_module_names or top == "__future__":
+                continue
+            if top not in ALLOWED[layer]:
+                bad.append(f"{name} imports {target}")
+    assert not bad, "\n".join(sorted(bad))
+
+
+def test_no_import_cycles():
+    names = set(GRAPH)
+
+    def resolve(target: str) -> str | None:
+        while target and target not in names:
+            target = target.rpartition(".")[0]
+        return target or None
+
+    edges = {n: {r for t in GRAPH[n] if (r := resolve(t)) and r != n} for n in names}
+    # A package's __init__ importing its own submodules is not a cycle of the design.
+    state: dict[str, int] = {}
+    cycle: list[str] = []
+
+    def visit(n: str, stack: list[str]) -> bool:
+        state[n] = 1
+        for m in edges[n]:
+            if m.startswith(n + ".") or n.startswith(m + "."):
+                continue
+            if state.get(m) == 1:
+                cycle.extend(stack[stack.index(m):] + [m])
+                return True
+            if m not in state and visit(m, [*stack, m]):
+                return True
+        state[n] = 2
+        return False
+
+    for n in sorted(names):
+        if n not in state and visit(n, [n]):
+            break
+    assert not cycle, " -> ".join(cycle)
