@@ -3,26 +3,38 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: install test test-fast bench demo addon eval clean
+.PHONY: install install-run lint test test-fast bench demo addon eval clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-install: $(BIN)/python tools/node/node_modules/.package-lock.json
+# What generation needs (numpy, pillow, trimesh): the main job installs only this.
+$(VENV)/.run-installed: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q --upgrade pip
-	# torch==2.13.0 is the CPU build on this machine's disk; numpy<2 keeps bpy usable.
-	$(BIN)/pip install -q -e '.[train,test]' 'numpy<2'
-	# Debian's Blender 3.4.1: the tests run the batch script through a real `blender -b`.
+	$(BIN)/pip install -q -e . 'numpy<2'
+	touch $@
+
+# Training, tests and lint on top: torch (the CPU build on this machine's disk), bpy (needs
+# numpy<2), the Node tools, and Debian's Blender 3.4.1 for the tests' `blender -b` runs.
+$(VENV)/.dev-installed: pyproject.toml tools/node/package-lock.json | $(VENV)/.run-installed
+	$(BIN)/pip install -q -e '.[train,test,lint]' 'numpy<2'
+	cd tools/node && npm ci --no-audit --no-fund --silent
 	command -v blender >/dev/null || (apt-get install -y -q blender python3-numpy >/dev/null || \
 		(apt-get update -q >/dev/null && apt-get install -y -q blender python3-numpy >/dev/null))
+	touch $@
 
-# The Node tools the tests read files with: the Khronos glTF validator and three.js.
-tools/node/node_modules/.package-lock.json: tools/node/package.json tools/node/package-lock.json
-	cd tools/node && npm ci --no-audit --no-fund --silent
+install-run: $(VENV)/.run-installed
+
+install: $(VENV)/.dev-installed
 
 # Every test; shared-data tests fail instead of skipping when POSEGEN_REQUIRE_SHARED=1.
-test: install
+test: install lint
 	$(BIN)/python -m pytest -n 2 --durations=15
+
+# ruff and mypy, configured in pyproject.toml; part of `make test`.
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 # The quick subset for development.
 test-fast: install
@@ -32,7 +44,7 @@ bench: install
 	$(BIN)/python -m benchmarks.run $(BENCH)
 
 # The README's main command: generate with the bundled model.
-demo: install
+demo: install-run
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
 
 # The paper's Table 1 on dataset-2 for every model in models/ -> reports/ (and each model card).

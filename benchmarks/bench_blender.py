@@ -12,7 +12,7 @@ import sys
 def run(frames: int = 1000) -> list[dict]:
     script = os.path.join(os.path.dirname(__file__), "blender_keyframes.py")
     r = subprocess.run([sys.executable, script, str(frames)], capture_output=True, text=True, timeout=1800)
-    line = next((l for l in r.stdout.splitlines() if l.startswith("RESULT")), None)
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")), None)
     if line is None:
         raise RuntimeError(f"blender_keyframes.py failed: {r.stderr[-2000:]}")
     res = json.loads(line[len("RESULT"):])

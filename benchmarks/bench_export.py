@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import tempfile
+
 import numpy as np
 
 from benchmarks.timing import best_of
@@ -34,7 +35,7 @@ def run(frames: int = 10_000, repeats: int = 3) -> list[dict]:
         script = os.path.join(os.path.dirname(__file__), "blender_bvh_export.py")
         r = subprocess.run([sys.executable, script, bvh_path, os.path.join(tmp, "blender.bvh")],
                            capture_output=True, text=True, timeout=1800)
-        line = next((l for l in r.stdout.splitlines() if l.startswith("SECONDS")), None)
+        line = next((ln for ln in r.stdout.splitlines() if ln.startswith("SECONDS")), None)
         if line is None:
             raise RuntimeError(f"Blender's BVH export failed: {r.stderr[-1000:]}")
         blender_s = float(line.split()[1])

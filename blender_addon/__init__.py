@@ -27,11 +27,9 @@ bl_info = {
 }
 
 import bpy  # noqa: E402
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, IntProperty,  # noqa: E402
-                       PointerProperty, StringProperty)
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
 
 from . import operations  # noqa: E402
-
 
 # Blender keeps only references to dynamic enum strings: hold the lists here.
 _ITEMS: dict[str, list] = {}

@@ -14,10 +14,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rest_joint_positions
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
-from posegen_core.errors import PoseGenError
 
 RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
 BONE_LENGTH = 0.08
@@ -50,7 +50,7 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
     view_layer.objects.active = obj
     bpy.ops.object.mode_set(mode="EDIT")
     try:
-        bones = []
+        bones: list = []
         for j in range(NUM_JOINTS):
             b = arm.edit_bones.new(JOINT_NAMES[j])
             b.head = bind[j]
@@ -137,8 +137,6 @@ def key_motion(obj, motion: Motion, fps: float | None = None, start_frame: float
         fc.keyframe_points.foreach_set("interpolation", interpolation)
         fc.update()
     action["posegen_fps"] = float(motion.fps)
-    action["posegen_scene_fps"] = float(fps)
-    action["posegen_start_frame"] = float(start_frame)
     return action
 
 

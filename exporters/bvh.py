@@ -6,10 +6,10 @@ import numpy as np
 
 from posegen_core import rotations as rot
 from posegen_core._io import atomic_write
+from posegen_core.errors import PoseGenError
 from posegen_core.motion import Motion
 from posegen_core.retarget import MIXAMO_MAP
 from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
-from posegen_core.errors import PoseGenError
 
 UNITS = {"m": 1.0, "cm": 100.0}
 NAMINGS = ("smpl", "mixamo")

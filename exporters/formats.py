@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
-from posegen_core.motion import Motion
 from posegen_core.errors import PoseGenError
+from posegen_core.motion import Motion
 
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
 # of keypoint JSON and guide images per motion.

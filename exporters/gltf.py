@@ -9,19 +9,19 @@ from __future__ import annotations
 
 import json
 import struct
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from posegen_core._io import atomic_write
-from posegen_core.motion import Motion
+from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rest_joint_positions, rig_to_joints
+from posegen_core.motion import Motion
 from posegen_core.rotations import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
 
 from .body import body_mesh
 from .bvh import joint_names
-from posegen_core.errors import PoseGenError
 
 FLOAT, UINT8, UINT16, UINT32 = 5126, 5121, 5123, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -206,7 +206,7 @@ def _read_accessor(gltf: dict, binary: bytes, index: int) -> np.ndarray:
     stride = view.get("byteStride", width * dtype.itemsize)
     if acc["count"] and start + (acc["count"] - 1) * stride + width * dtype.itemsize > len(binary):
         raise GltfError(f"accessor {index} runs past the end of the binary chunk")
-    rows = np.ndarray((acc["count"], width), dtype, buffer=binary, offset=start, strides=(stride, dtype.itemsize))
+    rows: np.ndarray = np.ndarray((acc["count"], width), dtype, buffer=binary, offset=start, strides=(stride, dtype.itemsize))
     return rows.astype(np.float64)
 
 
@@ -232,7 +232,9 @@ def read_glb(path: str) -> list[Motion]:
     identity_rest = np.allclose(rest_q, [0.0, 0.0, 0.0, 1.0], atol=1e-7)
     motions = []
     for a, anim in enumerate(gltf.get("animations", [])):
-        times, trans, quat_xyzw = None, {}, {}
+        times = None
+        trans: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        quat_xyzw: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for ch in anim["channels"]:
             node = ch["target"].get("node")
             if node not in index:
@@ -246,7 +248,7 @@ def read_glb(path: str) -> list[Motion]:
         key_times = max([*trans.values(), *quat_xyzw.values()], key=lambda tv: len(tv[0]))[0]
         fps = round(1.0 / float(np.median(np.diff(key_times))), 3) if len(key_times) > 1 else 30.0
 
-        def at_keys(track, default, j):
+        def at_keys(track, default, j, key_times=key_times):
             if j not in track:
                 return np.broadcast_to(default, (len(key_times), len(default)))
             t, v = track[j]
@@ -260,7 +262,8 @@ def read_glb(path: str) -> list[Motion]:
             quat_wxyz = np.concatenate([local_q[..., 3:], local_q[..., :3]], axis=-1)
             motions.append(Motion.from_rotations(local_t[:, 0], quat_wxyz, rest_t, fps, metadata={"source": path, "animation": name}))
         else:
-            motions.append(Motion.from_joints(rig_to_joints(local_t[:, 0], quat_xyzw_to_wxyz(local_q), local_t), fps, metadata={"source": path, "animation": name}))
+            joints = rig_to_joints(local_t[:, 0], quat_xyzw_to_wxyz(local_q), local_t)
+            motions.append(Motion.from_joints(joints, fps, metadata={"source": path, "animation": name}))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions

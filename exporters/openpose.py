@@ -13,10 +13,10 @@ import os
 import numpy as np
 
 from posegen_core._io import atomic_folder
+from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rig_world_matrices
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES
-from posegen_core.errors import PoseGenError
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 
@@ -47,10 +47,6 @@ LAYOUTS = {
                "left_ankle", "right_eye", "left_eye", "right_ear", "left_ear", "left_big_toe", "left_small_toe",
                "left_heel", "right_big_toe", "right_small_toe", "right_heel"),
 }
-_SMPL_FOR = {"right_shoulder": "right_shoulder", "right_elbow": "right_elbow", "right_wrist": "right_wrist",
-             "left_shoulder": "left_shoulder", "left_elbow": "left_elbow", "left_wrist": "left_wrist",
-             "right_hip": "right_hip", "right_knee": "right_knee", "right_ankle": "right_ankle",
-             "left_hip": "left_hip", "left_knee": "left_knee", "left_ankle": "left_ankle", "mid_hip": "pelvis"}
 
 # OpenPose's COCO-18 drawing: limbs as (keypoint, keypoint) and one colour per limb/point.
 COCO_LIMBS = ((1, 2), (1, 5), (2, 3), (3, 4), (5, 6), (6, 7), (1, 8), (8, 9), (9, 10), (1, 11), (11, 12),
@@ -127,8 +123,10 @@ def keypoints_3d(motion: Motion, layout: str = "coco18") -> np.ndarray:
     for name in LAYOUTS[layout]:
         if name == "neck":
             out.append(0.5 * (joints[:, J["left_shoulder"]] + joints[:, J["right_shoulder"]]))
-        elif name in _SMPL_FOR:
-            out.append(joints[:, J[_SMPL_FOR[name]]])
+        elif name == "mid_hip":
+            out.append(joints[:, J["pelvis"]])
+        elif name in J:  # keypoints that are SMPL joints of the same name
+            out.append(joints[:, J[name]])
         else:
             carrier, offset = _EXTRA[name]
             out.append(joints[:, J[carrier]] + world[:, J[carrier]] @ np.asarray(offset))

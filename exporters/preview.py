@@ -1,15 +1,15 @@
 """Stick-figure strips (every k-th frame side by side, like the paper's figures 7-10)."""
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw
 
 from posegen_core._io import atomic_write
+from posegen_core.errors import PoseGenError
 from posegen_core.motion import Motion
 from posegen_core.skeleton import EDGES, JOINT_NAMES
-from posegen_core.errors import PoseGenError
 
 _LEFT, _RIGHT, _CENTRE = (40, 110, 220), (220, 60, 50), (60, 60, 60)
 

@@ -30,7 +30,6 @@ def _guide_options(args):
 
 def _cmd_generate(args) -> int:
     from exporters.formats import parse_formats, write_motions
-
     from posegen_core.generator import Generator
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
@@ -62,7 +61,6 @@ def _cmd_convert(args) -> int:
 
 def _cmd_preview(args) -> int:
     from exporters.preview import write_strip
-
     from posegen_core import bvh, datasets, retarget
 
     if args.input.lower().endswith(".bvh"):
@@ -92,7 +90,8 @@ def _cmd_data_stats(args) -> int:
 
     from posegen_core import datasets
 
-    clips, frames = Counter(), Counter()
+    clips: Counter[tuple[str, str]] = Counter()
+    frames: Counter[tuple[str, str]] = Counter()
     for clip in datasets.open_dataset(args.dataset):
         key = (clip.action, clip.style or "-")
         clips[key] += 1
@@ -169,7 +168,6 @@ def _cmd_eval(args) -> int:
 
 def _cmd_interpolate(args) -> int:
     from exporters.preview import write_strip
-
     from posegen_core.generator import Generator
 
     gen = Generator.load(args.model)

@@ -4,8 +4,8 @@ from ._blas import choose_openblas_kernel
 
 choose_openblas_kernel()  # before the first numpy import below: OpenBLAS reads it on load
 
-from . import bvh, lie, retarget, rotations, skeleton
-from .generator import Generator
-from .motion import Motion, MotionError
+from . import bvh, lie, retarget, rotations, skeleton  # noqa: E402
+from .generator import Generator  # noqa: E402
+from .motion import Motion, MotionError  # noqa: E402
 
 __all__ = ["Generator", "Motion", "MotionError", "bvh", "lie", "retarget", "rotations", "skeleton"]

@@ -5,7 +5,8 @@ import contextlib
 import os
 import shutil
 import tempfile
-from typing import Iterator, BinaryIO
+from collections.abc import Iterator
+from typing import BinaryIO
 
 
 def _umask() -> int:

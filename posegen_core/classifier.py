@@ -36,7 +36,7 @@ class ActionClassifier:
             raise ModelFileError(f"{path}: {self.w['linear2.weight'].shape[0]} outputs for {len(self.labels)} labels")
 
     @classmethod
-    def load(cls, folder: str) -> "ActionClassifier":
+    def load(cls, folder: str) -> ActionClassifier:
         card_path = os.path.join(folder, CARD_NAME)
         card, weights = load_card_and_weights(card_path, os.path.join(folder, WEIGHTS_NAME), ("labels",), "classifier")
         return cls(card, weights, card_path)

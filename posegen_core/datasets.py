@@ -13,13 +13,13 @@ import os
 import re
 import tarfile
 import zlib
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
 from . import bvh, retarget
-from .skeleton import NUM_JOINTS
 from .errors import PoseGenError
+from .skeleton import NUM_JOINTS
 
 HUMANACT12_ACTIONS = (
     "warm_up", "walk", "run", "jump", "drink", "lift_dumbbell", "sit", "eat",
@@ -72,7 +72,9 @@ def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
             for member in tar:
                 if member.isfile() and BANDAI_NAMCO_NAME.search(member.name):
                     found = True
-                    data = tar.extractfile(member).read().decode("utf-8", "replace")
+                    stream = tar.extractfile(member)
+                    assert stream is not None  # a regular file member
+                    data = stream.read().decode("utf-8", "replace")
                     yield _bandai_namco_clip(member.name, data)
         if not found:
             raise DatasetError(f"{path}: archive holds no dataset-N_*.bvh clips")
@@ -104,7 +106,9 @@ def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
     if not files:
         raise DatasetError(f"{folder}: no HumanAct12 files (P..G..R..F....T....A....npy)")
     for f in files:
-        coarse = int(HUMANACT12_NAME.search(f)["coarse"])
+        match = HUMANACT12_NAME.search(f)
+        assert match is not None  # files were selected by this pattern
+        coarse = int(match["coarse"])
         if not 1 <= coarse <= len(HUMANACT12_ACTIONS):
             raise DatasetError(f"{os.path.join(folder, f)}: coarse action {coarse:02d} outside 01..12")
         joints = np.load(os.path.join(folder, f))

@@ -8,15 +8,16 @@ and the rest skeleton). `Generator.load()` with no path loads the bundled defaul
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Sequence
 
 import numpy as np
 
+from .errors import PoseGenError
 from .features import FEATURE_DIM, features_to_lie
 from .motion import Motion
 from .nn import ModelFileError, NamedWeights, load_card_and_weights
-from .errors import PoseGenError
+from .skeleton import NUM_JOINTS
 
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
@@ -95,7 +96,7 @@ class Generator:
 
     # ------------------------------------------------------------ loading
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None) -> "Generator":
+    def load(cls, path: str | os.PathLike | None = None) -> Generator:
         """Load a model folder or card; None loads the bundled default model."""
         path = os.fspath(path) if path is not None else DEFAULT_MODEL_DIR
         card_path = path if path.endswith(".json") else os.path.join(path, CARD_NAME)
@@ -111,7 +112,7 @@ class Generator:
         c = len(self.actions) + len(self.styles) + 1
         want = {
             "prior_embed.weight": (h, p + c), "prior_gru.weight_hh": (3 * h, h), "prior_head.mu.weight": (z, h),
-            "dec_embed.weight": (h, p + c + z), "feature_mean": (p,), "feature_std": (p,), "rest_offsets": (24, 3),
+            "dec_embed.weight": (h, p + c + z), "feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
         }
         if "feature_active" in self.w.arrays:
             want["feature_active"] = (p,)
@@ -166,7 +167,7 @@ class Generator:
     def _pose_head(self, h):
         w = self.w
         if self.uses_gcn:
-            bsz, joints = h.shape[0], 24
+            bsz, joints = h.shape[0], NUM_JOINTS
             x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
             x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(bsz, joints, self.gcn_channels)
             x = np.ascontiguousarray(x.transpose(1, 0, 2))  # joint-major (24, B, C)
@@ -206,6 +207,7 @@ class Generator:
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32.
+        eps_init None: the initial pose generator starts from its latent's mean (zeros).
 
         Large batches run as one part per core in threads, with BLAS held to one thread
         meanwhile: the per-frame products are too small for BLAS to spread well, and numpy's
@@ -226,6 +228,8 @@ class Generator:
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
         prior, dec = self._prior_gates, self._dec_gates
+        z_gates = dec["rest"]
+        assert z_gates is not None  # the decoder reads the latent: its embedding has a rest part
         by_frame = np.ascontiguousarray(cond.transpose(1, 0, 2))  # (T, B, C): each frame's rows contiguous
         prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
         dec_cond = by_frame @ dec["cond"] + dec["bias"]
@@ -240,7 +244,7 @@ class Generator:
         for t in range(frames):
             from_ipg = t == 0 and self.uses_ipg
             if from_ipg:
-                z = eps_init.astype(np.float32)
+                z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
             from_pose = prev @ self._pose_gates
@@ -248,7 +252,7 @@ class Generator:
                 h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
                 stats = h_prior @ head + head_b  # mu and half the log variance
                 z = stats[:, :self.dim_z] + np.exp(stats[:, self.dim_z:]) * eps[:, t]
-            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ dec["rest"], states[0])
+            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ z_gates, states[0])
             for i in range(1, self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
             prev = self._pose_head(x)

@@ -126,7 +126,7 @@ def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = N
     lengths = np.linalg.norm(offsets, axis=-1).mean(axis=0)
     rest = template / np.maximum(np.linalg.norm(template, axis=-1, keepdims=True), 1e-12) * lengths[:, None]
     rest[0] = 0.0
-    for j, (left, right, up) in BRANCH_FRAMES.items():
+    for left, right, up in BRANCH_FRAMES.values():
         rel = offsets[:, (left, right, up), :]
         frame = _branch_frame(rel[:, 0], rel[:, 1], rel[:, 2])
         # Express the children in the branch's own frame; that frame is the identity at rest.

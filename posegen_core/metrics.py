@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import JOINT_NAMES
 from .errors import PoseGenError
+from .skeleton import JOINT_NAMES
+
 
 class EvaluationError(PoseGenError):
     """Missing models or data, or an unknown protocol."""

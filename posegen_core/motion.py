@@ -2,14 +2,15 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from . import kinematics
 from . import lie as lie_mod
-from .skeleton import JOINT_NAMES, NUM_JOINTS
 from .errors import PoseGenError
+from .skeleton import JOINT_NAMES, NUM_JOINTS
 
 
 def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +96,7 @@ class Motion:
         return np.linalg.norm(self.rest_offsets, axis=-1)
 
     @classmethod
-    def from_joints(cls, joints: np.ndarray, fps: float, rest_offsets: np.ndarray | None = None, **labels: Any) -> "Motion":
+    def from_joints(cls, joints: np.ndarray, fps: float, rest_offsets: np.ndarray | None = None, **labels: Any) -> Motion:
         """Build from (T, 24, 3) joint positions; rotations by rig inverse kinematics.
 
         Without `rest_offsets` the rest pose is fitted to the clip (its own bone lengths).
@@ -114,7 +115,7 @@ class Motion:
     @classmethod
     def from_rotations(
         cls, root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
-    ) -> "Motion":
+    ) -> Motion:
         """Build from (T, 3) root translation and (T, 24, 4) rig rotations; joints by rig FK."""
         q, joints = _unit_rig(local_quat_wxyz, root_translation, rest_offsets)
         return cls(fps=fps, joints=joints, root_translation=joints[:, 0], local_quat_wxyz=q, rest_offsets=rest_offsets, **labels)
@@ -122,7 +123,7 @@ class Motion:
     @classmethod
     def from_lie(
         cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
-    ) -> "Motion":
+    ) -> Motion:
         """Build from Action2Motion's (T, 3) root and (T, 24, 3) Lie parameters.
 
         Chain FK with the rest bone lengths, then the rig rotations; the joints are the rig's
@@ -134,7 +135,7 @@ class Motion:
     def many_from_lie(
         cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float,
         labels: Sequence[dict[str, Any]], chunk: int = 64,
-    ) -> list["Motion"]:
+    ) -> list[Motion]:
         """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
         labels per motion. The kinematics run on `chunk` motions at a time (one array
         operation per tree level for all of them, memory bounded)."""
@@ -173,7 +174,7 @@ class Motion:
             )
 
     @classmethod
-    def load_npz(cls, path: str) -> "Motion":
+    def load_npz(cls, path: str) -> Motion:
         """Read a motion written by save_npz; errors name the file."""
         import json
 

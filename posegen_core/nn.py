@@ -8,6 +8,7 @@ import json
 import os
 
 import numpy as np
+
 from .errors import PoseGenError
 
 

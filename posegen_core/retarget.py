@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from .bvh import BvhClip
+from .errors import PoseGenError
 from .motion import Motion
 from .skeleton import JOINT_NAMES
-from .errors import PoseGenError
 
 # The joints every map must provide; spine3 and the hands may be made up.
 OPTIONAL_JOINTS = ("spine3", "left_hand", "right_hand")
@@ -73,7 +73,7 @@ def _plain(name: str) -> str:
 def detect_joint_map(clip: BvhClip) -> dict[str, str]:
     """The known map whose required joints all exist in the clip (names without namespace)."""
     present = {_plain(n) for n in clip.names}
-    for name, joint_map in KNOWN_MAPS.items():
+    for joint_map in KNOWN_MAPS.values():
         required = [v for k, v in joint_map.items() if k not in OPTIONAL_JOINTS]
         if all(_plain(v) in present for v in required):
             return joint_map

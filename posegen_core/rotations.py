@@ -8,6 +8,7 @@ matrix-product order: "ZXY" means R = Rz(a0) @ Rx(a1) @ Ry(a2), the way BVH chan
 from __future__ import annotations
 
 import numpy as np
+
 from .errors import PoseGenError
 
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -30,7 +31,7 @@ def axis_angle_to_matrix(axis_angle: np.ndarray) -> np.ndarray:
     aa = np.asarray(axis_angle, dtype=np.float64)
     t2 = np.sum(aa * aa, axis=-1)
     t = np.sqrt(t2)
-    small = t2 < 1e-8
+    small = t2 < _SMALL
     safe_t = np.where(small, 1.0, t)
     a = np.where(small, 1.0 - t2 / 6.0, np.sin(safe_t) / safe_t)
     b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(safe_t)) / (safe_t * safe_t))
@@ -143,7 +144,7 @@ def quat_wxyz_to_axis_angle(quat_wxyz: np.ndarray) -> np.ndarray:
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1)
     angle = 2.0 * np.arctan2(s, q[..., 0])
-    small = s < 1e-8
+    small = s < _SMALL
     # angle / sin(angle/2) -> 2 + angle^2/12 as angle -> 0
     factor = np.where(small, 2.0 + angle * angle / 12.0, angle / np.where(small, 1.0, s))
     return v * factor[..., None]
@@ -153,7 +154,7 @@ def axis_angle_to_quat_wxyz(axis_angle: np.ndarray) -> np.ndarray:
     """(..., 3) axis-angle -> (..., 4) unit quaternions (w, x, y, z)."""
     aa = np.asarray(axis_angle, dtype=np.float64)
     t = np.linalg.norm(aa, axis=-1)
-    small = t < 1e-8
+    small = t < _SMALL
     half_sinc = np.where(small, 0.5 - t * t / 48.0, np.sin(t / 2) / np.where(small, 1.0, t))
     return np.concatenate([np.cos(t / 2)[..., None], aa * half_sinc[..., None]], -1)
 

@@ -159,8 +159,8 @@ def test_fuzz_10000_mutated_files_never_crash_or_hang():
 
 @pytest.mark.slow
 def test_reads_all_of_dataset_2():
-    from tests.conftest import require_shared
     from posegen_core import paths
+    from tests.conftest import require_shared
 
     require_shared("data", "bandai-namco", "bandai-namco-motiondataset-2.tar.xz")
     folder = paths.unpack_bandai_namco(2)

@@ -5,8 +5,8 @@ import sys
 import numpy as np
 from PIL import Image
 
-from posegen_core import Motion
 from posegen.cli import main
+from posegen_core import Motion
 
 
 def run_cli(*args):

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from posegen.cli import main
 from posegen_core import metrics
 from posegen_core.classifier import ActionClassifier
-from posegen.cli import main
 from tests.conftest import require_shared
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -11,8 +11,8 @@ from PIL import Image
 from exporters import openpose
 from exporters.formats import FormatError, convert, parse_formats, read_motions
 from exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
-from posegen_core import Motion, bvh, retarget
 from posegen.cli import main
+from posegen_core import Motion, bvh, retarget
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 from tests.test_bvh_writer import some_motion
 
@@ -41,8 +41,7 @@ def test_body_mesh_moves_with_its_bones():
     """Skinning by the file's own data: every body vertex stays at a fixed distance from the
     joint it is bound to, in every frame."""
     from exporters.body import body_mesh
-    from posegen_core.kinematics import rest_joint_positions
-    from posegen_core.kinematics import rig_world_matrices
+    from posegen_core.kinematics import rest_joint_positions, rig_world_matrices
 
     motion = some_motion()
     verts, normals, faces, joint = body_mesh(motion.rest_offsets)

@@ -8,8 +8,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from posegen_core.generator import GenerationError, Generator, ModelFileError  # noqa: E402
 from posegen_core.features import FEATURE_DIM  # noqa: E402
+from posegen_core.generator import GenerationError, Generator, ModelFileError  # noqa: E402
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, PARENTS  # noqa: E402
 from train.export import model_state_to_arrays, write_model  # noqa: E402
 from train.model import VARIANTS, ModelConfig, MotionVAE  # noqa: E402
@@ -77,6 +77,15 @@ def test_generate_gives_checked_motions_and_is_repeatable(gen):
         np.testing.assert_array_equal(a.joints, b.joints)
     other = gen.generate("walk", n=1, frames=90, seed=6, style="elderly")[0]
     assert not np.allclose(other.joints, motions[0].joints)
+
+
+def test_sample_features_without_initial_noise_starts_from_the_latent_mean(gen):
+    cond = gen.condition(gen.label_vector("walk")[None].repeat(2, 0), 20)
+    eps_init, eps = gen.noise(2, 20, seed=3)
+    zero_start = gen.sample_features(cond, eps)
+    assert np.isfinite(zero_start).all()
+    np.testing.assert_array_equal(zero_start, gen.sample_features(cond, eps, np.zeros_like(eps_init)))
+    assert not np.allclose(zero_start, gen.sample_features(cond, eps, eps_init))
 
 
 def test_bad_generation_arguments(gen):

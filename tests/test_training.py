@@ -3,7 +3,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -33,16 +32,13 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     subprocess.run(train_cmd(sample_dir, unbroken), env=env, check=True, capture_output=True)
     assert (unbroken / "loss.png").stat().st_size > 1000
     broken = tmp_path / "broken"
-    proc = subprocess.Popen(train_cmd(sample_dir, broken), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while not (broken / "checkpoint.pt").exists():
-        assert proc.poll() is None and time.time() < deadline, "training ended before its first checkpoint"
-        time.sleep(0.05)
-    time.sleep(0.3)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    from train.trainer import KILL_AFTER_CHECKPOINT
+
+    # Killed right after the checkpoint of iteration 10: past the monitor row of 8, before that of 16.
+    r = subprocess.run(train_cmd(sample_dir, broken), env={**env, KILL_AFTER_CHECKPOINT: "10"}, capture_output=True)
+    assert r.returncode == -signal.SIGKILL
     killed_at = weights(broken)["iteration"]
-    assert killed_at < 16, "the kill came too late to test resuming"
+    assert killed_at == 10
     out = subprocess.run(train_cmd(sample_dir, broken), env=env, check=True, capture_output=True, text=True)
     assert f"resuming {broken} at iteration {killed_at}" in out.stdout
     a, b = weights(unbroken), weights(broken)

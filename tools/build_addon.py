@@ -20,7 +20,7 @@ def blender_ext() -> str:
     import importlib.util
 
     spec = importlib.util.find_spec("bpy")
-    if spec is None:
+    if spec is None or spec.origin is None:
         raise SystemExit("build_addon: the bpy module is needed for Blender's extension tool (make install)")
     base = list(spec.submodule_search_locations or [os.path.dirname(spec.origin)])[0]
     version = next(d for d in os.listdir(base) if d[:1].isdigit())

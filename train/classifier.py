@@ -19,6 +19,7 @@ from posegen_core.nn import ModelFileError
 
 from . import data as data_mod
 
+
 class MotionClassifier(nn.Module):
     """GRU(72 -> hidden, layers) -> Linear(hidden -> 30) -> tanh -> Linear(30 -> classes),
     with Action2Motion's parameter names. The GRU starts from zeros."""

@@ -66,7 +66,7 @@ class WindowSet:
             np.savez(f, meta=json.dumps(meta), **arrays)
 
     @classmethod
-    def load(cls, path: str) -> "WindowSet":
+    def load(cls, path: str) -> WindowSet:
         with np.load(path, allow_pickle=False) as d:
             meta = json.loads(str(d["meta"]))
             arrays = {k: d[k] for k in d.files if k != "meta"}

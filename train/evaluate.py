@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from posegen_core import datasets, metrics
-from posegen_core.metrics import EvaluationError
 from posegen_core.generator import Generator
+from posegen_core.metrics import EvaluationError
 from posegen_core.nn import ModelFileError
 
 from .classifier import MotionClassifier, load_a2m_checkpoint, predict
@@ -64,9 +64,11 @@ def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_length
 def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
             rng: np.random.Generator) -> dict:
     feats, logits = predict(classifier, joints)
+    mu_real, cov_real = reference
+    mu_gen, cov_gen = metrics.gaussian(feats)
     return {
         "accuracy": metrics.accuracy(logits, labels),
-        "fid": metrics.frechet_distance(*reference, *metrics.gaussian(feats)),
+        "fid": metrics.frechet_distance(mu_real, cov_real, mu_gen, cov_gen),
         "diversity": metrics.diversity(feats, rng),
         "multimodality": metrics.multimodality(feats, labels, rng),
         "foot_skating": metrics.foot_skating(joints, fps),

@@ -99,7 +99,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "exported_iteration": int(row["iteration"]) if row else int(state["iteration"]),
             "exported_because": "best free-running monitor score" if row else "last checkpoint",
             "monitor": row,
-            "fixed_features": [int(i) for i in np.flatnonzero(~model.feature_active.numpy())],
+            "fixed_features": [int(i) for i in np.flatnonzero(~model.get_buffer("feature_active").numpy())],
             "started_from": state.get("lineage", []),
             "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
                                   f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
@@ -145,16 +145,20 @@ def model_card_markdown(card: dict) -> str:
         f"| {a} | {v['data_m_per_s']:.3f} | {v['generated_m_per_s']:.3f} |" for a, v in card["metrics"]["root_speed"].items()
     )
     loss = t["final_loss_mean_last_100"]
+    variant = card["model"]["variant"]
+    parts = ("Action2Motion-style temporal VAE" + (" + initial pose generator" if variant in ("ipg", "full") else "")
+             + (" + multi-scale GCN decoder" if variant in ("gcn", "full") else ""))
+    final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
     return f"""# Model card: {card['name']}
 
-- Model: PoseGen `{card['model']['variant']}` (Action2Motion-style temporal VAE{' + initial pose generator' if card['model']['variant'] in ('ipg', 'full') else ''}{' + multi-scale GCN decoder' if card['model']['variant'] in ('gcn', 'full') else ''}), dim_z {card['model']['dim_z']}, hidden {card['model']['hidden']}.
+- Model: PoseGen `{variant}` ({parts}), dim_z {card['model']['dim_z']}, hidden {card['model']['hidden']}.
 - Actions: {', '.join(card['actions'])}.
 - Styles (optional condition): {', '.join(card['styles']) or 'none'}.
 - Output: {card['frames']} frames at {card['fps']:g} fps per trained sequence (longer ones are generated autoregressively).
 - Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
 - Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
 - Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, {_lr_text(t['settings'])}).
-{_lineage_markdown(t.get('started_from', []))}{_chosen_markdown(t)}- Final training loss (mean of the last 100 iterations): total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}.
+{_lineage_markdown(t.get('started_from', []))}{_chosen_markdown(t)}- Final training loss (mean of the last 100 iterations): {final}.
 - Weights sha256: `{card['weights_sha256']}`.
 
 Mean horizontal pelvis speed per action (m/s), training data beside 64 generated 60-frame samples:
@@ -188,7 +192,8 @@ def _lineage_markdown(lineage: list) -> str:
     """One line per earlier run the weights started from (posegen train --init-from)."""
     return "".join(
         f"- Started from the weights of a run of {run['iterations']} iterations ({run['train_config']['variant']}, "
-        f"batch {run['train_config']['batch_size']}, {_lr_text(run['train_config'])}, lambda_f {run['train_config'].get('lambda_f', 1e-3):g}).\n"
+        f"batch {run['train_config']['batch_size']}, {_lr_text(run['train_config'])}, "
+        f"lambda_f {run['train_config'].get('lambda_f', 1e-3):g}).\n"
         for run in lineage)
 
 

@@ -91,7 +91,9 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
     cond = make_condition(labels, torch.full_like(labels, -1), frames, cfg)
     eps = torch.randn(len(labels), frames, cfg.dim_z, generator=g)
     eps_init = torch.randn(len(labels), cfg.dim_z, generator=g)
-    probe = _SaturationProbe(model.dec_grus[0])
+    first_cell = model.dec_grus[0]
+    assert isinstance(first_cell, torch.nn.GRUCell)
+    probe = _SaturationProbe(first_cell)
     try:
         joints = _to_joints(model.sample(cond, eps, eps_init), rest_offsets, fps)
     finally:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import signal
 import sys
 import time
 
@@ -21,6 +22,9 @@ from posegen_core.errors import PoseGenError
 from . import data as data_mod
 from . import monitor
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
+
+# Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
+KILL_AFTER_CHECKPOINT = "POSEGEN_KILL_AFTER_CHECKPOINT"
 
 
 class TrainingError(PoseGenError):
@@ -88,7 +92,7 @@ def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainCon
     return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
 
 
-def loss_terms(model: MotionVAE, batch, cfg: TrainConfig):
+def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     """(total, mse, kl, kl_f, mse_vel): Action2Motion's loss (MSE on joints after forward
     kinematics, prior KL), the IPG's L_f and the MSE of the joints' frame-to-frame steps."""
     feats, cond, target, lengths, eps, own = batch
@@ -101,7 +105,6 @@ def loss_terms(model: MotionVAE, batch, cfg: TrainConfig):
 
 
 def _progress(it: int, total: int, started: float, first: int, msg: str) -> None:
-    done = (it - first) / max(total - first, 1)
     rate = (it - first) / max(time.time() - started, 1e-9)
     eta = (total - it) / max(rate, 1e-9)
     bar = "#" * int(30 * it / total) + "-" * (30 - int(30 * it / total))
@@ -189,7 +192,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
     reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
-    net = model
+    net: torch.nn.Module = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
     started = time.time()
@@ -207,12 +210,16 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
-            _progress(it + 1, cfg.iterations, started, start, f"loss {history[-1][1]:.4f} mse {history[-1][2]:.4f} kl {history[-1][3]:.2f} kl_f {history[-1][4]:.2f}")
+            row = history[-1]
+            _progress(it + 1, cfg.iterations, started, start,
+                      f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}")
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model, windows, reference, it + 1, monitor_rows, out_dir, cfg, log)
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
+            if os.environ.get(KILL_AFTER_CHECKPOINT) == str(it + 1):  # fault injection for the resume test
+                os.kill(os.getpid(), signal.SIGKILL)
     if rank == 0:
         sys.stderr.write("\n")
     if world > 1:
