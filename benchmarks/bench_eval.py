@@ -9,7 +9,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run(samples: int = 3000, repetitions: int = 20) -> list[dict]:
-    from train.evaluate import evaluate_bandai
+    from posegen.train.evaluate import evaluate_bandai
 
     started = time.perf_counter()
     report = evaluate_bandai(os.path.join(ROOT, "models"), os.path.join(ROOT, "models", "classifier-bandai2"),

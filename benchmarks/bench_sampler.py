@@ -40,9 +40,9 @@ def time_in_subprocess(coretype: str) -> float:
 
 def run() -> list[dict]:
     import torch
+    from posegen.train.evaluate import torch_generator
 
     from posegen_core.generator import Generator
-    from train.evaluate import torch_generator
 
     gen = Generator.load()
     torch.set_num_threads(2)

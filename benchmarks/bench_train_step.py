@@ -10,8 +10,7 @@ import time
 
 import numpy as np
 import torch
-
-from train.model import ModelConfig, MotionVAE, features_to_joints, gaussian_kl, make_condition
+from posegen.train.model import ModelConfig, MotionVAE, features_to_joints, gaussian_kl, make_condition
 
 
 def make_batch(cfg: ModelConfig, batch_size: int = 128, frames: int = 60, seed: int = 0):
@@ -69,7 +68,7 @@ def reference_loss(model: MotionVAE, batch, cfg):
 
 
 def _frames_per_second(loss_fn, model, batch, repeats: int) -> float:
-    from train.trainer import TrainConfig
+    from posegen.train.trainer import TrainConfig
 
     cfg = TrainConfig(lambda_f=1.0)
     loss_fn(model, batch, cfg)[0].backward()  # warm-up
@@ -81,7 +80,7 @@ def _frames_per_second(loss_fn, model, batch, repeats: int) -> float:
 
 
 def run(repeats: int = 3) -> list[dict]:
-    from train.trainer import loss_terms
+    from posegen.train.trainer import loss_terms
 
     torch.set_num_threads(1)
     rows = []

@@ -15,6 +15,10 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 _LIB = os.path.join(_HERE, "lib") if os.path.isdir(os.path.join(_HERE, "lib")) else os.path.dirname(_HERE)
 if _LIB not in sys.path:
     sys.path.insert(0, _LIB)
+if __name__ == "posegen":
+    # Loaded as a legacy add-on (Blender < 4.2) this package is itself named `posegen`, so it
+    # shadows the namespace the exporters live in: let lib/posegen serve as part of it.
+    __path__.append(os.path.join(_LIB, "posegen"))  # noqa: F821  (__path__ is set for packages)
 
 bl_info = {
     "name": "PoseGen",

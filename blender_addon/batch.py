@@ -55,7 +55,7 @@ def main(argv: list[str]) -> int:
     import bpy
 
     operations, rig = _import_addon()
-    from exporters.formats import write_motions
+    from posegen.exporters.formats import write_motions
 
     started = time.perf_counter()
     try:

@@ -6,8 +6,8 @@ from __future__ import annotations
 import contextlib
 
 import bpy
+from posegen.exporters.formats import FormatError
 
-from exporters.formats import FormatError
 from posegen_core.errors import PoseGenError
 from posegen_core.generator import Generator
 from posegen_core.motion import Motion
@@ -106,8 +106,8 @@ def timeline(context, segments: list[tuple[str, int]], seed: int, style: str | N
 
 def export(obj, path: str, fmt: str, body: bool = True) -> str:
     """Write the PoseGen rig's current action as .bvh or .glb."""
-    from exporters.bvh import write_bvh
-    from exporters.gltf import write_glb
+    from posegen.exporters.bvh import write_bvh
+    from posegen.exporters.gltf import write_glb
 
     if fmt not in ("bvh", "glb"):
         raise FormatError(f"unknown export format {fmt!r}; valid: bvh, glb")

@@ -141,9 +141,9 @@ def key_motion(obj, motion: Motion, fps: float | None = None, start_frame: float
 
 
 def add_body(rig):
-    """The capsule body of exporters.gltf as a mesh skinned to the rig (vertex groups named
+    """The capsule body of exporters/body.py as a mesh skinned to the rig (vertex groups named
     after the bones, an Armature modifier); returns the mesh object."""
-    from exporters.body import body_mesh
+    from posegen.exporters.body import body_mesh
 
     verts, _normals, faces, joint = body_mesh(rest_offsets_of(rig))
     verts = verts @ Y_UP_TO_Z_UP.T

@@ -11,13 +11,13 @@ DEFAULT_CLASSIFIER = os.path.join(models_dir(), "classifier-bandai2")
 
 
 def _bvh_options(args):
-    from exporters.formats import BvhOptions
+    from posegen.exporters.formats import BvhOptions
 
     return BvhOptions(order=args.euler, units=args.units, naming=args.naming)
 
 
 def _guide_options(args):
-    from exporters.formats import GuideOptions
+    from posegen.exporters.formats import GuideOptions
 
     try:
         width, height = (int(v) for v in args.guide_size.lower().split("x"))
@@ -29,7 +29,7 @@ def _guide_options(args):
 
 
 def _cmd_generate(args) -> int:
-    from exporters.formats import parse_formats, write_motions
+    from posegen.exporters.formats import parse_formats, write_motions
     from posegen_core.generator import Generator
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
@@ -41,7 +41,7 @@ def _cmd_generate(args) -> int:
     written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body,
                             guides=guide_options)
     if not args.no_preview:
-        from exporters.preview import write_strip
+        from posegen.exporters.preview import write_strip
 
         path = os.path.join(args.out, f"{stem}_preview.png")
         write_strip(motions, path, every=max(1, args.frames // 8), title=f"{args.action} ({gen.variant}, seed {args.seed})")
@@ -52,7 +52,7 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_convert(args) -> int:
-    from exporters.formats import convert
+    from posegen.exporters.formats import convert
 
     for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body):
         print(p)
@@ -60,7 +60,7 @@ def _cmd_convert(args) -> int:
 
 
 def _cmd_preview(args) -> int:
-    from exporters.preview import write_strip
+    from posegen.exporters.preview import write_strip
     from posegen_core import bvh, datasets, retarget
 
     if args.input.lower().endswith(".bvh"):
@@ -108,7 +108,7 @@ def _cmd_data_stats(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    from train.trainer import TrainConfig, train
+    from posegen.train.trainer import TrainConfig, train
 
     cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
@@ -118,14 +118,14 @@ def _cmd_train(args) -> int:
                       monitor_every=args.monitor_every)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
-        from train.export import export_run
+        from posegen.train.export import export_run
 
         print(export_run(args.out, command=args.invocation))
     return 0
 
 
 def _cmd_train_classifier(args) -> int:
-    from train.classifier import export_classifier, train_classifier
+    from posegen.train.classifier import export_classifier, train_classifier
 
     model, card = train_classifier(args.data, iterations=args.iterations, seed=args.seed, threads=args.threads)
     card["command"] = args.invocation
@@ -135,7 +135,7 @@ def _cmd_train_classifier(args) -> int:
 
 
 def _cmd_eval(args) -> int:
-    from train import evaluate
+    from posegen.train import evaluate
 
     if args.protocol == "bandai":
         report = evaluate.evaluate_bandai(args.models or models_dir(), args.classifier, data=args.data or "bandai2", samples=args.samples,
@@ -155,7 +155,7 @@ def _cmd_eval(args) -> int:
     for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}"):
         print(p)
     if args.update_cards:
-        from train.export import record_metrics
+        from posegen.train.export import record_metrics
 
         for row in report["rows"].values():
             if row["folder"]:
@@ -167,7 +167,7 @@ def _cmd_eval(args) -> int:
 
 
 def _cmd_interpolate(args) -> int:
-    from exporters.preview import write_strip
+    from posegen.exporters.preview import write_strip
     from posegen_core.generator import Generator
 
     gen = Generator.load(args.model)
@@ -179,7 +179,7 @@ def _cmd_interpolate(args) -> int:
                 titles=titles)
     print(args.out)
     if args.motions:
-        from exporters.formats import parse_formats, write_motions
+        from posegen.exporters.formats import parse_formats, write_motions
 
         os.makedirs(args.motions, exist_ok=True)
         stem = f"{args.from_action}-to-{args.to_action}"
@@ -189,7 +189,7 @@ def _cmd_interpolate(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from train.export import export_run
+    from posegen.train.export import export_run
 
     print(export_run(args.run, out_dir=args.out, command=args.command, last=args.last))
     return 0
@@ -203,7 +203,7 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from exporters.formats import FORMATS
+    from posegen.exporters.formats import FORMATS
 
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
     sub = p.add_subparsers(dest="subcommand", required=True)

@@ -9,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
+from posegen.exporters.gltf import read_glb
 
-from exporters.gltf import read_glb
 from posegen_core import Generator, bvh
 from posegen_core.skeleton import JOINT_NAMES, PARENTS
 
@@ -29,20 +29,31 @@ def built(tmp_path_factory):
     return r.stdout.strip().splitlines()[-1], str(tmp / "stage" / "posegen")
 
 
-def test_extension_installs_and_its_operators_work_in_bpy(built, tmp_path):
+@pytest.fixture(scope="module")
+def addon_run(built, tmp_path_factory):
+    """(report, output folder, expected Motions) of one run of tests/tools/blender_addon_check.py:
+    the zip installed into bpy 5.0.1 with Blender's extension installer, its operators driven."""
     zip_path, _ = built
-    out = tmp_path / "out"
+    tmp = tmp_path_factory.mktemp("addon-run")
+    out = tmp / "out"
     out.mkdir()
-    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user")}
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
     r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", "blender_addon_check.py"), zip_path, str(out)],
-                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path))
+                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+    return rep, out, Generator.load().generate("walk", n=2, frames=30, seed=4)
+
+
+def test_extension_installs_and_enables_in_bpy(addon_run):
+    rep, _, _ = addon_run
     assert rep["enabled"] and {"generate", "interpolate", "timeline", "export"} <= set(rep["operators"])
 
-    # Two rigs side by side whose joints follow the Generator's motions (same seed) exactly.
+
+def test_generated_rigs_follow_the_generator(addon_run):
+    """Two rigs side by side whose joints follow the Generator's motions (same seed) exactly."""
+    rep, _, expected = addon_run
     assert rep["generate"] == [True, ""] and len(rep["rigs"]) == 2 and len(rep["meshes"]) == 2
-    expected = Generator.load().generate("walk", n=2, frames=30, seed=4)
     assert rep["scene_fps"] == expected[0].fps and rep["frame_range"] == [0, 29]
     for i, name in enumerate(sorted(rep["rig_joints"])):
         rig = rep["rig_joints"][name]
@@ -53,13 +64,17 @@ def test_extension_installs_and_its_operators_work_in_bpy(built, tmp_path):
     assert sorted(rep["bone_names"]) == sorted(JOINT_NAMES)
     assert all(rep["parents"][n] == (JOINT_NAMES[PARENTS[j]] if j else None) for j, n in enumerate(JOINT_NAMES))
 
-    # PoseGen's export operator writes files our readers take back to the same motion.
+
+def test_export_operator_files_read_back_to_the_motion(addon_run):
+    rep, out, expected = addon_run
     assert rep["export_bvh"] == [True, ""] and rep["export_glb"] == [True, ""]
     clip = bvh.read(str(out / "ours.bvh"))
     assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - expected[0].joints).max() < 1e-4
     assert np.abs(read_glb(str(out / "ours.glb"))[0].joints - expected[0].joints).max() < 1e-4
 
-    # Blender's own exporters take the rig, and their files re-import to the same pose.
+
+def test_blenders_own_exporters_take_the_rig_and_reimport_the_pose(addon_run):
+    rep, _, _ = addon_run
     assert rep["blender_files"] == ["blender.bvh", "blender.glb"]
     rig0 = rep["rig_joints"][sorted(rep["rig_joints"])[0]]
     frame10 = np.asarray(rig0["frames"][10])
@@ -68,13 +83,17 @@ def test_extension_installs_and_its_operators_work_in_bpy(built, tmp_path):
     glb = np.asarray(rep["reimport_glb"])[[rep["reimport_glb_names"].index(n) for n in rig0["names"]]]
     assert np.abs(glb - frame10).max() < 1e-4
 
-    # Bad input: a message, nothing changed, nothing written.
+
+def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
+    rep, _, _ = addon_run
     assert rep["export_non_rig"][0] is False and "is not a PoseGen rig" in rep["export_non_rig"][1]
     assert rep["generate_on_non_rig"][0] is False and "not a PoseGen rig" in rep["generate_on_non_rig"][1]
     assert rep["export_missing_folder"][0] is False and "does not exist" in rep["export_missing_folder"][1]
     assert rep["objects_unchanged"] and rep["no_stray_files"] == ["blender.bvh", "blender.glb", "ours.bvh", "ours.glb"]
 
-    # A new action on the selected rig; interpolation rigs; a timeline of 20 + 25 frames.
+
+def test_new_action_on_a_rig_interpolation_and_timeline(addon_run):
+    rep, _, _ = addon_run
     assert rep["generate_on_rig"] == [True, ""] and rep["actions_added"] == 1
     assert rep["interpolate"] == [True, ""] and rep["interpolate_rigs"] == 3
     assert rep["timeline"] == [True, ""] and rep["timeline_frames"] == 45

@@ -2,8 +2,8 @@ import os
 
 import numpy as np
 import pytest
+from posegen.exporters.bvh import motion_to_bvh_text, write_bvh
 
-from exporters.bvh import motion_to_bvh_text, write_bvh
 from posegen_core import Motion, bvh, retarget
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 

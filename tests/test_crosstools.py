@@ -12,9 +12,9 @@ import sys
 
 import numpy as np
 import pytest
+from posegen.exporters.bvh import write_bvh
+from posegen.exporters.gltf import read_glb, write_glb
 
-from exporters.bvh import write_bvh
-from exporters.gltf import read_glb, write_glb
 from posegen_core import Generator, bvh, retarget
 from posegen_core.skeleton import JOINT_NAMES
 

@@ -65,7 +65,7 @@ def test_diversity_multimodality_skating_jitter():
 
 
 def test_released_humanact12_classifier_loads_and_numpy_matches_torch():
-    from train.classifier import load_a2m_checkpoint, predict
+    from posegen.train.classifier import load_a2m_checkpoint, predict
 
     path = require_shared("models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
     model = load_a2m_checkpoint(path)  # strict load: the architecture matches the saved weights
@@ -82,7 +82,7 @@ def test_released_humanact12_classifier_loads_and_numpy_matches_torch():
 
 
 def test_our_classifier_is_committed_and_works(sample_dir):
-    from train.classifier import MotionClassifier, predict
+    from posegen.train.classifier import MotionClassifier, predict
 
     clf = ActionClassifier.load(CLASSIFIER)
     assert clf.card["test_accuracy_clips"] > 0.8 and clf.card["test_clips"] > 100

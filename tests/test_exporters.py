@@ -7,10 +7,10 @@ import struct
 import numpy as np
 import pytest
 from PIL import Image
+from posegen.exporters import openpose
+from posegen.exporters.formats import FormatError, convert, parse_formats, read_motions
+from posegen.exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
 
-from exporters import openpose
-from exporters.formats import FormatError, convert, parse_formats, read_motions
-from exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
 from posegen.cli import main
 from posegen_core import Motion, bvh, retarget
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
@@ -40,7 +40,8 @@ def test_glb_layout_skin_and_animations():
 def test_body_mesh_moves_with_its_bones():
     """Skinning by the file's own data: every body vertex stays at a fixed distance from the
     joint it is bound to, in every frame."""
-    from exporters.body import body_mesh
+    from posegen.exporters.body import body_mesh
+
     from posegen_core.kinematics import rest_joint_positions, rig_world_matrices
 
     motion = some_motion()

@@ -8,11 +8,12 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from posegen.train.export import model_state_to_arrays, write_model  # noqa: E402
+from posegen.train.model import VARIANTS, ModelConfig, MotionVAE  # noqa: E402
+
 from posegen_core.features import FEATURE_DIM  # noqa: E402
 from posegen_core.generator import GenerationError, Generator, ModelFileError  # noqa: E402
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, PARENTS  # noqa: E402
-from train.export import model_state_to_arrays, write_model  # noqa: E402
-from train.model import VARIANTS, ModelConfig, MotionVAE  # noqa: E402
 
 ACTIONS = ["walk", "run", "wave"]
 STYLES = ["normal", "elderly"]

@@ -3,6 +3,9 @@ third-party packages, and no module imports itself back through others (no cycle
 
     posegen (the CLI)  ->  train (torch), exporters (file formats)  ->  posegen_core (numpy)
     blender_addon      ->  exporters, posegen_core
+
+train/ and exporters/ are imported as posegen.train and posegen.exporters; here they go by
+their folder names.
 """
 import ast
 import os
@@ -35,8 +38,16 @@ def modules():
     return found
 
 
+def _folder_name(module: str) -> str:
+    for sub in ("train", "exporters"):
+        if module == f"posegen.{sub}" or module.startswith(f"posegen.{sub}."):
+            return module[len("posegen."):]
+    return module
+
+
 def imports_of(name: str, path: str) -> set[str]:
-    """Absolute names of everything the module imports, at top level or inside functions."""
+    """Absolute names (folder-based) of everything the module imports, at top level or inside
+    functions."""
     with open(path, encoding="utf-8") as f:
         tree = ast.parse(f.read(), path)
     package = name if path.endswith("__init__.py") else name.rpartition(".")[0]
@@ -53,7 +64,7 @@ def imports_of(name: str, path: str) -> set[str]:
                 out.update(f"{prefix}.{a.name}" for a in node.names) if not node.module else out.add(prefix)
             else:
                 out.add(node.module)
-    return out
+    return {_folder_name(m) for m in out}
 
 
 GRAPH = {name: imports_of(name, path) for name, path in modules().items()}

@@ -67,7 +67,7 @@ def test_waves_steps_speeds_and_diversity_on_made_up_motion():
 def test_dataset2_windows_move_as_their_actions_say(dataset2_sample_dir, tmp_path, monkeypatch):
     """On real motion capture (the sample's dataset-2 clips) the measures tell the actions apart."""
     pytest.importorskip("torch")
-    from train import data, monitor
+    from posegen.train import data, monitor
 
     monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
     windows = data.load_or_build(dataset2_sample_dir, log=None)
@@ -83,8 +83,8 @@ def test_dataset2_windows_move_as_their_actions_say(dataset2_sample_dir, tmp_pat
 
 def test_monitor_probes_a_model(tmp_path):
     torch = pytest.importorskip("torch")
-    from train import monitor
-    from train.model import ModelConfig, MotionVAE
+    from posegen.train import monitor
+    from posegen.train.model import ModelConfig, MotionVAE
 
     torch.manual_seed(0)
     actions = ["walk", "wave-right-hand", "sit"]

@@ -32,7 +32,7 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     subprocess.run(train_cmd(sample_dir, unbroken), env=env, check=True, capture_output=True)
     assert (unbroken / "loss.png").stat().st_size > 1000
     broken = tmp_path / "broken"
-    from train.trainer import KILL_AFTER_CHECKPOINT
+    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
 
     # Killed right after the checkpoint of iteration 10: past the monitor row of 8, before that of 16.
     r = subprocess.run(train_cmd(sample_dir, broken), env={**env, KILL_AFTER_CHECKPOINT: "10"}, capture_output=True)
@@ -68,9 +68,10 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
 
 def test_training_step_is_fast_path_equivalent_to_reference_loop():
     """The batched training pass and the plain per-frame loop compute the same loss."""
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig, loss_terms
+
     from benchmarks.bench_train_step import make_batch, reference_loss
-    from train.model import ModelConfig, MotionVAE
-    from train.trainer import TrainConfig, loss_terms
 
     for variant, detach in (("a2m", False), ("full", False), ("full", True)):
         torch.manual_seed(0)
@@ -94,8 +95,9 @@ def test_training_step_is_fast_path_equivalent_to_reference_loop():
 
 
 def test_torch_forward_kinematics_matches_posegen_core():
+    from posegen.train.model import features_to_joints
+
     from posegen_core import features, lie
-    from train.model import features_to_joints
 
     rng = np.random.default_rng(0)
     feats = rng.normal(scale=0.8, size=(3, 7, 72))
@@ -110,10 +112,10 @@ def test_torch_forward_kinematics_matches_posegen_core():
 
 def _ddp_gradient(rank, world, port, out_path):
     import torch.distributed as dist
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig, loss_terms
 
     from benchmarks.bench_train_step import make_batch
-    from train.model import ModelConfig, MotionVAE
-    from train.trainer import TrainConfig, loss_terms
 
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
     torch.manual_seed(0)
@@ -138,10 +140,10 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
     import socket
 
     import torch.multiprocessing as mp
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig, loss_terms
 
     from benchmarks.bench_train_step import make_batch
-    from train.model import ModelConfig, MotionVAE
-    from train.trainer import TrainConfig, loss_terms
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -168,7 +170,7 @@ def test_torchrun_training_with_two_processes(tmp_path, sample_dir, env):
 
 
 def test_cosine_learning_rate_runs_from_lr_to_lr_final():
-    from train.trainer import TrainConfig, learning_rate
+    from posegen.train.trainer import TrainConfig, learning_rate
 
     cfg = TrainConfig(iterations=101, lr=1e-3, lr_final=1e-5)
     lrs = [learning_rate(cfg, i) for i in range(101)]
@@ -182,7 +184,8 @@ def test_cosine_learning_rate_runs_from_lr_to_lr_final():
 def test_init_from_continues_an_earlier_run_and_the_card_says_so(tmp_path, sample_dir, env):
     first, second = tmp_path / "first", tmp_path / "second"
     subprocess.run(train_cmd(sample_dir, first, iterations=2), env=env, check=True, capture_output=True)
-    cmd = train_cmd(sample_dir, second, iterations=2) + ["--init-from", str(first / "checkpoint.pt"), "--lr-final", "1e-5"]
+    cmd = train_cmd(sample_dir, second, iterations=2) + ["--init-from", str(first / "checkpoint.pt"), "--lr-final", "1e-5",
+                                                          "--monitor-every", "0"]
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     assert f"starting from the weights of {first / 'checkpoint.pt'} (iteration 2)" in out.stdout
     import json

@@ -1,5 +1,5 @@
 """Build the Blender add-on zip: stage blender_addon/ with posegen_core (and its bundled
-default model), exporters and trimesh under lib/, then build and validate the zip with
+default model), posegen.exporters and trimesh under lib/, then build and validate the zip with
 Blender's own extension tool (blender_ext.py from the bpy module).
 
     python tools/build_addon.py [--out dist]   -> dist/posegen-<version>.zip, build/addon/posegen/
@@ -35,8 +35,11 @@ def stage(folder: str) -> str:
     shutil.rmtree(target, ignore_errors=True)
     shutil.copytree(os.path.join(ROOT, "blender_addon"), target, ignore=IGNORE)
     lib = os.path.join(target, "lib")
-    for package in ("posegen_core", "exporters"):
-        shutil.copytree(os.path.join(ROOT, package), os.path.join(lib, package), ignore=IGNORE)
+    shutil.copytree(os.path.join(ROOT, "posegen_core"), os.path.join(lib, "posegen_core"), ignore=IGNORE)
+    # The exporters go under the project's namespace, as installed (posegen.exporters), without the CLI.
+    shutil.copytree(os.path.join(ROOT, "exporters"), os.path.join(lib, "posegen", "exporters"), ignore=IGNORE)
+    with open(os.path.join(lib, "posegen", "__init__.py"), "w", encoding="utf-8") as f:
+        f.write('"""PoseGen\'s namespace as the Blender add-on carries it: posegen.exporters only."""\n')
     # trimesh is pure Python on numpy: its package folder is all the body mesh needs.
     shutil.copytree(os.path.dirname(trimesh.__file__), os.path.join(lib, "trimesh"), ignore=IGNORE)
     return target

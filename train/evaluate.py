@@ -125,6 +125,8 @@ def data_action_measures(windows, idx: np.ndarray, per_action: int = 300, seed: 
     out = {}
     for a, action in enumerate(windows.actions):
         mine = idx[windows.action[idx] == a]
+        if not len(mine):
+            continue
         out[action] = metrics.action_measures(windows.joints[rng.choice(mine, min(per_action, len(mine)), replace=False)],
                                               windows.fps)
     return out
