@@ -111,29 +111,56 @@ def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
         coarse = int(match["coarse"])
         if not 1 <= coarse <= len(HUMANACT12_ACTIONS):
             raise DatasetError(f"{os.path.join(folder, f)}: coarse action {coarse:02d} outside 01..12")
-        joints = np.load(os.path.join(folder, f))
+        try:
+            joints = np.load(os.path.join(folder, f), allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise DatasetError(f"{os.path.join(folder, f)}: not a readable .npy array ({e})") from None
         if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
             raise DatasetError(f"{os.path.join(folder, f)}: expected (T, 24, 3) joints, got {joints.shape}")
         yield Clip(f, joints.astype(np.float64), HUMANACT12_FPS, HUMANACT12_ACTIONS[coarse - 1])
 
 
-def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
-    """ACTOR's humanact12poses.pkl: 'joints3D' (T, 24, 3) arrays and 'y' labels 0..11."""
+# What a pickle of numpy arrays in plain containers needs (numpy 1 and 2 module names);
+# every other global, the way a pickle runs code, is refused.
+_PICKLE_GLOBALS = {(m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")} | {
+    ("numpy", "ndarray"), ("numpy", "dtype")}
+
+
+def load_array_pickle(path: str) -> object:
+    """Unpickle a file that may hold only numpy arrays, numbers, strings and plain containers
+    (dict, list, tuple): nothing in it can run code. DatasetError otherwise."""
     import pickle
 
-    path = os.fspath(path)
+    class ArrayUnpickler(pickle.Unpickler):
+        def find_class(self, module: str, name: str):
+            if (module, name) not in _PICKLE_GLOBALS:
+                raise pickle.UnpicklingError(f"it asks for {module}.{name}; only numpy arrays and plain containers are read")
+            return super().find_class(module, name)
+
     try:
         with open(path, "rb") as f:
-            data = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError) as e:
+            return ArrayUnpickler(f).load()
+    except (OSError, pickle.UnpicklingError, EOFError, ImportError, AttributeError, ValueError, TypeError) as e:
         raise DatasetError(f"{path}: cannot read the pickle ({e})") from None
+
+
+def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
+    """ACTOR's humanact12poses.pkl: 'joints3D' (T, 24, 3) arrays and 'y' labels 0..11."""
+    path = os.fspath(path)
+    data = load_array_pickle(path)
     if not isinstance(data, dict) or "joints3D" not in data or "y" not in data:
         raise DatasetError(f"{path}: expected a dict with keys 'joints3D' and 'y'")
     for i, (joints, label) in enumerate(zip(data["joints3D"], data["y"])):
-        joints = np.asarray(joints, dtype=np.float64)
+        try:
+            joints = np.asarray(joints, dtype=np.float64)
+            label = int(label)
+        except (TypeError, ValueError) as e:
+            raise DatasetError(f"{path}: sequence {i}: not numeric joints and an integer label ({e})") from None
         if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
             raise DatasetError(f"{path}: sequence {i}: expected (T, 24, 3) joints, got {joints.shape}")
-        yield Clip(f"humanact12-{i:04d}", joints, HUMANACT12_FPS, HUMANACT12_ACTIONS[int(label)])
+        if not 0 <= label < len(HUMANACT12_ACTIONS):
+            raise DatasetError(f"{path}: sequence {i}: label {label} outside 0..{len(HUMANACT12_ACTIONS) - 1}")
+        yield Clip(f"humanact12-{i:04d}", joints, HUMANACT12_FPS, HUMANACT12_ACTIONS[label])
 
 
 # ---------------------------------------------------------------- any BVH folder

@@ -23,7 +23,9 @@ def env(tmp_path):
 
 
 def weights(run):
-    return torch.load(os.path.join(run, "checkpoint.pt"), weights_only=False)
+    from posegen.train.trainer import load_checkpoint
+
+    return load_checkpoint(os.path.join(run, "checkpoint.pt"))
 
 
 @pytest.mark.slow

@@ -41,16 +41,17 @@ class MotionClassifier(nn.Module):
 
 def load_a2m_checkpoint(path: str) -> MotionClassifier:
     """Action2Motion's released classifier (an old torch save with key 'model')."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+    try:  # weights only: nothing in the file can run code
+        state = torch.load(path, map_location="cpu", weights_only=True)
         weights = state["model"]
+        classes = weights["linear2.weight"].shape[0]
+        layers = sum(1 for k in weights if k.startswith("recurrent.weight_ih_l"))
+        model = MotionClassifier(classes, weights["recurrent.weight_ih_l0"].shape[1], weights["recurrent.weight_hh_l0"].shape[1],
+                                 layers, weights["linear1.weight"].shape[0])
+        model.load_state_dict(weights)  # strict: the architecture must match the saved weights
     except Exception as e:
-        raise ModelFileError(f"{path}: not an Action2Motion classifier checkpoint ({e})") from None
-    classes = weights["linear2.weight"].shape[0]
-    layers = sum(1 for k in weights if k.startswith("recurrent.weight_ih_l"))
-    model = MotionClassifier(classes, weights["recurrent.weight_ih_l0"].shape[1], weights["recurrent.weight_hh_l0"].shape[1],
-                             layers, weights["linear1.weight"].shape[0])
-    model.load_state_dict(weights)  # strict: the architecture must match the saved weights
+        reason = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise ModelFileError(f"{path}: not an Action2Motion classifier checkpoint ({reason})") from None
     return model.eval()
 
 

@@ -15,7 +15,7 @@ from posegen_core.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
-from .trainer import BEST_NAME
+from .trainer import BEST_NAME, TrainingError, load_checkpoint
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
 _SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_")
@@ -60,12 +60,12 @@ def load_run(run_dir: str, last: bool = False) -> tuple[MotionVAE, dict, dict | 
     or the run has no monitor, else the last checkpoint's (row None)."""
     path = os.path.join(run_dir, "checkpoint.pt")
     if not os.path.exists(path):
-        raise FileNotFoundError(f"{path}: no checkpoint (is {run_dir} a training run?)")
-    state = torch.load(path, weights_only=False)
+        raise TrainingError(f"{path}: no checkpoint (is {run_dir} a training run?)")
+    state = load_checkpoint(path)
     weights, row = state["model"], None
     best_path = os.path.join(run_dir, BEST_NAME)
     if not last and os.path.exists(best_path):
-        best = torch.load(best_path, weights_only=False)
+        best = load_checkpoint(best_path, "best-weights file")
         weights, row = best["model"], best["monitor"]
     mcfg = ModelConfig(**state["model_config"])
     stats = {k: torch.zeros_like(weights[k]).numpy() for k in ("feature_mean", "feature_std")}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import sys
@@ -62,7 +63,28 @@ def learning_rate(cfg: TrainConfig, iteration: int) -> float:
     if cfg.lr_final <= 0:
         return cfg.lr
     progress = iteration / max(cfg.iterations - 1, 1)
-    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * progress))
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + math.cos(math.pi * progress))
+
+
+# Checkpoints written before 2026-12-15 hold the lr as a numpy float: the only non-torch,
+# non-builtin objects the weights-only unpickler must be allowed to rebuild.
+_NUMPY_SCALARS = [np.core.multiarray.scalar, np.dtype, np.dtypes.Float64DType]
+
+
+def load_checkpoint(path: str, what: str = "checkpoint") -> dict:
+    """A training checkpoint (checkpoint.pt, best.pt) read with torch's weights-only unpickler,
+    so that nothing in the file can run code; anything else is refused by name."""
+    if not os.path.isfile(path):
+        raise TrainingError(f"{path}: no such {what}")
+    try:
+        with torch.serialization.safe_globals(_NUMPY_SCALARS):
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises UnpicklingError, RuntimeError or zip errors for foreign files
+        reason = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise TrainingError(f"{path}: not a PoseGen {what} ({reason})") from None
+    if not isinstance(state, dict) or "model" not in state:
+        raise TrainingError(f"{path}: not a PoseGen {what} (no model weights in it)")
+    return state
 
 
 def batch_generators(seed: int, iteration: int) -> tuple[np.random.Generator, torch.Generator]:
@@ -168,7 +190,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     start = 0
     state = None
     if os.path.exists(ckpt_path):
-        state = torch.load(ckpt_path, weights_only=False)
+        state = load_checkpoint(ckpt_path)
         # The run may be cut short or extended (with a constant lr) and use another thread count (which
         # changes float rounding only); everything else must match to resume exactly.
         changeable = ("iterations", "checkpoint_every", "threads")
@@ -254,9 +276,7 @@ def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict
 
 def _load_init(path: str, mcfg: ModelConfig) -> dict:
     """The state of an earlier run's checkpoint, checked to hold the same model."""
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"--init-from {path}: no such checkpoint")
-    state = torch.load(path, weights_only=False)
+    state = load_checkpoint(path, "checkpoint (--init-from)")
     if state["model_config"] != dataclasses.asdict(mcfg):
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
