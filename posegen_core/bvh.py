@@ -14,6 +14,7 @@ import numpy as np
 
 from . import rotations as rot
 from .errors import PoseGenError
+from .kinematics import local_to_world
 
 _ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -239,7 +240,10 @@ def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tu
     return frame_time, data
 
 
-def _forward_kinematics(parents, offsets, channels, motion):
+def _forward_kinematics(parents: np.ndarray, offsets: np.ndarray, channels: list[list[str]],
+                        motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The file's channels applied to its skeleton: local translations (T, J, 3) and rotations
+    (T, J, 3, 3), and their world positions and rotations."""
     frames, joints = motion.shape[0], len(parents)
     local_t = np.broadcast_to(offsets, (frames, joints, 3)).copy()
     local_r = np.broadcast_to(np.eye(3), (frames, joints, 3, 3)).copy()
@@ -264,15 +268,7 @@ def _forward_kinematics(parents, offsets, channels, motion):
     for order, (js, cols) in by_order.items():
         angles = np.deg2rad(motion[:, np.array(cols)])  # (T, J_order, 3)
         local_r[:, js] = rot.euler_to_matrix(angles, order)
-    world_p = np.zeros((frames, joints, 3))
-    world_r = np.zeros((frames, joints, 3, 3))
-    for j, p in enumerate(parents):
-        if p < 0:
-            world_p[:, j] = local_t[:, j]
-            world_r[:, j] = local_r[:, j]
-        else:
-            world_p[:, j] = world_p[:, p] + np.einsum("tij,tj->ti", world_r[:, p], local_t[:, j])
-            world_r[:, j] = world_r[:, p] @ local_r[:, j]
+    world_p, world_r = local_to_world(parents, local_t, local_r)
     return local_t, local_r, world_p, world_r
 
 

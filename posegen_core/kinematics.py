@@ -13,6 +13,24 @@ from .errors import PoseGenError
 from .skeleton import LEVELS, NUM_JOINTS, PARENTS
 
 
+def local_to_world(parents, local_t: np.ndarray, local_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of any skeleton whose parents come before their children (a BVH's).
+
+    parents (J,) (-1 for roots), local_t (..., J, 3) offsets or translations, local_r
+    (..., J, 3, 3) parent-relative rotations -> world positions (..., J, 3), rotations (..., J, 3, 3).
+    """
+    world_p = np.zeros(local_t.shape)
+    world_r = np.zeros(local_r.shape)
+    for j, p in enumerate(parents):
+        if p < 0:
+            world_p[..., j, :] = local_t[..., j, :]
+            world_r[..., j, :, :] = local_r[..., j, :, :]
+        else:
+            world_p[..., j, :] = world_p[..., p, :] + np.einsum("...ij,...j->...i", world_r[..., p, :, :], local_t[..., j, :])
+            world_r[..., j, :, :] = world_r[..., p, :, :] @ local_r[..., j, :, :]
+    return world_p, world_r
+
+
 def rest_joint_positions(rest_offsets: np.ndarray) -> np.ndarray:
     """(24, 3) rest offsets -> (24, 3) rest (bind) positions, feet on y = 0."""
     rest = np.asarray(rest_offsets, dtype=np.float64)

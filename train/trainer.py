@@ -68,7 +68,7 @@ def learning_rate(cfg: TrainConfig, iteration: int) -> float:
 
 # Checkpoints written before 2026-12-15 hold the lr as a numpy float: the only non-torch,
 # non-builtin objects the weights-only unpickler must be allowed to rebuild.
-_NUMPY_SCALARS = [np.core.multiarray.scalar, np.dtype, np.dtypes.Float64DType]
+_NUMPY_SCALARS = [np.core.multiarray.scalar, np.dtype, np.dtypes.Float64DType]  # type: ignore[attr-defined]
 
 
 def load_checkpoint(path: str, what: str = "checkpoint") -> dict:
