@@ -54,11 +54,18 @@ def _hierarchy(names: list[str], offsets: np.ndarray, order: str) -> tuple[list[
     return lines, file_order
 
 
-def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
-    """The BVH file text of a Motion (Y-up; `units` 'm' or 'cm'; Euler `order` of the channels)."""
+def check_bvh_options(order: str, units: str, naming: str) -> str:
+    """The upper-cased Euler order; PoseGenError naming the valid choices for any bad option."""
     order = rot.check_euler_order(order)
     if units not in UNITS:
         raise PoseGenError(f"unknown units {units!r}; valid: {', '.join(UNITS)}")
+    joint_names(naming)
+    return order
+
+
+def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
+    """The BVH file text of a Motion (Y-up; `units` 'm' or 'cm'; Euler `order` of the channels)."""
+    order = check_bvh_options(order, units, naming)
     scale = UNITS[units]
     names = joint_names(naming)
     lines, file_order = _hierarchy(names, motion.rest_offsets * scale, order)
@@ -66,7 +73,8 @@ def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", nam
     angles = np.rad2deg(rot.matrix_to_euler(local, order))  # (T, 24, 3) in file order
     data = np.concatenate([motion.root_translation * scale, angles.reshape(motion.num_frames, 3 * NUM_JOINTS)], axis=1)
     row = " ".join(["%.6f"] * data.shape[1])
-    lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {1.0 / motion.fps:.8f}"]
+    # repr-exact frame time: a fixed 8 decimals would write 1e-300 s (or any rate over 2e8 fps) as 0
+    lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {1.0 / motion.fps!r}"]
     lines += [row % tuple(r) for r in data.tolist()]
     return "\n".join(lines) + "\n"
 

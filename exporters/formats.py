@@ -2,6 +2,7 @@
 and `posegen convert` use."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from collections.abc import Sequence
@@ -43,29 +44,139 @@ def parse_formats(spec: str) -> list[str]:
     return list(dict.fromkeys(formats))
 
 
-def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: Sequence[str],
-                  bvh: BvhOptions = BvhOptions(), body: bool = True, guides: GuideOptions = GuideOptions()) -> list[str]:
-    """Write motions in each format into out_dir (which must exist); returns the paths."""
-    from .bvh import write_bvh
-    from .gltf import write_glb
-    from .openpose import fit_camera, write_pose_guides
-
-    written = []
+def output_paths(out_dir: str, stem: str, formats: Sequence[str], count: int, preview: bool = False) -> list[str]:
+    """The paths write_motions writes for `count` motions, in order (folders for openpose)."""
+    paths = []
     for fmt in formats:
         if fmt == "glb":
-            written.append(write_glb(motions, os.path.join(out_dir, f"{stem}.glb"), body=body, naming=bvh.naming))
-            continue
-        for i, m in enumerate(motions):
-            path = os.path.join(out_dir, f"{stem}_{i:03d}")
-            if fmt == "npz":
-                m.save_npz(path + ".npz")
-                written.append(path + ".npz")
-            elif fmt == "bvh":
-                written.append(write_bvh(m, path + ".bvh", order=bvh.order, units=bvh.units, naming=bvh.naming))
-            elif fmt == "openpose":
-                camera = fit_camera(m, guides.width, guides.height, guides.fov_deg)
-                written.append(write_pose_guides(m, path + "_openpose", camera=camera))
-    return written
+            paths.append(os.path.join(out_dir, f"{stem}.glb"))
+        else:
+            suffix = {"npz": ".npz", "bvh": ".bvh", "openpose": "_openpose"}[fmt]
+            paths += [os.path.join(out_dir, f"{stem}_{i:03d}{suffix}") for i in range(count)]
+    if preview:
+        paths.append(os.path.join(out_dir, f"{stem}_preview.png"))
+    return paths
+
+
+def check_outputs(paths: Sequence[str]) -> None:
+    """Refuse, before anything is written, outputs that cannot be written: a missing or
+    unwritable folder, a file where a folder goes (openpose) or a folder where a file goes."""
+    for path in paths:
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise FileNotFoundError(f"output folder does not exist: {folder}")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(f"output folder is not writable: {folder}")
+        is_folder_output = path.endswith("_openpose")
+        if is_folder_output and os.path.exists(path) and not os.path.isdir(path):
+            raise FormatError(f"{path} is a file; the pose guides need a folder there")
+        if not is_folder_output and os.path.isdir(path):
+            raise FormatError(f"{path} is a folder; cannot write a file there")
+
+
+def _sha256(path: str) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def manifest_path(out_dir: str, stem: str) -> str:
+    return os.path.join(out_dir, f"{stem}.manifest.json")
+
+
+def write_manifest(out_dir: str, stem: str, paths: Sequence[str]) -> str:
+    """{stem}.manifest.json: every file of the output set with its sha256, written last, so
+    a folder without it (or whose files do not match it) holds an incomplete set."""
+    import json
+
+    from posegen_core._io import atomic_write
+
+    files = {}
+    for path in paths:
+        inner = [os.path.join(r, f) for r, _, fs in os.walk(path) for f in fs] if os.path.isdir(path) else [path]
+        for f in sorted(inner):
+            files[os.path.relpath(f, out_dir)] = _sha256(f)
+    target = manifest_path(out_dir, stem)
+    with atomic_write(target) as out:
+        out.write((json.dumps({"files": files}, indent=1) + "\n").encode())
+    return target
+
+
+class _Claim:
+    """An exclusive claim on one output set (a stem in a folder) for the length of a run: a
+    second run writing the same set into the same folder is refused, not interleaved. The
+    claim file holds the owner's pid; one left by a killed run is taken over."""
+
+    def __init__(self, out_dir: str, stem: str):
+        self.path = os.path.join(out_dir, f".{stem}.posegen-lock")
+
+    def __enter__(self) -> _Claim:
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if self._owner_alive():
+                    raise FormatError(f"another PoseGen run is writing {os.path.basename(self.path)[1:-13]!r} into "
+                                      f"{os.path.dirname(self.path)}; wait for it or choose another --out") from None
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.path)  # left by a killed run
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return self
+        raise FormatError(f"cannot claim {self.path}")
+
+    def _owner_alive(self) -> bool:
+        try:
+            with open(self.path, encoding="ascii") as f:
+                pid = int(f.read().strip() or 0)
+            os.kill(pid, 0)
+        except (OSError, ValueError):
+            return False
+        return pid != os.getpid()
+
+    def __exit__(self, *exc) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+
+
+def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: Sequence[str],
+                  bvh: BvhOptions = BvhOptions(), body: bool = True, guides: GuideOptions = GuideOptions(),
+                  preview_title: str | None = None) -> list[str]:
+    """Write motions in each format into out_dir (which must exist), and with preview_title a
+    stick-figure strip {stem}_preview.png; then {stem}.manifest.json. Every path is checked
+    before the first is written; returns the paths (manifest last)."""
+    from .bvh import check_bvh_options, write_bvh
+    from .gltf import write_glb
+    from .openpose import fit_camera, write_pose_guides
+    from .preview import write_strip
+
+    paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
+    check_outputs(paths)
+    check_bvh_options(bvh.order, bvh.units, bvh.naming)
+    with _Claim(out_dir, stem):
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(manifest_path(out_dir, stem))  # the set is about to change
+        targets = iter(paths)
+        for fmt in formats:
+            if fmt == "glb":
+                write_glb(motions, next(targets), body=body, naming=bvh.naming)
+                continue
+            for m in motions:
+                path = next(targets)
+                if fmt == "npz":
+                    m.save_npz(path)
+                elif fmt == "bvh":
+                    write_bvh(m, path, order=bvh.order, units=bvh.units, naming=bvh.naming)
+                elif fmt == "openpose":
+                    write_pose_guides(m, path, camera=fit_camera(m, guides.width, guides.height, guides.fov_deg))
+        if preview_title is not None:
+            write_strip(motions, next(targets), every=max(1, motions[0].num_frames // 8), title=preview_title)
+        return [*paths, write_manifest(out_dir, stem, paths)]
 
 
 def _extension(path: str) -> str:
@@ -93,12 +204,16 @@ def read_motions(path: str) -> list[Motion]:
 
 def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True) -> list[str]:
     """Convert between .npz, .bvh and .glb. A .glb holds every motion of `src`; into .npz or
-    .bvh several motions go to DST_000.ext, DST_001.ext, ..."""
+    .bvh several motions go to DST_000.ext, DST_001.ext, ... with DST.manifest.json."""
     ext = _extension(dst)
     motions = read_motions(src)
     folder = os.path.dirname(os.path.abspath(dst))
     stem = os.path.splitext(os.path.basename(dst))[0]
-    if ext == ".glb" or len(motions) > 1:
+    if ext == ".glb":
+        from .gltf import write_glb
+
+        return [write_glb(motions, dst, body=body, naming=bvh.naming)]
+    if len(motions) > 1:
         return write_motions(motions, folder, stem, [ext[1:]], bvh=bvh, body=body)
     from .bvh import write_bvh
 

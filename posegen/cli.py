@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
+from posegen_core.errors import PoseGenError
 from posegen_core.paths import models_dir
 
 DEFAULT_CLASSIFIER = os.path.join(models_dir(), "classifier-bandai2")
@@ -38,14 +40,9 @@ def _cmd_generate(args) -> int:
     motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
     os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
+    title = None if args.no_preview else f"{args.action} ({gen.variant}, seed {args.seed})"
     written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body,
-                            guides=guide_options)
-    if not args.no_preview:
-        from posegen.exporters.preview import write_strip
-
-        path = os.path.join(args.out, f"{stem}_preview.png")
-        write_strip(motions, path, every=max(1, args.frames // 8), title=f"{args.action} ({gen.variant}, seed {args.seed})")
-        written.append(path)
+                            guides=guide_options, preview_title=title)
     for p in written:
         print(p)
     return 0
@@ -170,6 +167,13 @@ def _cmd_interpolate(args) -> int:
     from posegen.exporters.preview import write_strip
     from posegen_core.generator import Generator
 
+    formats = None
+    if args.motions:  # everything checked before the first file is written
+        from posegen.exporters.formats import parse_formats
+
+        formats = parse_formats(args.format)
+    if args.every < 1:
+        raise PoseGenError(f"--every must be at least 1, got {args.every}")
     gen = Generator.load(args.model)
     motions = gen.interpolate(args.from_action, args.to_action, steps=args.steps, frames=args.frames, seed=args.seed,
                               style=args.style)
@@ -178,12 +182,12 @@ def _cmd_interpolate(args) -> int:
     write_strip(motions, args.out, every=args.every, title=f"{args.from_action} -> {args.to_action} ({kind} actions)",
                 titles=titles)
     print(args.out)
-    if args.motions:
-        from posegen.exporters.formats import parse_formats, write_motions
+    if formats:
+        from posegen.exporters.formats import write_motions
 
         os.makedirs(args.motions, exist_ok=True)
         stem = f"{args.from_action}-to-{args.to_action}"
-        for p in write_motions(motions, args.motions, stem, parse_formats(args.format)):
+        for p in write_motions(motions, args.motions, stem, formats):
             print(p)
     return 0
 
@@ -319,13 +323,32 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.invocation = " ".join(["posegen", *argv])  # recorded in model cards and reports
-    from posegen_core.errors import PoseGenError
-
+    previous = _exit_on_sigterm()
     try:
         return args.func(args)
     except (PoseGenError, OSError) as e:
         print(f"posegen {args.subcommand}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"posegen {args.subcommand}: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _exit_on_sigterm():
+    """SIGTERM as SystemExit, so that writers remove their temporary files on the way out (as
+    they do for Ctrl-C); the previous handler, or None off the main thread."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _terminated)
 
 
 if __name__ == "__main__":

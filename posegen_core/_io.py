@@ -1,4 +1,9 @@
-"""Atomic file writing: a temporary file beside the target, renamed into place."""
+"""Atomic file writing: a temporary file beside the target, renamed into place.
+
+Temporary names start with a dot and end in `.partial` (`.walk_000.bvh.k3j2.partial`), so
+that nothing that lists a folder for outputs (or for data) mistakes one for a finished file,
+even one left behind by a SIGKILL; every reader of folders here skips dot-files.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -7,6 +12,13 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from typing import BinaryIO
+
+PARTIAL = ".partial"
+
+
+def is_hidden(name: str) -> bool:
+    """Dot-files: temporary outputs, editor and system files; readers of folders skip them."""
+    return os.path.basename(name).startswith(".")
 
 
 def _umask() -> int:
@@ -27,7 +39,7 @@ def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"output folder does not exist: {folder}")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=PARTIAL, dir=folder)
     except PermissionError:
         raise PermissionError(f"output folder is not writable: {folder}") from None
     try:
@@ -52,14 +64,14 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[str]:
     if os.path.exists(path) and not os.path.isdir(path):
         raise FileExistsError(f"not a folder: {path}")
     try:
-        tmp = tempfile.mkdtemp(prefix=".tmp-", suffix=os.path.basename(path), dir=parent)
+        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(path)}.", suffix=PARTIAL, dir=parent)
     except PermissionError:
         raise PermissionError(f"output folder is not writable: {parent}") from None
     try:
         os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
         if os.path.isdir(path):
-            old = tempfile.mkdtemp(prefix=".old-", suffix=os.path.basename(path), dir=parent)
+            old = tempfile.mkdtemp(prefix=f".{os.path.basename(path)}.", suffix=".old" + PARTIAL, dir=parent)
             os.replace(path, os.path.join(old, "x"))
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)

@@ -18,6 +18,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from . import bvh, retarget
+from ._io import is_hidden
 from .errors import PoseGenError
 from .skeleton import NUM_JOINTS
 
@@ -82,7 +83,8 @@ def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
     if not os.path.isdir(path):
         raise DatasetError(f"{path}: no such archive or folder")
     files = sorted(
-        os.path.join(root, f) for root, _, names in os.walk(path) for f in names if BANDAI_NAMCO_NAME.search(f)
+        os.path.join(root, f) for root, _, names in os.walk(path) for f in names
+        if BANDAI_NAMCO_NAME.search(f) and not is_hidden(f)
     )
     if not files:
         raise DatasetError(f"{path}: folder holds no Bandai-Namco clips (dataset-N_content_style_take.bvh)")
@@ -102,7 +104,7 @@ def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise DatasetError(f"{folder}: no such folder")
-    files = sorted(f for f in os.listdir(folder) if HUMANACT12_NAME.search(f))
+    files = sorted(f for f in os.listdir(folder) if HUMANACT12_NAME.search(f) and not is_hidden(f))
     if not files:
         raise DatasetError(f"{folder}: no HumanAct12 files (P..G..R..F....T....A....npy)")
     for f in files:
@@ -172,7 +174,8 @@ def iter_bvh_folder(folder: str | os.PathLike, pattern: str = r"(?P<action>[^_/]
     regex = re.compile(pattern)
     if "action" not in regex.groupindex:
         raise DatasetError(f"label pattern {pattern!r} needs a named group (?P<action>...)")
-    files = sorted(os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs if f.lower().endswith(".bvh"))
+    files = sorted(os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs
+                   if f.lower().endswith(".bvh") and not is_hidden(f))
     if not files:
         raise DatasetError(f"{folder}: no .bvh files")
     for f in files:

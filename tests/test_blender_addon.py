@@ -101,7 +101,7 @@ def test_new_action_on_a_rig_interpolation_and_timeline(addon_run):
 
 def _check_batch_output(out, count, frames):
     names = sorted(os.listdir(out))
-    assert names == ["walk.blend", "walk.glb"] + [f"walk_{i:03d}.bvh" for i in range(count)]
+    assert names == ["walk.blend", "walk.glb", "walk.manifest.json"] + [f"walk_{i:03d}.bvh" for i in range(count)]
     expected = Generator.load().generate("walk", n=count, frames=frames, seed=2)
     motions = read_glb(os.path.join(out, "walk.glb"))
     assert len(motions) == count

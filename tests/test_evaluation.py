@@ -164,5 +164,6 @@ def test_interpolate_command_draws_strips_and_writes_motions(tmp_path):
                  "--out", str(out), "--motions", str(tmp_path / "m")]) == 0
     img = Image.open(out)
     assert img.height >= 3 * 120 and img.width >= 4 * 120  # 3 rows, 32 / 8 = 4 figures each
-    assert sorted(os.listdir(tmp_path / "m")) == [f"walk-to-run_{i:03d}.{e}" for i in range(3) for e in ("bvh", "npz")]
+    assert sorted(os.listdir(tmp_path / "m")) == sorted([f"walk-to-run_{i:03d}.{e}" for i in range(3) for e in ("bvh", "npz")] + [
+        "walk-to-run.manifest.json"])
     assert main(["interpolate", "--from", "walk", "--to", "walk", "--steps", "4", "--out", str(tmp_path / "w.png")]) == 0
