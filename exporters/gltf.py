@@ -158,7 +158,7 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
             acc = buf.accessor(view, quat_xyzw[j], "VEC4", FLOAT, offset=j * m.num_frames * 16)
             samplers.append({"input": time_acc, "output": acc, "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "rotation"}})
-        animations.append({"name": name, "samplers": samplers, "channels": channels})
+        animations.append({"name": name, "samplers": samplers, "channels": channels, "extras": {"fps": float(m.fps)}})
     gltf["animations"] = animations
     gltf["accessors"] = buf.accessors
     gltf["bufferViews"] = buf.views
@@ -187,66 +187,141 @@ _COMPONENTS = {FLOAT: np.float32, UINT8: np.uint8, UINT16: np.uint16, UINT32: np
 _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
+_JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
+
+
 def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:
+    """(JSON, binary chunk) of a GLB container, checked as a careful importer does: magic,
+    version 2, the declared lengths within the file, chunk types, UTF-8 JSON object."""
     if len(data) < 20 or data[:4] != b"glTF":
         raise GltfError(f"{path}: not a binary glTF (.glb) file")
-    (json_len,) = struct.unpack_from("<I", data, 12)
-    gltf = json.loads(data[20:20 + json_len])
-    rest = data[20 + json_len:]
-    binary = rest[8:8 + struct.unpack_from("<I", rest, 0)[0]] if len(rest) >= 8 else b""
+    version, total = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise GltfError(f"{path}: glTF container version {version}; PoseGen reads version 2")
+    if total > len(data):
+        raise GltfError(f"{path}: truncated: the header declares {total} bytes, the file has {len(data)}")
+    json_len, json_type = struct.unpack_from("<II", data, 12)
+    if json_type != _JSON_CHUNK or 20 + json_len > total:
+        raise GltfError(f"{path}: the first chunk is not a JSON chunk within the file")
+    try:
+        gltf = json.loads(data[20:20 + json_len].decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as e:
+        raise GltfError(f"{path}: the JSON chunk is not valid UTF-8 JSON ({e})") from None
+    if not isinstance(gltf, dict):
+        raise GltfError(f"{path}: the JSON chunk is a {type(gltf).__name__}, not an object")
+    binary = b""
+    rest = 20 + json_len
+    if total - rest >= 8:
+        bin_len, bin_type = struct.unpack_from("<II", data, rest)
+        if bin_type != _BIN_CHUNK or rest + 8 + bin_len > total:
+            raise GltfError(f"{path}: the second chunk is not a binary chunk within the file")
+        binary = data[rest + 8:rest + 8 + bin_len]
     return gltf, binary
 
 
-def _read_accessor(gltf: dict, binary: bytes, index: int) -> np.ndarray:
-    acc = gltf["accessors"][index]
-    view = gltf["bufferViews"][acc["bufferView"]]
-    width = _WIDTH[acc["type"]]
-    dtype = np.dtype(_COMPONENTS[acc["componentType"]])
-    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-    stride = view.get("byteStride", width * dtype.itemsize)
-    if acc["count"] and start + (acc["count"] - 1) * stride + width * dtype.itemsize > len(binary):
-        raise GltfError(f"accessor {index} runs past the end of the binary chunk")
-    rows: np.ndarray = np.ndarray((acc["count"], width), dtype, buffer=binary, offset=start, strides=(stride, dtype.itemsize))
-    return rows.astype(np.float64)
+class _Doc:
+    """Checked access to a glTF document: every missing, mistyped or out-of-range field is a
+    GltfError naming the file and the field (e.g. `accessors[3].count`)."""
+
+    def __init__(self, gltf: dict, binary: bytes, path: str):
+        self.gltf, self.binary, self.path = gltf, binary, path
+
+    def fail(self, where: str, problem: str):
+        return GltfError(f"{self.path}: {where} {problem}")
+
+    def items(self, key: str) -> list:
+        value = self.gltf.get(key, [])
+        if not isinstance(value, list):
+            raise self.fail(key, "must be a list")
+        return value
+
+    def item(self, key: str, index, where: str) -> dict:
+        items = self.items(key)
+        if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(items):
+            raise self.fail(where, f"refers to {key}[{index!r}], which does not exist ({len(items)} in the file)")
+        if not isinstance(items[index], dict):
+            raise self.fail(f"{key}[{index}]", "must be an object")
+        return items[index]
+
+    def field(self, obj: dict, key: str, where: str, kind, default=None, minimum=None):
+        value = obj.get(key, default)
+        ok = isinstance(value, kind) and not isinstance(value, bool)
+        if not ok or (minimum is not None and value < minimum):
+            want = {int: "an integer", str: "a string", list: "a list", dict: "an object"}.get(kind, str(kind))
+            raise self.fail(f"{where}.{key}", f"must be {want}{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
+        return value
+
+    def accessor(self, index) -> np.ndarray:
+        """(count, width) float64 values of an accessor, bounds-checked against its view and the binary chunk."""
+        where = f"accessors[{index}]"
+        acc = self.item("accessors", index, where)
+        view_index = self.field(acc, "bufferView", where, int, minimum=0)
+        view = self.item("bufferViews", view_index, f"{where}.bufferView")
+        kind = self.field(acc, "type", where, str)
+        component = self.field(acc, "componentType", where, int)
+        if kind not in _WIDTH or component not in _COMPONENTS:
+            raise self.fail(where, f"has type {kind!r} / componentType {component}; PoseGen reads "
+                                   f"{', '.join(_WIDTH)} of {', '.join(map(str, _COMPONENTS))}")
+        width, dtype = _WIDTH[kind], np.dtype(_COMPONENTS[component])
+        count = self.field(acc, "count", where, int, minimum=1)
+        view_where = f"bufferViews[{view_index}]"
+        view_start = self.field(view, "byteOffset", view_where, int, default=0, minimum=0)
+        view_length = self.field(view, "byteLength", view_where, int, minimum=1)
+        stride = self.field(view, "byteStride", view_where, int, default=width * dtype.itemsize, minimum=width * dtype.itemsize)
+        offset = self.field(acc, "byteOffset", where, int, default=0, minimum=0)
+        extent = offset + (count - 1) * stride + width * dtype.itemsize
+        if extent > view_length or view_start + view_length > len(self.binary):
+            raise self.fail(where, "runs past the end of its bufferView or of the binary chunk")
+        rows: np.ndarray = np.ndarray((count, width), dtype, buffer=self.binary, offset=view_start + offset,
+                                      strides=(stride, dtype.itemsize))
+        values = rows.astype(np.float64)
+        if not np.isfinite(values).all():
+            raise self.fail(where, "holds non-finite values")
+        return values
 
 
 def read_glb(path: str) -> list[Motion]:
-    """The motions of a .glb with a 24-joint skeleton named like ours (SMPL or Mixamo names):
-    one Motion per animation, sampled at its key times. Errors name the file."""
-    with open(path, "rb") as f:
-        gltf, binary = _parse_glb(f.read(), path)
-    node_names = [n.get("name", "") for n in gltf.get("nodes", [])]
+    """The motions of a .glb with a 24-joint skeleton named like ours (SMPL or Mixamo names),
+    ours or another tool's (Blender's, three.js's): one Motion per animation, sampled at its key
+    times; translation and rotation channels drive it, unit scale channels are ignored. Every
+    malformed or unsupported part is a GltfError naming the file and the field."""
+    try:
+        with open(path, "rb") as f:
+            doc = _Doc(*_parse_glb(f.read(), path), path)
+    except IsADirectoryError:
+        raise GltfError(f"{path}: is a folder, not a .glb file") from None
+    nodes_all = doc.items("nodes")
+    node_names = [n.get("name", "") if isinstance(n, dict) else "" for n in nodes_all]
     for naming in ("smpl", "mixamo"):
         names = joint_names(naming)
         if all(n in node_names for n in names):
             break
     else:
         missing = [n for n in JOINT_NAMES if n not in node_names]
-        raise GltfError(f"{path}: no 24-joint SMPL skeleton (missing nodes: {', '.join(missing[:6])} ...)")
+        raise GltfError(f"{path}: no 24-joint SMPL skeleton (missing nodes: {', '.join(missing[:6])}"
+                        f"{' ...' if len(missing) > 6 else ''})")
     index = [node_names.index(n) for n in names]
-    nodes = [gltf["nodes"][i] for i in index]
-    if any("scale" in n and not np.allclose(n["scale"], 1.0) for n in nodes):
+    nodes = [doc.item("nodes", i, f"nodes[{i}]") for i in index]
+    for j, (i, node) in enumerate(zip(index, nodes)):
+        children = doc.field(node, "children", f"nodes[{i}]", list, default=[])
+        want = {index[c] for c in CHILDREN[j]}
+        if not want <= set(children):
+            raise GltfError(f"{path}: node {node_names[i]!r} lacks its SMPL children ({', '.join(names[c] for c in CHILDREN[j])})")
+    rest_t = np.array([_vector(doc, n, "translation", 3, [0.0, 0.0, 0.0], i) for i, n in zip(index, nodes)])
+    rest_q = np.array([_vector(doc, n, "rotation", 4, [0.0, 0.0, 0.0, 1.0], i) for i, n in zip(index, nodes)])
+    if any(not np.allclose(_vector(doc, n, "scale", 3, [1.0, 1.0, 1.0], i), 1.0, atol=1e-6) for i, n in zip(index, nodes)):
         raise GltfError(f"{path}: scaled skeleton nodes are not supported")
-    rest_t = np.array([n.get("translation", [0.0, 0.0, 0.0]) for n in nodes], dtype=np.float64)
-    rest_q = np.array([n.get("rotation", [0.0, 0.0, 0.0, 1.0]) for n in nodes], dtype=np.float64)
     identity_rest = np.allclose(rest_q, [0.0, 0.0, 0.0, 1.0], atol=1e-7)
     motions = []
-    for a, anim in enumerate(gltf.get("animations", [])):
-        times = None
-        trans: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        quat_xyzw: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        for ch in anim["channels"]:
-            node = ch["target"].get("node")
-            if node not in index:
-                continue
-            sampler = anim["samplers"][ch["sampler"]]
-            times = _read_accessor(gltf, binary, sampler["input"])[:, 0]
-            values = _read_accessor(gltf, binary, sampler["output"])
-            (trans if ch["target"]["path"] == "translation" else quat_xyzw)[index.index(node)] = (times, values)
-        if times is None:
+    for a, anim in enumerate(doc.items("animations")):
+        where = f"animations[{a}]"
+        if not isinstance(anim, dict):
+            raise doc.fail(where, "must be an object")
+        tracks = _animation_tracks(doc, anim, where, index)
+        if not tracks["translation"] and not tracks["rotation"]:
             continue
-        key_times = max([*trans.values(), *quat_xyzw.values()], key=lambda tv: len(tv[0]))[0]
-        fps = round(1.0 / float(np.median(np.diff(key_times))), 3) if len(key_times) > 1 else 30.0
+        key_times = max([*tracks["translation"].values(), *tracks["rotation"].values()], key=lambda tv: len(tv[0]))[0]
+        fps = _frame_rate(doc, anim, where, key_times)
 
         def at_keys(track, default, j, key_times=key_times):
             if j not in track:
@@ -254,16 +329,78 @@ def read_glb(path: str) -> list[Motion]:
             t, v = track[j]
             return np.stack([np.interp(key_times, t, v[:, k]) for k in range(v.shape[1])], axis=1)
 
-        local_t = np.stack([at_keys(trans, rest_t[j], j) for j in range(NUM_JOINTS)], axis=1)
-        local_q = np.stack([at_keys(quat_xyzw, rest_q[j], j) for j in range(NUM_JOINTS)], axis=1)
-        local_q /= np.linalg.norm(local_q, axis=-1, keepdims=True)
+        local_t = np.stack([at_keys(tracks["translation"], rest_t[j], j) for j in range(NUM_JOINTS)], axis=1)
+        local_q = np.stack([at_keys(tracks["rotation"], rest_q[j], j) for j in range(NUM_JOINTS)], axis=1)
+        norms = np.linalg.norm(local_q, axis=-1, keepdims=True)
+        if (norms < 1e-6).any():
+            raise doc.fail(where, "has a zero rotation quaternion")
+        local_q /= norms
         name = anim.get("name", f"animation {a}")
-        if identity_rest and not any(j in trans for j in range(1, NUM_JOINTS)):
-            quat_wxyz = np.concatenate([local_q[..., 3:], local_q[..., :3]], axis=-1)
-            motions.append(Motion.from_rotations(local_t[:, 0], quat_wxyz, rest_t, fps, metadata={"source": path, "animation": name}))
+        meta = {"source": path, "animation": str(name)}
+        if identity_rest and not any(j in tracks["translation"] for j in range(1, NUM_JOINTS)):
+            motions.append(Motion.from_rotations(local_t[:, 0], quat_xyzw_to_wxyz(local_q), rest_t, fps, metadata=meta))
         else:
             joints = rig_to_joints(local_t[:, 0], quat_xyzw_to_wxyz(local_q), local_t)
-            motions.append(Motion.from_joints(joints, fps, metadata={"source": path, "animation": name}))
+            motions.append(Motion.from_joints(joints, fps, metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
+
+
+def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -> np.ndarray:
+    value = node.get(key, default)
+    if not (isinstance(value, list) and len(value) == size and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                                    for v in value)):
+        raise doc.fail(f"nodes[{i}].{key}", f"must be {size} numbers, got {value!r}")
+    out = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(out).all():
+        raise doc.fail(f"nodes[{i}].{key}", "holds non-finite values")
+    return out
+
+
+def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> dict[str, dict]:
+    """{"translation": {joint: (times, values)}, "rotation": {...}} of the skeleton's channels."""
+    tracks: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {"translation": {}, "rotation": {}}
+    samplers = doc.field(anim, "samplers", where, list)
+    for c, ch in enumerate(doc.field(anim, "channels", where, list)):
+        ch_where = f"{where}.channels[{c}]"
+        if not isinstance(ch, dict):
+            raise doc.fail(ch_where, "must be an object")
+        target = doc.field(ch, "target", ch_where, dict)
+        node, kind = target.get("node"), target.get("path")
+        if node not in index:
+            continue
+        s = doc.field(ch, "sampler", ch_where, int, minimum=0)
+        if s >= len(samplers) or not isinstance(samplers[s], dict):
+            raise doc.fail(f"{ch_where}.sampler", f"refers to sampler {s}, which does not exist")
+        sampler, s_where = samplers[s], f"{where}.samplers[{s}]"
+        times = doc.accessor(doc.field(sampler, "input", s_where, int, minimum=0))
+        values = doc.accessor(doc.field(sampler, "output", s_where, int, minimum=0))
+        if times.shape[1] != 1 or (len(times) > 1 and not (np.diff(times[:, 0]) > 0).all()):
+            raise doc.fail(f"{s_where}.input", "must be scalar key times that increase")
+        width = {"translation": 3, "rotation": 4, "scale": 3}.get(kind)
+        if width is None:
+            continue  # morph target weights: nothing of the skeleton
+        if values.shape != (len(times), width):
+            raise doc.fail(f"{s_where}.output", f"holds {values.shape[0]} x {values.shape[1]} values for {len(times)} "
+                                                f"{kind} keys")
+        if kind == "scale":
+            if not np.allclose(values, 1.0, atol=1e-6):
+                raise doc.fail(ch_where, "animates the scale of a skeleton node; PoseGen reads unscaled skeletons")
+            continue
+        tracks[kind][index.index(node)] = (times[:, 0], values)
+    return tracks
+
+
+def _frame_rate(doc: _Doc, anim: dict, where: str, key_times: np.ndarray) -> float:
+    """The animation's frame rate: PoseGen's own files record it (extras.fps); otherwise from
+    the key spacing (30 for a single key)."""
+    extras = anim.get("extras")
+    if isinstance(extras, dict) and "fps" in extras:
+        fps = extras["fps"]
+        if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not (np.isfinite(fps) and fps > 0):
+            raise doc.fail(f"{where}.extras.fps", f"must be a positive number, got {fps!r}")
+        return float(fps)
+    if len(key_times) < 2:
+        return 30.0
+    return round(1.0 / float(np.median(np.diff(key_times))), 3)

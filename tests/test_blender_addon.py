@@ -84,6 +84,16 @@ def test_blenders_own_exporters_take_the_rig_and_reimport_the_pose(addon_run):
     assert np.abs(glb - frame10).max() < 1e-4
 
 
+def test_read_glb_takes_blenders_own_glb_export(addon_run):
+    """Blender writes scale channels and bone rest rotations, and every action of the file (the
+    selected rig's first): read_glb follows them to the rig's motion."""
+    rep, out, expected = addon_run
+    motions = read_glb(str(out / "blender.glb"))
+    motion = next(m for m in motions if m.metadata["animation"] == "walk")
+    assert motion.num_frames == expected[0].num_frames and motion.fps == pytest.approx(expected[0].fps, rel=1e-3)
+    assert np.abs(motion.joints - expected[0].joints).max() < 1e-3
+
+
 def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
     rep, _, _ = addon_run
     assert rep["export_non_rig"][0] is False and "is not a PoseGen rig" in rep["export_non_rig"][1]
