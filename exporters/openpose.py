@@ -56,6 +56,9 @@ COCO_COLOURS = ((255, 0, 0), (255, 85, 0), (255, 170, 0), (255, 255, 0), (170, 2
                 (85, 0, 255), (170, 0, 255), (255, 0, 255), (255, 0, 170), (255, 0, 85))
 
 
+MAX_GUIDE_SIDE = 8192  # pixels; one RGB guide frame of 8192 x 8192 is 200 MB
+
+
 class PoseGuideError(PoseGenError):
     """Bad camera or layout settings."""
 
@@ -72,8 +75,9 @@ class PinholeCamera:
     target: tuple[float, float, float] = (0.0, 0.9, 0.0)
 
     def __post_init__(self) -> None:
-        if self.width < 1 or self.height < 1 or not self.focal > 0:
-            raise PoseGuideError(f"camera needs a positive size and focal length, got {self.width}x{self.height}, f={self.focal}")
+        if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE) or not self.focal > 0:
+            raise PoseGuideError(f"camera needs sides of 1 to {MAX_GUIDE_SIDE} pixels and a positive focal length, "
+                                 f"got {self.width}x{self.height}, f={self.focal}")
         if np.linalg.norm(np.subtract(self.target, self.position)) < 1e-9:
             raise PoseGuideError("camera position and target are the same point")
 

@@ -20,13 +20,15 @@ def _bvh_options(args):
 
 def _guide_options(args):
     from posegen.exporters.formats import GuideOptions
+    from posegen.exporters.openpose import MAX_GUIDE_SIDE
 
     try:
         width, height = (int(v) for v in args.guide_size.lower().split("x"))
     except ValueError:
         raise SystemExit(f"posegen: error: --guide-size must look like 512x512, got {args.guide_size!r}") from None
-    if width < 1 or height < 1 or not 1 <= args.guide_fov < 180:
-        raise SystemExit("posegen: error: --guide-size needs positive sides and --guide-fov 1 to 179 degrees")
+    if not (1 <= width <= MAX_GUIDE_SIDE and 1 <= height <= MAX_GUIDE_SIDE) or not 1 <= args.guide_fov < 180:
+        raise SystemExit(f"posegen: error: --guide-size needs sides of 1 to {MAX_GUIDE_SIDE} pixels and --guide-fov "
+                         "1 to 179 degrees")
     return GuideOptions(width, height, args.guide_fov)
 
 

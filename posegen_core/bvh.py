@@ -117,6 +117,9 @@ def _parse_hierarchy(tokens: _Tokens):
         name_tok, line = tokens.next()
         if name_tok == "{":
             raise BvhError(tokens.path, line, "joint without a name")
+        # Names may hold spaces ("Tip Bone", as some exporters write): the rest of the line.
+        while tokens.peek()[1] == line and tokens.peek()[0] != "{":
+            name_tok += " " + tokens.next()[0]
         index = len(names)
         names.append(name_tok)
         parents.append(parent)
@@ -205,8 +208,8 @@ def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tu
         frames = int(frames_txt)
     except ValueError:
         raise BvhError(path, i, f"Frames count is not an integer: {frames_txt!r}") from None
-    if frames < 0:
-        raise BvhError(path, i, f"negative Frames count {frames}")
+    if frames < 1:
+        raise BvhError(path, i, f"Frames: {frames}; a motion needs at least one frame")
     time_txt = header("Frame Time:")
     try:
         frame_time = float(time_txt)
@@ -274,7 +277,7 @@ def _forward_kinematics(parents: np.ndarray, offsets: np.ndarray, channels: list
 
 def parse(text: str, path: str = "<string>") -> BvhClip:
     """Parse BVH text; `path` is only used in messages."""
-    lines = text.splitlines()
+    lines = text.removeprefix("\ufeff").splitlines()
     motion_at = next((n for n, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
     if motion_at is None:
         if not any(ln.strip() for ln in lines):
@@ -305,7 +308,7 @@ def read(path: str | os.PathLike) -> BvhClip:
     except OSError as e:
         raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a UTF-8 byte order mark, as some Windows tools write, is dropped
     except UnicodeDecodeError:
         text = raw.decode("latin-1")
     return parse(text, path)

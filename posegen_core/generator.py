@@ -23,6 +23,10 @@ DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mo
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
 FORMAT_VERSION = 1
 MAX_FRAMES = 10000
+# count x frames of one call: about 1.5 kB per generated frame (features and the Motion's
+# arrays), so the cap keeps a call under ~1.5 GB.
+MAX_TOTAL_FRAMES = 1_000_000
+VARIANTS = ("a2m", "ipg", "gcn", "full")
 # Batches of at least this many sequences per core are split over the cores (see sample_features).
 SPLIT_ROWS = 64
 
@@ -36,10 +40,53 @@ class GenerationError(PoseGenError):
     """Bad generation arguments (unknown action or style, bad frame count, ...)."""
 
 
+def check_card(card: dict, path: str) -> None:
+    """A model card's fields have the types and values the sampler needs; ModelFileError
+    naming the field otherwise."""
+    def bad(field: str, want: str):
+        return ModelFileError(f"{path}: card field {field} must be {want}, got {_field(card, field)!r}")
+
+    def positive_int(v) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and v > 0
+
+    version = card.get("format_version")
+    if not (isinstance(version, int) and not isinstance(version, bool)):
+        raise bad("format_version", f"the integer {FORMAT_VERSION}")
+    if version != FORMAT_VERSION:
+        raise ModelFileError(f"{path}: format_version {version}; this PoseGen reads format_version {FORMAT_VERSION} "
+                             "(a model made by another PoseGen version)")
+    model = card.get("model")
+    if not isinstance(model, dict):
+        raise bad("model", "an object (variant, dim_z, hidden, ...)")
+    if model.get("variant") not in VARIANTS:
+        raise bad("model.variant", f"one of {', '.join(VARIANTS)}")
+    needed = ["dim_z", "hidden", "decoder_layers"] + (["gcn_channels", "gcn_layers"] if model["variant"] in ("gcn", "full") else [])
+    for key in needed:
+        if not positive_int(model.get(key)):
+            raise bad(f"model.{key}", "a positive integer")
+    for key in ("actions", "styles"):
+        value = card.get(key)
+        if not (isinstance(value, list) and all(isinstance(a, str) for a in value)) or (key == "actions" and not value):
+            raise bad(key, "a list of names" + (" (at least one)" if key == "actions" else ""))
+    fps = card.get("fps")
+    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool) and np.isfinite(fps) and fps > 0):
+        raise bad("fps", "a positive number")
+    if not positive_int(card.get("frames")):
+        raise bad("frames", "a positive integer")
+
+
+def _field(card: dict, dotted: str):
+    value = card
+    for part in dotted.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
 class Generator:
     """Samples Motions for an action (and optionally a style) from a trained model."""
 
     def __init__(self, card: dict, weights: dict[str, np.ndarray], path: str = "<memory>"):
+        check_card(card, path)
         self.card = card
         self.path = path
         self.w = NamedWeights(weights, path)
@@ -103,25 +150,47 @@ class Generator:
         folder = os.path.dirname(card_path)
         weights_path = os.path.join(folder, WEIGHTS_NAME)
         card, weights = load_card_and_weights(card_path, weights_path, ("format_version", "model", "actions", "styles", "fps", "frames"))
-        if card["format_version"] != FORMAT_VERSION:
-            raise ModelFileError(f"{card_path}: format_version {card['format_version']}, this PoseGen reads {FORMAT_VERSION}")
+        check_card(card, card_path)
         return cls(card, weights, card_path)
 
     def _check_shapes(self) -> None:
+        """Every array the sampler reads has the shape the card implies and finite values."""
         p, h, z = FEATURE_DIM, self.hidden, self.dim_z
         c = len(self.actions) + len(self.styles) + 1
-        want = {
-            "prior_embed.weight": (h, p + c), "prior_gru.weight_hh": (3 * h, h), "prior_head.mu.weight": (z, h),
-            "dec_embed.weight": (h, p + c + z), "feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
-        }
+
+        def linear(name: str, n_in: int, n_out: int) -> dict:
+            return {f"{name}.weight": (n_out, n_in), f"{name}.bias": (n_out,)}
+
+        def gru(name: str, n_in: int) -> dict:
+            return {f"{name}.weight_ih": (3 * h, n_in), f"{name}.weight_hh": (3 * h, h),
+                    f"{name}.bias_ih": (3 * h,), f"{name}.bias_hh": (3 * h,)}
+
+        want = {"feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
+                **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
+                **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z, h)}
+        for i in range(self.decoder_layers):
+            want.update(gru(f"dec_grus.{i}", h))
         if "feature_active" in self.w.arrays:
             want["feature_active"] = (p,)
         if self.uses_ipg:
-            want["init_decoder.2.weight"] = (p, h)
+            want.update({**linear("init_decoder.0", z, h), **linear("init_decoder.2", h, p)})
+        if self.uses_gcn:
+            e = self.gcn_channels
+            want.update({**linear("pose_head.fc.0", h, h), **linear("pose_head.fc.2", h, NUM_JOINTS * e),
+                         "pose_head.joint_weight": (NUM_JOINTS, e, 3), "pose_head.joint_bias": (NUM_JOINTS, 3)})
+            for i in range(self.gcn_layers):
+                pre = f"pose_head.gcn.{i}"
+                scales = self.w[pre + ".adjacency"].shape[0] if self.w[pre + ".adjacency"].ndim == 3 else -1
+                want.update({pre + ".adjacency": (scales, NUM_JOINTS, NUM_JOINTS), **linear(pre + ".mix", scales * e, e),
+                             pre + ".norm.weight": (e,), pre + ".norm.bias": (e,)})
+        else:
+            want.update({**linear("pose_head.out", h, p), **linear("pose_head.bone_fc", p - 3, p - 3)})
         for name, shape in want.items():
             got = self.w[name].shape
             if got != shape:
                 raise ModelFileError(f"{self.path}: {name} has shape {got}, the card implies {shape}")
+            if not np.isfinite(self.w[name]).all():
+                raise ModelFileError(f"{self.path}: {name} holds non-finite values (a diverged or corrupt model)")
 
     # ------------------------------------------------------------ labels
     def _action_vector(self, action: str) -> np.ndarray:
@@ -261,7 +330,12 @@ class Generator:
         return out
 
     def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """The standard normal draws of `seed`: eps_init (n, Z), eps (n, T, Z)."""
+        """The standard normal draws of `seed` (an integer >= 0): eps_init (n, Z), eps (n, T, Z)."""
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+            raise GenerationError(f"seed must be an integer >= 0, got {seed!r}")
+        if n * frames > MAX_TOTAL_FRAMES:
+            raise GenerationError(f"{n} sequences x {frames} frames is more than {MAX_TOTAL_FRAMES:,} frames in one call; "
+                                  "generate fewer or shorter sequences per call")
         rng = np.random.default_rng(seed)
         eps_init = rng.standard_normal((n, self.dim_z)).astype(np.float32)
         return eps_init, rng.standard_normal((n, frames, self.dim_z)).astype(np.float32)

@@ -73,13 +73,28 @@ def _plain(name: str) -> str:
 def detect_joint_map(clip: BvhClip) -> dict[str, str]:
     """The known map whose required joints all exist in the clip (names without namespace)."""
     present = {_plain(n) for n in clip.names}
-    for joint_map in KNOWN_MAPS.values():
+    missing_by_map = {}
+    for name, joint_map in KNOWN_MAPS.items():
         required = [v for k, v in joint_map.items() if k not in OPTIONAL_JOINTS]
-        if all(_plain(v) in present for v in required):
+        missing_by_map[name] = [v for v in required if _plain(v) not in present]
+        if not missing_by_map[name]:
             return joint_map
+    closest = min(missing_by_map, key=lambda n: len(missing_by_map[n]))
+    missing = missing_by_map[closest]
+    if len(missing) <= 5:  # one known skeleton, a few joints short: name them and what looks like them
+        import difflib
+
+        hints = []
+        for m in missing:
+            near = difflib.get_close_matches(_plain(m), [_plain(n) for n in clip.names], n=1, cutoff=0.5)
+            hints.append(f"{m}" + (f" (closest in the file: {next(n for n in clip.names if _plain(n) == near[0])!r})"
+                                   if near else ""))
+        raise RetargetError(f"{clip.path}: looks like the {closest} skeleton but lacks {', '.join(hints)}; "
+                            "pass joint_map={smpl_name: clip_joint_name}")
     raise RetargetError(
-        f"{clip.path}: skeleton not recognised (joints: {', '.join(clip.names[:30])}); "
-        f"known skeletons: {', '.join(KNOWN_MAPS)}; pass joint_map={{smpl_name: clip_joint_name}}"
+        f"{clip.path}: skeleton not recognised ({len(clip.names)} joints: {', '.join(clip.names[:12])}"
+        f"{', ...' if len(clip.names) > 12 else ''}); known skeletons: {', '.join(KNOWN_MAPS)}; "
+        "pass joint_map={smpl_name: clip_joint_name}"
     )
 
 

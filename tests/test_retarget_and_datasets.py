@@ -50,8 +50,13 @@ def test_common_skeleton_names_through_the_declared_maps(sample_dir, style):
 def test_unknown_skeleton_lists_known_ones_and_explicit_map_works(sample_dir):
     text = open(walk_file(sample_dir)).read()
     clip = bvh.parse(renamed(text, {"Hips": "Pelvis_X"}), "odd.bvh")
-    with pytest.raises(retarget.RetargetError, match="bandai-namco, cmu, mixamo"):
+    # One joint short of a known skeleton: the message names it and what in the file looks like it.
+    with pytest.raises(retarget.RetargetError, match="looks like the bandai-namco skeleton but lacks Hips"):
         retarget.to_smpl24(clip)
+    stranger = bvh.parse(renamed(text, {n: f"bone{i}" for i, n in enumerate(("Hips", "Spine", "Chest", "Neck", "Head",
+                                                                                 "Hand_L", "Hand_R"))}), "odd.bvh")
+    with pytest.raises(retarget.RetargetError, match="not recognised .*known skeletons: bandai-namco, cmu, mixamo"):
+        retarget.to_smpl24(stranger)
     explicit = dict(retarget.BANDAI_NAMCO_MAP, pelvis="Pelvis_X")
     assert retarget.to_smpl24(clip, joint_map=explicit).num_frames == clip.num_frames
     with pytest.raises(retarget.RetargetError, match="unknown SMPL joints"):

@@ -16,9 +16,8 @@ from torch import nn
 
 from posegen_core.errors import PoseGenError
 from posegen_core.features import FEATURE_DIM
+from posegen_core.generator import VARIANTS
 from posegen_core.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
-
-VARIANTS = ("a2m", "ipg", "gcn", "full")
 
 
 def flushing_denormals(fn):
