@@ -75,8 +75,8 @@ def check_card(card: dict, path: str) -> None:
         raise bad("frames", "a positive integer")
 
 
-def _field(card: dict, dotted: str):
-    value = card
+def _field(card: dict, dotted: str) -> object:
+    value: object = card
     for part in dotted.split("."):
         value = value.get(part) if isinstance(value, dict) else None
     return value
