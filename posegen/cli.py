@@ -25,10 +25,9 @@ def _guide_options(args):
     try:
         width, height = (int(v) for v in args.guide_size.lower().split("x"))
     except ValueError:
-        raise SystemExit(f"posegen: error: --guide-size must look like 512x512, got {args.guide_size!r}") from None
+        raise PoseGenError(f"--guide-size must look like 512x512, got {args.guide_size!r}") from None
     if not (1 <= width <= MAX_GUIDE_SIDE and 1 <= height <= MAX_GUIDE_SIDE) or not 1 <= args.guide_fov < 180:
-        raise SystemExit(f"posegen: error: --guide-size needs sides of 1 to {MAX_GUIDE_SIDE} pixels and --guide-fov "
-                         "1 to 179 degrees")
+        raise PoseGenError(f"--guide-size needs sides of 1 to {MAX_GUIDE_SIDE} pixels and --guide-fov 1 to 179 degrees")
     return GuideOptions(width, height, args.guide_fov)
 
 
@@ -78,7 +77,7 @@ def _cmd_preview(args) -> int:
                 motions.append(Motion.from_joints(clip.joints, clip.fps, action=clip.action, style=clip.style))
                 break
         if not motions:
-            raise SystemExit(f"posegen preview: no clip matching {args.clip!r} in {args.input}")
+            raise PoseGenError(f"no clip matching {args.clip!r} in {args.input}")
     write_strip(motions, args.out, every=args.every, title=os.path.basename(args.input))
     print(args.out)
     return 0

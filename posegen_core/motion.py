@@ -177,10 +177,14 @@ class Motion:
     def load_npz(cls, path: str) -> Motion:
         """Read a motion written by save_npz; errors name the file."""
         import json
+        import zipfile
 
         try:
             with np.load(path, allow_pickle=False) as data:
                 labels = json.loads(str(data["labels"]))
+                if not isinstance(labels, dict) or not all(
+                        isinstance(labels.get(k), (str, type(None))) for k in ("action", "style")):
+                    raise MotionError("its labels are not {action, style, metadata}")
                 return cls(
                     fps=float(data["fps"]),
                     joints=data["joints"],
@@ -193,5 +197,5 @@ class Motion:
                 )
         except MotionError as e:
             raise MotionError(f"{path}: {e}") from None
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as e:
             raise MotionError(f"{path}: not a PoseGen motion file ({e})") from None
