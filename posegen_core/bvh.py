@@ -7,8 +7,10 @@ its OFFSET, as Blender and bvhio do), End Sites, CRLF and tabs, exponent floats.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import warnings
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -37,8 +39,9 @@ class BvhClip:
     offsets: (J, 3) OFFSETs; end_sites: joint index -> End Site offset (3,).
     channels: per joint, its channel names as written.
     frame_time: seconds per frame; motion: (T, C) raw channel values.
-    local_translations: (T, J, 3); local_rotations: (T, J, 3, 3);
-    world_positions: (T, J, 3); world_rotations: (T, J, 3, 3).
+    world_positions: (T, J, 3). Computed when first asked for (they take four times the
+    memory of the positions): local_translations (T, J, 3), local_rotations and
+    world_rotations (T, J, 3, 3).
     """
 
     path: str
@@ -49,10 +52,23 @@ class BvhClip:
     channels: tuple[tuple[str, ...], ...]
     frame_time: float
     motion: np.ndarray
-    local_translations: np.ndarray
-    local_rotations: np.ndarray
     world_positions: np.ndarray
-    world_rotations: np.ndarray
+
+    @functools.cached_property
+    def _kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return _forward_kinematics(self.parents, self.offsets, self.channels, self.motion)
+
+    @property
+    def local_translations(self) -> np.ndarray:
+        return self._kinematics[0]
+
+    @property
+    def local_rotations(self) -> np.ndarray:
+        return self._kinematics[1]
+
+    @property
+    def world_rotations(self) -> np.ndarray:
+        return self._kinematics[3]
 
     @property
     def fps(self) -> float:
@@ -187,8 +203,8 @@ def _find_bad_line(path: str, lines: list[str], first_line: int, per_frame: int)
     return BvhError(path, None, "malformed MOTION data")
 
 
-def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tuple[float, np.ndarray]:
-    """lines[start] is the MOTION line; returns (frame_time, (T, C) data)."""
+def _parse_motion_header(path: str, lines: list[str], start: int) -> tuple[int, float, int]:
+    """lines[start] is the MOTION line; returns (frames, frame_time, index of the first data line)."""
     i = start + 1
 
     def header(label: str) -> str:
@@ -217,33 +233,46 @@ def _parse_motion(path: str, lines: list[str], start: int, per_frame: int) -> tu
         raise BvhError(path, i, f"Frame Time is not a number: {time_txt!r}") from None
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise BvhError(path, i, f"Frame Time must be positive, got {time_txt!r}")
-    body = lines[i:]
-    first_data_line = i + 1
+    return frames, frame_time, i
+
+
+def _check_motion(path: str, values: np.ndarray, frames: int, per_frame: int, rows: int | None,
+                  body: Callable[[], list[str]], first_data_line: int) -> np.ndarray:
+    """The (T, C) data from the parsed values; `rows` is the number of data lines when known
+    cheaply (None: count them), `body()` gives the data lines for the slow path of an error."""
     want = frames * per_frame
+    if values.size == want and np.isfinite(values).all():
+        # A line that holds two frames' worth while another holds none would pass the total.
+        if rows is None or rows != frames:
+            rows = sum(1 for ln in body() if ln.strip())
+        if rows == frames:
+            return values.reshape(frames, per_frame)
+    lines = body()
+    bad = _find_bad_line(path, lines, first_data_line, per_frame)
+    if bad.line is not None:
+        raise bad
+    held = sum(1 for ln in lines if ln.strip())
+    raise BvhError(path, first_data_line + len(lines) - 1,
+                   f"Frames: {frames} declared but the file holds {held} frames of {per_frame} values")
+
+
+def _fromstring(text: str | bytes) -> np.ndarray:
     with warnings.catch_warnings():
-        # fromstring parses in C and stops at the first bad token; any shortfall is checked below.
+        # fromstring parses in C and stops at the first bad token; any shortfall is checked after.
         warnings.simplefilter("ignore", DeprecationWarning)
-        values = np.fromstring("\n".join(body), dtype=np.float64, sep=" ")
-    if values.size != want and values.size != len("\n".join(body).split()):
-        raise _find_bad_line(path, body, first_data_line, per_frame)
-    if values.size != want:
-        rows = [ln for ln in body if ln.strip()]
-        if any(len(r.split()) != per_frame for r in rows):
-            raise _find_bad_line(path, body, first_data_line, per_frame)
-        raise BvhError(
-            path, len(lines),
-            f"Frames: {frames} declared but the file holds {len(rows)} frames of {per_frame} values",
-        )
-    if not np.all(np.isfinite(values)):
-        raise _find_bad_line(path, body, first_data_line, per_frame)
-    data = values.reshape(frames, per_frame)
-    # A line that holds two frames' worth while another holds none would pass the total.
-    if frames and sum(1 for ln in body if ln.strip()) != frames:
-        raise _find_bad_line(path, body, first_data_line, per_frame)
-    return frame_time, data
+        return np.fromstring(text, dtype=np.float64, sep=" ")
 
 
-def _forward_kinematics(parents: np.ndarray, offsets: np.ndarray, channels: list[list[str]],
+def _world_positions(parents: np.ndarray, offsets: np.ndarray, channels: Sequence[Sequence[str]], motion: np.ndarray,
+                     chunk: int = 1024) -> np.ndarray:
+    """(T, J, 3) world joint positions, `chunk` frames at a time (bounded temporary memory)."""
+    out = np.empty((motion.shape[0], len(parents), 3))
+    for s in range(0, motion.shape[0], chunk):
+        out[s:s + chunk] = _forward_kinematics(parents, offsets, channels, motion[s:s + chunk])[2]
+    return out
+
+
+def _forward_kinematics(parents: np.ndarray, offsets: np.ndarray, channels: Sequence[Sequence[str]],
                         motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The file's channels applied to its skeleton: local translations (T, J, 3) and rotations
     (T, J, 3, 3), and their world positions and rotations."""
@@ -275,9 +304,8 @@ def _forward_kinematics(parents: np.ndarray, offsets: np.ndarray, channels: list
     return local_t, local_r, world_p, world_r
 
 
-def parse(text: str, path: str = "<string>") -> BvhClip:
-    """Parse BVH text; `path` is only used in messages."""
-    lines = text.removeprefix("\ufeff").splitlines()
+def _hierarchy_and_header(path: str, lines: list[str]):
+    """The skeleton and the MOTION header of a file's leading lines."""
     motion_at = next((n for n, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
     if motion_at is None:
         if not any(ln.strip() for ln in lines):
@@ -286,29 +314,76 @@ def parse(text: str, path: str = "<string>") -> BvhClip:
     tokens = _Tokens(path, lines[:motion_at])
     if not tokens.items:
         raise BvhError(path, 1, "no HIERARCHY section before MOTION")
-    names, parents, offsets, channels, end_sites = _parse_hierarchy(tokens)
-    per_frame = sum(len(c) for c in channels)
-    frame_time, data = _parse_motion(path, lines, motion_at, per_frame)
+    skeleton = _parse_hierarchy(tokens)
+    frames, frame_time, data_at = _parse_motion_header(path, lines, motion_at)
+    return skeleton, frames, frame_time, data_at
+
+
+def _clip(path: str, skeleton, frame_time: float, data: np.ndarray) -> BvhClip:
+    names, parents, offsets, channels, end_sites = skeleton
     parents_a = np.array(parents, dtype=np.int64)
     offsets_a = np.array(offsets, dtype=np.float64)
-    local_t, local_r, world_p, world_r = _forward_kinematics(parents_a, offsets_a, channels, data)
-    return BvhClip(
-        path=path, names=tuple(names), parents=parents_a, offsets=offsets_a, end_sites=end_sites,
-        channels=tuple(channels), frame_time=frame_time, motion=data,
-        local_translations=local_t, local_rotations=local_r, world_positions=world_p, world_rotations=world_r,
-    )
+    return BvhClip(path=path, names=tuple(names), parents=parents_a, offsets=offsets_a, end_sites=end_sites,
+                   channels=tuple(channels), frame_time=frame_time, motion=data,
+                   world_positions=_world_positions(parents_a, offsets_a, channels, data))
+
+
+def parse(text: str, path: str = "<string>") -> BvhClip:
+    """Parse BVH text; `path` is only used in messages."""
+    lines = text.removeprefix("\ufeff").splitlines()
+    skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
+    per_frame = sum(len(c) for c in skeleton[3])
+    body = lines[data_at:]
+    data = _check_motion(path, _fromstring("\n".join(body)), frames, per_frame, None, lambda: body, data_at + 1)
+    return _clip(path, skeleton, frame_time, data)
+
+
+def _decode(raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8-sig")  # a UTF-8 byte order mark, as some Windows tools write, is dropped
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
 
 
 def read(path: str | os.PathLike) -> BvhClip:
-    """Read a .bvh file: its own skeleton and animation with world joint positions."""
+    """Read a .bvh file: its own skeleton and animation with world joint positions.
+
+    The MOTION numbers are parsed straight from the file into one array (no copy of the text),
+    so reading takes little more memory than the clip it returns (see benchmarks/bench_bvh_read.py).
+    """
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
-            raw = f.read()
+            head: list[bytes] = []
+            after_motion = -1  # non-blank lines seen since MOTION
+            while after_motion < 2:
+                line = f.readline()
+                if not line:
+                    break
+                head.append(line)
+                if after_motion >= 0 and line.strip():
+                    after_motion += 1
+                elif after_motion < 0 and line.strip().upper() == b"MOTION":
+                    after_motion = 0
+            lines = _decode(b"".join(head)).splitlines()
+            skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
+            per_frame = sum(len(c) for c in skeleton[3])
+            start = f.tell()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)  # a bad token ends the parse; checked below
+                values = np.fromfile(f, dtype=np.float64, sep=" ")
+            f.seek(start)
+            newlines, last = 0, b"\n"
+            for block in iter(lambda: f.read(1 << 20), b""):
+                newlines += block.count(b"\n")
+                last = block[-1:]
+            rows = newlines + (last != b"\n")
+
+            def body() -> list[str]:
+                f.seek(start)
+                return _decode(f.read()).splitlines()
+
+            data = _check_motion(path, values, frames, per_frame, rows, body, data_at + 1)
     except OSError as e:
         raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
-    try:
-        text = raw.decode("utf-8-sig")  # a UTF-8 byte order mark, as some Windows tools write, is dropped
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-    return parse(text, path)
+    return _clip(path, skeleton, frame_time, data)
