@@ -77,6 +77,9 @@ class _Buffer:
         return b"".join(self.chunks) + b"\0" * pad
 
 
+_FLOAT32_SAFE = 1e30  # metres; glTF stores 32-bit floats (max 3.4e38), and the skin's matrices multiply them
+
+
 def _check(motions: Sequence[Motion]) -> np.ndarray:
     """The shared rest offsets of a non-empty list of Motions."""
     if not motions:
@@ -87,6 +90,9 @@ def _check(motions: Sequence[Motion]) -> np.ndarray:
             raise GltfError(f"item {i} is a {type(m).__name__}, not a Motion")
         if np.max(np.abs(m.rest_offsets - rest)) > 1e-6:
             raise GltfError(f"motion {i} has another rest skeleton than motion 0; one .glb holds one skeleton")
+        largest = max(float(np.abs(m.joints).max()), float(np.abs(m.rest_offsets).max()))
+        if largest > _FLOAT32_SAFE:
+            raise GltfError(f"motion {i} has coordinates of {largest:.3g} m, beyond what glTF's 32-bit floats hold")
     return rest
 
 

@@ -70,13 +70,31 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[str]:
     try:
         os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
-        if os.path.isdir(path):
-            old = tempfile.mkdtemp(prefix=f".{os.path.basename(path)}.", suffix=".old" + PARTIAL, dir=parent)
-            os.replace(path, os.path.join(old, "x"))
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        with _locked(parent):  # two writers of one folder swap in turn, never into each other
+            if os.path.isdir(path):
+                old = tempfile.mkdtemp(prefix=f".{os.path.basename(path)}.", suffix=".old" + PARTIAL, dir=parent)
+                os.replace(path, os.path.join(old, "x"))
+                os.replace(tmp, path)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+@contextlib.contextmanager
+def _locked(folder: str) -> Iterator[None]:
+    """An exclusive advisory lock on a folder for a few renames (flock on the folder itself, so
+    no lock file is left; where flock does not exist, as on Windows, no lock)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)

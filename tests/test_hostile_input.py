@@ -410,3 +410,40 @@ def test_sigkill_during_generate_leaves_nothing_a_reader_mistakes_for_output(tmp
             for rel, digest in json.loads(manifest.read_text())["files"].items():
                 assert _sha256(str(out / rel)) == digest, rel
     assert finished < 20, "no run was killed before it finished"
+
+
+def test_the_folder_writer_is_safe_under_concurrency(tmp_path):
+    """Eight threads replace one pose-guide-style folder 40 times each: no error, no leftover
+    temporary folder, and the folder holds one writer's complete contents."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from posegen_core._io import atomic_folder
+
+    target = tmp_path / "guides"
+
+    def write(k: int) -> None:
+        for i in range(40):
+            with atomic_folder(target) as tmp:
+                for f in range(5):
+                    with open(os.path.join(tmp, f"frame_{f}.txt"), "w") as out:
+                        out.write(f"{k}-{i}")
+
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(write, range(8)))
+    assert sorted(os.listdir(tmp_path)) == ["guides"]
+    contents = {open(target / f"frame_{f}.txt").read() for f in range(5)}
+    assert len(contents) == 1 and sorted(os.listdir(target)) == [f"frame_{f}.txt" for f in range(5)]
+
+
+def test_values_that_do_not_survive_float32_are_refused_for_glb(tmp_path, capsys):
+    """A BVH whose left hip sits 1e300 units out reads (float64) but would turn into inf in a
+    glb's 32-bit floats: refused with a message, nothing written."""
+    motion = Generator.load().generate("walk", n=1, frames=4, seed=0)[0]
+    src = tmp_path / "big.bvh"
+    write_bvh(motion, str(src))
+    lines = src.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.strip() == "JOINT left_hip") + 2
+    lines[at] = lines[at].split("OFFSET")[0] + "OFFSET 1e300 0 0"
+    src.write_text("\n".join(lines) + "\n")
+    code, err = run_case(["convert", src, tmp_path / "x.glb"], capsys, [str(tmp_path / "x.glb")])
+    assert code == 2 and ("32-bit" in err or "non-finite" in err), err
