@@ -167,3 +167,12 @@ def test_interpolate_command_draws_strips_and_writes_motions(tmp_path):
     assert sorted(os.listdir(tmp_path / "m")) == sorted([f"walk-to-run_{i:03d}.{e}" for i in range(3) for e in ("bvh", "npz")] + [
         "walk-to-run.manifest.json"])
     assert main(["interpolate", "--from", "walk", "--to", "walk", "--steps", "4", "--out", str(tmp_path / "w.png")]) == 0
+
+
+def test_eval_rows_include_the_bundled_model_once(tmp_path):
+    from posegen.train.evaluate import BUNDLED_ROW, with_bundled
+    from posegen_core.generator import DEFAULT_MODEL_DIR
+
+    assert with_bundled({}) == {BUNDLED_ROW: DEFAULT_MODEL_DIR}
+    shutil.copytree(DEFAULT_MODEL_DIR, tmp_path / "copy")
+    assert with_bundled({"copy": str(tmp_path / "copy")}) == {"copy": str(tmp_path / "copy")}

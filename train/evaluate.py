@@ -77,6 +77,27 @@ def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray
     }
 
 
+BUNDLED_ROW = "bundled default"
+
+
+def with_bundled(found: dict[str, str]) -> dict[str, str]:
+    """found plus the bundled default model (posegen_core/models/default) as its own row,
+    unless one of them holds the same weights."""
+    from posegen_core.generator import CARD_NAME, DEFAULT_MODEL_DIR
+
+    def sha(folder: str) -> str | None:
+        try:
+            with open(os.path.join(folder, CARD_NAME), encoding="utf-8") as f:
+                return json.load(f).get("weights_sha256")
+        except (OSError, ValueError):
+            return None
+
+    bundled = sha(DEFAULT_MODEL_DIR)
+    if bundled is None or any(sha(f) == bundled for f in found.values()):
+        return found
+    return {BUNDLED_ROW: DEFAULT_MODEL_DIR, **found}
+
+
 def find_models(folder: str) -> dict[str, str]:
     """{row name: model folder} for every model folder (card.json + weights.npz) in `folder`."""
     if not os.path.isdir(folder):
@@ -162,13 +183,14 @@ def _summarise(runs: list[dict]) -> dict:
 @flushing_denormals
 def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2", samples: int = 3000,
                     repetitions: int = 20, seed: int = 0, log=print) -> dict:
-    """Table 1 on a Bandai-Namco dataset: ground truth and every model in models_dir."""
+    """Table 1 on a Bandai-Namco dataset: ground truth, the bundled default model and every model
+    in models_dir (the bundled one once if models_dir holds a copy)."""
     from posegen_core.classifier import ActionClassifier
 
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
-    folders = find_models(models_dir)
+    folders = with_bundled(find_models(models_dir))
     clf_np = ActionClassifier.load(classifier_dir)
     classifier = MotionClassifier(len(clf_np.labels))
     classifier.load_state_dict({k: torch.from_numpy(v) for k, v in clf_np.w.arrays.items()})
