@@ -159,7 +159,8 @@ def _cmd_eval(args) -> int:
             if row["folder"]:
                 record_metrics(row["folder"], "table1", {
                     "protocol": args.protocol, "samples": report["samples"], "repetitions": report["repetitions"],
-                    "command": report["command"], "summary": row["summary"]})
+                    "command": report["command"], "summary": row["summary"], "per_action": row.get("per_action"),
+                    "data_per_action": evaluate.data_per_action(report)})
     print(evaluate.markdown_table(report), end="")
     return 0
 
@@ -258,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--init-from", default="", metavar="CHECKPOINT",
                    help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--lambda-f", type=float, default=1e-3, help="weight of the initial pose generator's KL L_f")
+    t.add_argument("--lambda-f", type=float, default=1.0,
+                   help="weight of the initial pose generator's KL L_f (the paper gives none; 1e-3 lets the first poses drift)")
     t.add_argument("--lambda-kld", type=float, default=1e-3, help="weight of the prior KL (Action2Motion: 1e-3)")
     t.add_argument("--lambda-vel", type=float, default=1.0, help="weight of the joint-velocity MSE (against jitter)")
     t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")

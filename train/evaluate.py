@@ -287,6 +287,27 @@ def markdown_table(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def data_per_action(report: dict) -> dict | None:
+    """The ground-truth row's per-action measures of a report, if it has them."""
+    truth = next((row for row in report["rows"].values() if row["folder"] is None and "per_action" in row), None)
+    return truth["per_action"]["actions"] if truth else None
+
+
+def action_table_markdown(generated: dict, data: dict) -> list[str]:
+    """Markdown lines: one row per action, cells 'data / generated'."""
+    lines = ["| action | " + " | ".join(ACTION_HEADERS[m] for m in ACTION_MEASURES) + " |",
+             "|---" * (len(ACTION_MEASURES) + 1) + "|"]
+    for action, measures in generated["actions"].items():
+        cells = [f"{data[action][m]:.3g} / {measures[m]:.3g}" if action in data else f"{measures[m]:.3g}"
+                 for m in ACTION_MEASURES]
+        lines.append(f"| {action} | " + " | ".join(cells) + " |")
+    if "noise_effect_m" in generated:
+        lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {generated['long_walk_leg_swing_last']:.3f} m "
+                     f"(data's 60-frame walks: {data.get('walk', {}).get('leg_swing', float('nan')):.3f}); "
+                     f"zeroing the per-frame noise moves a walk's joints by {generated['noise_effect_m']:.4f} m on average.")
+    return lines
+
+
 def per_action_markdown(report: dict) -> str:
     """For every model, a table of the per-action measures: data / generated in each cell."""
     truth = next((row for row in report["rows"].values() if row["folder"] is None and "per_action" in row), None)
@@ -297,18 +318,7 @@ def per_action_markdown(report: dict) -> str:
     for name, row in report["rows"].items():
         if row["folder"] is None or "per_action" not in row:
             continue
-        gen = row["per_action"]
-        lines = [f"\n### {name} ({row['variant']})\n",
-                 "| action | " + " | ".join(ACTION_HEADERS[m] for m in ACTION_MEASURES) + " |",
-                 "|---" * (len(ACTION_MEASURES) + 1) + "|"]
-        for action, measures in gen["actions"].items():
-            cells = [f"{data[action][m]:.3g} / {measures[m]:.3g}" if action in data else f"{measures[m]:.3g}"
-                     for m in ACTION_MEASURES]
-            lines.append(f"| {action} | " + " | ".join(cells) + " |")
-        if "noise_effect_m" in gen:
-            lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {gen['long_walk_leg_swing_last']:.3f} m "
-                         f"(data's 60-frame walks: {data.get('walk', {}).get('leg_swing', float('nan')):.3f}); "
-                         f"zeroing the per-frame noise moves a walk's joints by {gen['noise_effect_m']:.4f} m on average.")
+        lines = [f"\n### {name} ({row['variant']})\n", *action_table_markdown(row["per_action"], data)]
         parts.append("\n".join(lines) + "\n")
     return "".join(parts)
 

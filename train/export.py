@@ -200,11 +200,15 @@ def _lineage_markdown(lineage: list) -> str:
 def _table1_markdown(table1: dict | None) -> str:
     if not table1:
         return ""
-    from .evaluate import HEADERS, MEASURES, summary_cells
+    from .evaluate import HEADERS, MEASURES, action_table_markdown, summary_cells
 
-    return (f"\nEvaluation ({table1['protocol']} protocol, {table1['samples']} samples x {table1['repetitions']} repetitions, "
+    text = (f"\nEvaluation ({table1['protocol']} protocol, {table1['samples']} samples x {table1['repetitions']} repetitions, "
             f"mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(HEADERS[m] for m in MEASURES)
             + " |\n|" + "---|" * len(MEASURES) + f"\n| {' | '.join(summary_cells(table1['summary']))} |\n")
+    if table1.get("per_action") and table1.get("data_per_action"):
+        text += ("\nPer action, on the Motion.joints of 64 generated 60-frame motions (cells: held-out data / "
+                 "generated):\n\n" + "\n".join(action_table_markdown(table1["per_action"], table1["data_per_action"])) + "\n")
+    return text
 
 
 def root_speed_table(gen, windows: data_mod.WindowSet, samples: int = 64, frames: int = 60, seed: int = 0) -> dict:

@@ -48,7 +48,7 @@ class TrainConfig:
     detach_feedback: bool = False  # cut the gradient through fed-back outputs (Action2Motion keeps it)
     lambda_vel: float = 1.0        # weight of the joint-velocity MSE (against jitter in free running)
     lambda_kld: float = 1e-3
-    lambda_f: float = 1e-3         # weight of the IPG's KL L_f (the paper gives none)
+    lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
     use_styles: bool = True
     seed: int = 0
