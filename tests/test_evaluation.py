@@ -171,6 +171,7 @@ def test_interpolate_command_draws_strips_and_writes_motions(tmp_path):
 
 def test_eval_rows_include_the_bundled_model_once(tmp_path):
     from posegen.train.evaluate import BUNDLED_ROW, with_bundled
+
     from posegen_core.generator import DEFAULT_MODEL_DIR
 
     assert with_bundled({}) == {BUNDLED_ROW: DEFAULT_MODEL_DIR}
