@@ -60,7 +60,7 @@ def _bandai_namco_clip(name: str, text: str) -> Clip:
     if m is None:
         raise DatasetError(f"{name}: not a Bandai-Namco clip name (dataset-N_content_style_take.bvh)")
     clip = bvh.parse(text, name)
-    joints = retarget.to_smpl24_joints(clip, retarget.BANDAI_NAMCO_MAP, scale=0.01)
+    joints = retarget.to_smpl24_joints(clip, retarget.BANDAI_NAMCO_MAP, scale=0.01, up="y", keep_first_frame=True)
     return Clip(os.path.basename(name), joints, clip.fps, m["action"], m["style"])
 
 
@@ -99,8 +99,16 @@ HUMANACT12_NAME = re.compile(r"P\d+G\d+R\d+F\d+T\d+A(?P<coarse>\d{2})\d{2}\.npy$
 HUMANACT12_FPS = 20.0  # HumanAct12's sequences are sampled at 20 fps
 
 
+def humanact12_camera_to_y_up(joints: np.ndarray) -> np.ndarray:
+    """HumanAct12's camera frame (y down, z away from the camera) -> PoseGen's upright Y-up
+    frame: a half turn about X, (x, y, z) -> (x, -y, -z). Its own inverse, so it also takes
+    upright joints back to what Action2Motion's classifier reads. (..., 3) -> (..., 3)."""
+    return np.asarray(joints, dtype=np.float64) * np.array([1.0, -1.0, -1.0])
+
+
 def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
-    """HumanAct12's folder of P01G01R01F0069T0143A0102.npy files, (T, 24, 3) each."""
+    """HumanAct12's folder of P01G01R01F0069T0143A0102.npy files, (T, 24, 3) each, as upright
+    Y-up clips (see humanact12_camera_to_y_up)."""
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise DatasetError(f"{folder}: no such folder")
@@ -119,7 +127,7 @@ def iter_humanact12_npy(folder: str | os.PathLike) -> Iterator[Clip]:
             raise DatasetError(f"{os.path.join(folder, f)}: not a readable .npy array ({e})") from None
         if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
             raise DatasetError(f"{os.path.join(folder, f)}: expected (T, 24, 3) joints, got {joints.shape}")
-        yield Clip(f, joints.astype(np.float64), HUMANACT12_FPS, HUMANACT12_ACTIONS[coarse - 1])
+        yield Clip(f, humanact12_camera_to_y_up(joints), HUMANACT12_FPS, HUMANACT12_ACTIONS[coarse - 1])
 
 
 # What a pickle of numpy arrays in plain containers needs (numpy 1 and 2 module names);
@@ -147,7 +155,8 @@ def load_array_pickle(path: str) -> object:
 
 
 def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
-    """ACTOR's humanact12poses.pkl: 'joints3D' (T, 24, 3) arrays and 'y' labels 0..11."""
+    """ACTOR's humanact12poses.pkl: 'joints3D' (T, 24, 3) arrays and 'y' labels 0..11, as
+    upright Y-up clips (see humanact12_camera_to_y_up)."""
     path = os.fspath(path)
     data = load_array_pickle(path)
     if not isinstance(data, dict) or "joints3D" not in data or "y" not in data:
@@ -162,7 +171,7 @@ def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
             raise DatasetError(f"{path}: sequence {i}: expected (T, 24, 3) joints, got {joints.shape}")
         if not 0 <= label < len(HUMANACT12_ACTIONS):
             raise DatasetError(f"{path}: sequence {i}: label {label} outside 0..{len(HUMANACT12_ACTIONS) - 1}")
-        yield Clip(f"humanact12-{i:04d}", joints, HUMANACT12_FPS, HUMANACT12_ACTIONS[label])
+        yield Clip(f"humanact12-{i:04d}", humanact12_camera_to_y_up(joints), HUMANACT12_FPS, HUMANACT12_ACTIONS[label])
 
 
 # ---------------------------------------------------------------- any BVH folder

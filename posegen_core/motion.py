@@ -99,7 +99,11 @@ class Motion:
     def from_joints(cls, joints: np.ndarray, fps: float, rest_offsets: np.ndarray | None = None, **labels: Any) -> Motion:
         """Build from (T, 24, 3) joint positions; rotations by rig inverse kinematics.
 
-        Without `rest_offsets` the rest pose is fitted to the clip (its own bone lengths).
+        Without `rest_offsets` the rest pose is fitted to the clip (its own bone lengths). The
+        Motion's joints are what its rotations produce (rig FK), as for every Motion: input
+        whose bones change length from frame to frame (non-rigid captures, hand-made joints)
+        cannot be reproduced exactly, and how far the fit lands from the input is recorded in
+        metadata["fit_error_m"] (the largest joint distance, metres).
         """
         joints = np.asarray(joints, dtype=np.float64)
         if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
@@ -110,7 +114,10 @@ class Motion:
             raise MotionError("joints contain non-finite values")
         rest = lie_mod.rest_offsets_from_joints(joints) if rest_offsets is None else np.asarray(rest_offsets, dtype=np.float64)
         root, quats = lie_mod.joints_to_rig(joints, rest)
-        return cls(fps=fps, joints=joints, root_translation=root, local_quat_wxyz=quats, rest_offsets=rest, **labels)
+        quats, fitted = _unit_rig(quats, root, rest)
+        metadata = {**labels.pop("metadata", {}), "fit_error_m": float(np.linalg.norm(fitted - joints, axis=-1).max())}
+        return cls(fps=fps, joints=fitted, root_translation=root, local_quat_wxyz=quats, rest_offsets=rest,
+                   metadata=metadata, **labels)
 
     @classmethod
     def from_rotations(

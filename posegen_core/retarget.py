@@ -11,7 +11,7 @@ import numpy as np
 from .bvh import BvhClip
 from .errors import PoseGenError
 from .motion import Motion
-from .skeleton import JOINT_NAMES
+from .skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 
 # The joints every map must provide; spine3 and the hands may be made up.
 OPTIONAL_JOINTS = ("spine3", "left_hand", "right_hand")
@@ -53,9 +53,28 @@ CMU_MAP = _sided(
      "hand": "{S}FingerBase"},
     "Left", "Right",
 )
+LAFAN1_MAP = _sided(
+    {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head",
+     "hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "foot": "{S}Toe",
+     "collar": "{S}Shoulder", "shoulder": "{S}Arm", "elbow": "{S}ForeArm", "wrist": "{S}Hand"},
+    "Left", "Right",
+)
+UNREAL_MAP = _sided(  # the UE4/UE5 mannequin
+    {"pelvis": "pelvis", "spine1": "spine_01", "spine2": "spine_02", "spine3": "spine_03", "neck": "neck_01",
+     "head": "head", "hip": "thigh_{S}", "knee": "calf_{S}", "ankle": "foot_{S}", "foot": "ball_{S}",
+     "collar": "clavicle_{S}", "shoulder": "upperarm_{S}", "elbow": "lowerarm_{S}", "wrist": "hand_{S}"},
+    "l", "r",
+)
+RIGIFY_MAP = _sided(  # Blender's human metarig, and its generated rig's DEF-/ORG- bones (names compare without them)
+    {"pelvis": "spine", "spine1": "spine.001", "spine2": "spine.002", "spine3": "spine.003", "neck": "spine.004",
+     "head": "spine.006", "hip": "thigh.{S}", "knee": "shin.{S}", "ankle": "foot.{S}", "foot": "toe.{S}",
+     "collar": "shoulder.{S}", "shoulder": "upper_arm.{S}", "elbow": "forearm.{S}", "wrist": "hand.{S}"},
+    "L", "R",
+)
 SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
 KNOWN_MAPS: dict[str, dict[str, str]] = {
-    "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP, "smpl": SMPL_MAP,
+    "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
+    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "smpl": SMPL_MAP,
 }
 
 HAND_LENGTH_RATIO = 0.34  # wrist-to-hand over elbow-to-wrist, as in SMPL's neutral body
@@ -65,9 +84,22 @@ class RetargetError(PoseGenError):
     """The clip's skeleton cannot be mapped to SMPL-24."""
 
 
+# Tool prefixes before a joint's own name: Mixamo without its namespace, 3ds Max Biped,
+# Rigify's deform/original bones, Character Creator, generic "jnt_".
+_PREFIXES = ("mixamorig_", "mixamorig", "bip01 ", "bip01_", "bip001 ", "def-", "org-", "cc_base_", "jnt_")
+_SEPARATORS = str.maketrans("", "", " _-.|")
+
+
 def _plain(name: str) -> str:
-    """'mixamorig:LeftArm' -> 'leftarm': names compare without namespace and case."""
-    return name.rsplit(":", 1)[-1].lower()
+    """How joint names compare: 'mixamorig:LeftArm', 'mixamorig_LeftArm', 'DEF-upper_arm.L',
+    'CC_Base_L_Thigh', 'Bip01 L Thigh' lose namespace, tool prefix, separators and case
+    ('leftarm', 'upperarml', 'lthigh', 'lthigh')."""
+    plain = name.rsplit(":", 1)[-1].strip().lower()
+    for prefix in _PREFIXES:
+        if plain.startswith(prefix) and len(plain) > len(prefix):
+            plain = plain[len(prefix):]
+            break
+    return plain.translate(_SEPARATORS)
 
 
 def detect_joint_map(clip: BvhClip) -> dict[str, str]:
@@ -102,13 +134,79 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
-def _guess_scale(height: float) -> float:
-    """Metres per file unit from the body's height in file units."""
-    if height < 3.0:
-        return 1.0
-    if height < 300.0:
-        return 0.01
-    return 0.001
+# Metres per file unit of the units motion files come in: metres, centimetres, millimetres,
+# inches, feet, and the CMU conversion's unit (1/0.45 inch).
+KNOWN_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "foot": 0.3048, "cmu": 0.0254 / 0.45}
+_BODY_CHAINS = (("left_hip", "left_knee", "left_ankle"), ("right_hip", "right_knee", "right_ankle"),
+                ("pelvis", "spine1", "spine2", "spine3", "neck", "head"))
+
+
+def _chain_length(joints: np.ndarray, chain: tuple[str, ...]) -> float:
+    idx = [JOINT_NAMES.index(n) for n in chain]
+    return float(sum(np.linalg.norm(joints[:, b] - joints[:, a], axis=-1).mean() for a, b in zip(idx, idx[1:])))
+
+
+def guess_scale(joints: np.ndarray) -> float:
+    """Metres per file unit from the legs' and spine's bone lengths (T, 24, 3) against SMPL's:
+    the nearest known unit (KNOWN_UNITS) when one is within 25%, otherwise the ratio itself."""
+    rest = np.zeros((1, len(JOINT_NAMES), 3))
+    for j in range(1, len(JOINT_NAMES)):
+        rest[0, j] = rest[0, PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
+    ours = sum(_chain_length(joints, c) for c in _BODY_CHAINS)
+    if not ours > 0:
+        raise RetargetError("the skeleton's legs and spine have no length; cannot tell its units (pass scale=)")
+    ratio = sum(_chain_length(rest, c) for c in _BODY_CHAINS) / ours
+    unit = min(KNOWN_UNITS.values(), key=lambda u: abs(np.log(u / ratio)))
+    return unit if abs(np.log(unit / ratio)) < np.log(1.25) else ratio
+
+
+# Rotations taking each possible up axis of a file to +Y, keeping handedness.
+_TO_Y_UP = {
+    "y": np.eye(3), "-y": np.diag([1.0, -1.0, -1.0]),
+    "z": np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]), "-z": np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
+    "x": np.array([[0, -1.0, 0], [1.0, 0, 0], [0, 0, 1.0]]), "-x": np.array([[0, 1.0, 0], [-1.0, 0, 0], [0, 0, 1.0]]),
+}
+UP_AXES = ("auto", *_TO_Y_UP)
+
+
+def detect_up(joints: np.ndarray) -> str:
+    """The file axis (y, -y, z, -z, x, -x) that points from the feet to the head, on average over
+    the frames. joints (T, 24, 3) in file axes."""
+    feet = joints[:, [JOINT_NAMES.index("left_ankle"), JOINT_NAMES.index("right_ankle")]].mean(axis=1)
+    v = (joints[:, JOINT_NAMES.index("head")] - feet).mean(axis=0)
+    axis = int(np.argmax(np.abs(v)))
+    return ("-" if v[axis] < 0 else "") + "xyz"[axis]
+
+
+def _fill_coincident(out: np.ndarray, index: dict[str, int]) -> None:
+    """Joints mapped to a clip joint that sits on its SMPL parent (CMU's LowerBack, Neck and
+    Shoulders have OFFSET 0) would make zero-length bones: place them between the parent and
+    their SMPL child in SMPL's proportions instead; a hand on its wrist is made up later."""
+    size = float(np.ptp(out[0], axis=0).max()) or 1.0
+    for j, name in enumerate(JOINT_NAMES):
+        if j == 0 or name not in index:
+            continue
+        parent = PARENTS[j]
+        if np.linalg.norm(out[:, j] - out[:, parent], axis=-1).max() > 1e-6 * size:
+            continue
+        children = [c for c in range(len(JOINT_NAMES)) if PARENTS[c] == j]
+        if not children:
+            del index[name]  # a leaf (hand): made up from the wrist
+            continue
+        child = children[0]
+        own, nxt = np.linalg.norm(DEFAULT_REST_OFFSETS[j]), np.linalg.norm(DEFAULT_REST_OFFSETS[child])
+        out[:, j] = out[:, parent] + own / (own + nxt) * (out[:, child] - out[:, parent])
+
+
+def _starts_with_reference_pose(joints: np.ndarray) -> bool:
+    """Whether frame 0 is a reference pose (a T-pose the capture tool put first, as in the CMU
+    conversion) rather than motion: a jump into frame 1 far larger than any later frame step."""
+    if len(joints) < 4:
+        return False
+    steps = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=-1)  # (T-1,) largest joint move
+    size = float(np.ptp(joints[1], axis=0).max()) or 1.0
+    later = float(np.median(steps[1:]))
+    return bool(steps[0] > 0.1 * size and steps[0] > 8 * max(later, 1e-9))
 
 
 def canonical_facing(joints: np.ndarray) -> np.ndarray:
@@ -124,14 +222,34 @@ def canonical_facing(joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def to_smpl24_joints(
-    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "y"
-) -> np.ndarray:
-    """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0."""
+def to_smpl24_joints(clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
+                     up: str = "auto", keep_first_frame: bool = False) -> np.ndarray:
+    """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0 (see retarget_joints)."""
+    return retarget_joints(clip, joint_map, scale, up, keep_first_frame)[0]
+
+
+def retarget_joints(
+    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    keep_first_frame: bool = False,
+) -> tuple[np.ndarray, dict]:
+    """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0, and what was
+    decided on the way ({"joint_map": ..., "scale": metres per unit, "up": file axis,
+    "dropped_first_frame": bool}).
+
+    joint_map: {SMPL joint: clip joint}, default: the known skeleton whose names the clip has.
+    scale: metres per file unit, default guessed from the bone lengths (guess_scale).
+    up: the file's up axis (y, -y, z, -z, x, -x), "auto" to detect it from the pose.
+    keep_first_frame: keep frame 0 even when it is a reference T-pose (dropped by default).
+    """
     joint_map = detect_joint_map(clip) if joint_map is None else dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
         raise RetargetError(f"joint_map names unknown SMPL joints {unknown}; valid: {', '.join(JOINT_NAMES)}")
+    up = str(up).lower()
+    if up not in UP_AXES:
+        raise RetargetError(f"unknown up axis {up!r}; valid: {', '.join(UP_AXES)}")
+    if scale is not None and not (np.isfinite(scale) and scale > 0):
+        raise RetargetError(f"scale must be a positive number of metres per file unit, got {scale!r}")
     by_plain = {_plain(n): i for i, n in enumerate(clip.names)}
     index: dict[str, int] = {}
     for smpl in JOINT_NAMES:
@@ -144,6 +262,7 @@ def to_smpl24_joints(
     out = np.zeros((clip.num_frames, len(JOINT_NAMES), 3))
     for smpl, i in index.items():
         out[:, JOINT_NAMES.index(smpl)] = pos[:, i]
+    _fill_coincident(out, index)
     if "spine3" not in index:
         out[:, 9] = 0.5 * (out[:, 6] + out[:, 12])
     for side in _SIDES:
@@ -156,21 +275,26 @@ def to_smpl24_joints(
         direction = np.einsum("tij,j->ti", clip.world_rotations[:, wrist_i], forearm_rest)
         length = HAND_LENGTH_RATIO * np.linalg.norm(wrist[0] - elbow[0])
         out[:, JOINT_NAMES.index(f"{side}_hand")] = wrist + length * direction
-    if up.lower() == "z":
-        out = out[..., [0, 2, 1]] * np.array([1.0, 1.0, -1.0])
-    elif up.lower() != "y":
-        raise RetargetError(f"unknown up axis {up!r}; valid: y, z")
+    dropped = not keep_first_frame and _starts_with_reference_pose(out)
+    if dropped:
+        out = out[1:]
+    file_up = detect_up(out) if up == "auto" else up
+    out = out @ _TO_Y_UP[file_up].T
     if scale is None:
-        scale = _guess_scale(float(np.ptp(out[0, :, 1])))
-    out = out * scale
-    return canonical_facing(out)
+        scale = guess_scale(out)
+    out = canonical_facing(out * scale)
+    named = {smpl: clip.names[i] for smpl, i in index.items()}
+    return out, {"joint_map": named, "scale": float(scale), "up": file_up, "dropped_first_frame": bool(dropped)}
 
 
 def to_smpl24(
-    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "y", **labels
+    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    keep_first_frame: bool = False, **labels
 ) -> Motion:
-    """A BVH clip as a 24-joint SMPL Motion (Y-up metres, faces +Z at frame 0)."""
-    joints = to_smpl24_joints(clip, joint_map, scale, up)
+    """A BVH clip as a 24-joint SMPL Motion (Y-up metres, faces +Z at frame 0); the options as
+    in retarget_joints, whose decisions go into the Motion's metadata ("retarget")."""
+    joints, decided = retarget_joints(clip, joint_map, scale, up, keep_first_frame)
     metadata = dict(labels.pop("metadata", {}))
     metadata.setdefault("source", clip.path)
+    metadata["retarget"] = decided
     return Motion.from_joints(joints, fps=clip.fps, metadata=metadata, **labels)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from posegen_core import bvh, datasets, retarget
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 
 
 def walk_file(sample_dir):
@@ -134,3 +134,22 @@ def test_split_is_fixed_per_clip():
 def test_unknown_dataset_lists_choices():
     with pytest.raises(datasets.DatasetError, match="bandai2, bandai1"):
         datasets.open_dataset("no-such-thing")
+
+
+def test_humanact12_clips_come_out_upright_and_the_classifier_input_stays_in_camera_frame(tmp_path):
+    """HumanAct12's joints are in a y-down camera frame: the readers turn them upright (head
+    above the feet, left still at +x), and the evaluation hands the classifier the file's own
+    numbers back."""
+    from posegen.train.evaluate import humanact12_windows
+
+    rest = np.zeros((24, 3))
+    for j in range(1, 24):
+        rest[j] = rest[PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
+    camera = np.repeat((rest * [1.0, -1.0, -1.0])[None], 70, axis=0) + [0.0, -0.9, 3.0]  # y down, 3 m away
+    np.save(tmp_path / "P01G01R01F0069T0143A0102.npy", camera.astype(np.float32))
+    (clip,) = datasets.iter_humanact12_npy(tmp_path)
+    head, ankle = clip.joints[0, JOINT_NAMES.index("head")], clip.joints[0, JOINT_NAMES.index("left_ankle")]
+    assert head[1] > ankle[1] + 1.0
+    assert clip.joints[0, JOINT_NAMES.index("left_hip"), 0] > clip.joints[0, JOINT_NAMES.index("right_hip"), 0]
+    upright, _ = humanact12_windows(str(tmp_path))
+    np.testing.assert_allclose(datasets.humanact12_camera_to_y_up(upright[0]), camera[:60], atol=1e-6)

@@ -62,8 +62,10 @@ def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_length
 
 
 def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
-            rng: np.random.Generator) -> dict:
-    feats, logits = predict(classifier, joints)
+            rng: np.random.Generator, to_classifier=None) -> dict:
+    """Table 1's measures of (N, T, 24, 3) upright joints; to_classifier maps them into the
+    frame the classifier was trained in (HumanAct12's camera frame), if it is another."""
+    feats, logits = predict(classifier, joints if to_classifier is None else to_classifier(joints).astype(np.float32))
     mu_real, cov_real = reference
     mu_gen, cov_gen = metrics.gaussian(feats)
     return {
@@ -113,7 +115,7 @@ def find_models(folder: str) -> dict[str, str]:
 
 
 def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, samples: int,
-              frames: int, repetitions: int, seed: int) -> dict:
+              frames: int, repetitions: int, seed: int, to_classifier=None) -> dict:
     """One model's row: `repetitions` times, samples // len(actions) sequences per action with
     fresh noise, measured against the reference features."""
     gen = Generator.load(folder)
@@ -127,7 +129,7 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 1])
         joints = sample_joints(model, labels, frames, lengths, seed=seed * 1000 + r)
-        runs.append(measure(classifier, joints, labels, reference, gen.fps, rng))
+        runs.append(measure(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
             "per_action": generated_action_measures(gen, frames, seed=seed)}
 
@@ -246,7 +248,8 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
     HumanAct12's 12 actions (others are refused: the classifier knows only these)."""
     classifier = load_a2m_checkpoint(classifier_path)
     joints, labels = humanact12_windows(data_path, seed=seed)
-    feats, _ = predict(classifier, joints)
+    camera = datasets.humanact12_camera_to_y_up  # its own inverse: upright -> the classifier's camera frame
+    feats, _ = predict(classifier, camera(joints).astype(np.float32))
     reference = metrics.gaussian(feats)
     started = time.time()
     rows = {}
@@ -254,11 +257,11 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(len(labels), min(samples, len(labels)), replace=False)
-        runs.append(measure(classifier, joints[idx], labels[idx], reference, datasets.HUMANACT12_FPS, rng))
+        runs.append(measure(classifier, joints[idx], labels[idx], reference, datasets.HUMANACT12_FPS, rng, camera))
     rows["ground truth"] = {"summary": _summarise(runs), "folder": None}
     for name, folder in (find_models(models_dir).items() if models_dir else []):
         rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, samples,
-                               joints.shape[1], repetitions, seed)
+                               joints.shape[1], repetitions, seed, camera)
     return {"protocol": "humanact12", "data": data_path, "clips": int(len(labels)), "samples": samples,
             "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
             "rows": rows, "seconds": time.time() - started}
