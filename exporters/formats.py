@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 from posegen_core.errors import PoseGenError
 from posegen_core.motion import Motion
+from posegen_core.retarget import RetargetOptions
 
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
 # of keypoint JSON and guide images per motion.
@@ -186,27 +187,28 @@ def _extension(path: str) -> str:
     return ext
 
 
-def read_motions(path: str) -> list[Motion]:
-    """The motions in a .npz, .bvh (any skeleton the retargeting knows) or .glb file."""
+def read_motions(path: str, options: RetargetOptions | None = None) -> list[Motion]:
+    """The motions in a .npz, .bvh (any skeleton the retargeting knows; `options` for it) or .glb file."""
     ext = _extension(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path}")
     if ext == ".npz":
         return [Motion.load_npz(path)]
     if ext == ".bvh":
-        from posegen_core import bvh, retarget
+        from posegen_core import bvh
 
-        return [retarget.to_smpl24(bvh.read(path))]
+        return [(options or RetargetOptions()).apply(bvh.read(path))]
     from .gltf import read_glb
 
     return read_glb(path)
 
 
-def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True) -> list[str]:
+def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True,
+            options: RetargetOptions | None = None) -> list[str]:
     """Convert between .npz, .bvh and .glb. A .glb holds every motion of `src`; into .npz or
     .bvh several motions go to DST_000.ext, DST_001.ext, ... with DST.manifest.json."""
     ext = _extension(dst)
-    motions = read_motions(src)
+    motions = read_motions(src, options)
     folder = os.path.dirname(os.path.abspath(dst))
     stem = os.path.splitext(os.path.basename(dst))[0]
     if ext == ".glb":

@@ -49,20 +49,27 @@ def _cmd_generate(args) -> int:
     return 0
 
 
+def _retarget_options(args):
+    from posegen_core.retarget import RetargetOptions
+
+    return RetargetOptions.from_json_map(args.joint_map, scale=args.scale, up=args.up, keep_first_frame=args.keep_first_frame)
+
+
 def _cmd_convert(args) -> int:
     from posegen.exporters.formats import convert
 
-    for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body):
+    for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
+                     options=_retarget_options(args)):
         print(p)
     return 0
 
 
 def _cmd_preview(args) -> int:
     from posegen.exporters.preview import write_strip
-    from posegen_core import bvh, datasets, retarget
+    from posegen_core import bvh, datasets
 
     if args.input.lower().endswith(".bvh"):
-        motions = [retarget.to_smpl24(bvh.read(args.input))]
+        motions = [_retarget_options(args).apply(bvh.read(args.input))]
     elif args.input.lower().endswith(".npz"):
         from posegen_core.motion import Motion
 
@@ -90,7 +97,7 @@ def _cmd_data_stats(args) -> int:
 
     clips: Counter[tuple[str, str]] = Counter()
     frames: Counter[tuple[str, str]] = Counter()
-    for clip in datasets.open_dataset(args.dataset):
+    for clip in datasets.open_dataset(args.dataset, options=_retarget_options(args)):
         key = (clip.action, clip.style or "-")
         clips[key] += 1
         frames[key] += clip.num_frames
@@ -208,6 +215,16 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
 
 
+def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
+    from posegen_core.retarget import UP_AXES
+
+    g = parser.add_argument_group("BVH from other tools (default: decided from the file)")
+    g.add_argument("--scale", type=float, default=None, help="metres per file unit (default: from the bone lengths)")
+    g.add_argument("--up", default="auto", choices=UP_AXES, help="the file's up axis")
+    g.add_argument("--joint-map", default=None, metavar="FILE.json", help="{SMPL joint: file joint} for unknown skeletons")
+    g.add_argument("--keep-first-frame", action="store_true", help="keep a reference T-pose first frame")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from posegen.exporters.formats import FORMATS
 
@@ -233,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("input")
     c.add_argument("output")
     _add_file_options(c)
+    _add_retarget_options(c)
     c.set_defaults(func=_cmd_convert)
 
     v = sub.add_parser("preview", help="stick-figure strip of a BVH file, .npz motion or dataset clip")
@@ -240,12 +258,14 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--clip", default=None, help="with a dataset: part of the clip name")
     v.add_argument("--every", type=int, default=8)
     v.add_argument("--out", default="strip.png")
+    _add_retarget_options(v)
     v.set_defaults(func=_cmd_preview)
 
     d = sub.add_parser("data", help="dataset tools")
     dsub = d.add_subparsers(dest="data_command", required=True)
     s = dsub.add_parser("stats", help="clips and frames per action and style")
     s.add_argument("dataset", help="bandai2, bandai1 or a path")
+    _add_retarget_options(s)
     s.set_defaults(func=_cmd_data_stats)
 
     t = sub.add_parser("train", help="train a model (needs the train extra: torch)")

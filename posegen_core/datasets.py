@@ -176,9 +176,11 @@ def iter_humanact12_pkl(path: str | os.PathLike) -> Iterator[Clip]:
 
 # ---------------------------------------------------------------- any BVH folder
 
-def iter_bvh_folder(folder: str | os.PathLike, pattern: str = r"(?P<action>[^_/]+)") -> Iterator[Clip]:
-    """Every .bvh under `folder`, retargeted; labels from `pattern` (groups 'action', optional
-    'style') searched in the file name without extension."""
+def iter_bvh_folder(folder: str | os.PathLike, pattern: str = r"(?P<action>[^_/]+)",
+                    options: retarget.RetargetOptions | None = None) -> Iterator[Clip]:
+    """Every .bvh under `folder`, retargeted (with `options`); labels from `pattern` (groups
+    'action', optional 'style') searched in the file name without extension."""
+    options = options or retarget.RetargetOptions()
     folder = os.fspath(folder)
     regex = re.compile(pattern)
     if "action" not in regex.groupindex:
@@ -193,7 +195,7 @@ def iter_bvh_folder(folder: str | os.PathLike, pattern: str = r"(?P<action>[^_/]
         if m is None:
             raise DatasetError(f"{f}: file name does not match the label pattern {pattern!r}")
         clip = bvh.read(f)
-        joints = retarget.to_smpl24_joints(clip)
+        joints = retarget.to_smpl24_joints(clip, options.joint_map, options.scale, options.up, options.keep_first_frame)
         yield Clip(os.path.basename(f), joints, clip.fps, m["action"], m.groupdict().get("style"))
 
 
@@ -225,11 +227,12 @@ def crop_or_pad(joints: np.ndarray, length: int, start: int) -> np.ndarray:
 DATASETS = ("bandai2", "bandai1", "humanact12", "bvh")
 
 
-def open_dataset(spec: str, shared: str | None = None) -> Iterator[Clip]:
+def open_dataset(spec: str, shared: str | None = None, options: retarget.RetargetOptions | None = None) -> Iterator[Clip]:
     """Clips of a dataset named on the command line.
 
     spec: 'bandai2' / 'bandai1' (from ../shared, or the POSEGEN_SHARED folder), or a path:
-    a Bandai-Namco archive or folder, a HumanAct12 folder or .pkl, or a folder of BVH files.
+    a Bandai-Namco archive or folder, a HumanAct12 folder or .pkl, or a folder of BVH files
+    (retargeted with `options`).
     """
     from .paths import bandai_namco_source
 
@@ -245,6 +248,6 @@ def open_dataset(spec: str, shared: str | None = None) -> Iterator[Clip]:
             return iter_humanact12_npy(spec)
         if any(BANDAI_NAMCO_NAME.search(n) for n in names) or os.path.isdir(os.path.join(spec, "data")):
             return iter_bandai_namco(spec)
-        return iter_bvh_folder(spec)
+        return iter_bvh_folder(spec, options=options)
     return iter_bandai_namco(spec)
 

@@ -6,6 +6,8 @@ skeleton lacks (spine3, the hands) are made up from their neighbours.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .bvh import BvhClip
@@ -128,6 +130,34 @@ def detect_joint_map(clip: BvhClip) -> dict[str, str]:
         f"{', ...' if len(clip.names) > 12 else ''}); known skeletons: {', '.join(KNOWN_MAPS)}; "
         "pass joint_map={smpl_name: clip_joint_name}"
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class RetargetOptions:
+    """How a BVH file becomes SMPL joints (see retarget_joints): None/"auto" lets PoseGen decide."""
+    joint_map: dict[str, str] | None = None
+    scale: float | None = None
+    up: str = "auto"
+    keep_first_frame: bool = False
+
+    @classmethod
+    def from_json_map(cls, path: str | None, **kw) -> RetargetOptions:
+        """Options with the joint map read from a JSON file {SMPL joint: file joint} (None: detect)."""
+        if path is None:
+            return cls(**kw)
+        import json
+
+        try:
+            with open(path, encoding="utf-8") as f:
+                joint_map = json.load(f)
+        except (OSError, ValueError) as e:
+            raise RetargetError(f"{path}: not a readable JSON joint map ({e})") from None
+        if not isinstance(joint_map, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in joint_map.items()):
+            raise RetargetError(f"{path}: a joint map is a JSON object of names, {{\"pelvis\": \"Hips\", ...}}")
+        return cls(joint_map=joint_map, **kw)
+
+    def apply(self, clip: BvhClip, **labels) -> Motion:
+        return to_smpl24(clip, self.joint_map, self.scale, self.up, self.keep_first_frame, **labels)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -151,3 +151,15 @@ def test_batch_under_the_bpy_module_with_the_same_flags(tmp_path):
         r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), "--action", "walk", "--out",
                             str(tmp_path / "bad"), *bad], capture_output=True, text=True, timeout=600)
         assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+
+
+def test_blenders_own_z_up_bvh_reads_back_upright(addon_run):
+    """Blender's BVH exporter writes Blender's Z-up axes: read with no option, the file comes
+    back upright and on the rig's motion (which starts at the origin facing +Z)."""
+    from posegen_core import retarget
+
+    _, out, expected = addon_run
+    motion = retarget.to_smpl24(bvh.read(str(out / "blender.bvh")))
+    assert motion.metadata["retarget"]["up"] == "z" and motion.metadata["retarget"]["scale"] == 1.0
+    want = retarget.canonical_facing(expected[0].joints)
+    assert np.abs(motion.joints - want).max() < 1e-3

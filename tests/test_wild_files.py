@@ -1,0 +1,125 @@
+"""Motion files PoseGen did not write (tests/data/wild, see SOURCE.md there), read with no
+option given: upright, at human size, feet on the floor, left at +X, travelling forward, and
+round-tripping through BVH, glTF and npz; and the invariant every Motion keeps: its joints are
+what its rotations produce."""
+import os
+
+import numpy as np
+import pytest
+from posegen.exporters.formats import read_motions
+
+from posegen.cli import main
+from posegen_core import bvh, datasets, kinematics, retarget
+from posegen_core.generator import Generator
+from posegen_core.motion import Motion
+from posegen_core.skeleton import JOINT_NAMES
+
+WILD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "wild")
+CMU = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
+J = {n: i for i, n in enumerate(JOINT_NAMES)}
+
+
+def fk_error(m: Motion) -> float:
+    """How far the rig FK of a Motion's rotations lands from its joints (m)."""
+    return float(np.abs(kinematics.rig_to_joints(m.root_translation, m.local_quat_wxyz, m.rest_offsets) - m.joints).max())
+
+
+def test_cmu_walk_converts_upright_at_human_size_with_no_option():
+    clip = bvh.read(CMU)
+    assert len(clip.names) == 31 and clip.num_frames == 26
+    (m,) = read_motions(CMU)
+    decided = m.metadata["retarget"]
+    assert decided["up"] == "y" and decided["dropped_first_frame"] and m.num_frames == 25
+    assert decided["scale"] == pytest.approx(retarget.KNOWN_UNITS["cmu"])  # 1/0.45 inch, from the bone lengths
+    j = m.joints
+    span = j[:, J["head"], 1] - j[:, :, 1].min(axis=1)  # head joint above the lowest joint
+    assert 1.1 < span.min() and span.max() < 1.9
+    assert abs(j[..., 1].min()) < 0.05  # feet on the floor
+    assert (j[:, J["head"], 1] > j[:, J["pelvis"], 1] + 0.3).all()  # upright
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()  # left side at +X
+    assert j[-1, 0, 2] - j[0, 0, 2] > 0.2  # walks forward (+Z) about 0.28 m in 0.2 s
+    # CMU's zero-OFFSET joints (LowerBack, Neck, shoulders) make no zero-length bones.
+    assert np.linalg.norm(m.rest_offsets[1:], axis=-1).min() > 0.03
+    assert fk_error(m) < 1e-4 and m.metadata["fit_error_m"] < 0.05
+
+
+def test_cmu_reference_pose_is_kept_when_asked_and_options_reach_the_cli(tmp_path, capsys):
+    kept = retarget.to_smpl24(bvh.read(CMU), keep_first_frame=True)
+    assert kept.num_frames == 26 and not kept.metadata["retarget"]["dropped_first_frame"]
+    out = tmp_path / "walk.npz"
+    assert main(["convert", CMU, str(out), "--scale", "0.01", "--keep-first-frame"]) == 0
+    m = Motion.load_npz(str(out))
+    assert m.num_frames == 26 and m.metadata["retarget"]["scale"] == 0.01
+    joint_map = tmp_path / "map.json"
+    joint_map.write_text('{"pelvis": "Hips"}')
+    assert main(["preview", CMU, "--joint-map", str(joint_map), "--out", str(tmp_path / "p.png")]) == 2
+    assert "not in the file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
+def test_cmu_walk_round_trips_through_every_format(ext, tmp_path):
+    (original,) = read_motions(CMU)
+    out = str(tmp_path / f"walk{ext}")
+    assert main(["convert", CMU, out]) == 0
+    (back,) = read_motions(out)
+    assert back.num_frames == original.num_frames
+    assert np.abs(back.joints - original.joints).max() < 1e-4
+
+
+@pytest.mark.parametrize("up", ["z", "-y", "x"])
+def test_up_axis_is_detected_from_the_pose(up, tmp_path):
+    """The CMU clip turned so that its up axis is another (as Blender's Z-up exporter writes
+    it) reads back the same."""
+    from posegen.exporters.bvh import write_bvh
+
+    (m,) = read_motions(CMU)
+    to_file = retarget._TO_Y_UP[up].T  # Y-up -> the file's axes
+    turned = Motion.from_joints(m.joints @ to_file.T, m.fps)
+    path = str(tmp_path / "turned.bvh")
+    write_bvh(turned, path)
+    back, decided = retarget.retarget_joints(bvh.read(path))
+    assert decided["up"] == up
+    np.testing.assert_allclose(back, m.joints, atol=1e-4)
+
+
+@pytest.mark.parametrize("naming", ["unreal", "rigify", "lafan1", "rigify-generated", "mixamo-no-namespace"])
+def test_other_naming_schemes_are_recognised(naming, tmp_path):
+    """A PoseGen BVH renamed to another tool's joint names maps back to the same joints."""
+    from posegen.exporters.bvh import motion_to_bvh_text
+
+    motion = Generator.load().generate("walk", n=1, frames=12, seed=3)[0]
+    text = motion_to_bvh_text(motion)
+    source = {"unreal": retarget.UNREAL_MAP, "rigify": retarget.RIGIFY_MAP, "lafan1": retarget.LAFAN1_MAP,
+              "rigify-generated": {k: "DEF-" + v for k, v in retarget.RIGIFY_MAP.items()},
+              "mixamo-no-namespace": {k: "mixamorig_" + v for k, v in retarget.MIXAMO_MAP.items()}}[naming]
+    for smpl in sorted(JOINT_NAMES, key=len, reverse=True):
+        target = source.get(smpl, f"extra_{smpl}")
+        text = text.replace(f"JOINT {smpl}\n", f"JOINT {target}\n").replace(f"ROOT {smpl}\n", f"ROOT {target}\n")
+    path = tmp_path / "renamed.bvh"
+    path.write_text(text)
+    back = retarget.to_smpl24(bvh.read(str(path)))
+    mapped = [J[k] for k in source]
+    expected = retarget.canonical_facing(motion.joints)  # a read clip starts at the origin, facing +Z
+    assert np.abs(back.joints[:, mapped] - expected[:, mapped]).max() < 1e-3
+
+
+def test_every_reader_and_the_generator_make_self_consistent_motions(sample_dir, tmp_path):
+    """Motion's invariant: rig FK of local_quat_wxyz gives joints (<= 1e-4 m), whatever made it."""
+    from posegen.exporters.gltf import read_glb, write_glb
+
+    motions = {"cmu bvh": read_motions(CMU)[0],
+               "bandai-namco bvh": read_motions(os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh"))[0],
+               "generator": Generator.load().generate("run", n=1, frames=30, seed=0)[0]}
+    rng = np.random.default_rng(0)
+    wobbly = motions["generator"].joints + rng.normal(scale=0.01, size=motions["generator"].joints.shape)
+    motions["non-rigid joints"] = Motion.from_joints(wobbly, 20.0)
+    write_glb([motions["generator"]], str(tmp_path / "g.glb"))
+    motions["glb"] = read_glb(str(tmp_path / "g.glb"))[0]
+    motions["generator"].save_npz(str(tmp_path / "g.npz"))
+    motions["npz"] = Motion.load_npz(str(tmp_path / "g.npz"))
+    np.save(tmp_path / "P01G01R01F0001T0001A0201.npy", datasets.humanact12_camera_to_y_up(wobbly).astype(np.float32))
+    clip = next(datasets.iter_humanact12_npy(tmp_path))
+    motions["humanact12"] = Motion.from_joints(clip.joints, clip.fps)
+    for name, m in motions.items():
+        assert fk_error(m) < 1e-4, name
+    assert motions["non-rigid joints"].metadata["fit_error_m"] > 0.005  # the fit cannot follow the wobble, and says so
