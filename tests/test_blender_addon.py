@@ -30,6 +30,30 @@ def built(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def legacy_zip(built):
+    path = built[0][:-len(".zip")] + "-legacy.zip"
+    assert os.path.isfile(path)
+    return path
+
+
+def test_legacy_zip_installs_with_blender_341s_add_on_installer(legacy_zip, tmp_path):
+    """Debian's Blender 3.4.1 (legacy add-ons, action.fcurves): Preferences' installer takes the
+    legacy zip, the add-on enables under its module name posegen and generates a rig."""
+    blender = shutil.which("blender")
+    if blender is None:
+        pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+    env = {**os.environ, "BLENDER_USER_SCRIPTS": str(tmp_path / "scripts"), "BLENDER_USER_CONFIG": str(tmp_path / "config")}
+    r = subprocess.run([blender, "-b", "--factory-startup", "-P", os.path.join(ROOT, "tests", "tools", "blender_legacy_install.py"),
+                        "--", legacy_zip, str(tmp_path)], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    rep = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+    assert "Blender 3.4" in r.stdout
+    assert rep["install"] == ["FINISHED"] and rep["enable"] == ["FINISHED"], rep
+    assert {"generate", "export", "interpolate"} <= set(rep["operators"])
+    assert rep["generate"] == ["FINISHED"] and rep["rigs"] == 1 and rep["bones"] == 24
+
+
+@pytest.fixture(scope="module")
 def addon_run(built, tmp_path_factory):
     """(report, output folder, expected Motions) of one run of tests/tools/blender_addon_check.py:
     the zip installed into bpy 5.0.1 with Blender's extension installer, its operators driven."""

@@ -2,7 +2,9 @@
 default model), posegen.exporters and trimesh under lib/, then build and validate the zip with
 Blender's own extension tool (blender_ext.py from the bpy module).
 
-    python tools/build_addon.py [--out dist]   -> dist/posegen-<version>.zip, build/addon/posegen/
+    python tools/build_addon.py [--out dist]   -> dist/posegen-<version>.zip (Blender 4.2+ extension),
+                                                 dist/posegen-<version>-legacy.zip (3.4-4.1 add-on),
+                                                 build/addon/posegen/
 """
 from __future__ import annotations
 
@@ -57,8 +59,26 @@ def main(argv: list[str]) -> int:
     zips = sorted(f for f in os.listdir(args.out) if f.startswith("posegen-") and f.endswith(".zip"))
     path = os.path.join(args.out, zips[-1])
     subprocess.run([sys.executable, tool, "validate", path], check=True)
+    print(legacy_zip(source, os.path.join(args.out, zips[-1][:-len(".zip")] + "-legacy.zip")))
     print(path)
     return 0
+
+
+def legacy_zip(source: str, path: str) -> str:
+    """The zip Blender 3.4-4.1's legacy add-on installer takes: the same files under a top
+    folder named after the module (posegen/), which the extension layout has not."""
+    import zipfile
+
+    tmp = path + ".partial"
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for folder, _, files in os.walk(source):
+            for f in sorted(files):
+                if f.endswith(".pyc") or f.startswith("."):
+                    continue
+                full = os.path.join(folder, f)
+                z.write(full, os.path.join(os.path.basename(source), os.path.relpath(full, source)))
+    os.replace(tmp, path)
+    return path
 
 
 if __name__ == "__main__":
