@@ -447,3 +447,24 @@ def test_values_that_do_not_survive_float32_are_refused_for_glb(tmp_path, capsys
     src.write_text("\n".join(lines) + "\n")
     code, err = run_case(["convert", src, tmp_path / "x.glb"], capsys, [str(tmp_path / "x.glb")])
     assert code == 2 and ("32-bit" in err or "non-finite" in err), err
+
+
+def test_a_second_run_into_the_same_output_set_is_refused(tmp_path, capsys):
+    """While another live process holds the claim on walk_* in a folder, generate refuses to
+    write that set there (and writes nothing); a claim left by a dead process is taken over."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    out.mkdir()
+    owner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / ".walk.posegen-lock").write_text(str(owner.pid))
+        code, err = run_case(["generate", "--action", "walk", "--frames", "8", "--out", out], capsys, [])
+        assert code == 2 and "another PoseGen run is writing 'walk'" in err
+        assert sorted(os.listdir(out)) == [".walk.posegen-lock"]  # nothing written beside the other run's claim
+    finally:
+        owner.kill()
+        owner.wait()
+    assert main(["generate", "--action", "walk", "--frames", "8", "--out", str(out)]) == 0  # the dead owner's claim
+    assert (out / "walk.manifest.json").exists() and not (out / ".walk.posegen-lock").exists()
