@@ -154,7 +154,6 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
     from .bvh import check_bvh_options, write_bvh
     from .gltf import write_glb
     from .openpose import fit_camera, write_pose_guides
-    from .preview import write_strip
 
     paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
     check_outputs(paths)
@@ -176,6 +175,8 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
                 elif fmt == "openpose":
                     write_pose_guides(m, path, camera=fit_camera(m, guides.width, guides.height, guides.fov_deg))
         if preview_title is not None:
+            from .preview import write_strip  # pillow: not in Blender's Python, where no preview is asked for
+
             write_strip(motions, next(targets), every=max(1, motions[0].num_frames // 8), title=preview_title)
         return [*paths, write_manifest(out_dir, stem, paths)]
 
