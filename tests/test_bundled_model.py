@@ -55,3 +55,31 @@ def test_root_speed_per_action_matches_the_data(gen):
             assert abs(fake - speed) <= 0.5 * speed, (action, fake, speed)
         else:  # waving and raising hands stay roughly in place
             assert fake < 0.3, (action, fake, speed)
+
+
+def test_the_bundled_model_moves_like_the_data(gen):
+    """The motion goals, on the rig joints users receive, against the held-out data's figures
+    that `posegen eval --update-cards` recorded in the card: legs step and arms wave at >= 0.7x
+    the data's rate and size, turns turn the right way by >= 60%, 200-frame walks still step,
+    and samples of one action differ."""
+    from posegen_core import metrics
+
+    data = gen.card["metrics"]["table1"]["data_per_action"]
+
+    def measures(action, frames=60):
+        motions = gen.generate(action, n=32, frames=frames, seed=11)
+        return metrics.action_measures(np.stack([m.joints for m in motions]), gen.fps)
+
+    for action in ("walk", "run", "walk-turn-left", "walk-turn-right"):
+        got, want = measures(action), data[action]
+        for name in ("leg_swing", "steps", "ankle_speed"):
+            assert got[name] >= 0.7 * want[name], (action, name, got[name], want[name])
+        if "turn" in action:
+            assert got["turn_deg"] / want["turn_deg"] >= 0.6, (action, got["turn_deg"], want["turn_deg"])
+    for action in ("wave-right-hand", "wave-both-hands"):
+        got, want = measures(action), data[action]
+        assert got["right_wrist_waves"] >= 0.7 * want["right_wrist_waves"], action
+        assert got["right_wrist_speed"] >= 0.6 * want["right_wrist_speed"], action
+    long = gen.generate("walk", n=16, frames=200, seed=11)
+    assert metrics.leg_swing(np.stack([m.joints[-60:] for m in long])) >= 0.6 * data["walk"]["leg_swing"]
+    assert measures("walk")["pose_diversity"] >= 0.5 * data["walk"]["pose_diversity"]
