@@ -348,8 +348,9 @@ def _decode(raw: bytes) -> str:
 def read(path: str | os.PathLike) -> BvhClip:
     """Read a .bvh file: its own skeleton and animation with world joint positions.
 
-    The MOTION numbers are parsed straight from the file into one array (no copy of the text),
-    so reading takes little more memory than the clip it returns (see benchmarks/bench_bvh_read.py).
+    The MOTION numbers are parsed from the file's bytes into one array (no decoded copy, no
+    list of lines), and the bytes are dropped before the kinematics, so reading takes little
+    more memory than the clip it returns (see benchmarks/bench_bvh_read.py).
     """
     path = os.fspath(path)
     try:
@@ -368,22 +369,15 @@ def read(path: str | os.PathLike) -> BvhClip:
             lines = _decode(b"".join(head)).splitlines()
             skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
             per_frame = sum(len(c) for c in skeleton[3])
-            start = f.tell()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)  # a bad token ends the parse; checked below
-                values = np.fromfile(f, dtype=np.float64, sep=" ")
-            f.seek(start)
-            newlines, last = 0, b"\n"
-            for block in iter(lambda: f.read(1 << 20), b""):
-                newlines += block.count(b"\n")
-                last = block[-1:]
-            rows = newlines + (last != b"\n")
-
-            def body() -> list[str]:
-                f.seek(start)
-                return _decode(f.read()).splitlines()
-
-            data = _check_motion(path, values, frames, per_frame, rows, body, data_at + 1)
+            # The MOTION data only, as bytes (no decoded copy, no list of lines), parsed and dropped
+            # before the kinematics: the peak stays near the text's size plus the clip's arrays.
+            data = _motion_from_bytes(path, f.read(), frames, per_frame, data_at + 1)
     except OSError as e:
         raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
     return _clip(path, skeleton, frame_time, data)
+
+
+def _motion_from_bytes(path: str, numbers: bytes, frames: int, per_frame: int, first_line: int) -> np.ndarray:
+    rows = numbers.count(b"\n") + (not numbers.endswith(b"\n"))
+    return _check_motion(path, _fromstring(numbers), frames, per_frame, rows, lambda: _decode(numbers).splitlines(),
+                         first_line)
