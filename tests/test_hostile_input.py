@@ -220,9 +220,13 @@ def test_malformed_npz_fields(edit, valid_files, tmp_path, capsys):
     run_case(["convert", src, tmp_path / "out.bvh"], capsys, [str(tmp_path / "out.bvh")])
 
 
-def _model_copy(tmp_path):
+# The full variant holds every kind of weight the sampler reads (IPG and GCN parts too).
+FULL_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "bandai2-full")
+
+
+def _model_copy(tmp_path, source=DEFAULT_MODEL_DIR):
     folder = tmp_path / "model"
-    shutil.copytree(DEFAULT_MODEL_DIR, folder)
+    shutil.copytree(source, folder)
     return folder
 
 
@@ -286,7 +290,7 @@ WEIGHT_EDITS = ["dec_grus.1.weight_hh", "pose_head.joint_weight", "pose_head.gcn
 @pytest.mark.parametrize("name", WEIGHT_EDITS)
 @pytest.mark.parametrize("how", ["shape", "nan", "missing"])
 def test_malformed_model_weights(name, how, tmp_path, capsys):
-    folder = _model_copy(tmp_path)
+    folder = _model_copy(tmp_path, FULL_MODEL)
 
     def change(arrays):
         if how == "shape":
