@@ -113,6 +113,7 @@ class _Claim:
     claim file holds the owner's pid; one left by a killed run is taken over."""
 
     def __init__(self, out_dir: str, stem: str):
+        self.out_dir, self.stem = out_dir, stem
         self.path = os.path.join(out_dir, f".{stem}.posegen-lock")
 
     def __enter__(self) -> _Claim:
@@ -121,8 +122,8 @@ class _Claim:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
                 if self._owner_alive():
-                    raise FormatError(f"another PoseGen run is writing {os.path.basename(self.path)[1:-13]!r} into "
-                                      f"{os.path.dirname(self.path)}; wait for it or choose another --out") from None
+                    raise FormatError(f"another PoseGen run is writing {self.stem!r} into {self.out_dir}; "
+                                      "wait for it or choose another --out") from None
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(self.path)  # left by a killed run
                 continue

@@ -80,39 +80,19 @@ def mutations(data: bytes, seed: int, count: int) -> list[tuple[str, bytes]]:
     return out
 
 
-BVH_CASES = 90
-GLB_CASES = 70
-NPZ_CASES = 30
+# Per input format: (mutation seed, number of cases, the format it is converted to).
+MUTATED = {"bvh": (0, 90, "glb"), "glb": (1, 70, "npz"), "npz": (2, 30, "bvh")}
 
 
-@pytest.mark.parametrize("case", range(BVH_CASES))
-def test_mutated_bvh(case, valid_files, tmp_path, capsys):
-    name, data = mutations(valid_files["bvh"], 0, BVH_CASES)[case]
-    src = tmp_path / "in.bvh"
+@pytest.mark.parametrize("fmt, case", [(fmt, case) for fmt, (_, count, _) in MUTATED.items() for case in range(count)])
+def test_mutated_files(fmt, case, valid_files, tmp_path, capsys):
+    seed, count, target = MUTATED[fmt]
+    name, data = mutations(valid_files[fmt], seed, count)[case]
+    src = tmp_path / f"in.{fmt}"
     src.write_bytes(data)
     out = tmp_path / "out"
     out.mkdir()
-    run_case(["convert", src, out / "x.glb"], capsys, [str(out / "x.glb")])
-
-
-@pytest.mark.parametrize("case", range(GLB_CASES))
-def test_mutated_glb(case, valid_files, tmp_path, capsys):
-    name, data = mutations(valid_files["glb"], 1, GLB_CASES)[case]
-    src = tmp_path / "in.glb"
-    src.write_bytes(data)
-    out = tmp_path / "out"
-    out.mkdir()
-    run_case(["convert", src, out / "x.npz"], capsys, [str(out / "x.npz")])
-
-
-@pytest.mark.parametrize("case", range(NPZ_CASES))
-def test_mutated_npz(case, valid_files, tmp_path, capsys):
-    name, data = mutations(valid_files["npz"], 2, NPZ_CASES)[case]
-    src = tmp_path / "in.npz"
-    src.write_bytes(data)
-    out = tmp_path / "out"
-    out.mkdir()
-    run_case(["convert", src, out / "x.bvh"], capsys, [str(out / "x.bvh")])
+    run_case(["convert", src, out / f"x.{target}"], capsys, [str(out / f"x.{target}")])
 
 
 def _glb_parts(data: bytes) -> tuple[dict, bytes]:

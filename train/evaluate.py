@@ -23,6 +23,7 @@ from posegen_core.nn import ModelFileError
 
 from .classifier import MotionClassifier, load_a2m_checkpoint, predict
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
+from .monitor import window_measures
 
 MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter", "leg_swing")
 HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
@@ -142,19 +143,6 @@ ACTION_HEADERS = {"leg_swing": "leg swing (m)", "steps": "steps / 3 s", "ankle_s
                   "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)"}
 
 
-def data_action_measures(windows, idx: np.ndarray, per_action: int = 300, seed: int = 0) -> dict:
-    """{action: measures} of up to `per_action` of the windows `idx` of each action."""
-    rng = np.random.default_rng(seed)
-    out = {}
-    for a, action in enumerate(windows.actions):
-        mine = idx[windows.action[idx] == a]
-        if not len(mine):
-            continue
-        out[action] = metrics.action_measures(windows.joints[rng.choice(mine, min(per_action, len(mine)), replace=False)],
-                                              windows.fps)
-    return out
-
-
 def generated_action_measures(gen: Generator, frames: int, samples: int = 64, seed: int = 0,
                               long_frames: int = 200) -> dict:
     """The per-action measures of `samples` generated Motions per action, taken on
@@ -211,7 +199,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         idx = rng.choice(test_idx, len(labels))
         runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None,
-                                         "per_action": {"actions": data_action_measures(windows, test_idx, seed=seed)}}
+                                         "per_action": {"actions": window_measures(windows, test_idx, windows.actions, seed=seed)}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, samples, windows.joints.shape[1],
                                repetitions, seed)

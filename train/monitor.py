@@ -37,15 +37,22 @@ def monitored_actions(actions: list[str]) -> list[str]:
     return [a for a in LOCOMOTION + WAVES if a in actions]
 
 
+def window_measures(windows, idx: np.ndarray, actions, per_action: int = 300, seed: int = 0) -> dict[str, dict[str, float]]:
+    """{action: measures} of up to `per_action` random windows of each action among `idx`
+    (actions without windows there are left out)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for action in actions:
+        mine = idx[windows.action[idx] == windows.actions.index(action)]
+        if len(mine):
+            out[action] = metrics.action_measures(windows.joints[rng.choice(mine, min(per_action, len(mine)), replace=False)],
+                                                  windows.fps)
+    return out
+
+
 def data_reference(windows, train_idx: np.ndarray, per_action: int = 300, seed: int = 0) -> dict[str, dict[str, float]]:
     """The measures of up to `per_action` training windows of each monitored action."""
-    rng = np.random.default_rng(seed)
-    ref = {}
-    for action in monitored_actions(windows.actions):
-        idx = train_idx[windows.action[train_idx] == windows.actions.index(action)]
-        idx = rng.choice(idx, min(per_action, len(idx)), replace=False)
-        ref[action] = metrics.action_measures(windows.joints[idx], windows.fps)
-    return ref
+    return window_measures(windows, train_idx, monitored_actions(windows.actions), per_action, seed)
 
 
 def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
