@@ -206,11 +206,16 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
 
 
 def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True,
-            options: RetargetOptions | None = None) -> list[str]:
-    """Convert between .npz, .bvh and .glb. A .glb holds every motion of `src`; into .npz or
-    .bvh several motions go to DST_000.ext, DST_001.ext, ... with DST.manifest.json."""
+            options: RetargetOptions | None = None, foot_lock: bool = False) -> list[str]:
+    """Convert between .npz, .bvh and .glb (with `foot_lock`, planted feet pinned on the way).
+    A .glb holds every motion of `src`; into .npz or .bvh several motions go to DST_000.ext,
+    DST_001.ext, ... with DST.manifest.json."""
     ext = _extension(dst)
     motions = read_motions(src, options)
+    if foot_lock:
+        from posegen_core.footlock import foot_lock as lock
+
+        motions = [lock(m) for m in motions]
     folder = os.path.dirname(os.path.abspath(dst))
     stem = os.path.splitext(os.path.basename(dst))[0]
     if ext == ".glb":

@@ -39,6 +39,10 @@ def _cmd_generate(args) -> int:
     bvh_options, guide_options = _bvh_options(args), _guide_options(args)
     gen = Generator.load(args.model)
     motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
+    if args.foot_lock:
+        from posegen_core.footlock import foot_lock
+
+        motions = [foot_lock(m) for m in motions]
     os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
     title = None if args.no_preview else f"{args.action} ({gen.variant}, seed {args.seed})"
@@ -59,7 +63,7 @@ def _cmd_convert(args) -> int:
     from posegen.exporters.formats import convert
 
     for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
-                     options=_retarget_options(args)):
+                     options=_retarget_options(args), foot_lock=args.foot_lock):
         print(p)
     return 0
 
@@ -213,6 +217,8 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--euler", default="ZXY", choices=("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"), help="BVH rotation channel order")
     parser.add_argument("--naming", default="smpl", choices=("smpl", "mixamo"), help="joint names in BVH and glTF")
     parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
+    parser.add_argument("--foot-lock", action="store_true",
+                        help="pin planted feet (contacts from toe height and speed, two-bone leg IK)")
 
 
 def _add_retarget_options(parser: argparse.ArgumentParser) -> None:

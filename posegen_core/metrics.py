@@ -77,6 +77,22 @@ def foot_skating(joints: np.ndarray, fps: float, contact_height: float = 0.05) -
     return float(speed[contact].mean()) if contact.any() else 0.0
 
 
+TOES = (JOINT_NAMES.index("left_foot"), JOINT_NAMES.index("right_foot"))
+
+
+def toe_contact(joints: np.ndarray, fps: float, contact_height: float = 0.02) -> tuple[float, float]:
+    """The share of toe frame pairs in contact and the toes' mean horizontal speed (m/s) in
+    them: joints (B, T, 24, 3), Y-up. A toe (SMPL's `*_foot` joint) is in contact in a frame
+    pair when it is within `contact_height` of its sequence's floor (the lowest toe point) in
+    both frames."""
+    toes = np.asarray(joints, np.float64)[:, :, TOES]  # (B, T, 2, 3)
+    floor = toes[..., 1].min(axis=(1, 2), keepdims=True)
+    low = toes[..., 1] - floor < contact_height
+    contact = low[:, 1:] & low[:, :-1]
+    speed = np.linalg.norm(np.diff(toes[..., [0, 2]], axis=1), axis=-1) * fps
+    return float(contact.mean()), float(speed[contact].mean()) if contact.any() else 0.0
+
+
 def leg_swing(joints: np.ndarray) -> float:
     """How far the legs swing (m): the standard deviation over frames of the horizontal
     distance between the two ankles, averaged over sequences. joints (B, T, 24, 3), Y-up.
