@@ -18,9 +18,54 @@ class BodyMeshError(PoseGenError):
     """The body mesh cannot be built (trimesh missing)."""
 
 
+HEAD_RADIUS = 0.1
+_HEAD_CENTRE = np.array([0.0, 0.03, 0.0])  # in the head joint's frame
+
+
 def _bone_radius(child: int) -> float:
     name = JOINT_NAMES[child]
     return next(r for part, r in _RADII if part in name)
+
+
+def _capsule_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The body's capsules: (N,) start joint, (N,) end joint (-1: the start's leaf tip, -2:
+    the head sphere) and (N,) radius. A bone's capsule is moved by its parent joint."""
+    head = JOINT_NAMES.index("head")
+    start, end, radius = [], [], []
+    for child in range(1, NUM_JOINTS):
+        start.append(int(PARENTS[child]))
+        end.append(child)
+        radius.append(_bone_radius(child))
+        if not CHILDREN[child] and child != head:
+            start.append(child)
+            end.append(-1)
+            radius.append(_bone_radius(child))
+    start.append(head)
+    end.append(-2)
+    radius.append(HEAD_RADIUS)
+    return np.array(start), np.array(end), np.array(radius)
+
+
+CAPSULE_START, CAPSULE_END, CAPSULE_RADIUS = _capsule_layout()
+
+
+def posed_capsules(joints: np.ndarray, world_rotations: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The body's capsule axes in a pose: joints (..., 24, 3), world rotations (..., 24, 3, 3)
+    -> start and end points (..., N, 3), radii CAPSULE_RADIUS. The head is a sphere (start ==
+    end); a leaf bone gets a tip half its own length long."""
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    a = joints[..., CAPSULE_START, :]
+    b = np.array(a)
+    bones = CAPSULE_END >= 0
+    b[..., bones, :] = joints[..., CAPSULE_END[bones], :]
+    for kind, offsets in ((-1, 0.5 * rest), (-2, np.broadcast_to(_HEAD_CENTRE, rest.shape))):
+        at = np.flatnonzero(CAPSULE_END == kind)
+        j = CAPSULE_START[at]
+        moved = np.einsum("...nij,nj->...ni", world_rotations[..., j, :, :], offsets[j])
+        b[..., at, :] = joints[..., j, :] + moved
+        if kind == -2:
+            a[..., at, :] = b[..., at, :]
+    return a, b
 
 
 def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
@@ -37,13 +82,16 @@ def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
                               "write the skeleton alone without the body") from None
 
     bind = rest_joint_positions(rest_offsets)
+    starts, ends = posed_capsules(bind, np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), rest_offsets)
     parts = []  # (vertices, normals, faces, joint)
-
-    def capsule(a: np.ndarray, b: np.ndarray, radius: float, joint: int) -> None:
+    for a, b, radius, joint in zip(starts, ends, CAPSULE_RADIUS, CAPSULE_START):
         axis = b - a
         length = float(np.linalg.norm(axis))
-        if length < 1e-6:
-            return
+        if length < 1e-9:  # the head sphere
+            mesh = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+            mesh.apply_translation(a)
+            parts.append((mesh.vertices, mesh.vertices - a, mesh.faces, int(joint)))
+            continue
         mesh = trimesh.creation.capsule(height=length, radius=radius, count=[sections, sections])
         # trimesh's capsule is centred on the origin along Z: move it to run from z = 0 to height.
         mesh.apply_translation([0.0, 0.0, 0.5 * length])
@@ -52,17 +100,7 @@ def body_mesh(rest_offsets: np.ndarray, sections: int = 10):
         mesh.apply_transform(align)
         # Normals point away from the capsule's axis segment (no smoothing pass needed).
         along = np.clip((mesh.vertices - a) @ axis / length**2, 0.0, 1.0)
-        parts.append((mesh.vertices, mesh.vertices - (a + along[:, None] * axis), mesh.faces, joint))
-
-    head = JOINT_NAMES.index("head")
-    for child in range(1, NUM_JOINTS):
-        capsule(bind[PARENTS[child]], bind[child], _bone_radius(child), int(PARENTS[child]))
-        if not CHILDREN[child] and child != head:
-            capsule(bind[child], bind[child] + 0.5 * rest_offsets[child], _bone_radius(child), child)
-    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
-    centre = bind[head] + np.array([0.0, 0.03, 0.0])
-    sphere.apply_translation(centre)
-    parts.append((sphere.vertices, sphere.vertices - centre, sphere.faces, head))
+        parts.append((mesh.vertices, mesh.vertices - (a + along[:, None] * axis), mesh.faces, int(joint)))
 
     verts, normals, faces, joint = [], [], [], []
     base = 0

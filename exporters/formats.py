@@ -11,8 +11,10 @@ from posegen_core.errors import PoseGenError
 from posegen_core.motion import Motion
 from posegen_core.retarget import RetargetOptions
 
+from .openpose import GuideOptions
+
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
-# of keypoint JSON and guide images per motion.
+# of pose guides per motion (keypoint JSON, DWPose images, optionally a video and body maps).
 FORMATS = ("npz", "bvh", "glb", "openpose")
 FILE_EXTENSIONS = (".npz", ".bvh", ".glb")
 
@@ -26,14 +28,6 @@ class BvhOptions:
     order: str = "ZXY"
     units: str = "m"
     naming: str = "smpl"
-
-
-@dataclasses.dataclass(frozen=True)
-class GuideOptions:
-    """Pose guides: image size and the field of view of the camera fitted to each motion."""
-    width: int = 512
-    height: int = 512
-    fov_deg: float = 40.0
 
 
 def parse_formats(spec: str) -> list[str]:
@@ -147,14 +141,14 @@ class _Claim:
 
 
 def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: Sequence[str],
-                  bvh: BvhOptions = BvhOptions(), body: bool = True, guides: GuideOptions = GuideOptions(),
+                  bvh: BvhOptions = BvhOptions(), body: bool = True, guides: GuideOptions | None = None,
                   preview_title: str | None = None) -> list[str]:
     """Write motions in each format into out_dir (which must exist), and with preview_title a
     stick-figure strip {stem}_preview.png; then {stem}.manifest.json. Every path is checked
     before the first is written; returns the paths (manifest last)."""
     from .bvh import check_bvh_options, write_bvh
     from .gltf import write_glb
-    from .openpose import fit_camera, write_pose_guides
+    from .openpose import write_pose_guides
 
     paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
     check_outputs(paths)
@@ -174,7 +168,7 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
                 elif fmt == "bvh":
                     write_bvh(m, path, order=bvh.order, units=bvh.units, naming=bvh.naming)
                 elif fmt == "openpose":
-                    write_pose_guides(m, path, camera=fit_camera(m, guides.width, guides.height, guides.fov_deg))
+                    write_pose_guides(m, path, guides or GuideOptions())
         if preview_title is not None:
             from .preview import write_strip  # pillow: not in Blender's Python, where no preview is asked for
 

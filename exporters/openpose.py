@@ -1,5 +1,7 @@
-"""Pose guides for pose-guided video models: OpenPose keypoint JSON (COCO-18, BODY_25) seen by
-a pinhole camera, and OpenPose-style skeleton images (black background) as a PNG sequence.
+"""Pose guides for pose-guided video models, seen by a pinhole camera (fixed, following the
+root, or orbiting it) and optionally aligned to a reference image's person: OpenPose keypoint
+JSON (COCO-18, BODY_25; ControlNet's layout), DWPose skeleton images and an H.264 video of
+them, and depth / normal / body-part / mask images of the capsule body (Champ's folders).
 
 SMPL has no nose, eyes, ears, toes or heels: those are placed at fixed offsets in the frame
 of the head and of each foot (the rig's world rotation of the joint carrying them).
@@ -48,14 +50,6 @@ LAYOUTS = {
                "left_heel", "right_big_toe", "right_small_toe", "right_heel"),
 }
 
-# OpenPose's COCO-18 drawing: limbs as (keypoint, keypoint) and one colour per limb/point.
-COCO_LIMBS = ((1, 2), (1, 5), (2, 3), (3, 4), (5, 6), (6, 7), (1, 8), (8, 9), (9, 10), (1, 11), (11, 12),
-              (12, 13), (1, 0), (0, 14), (14, 16), (0, 15), (15, 17))
-COCO_COLOURS = ((255, 0, 0), (255, 85, 0), (255, 170, 0), (255, 255, 0), (170, 255, 0), (85, 255, 0), (0, 255, 0),
-                (0, 255, 85), (0, 255, 170), (0, 255, 255), (0, 170, 255), (0, 85, 255), (0, 0, 255),
-                (85, 0, 255), (170, 0, 255), (255, 0, 255), (255, 0, 170), (255, 0, 85))
-
-
 MAX_GUIDE_SIDE = 8192  # pixels; one RGB guide frame of 8192 x 8192 is 200 MB
 
 
@@ -66,13 +60,15 @@ class PoseGuideError(PoseGenError):
 @dataclasses.dataclass(frozen=True)
 class PinholeCamera:
     """A pinhole camera at `position` looking at `target` (Y-up metres); `focal` in pixels,
-    principal point at the image centre. Image x runs right, y down (OpenPose's pixels)."""
+    principal point `principal` (x, y) pixels, or the image centre when None. Image x runs
+    right, y down (OpenPose's pixels)."""
 
     width: int = 512
     height: int = 512
     focal: float = 600.0
     position: tuple[float, float, float] = (0.0, 1.0, 4.0)
     target: tuple[float, float, float] = (0.0, 0.9, 0.0)
+    principal: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE) or not self.focal > 0:
@@ -80,6 +76,10 @@ class PinholeCamera:
                                  f"got {self.width}x{self.height}, f={self.focal}")
         if np.linalg.norm(np.subtract(self.target, self.position)) < 1e-9:
             raise PoseGuideError("camera position and target are the same point")
+
+    @property
+    def principal_point(self) -> tuple[float, float]:
+        return self.principal if self.principal is not None else (0.5 * self.width, 0.5 * self.height)
 
     def world_to_camera(self) -> np.ndarray:
         """(3, 3) rows: image right, image down, viewing direction."""
@@ -98,10 +98,24 @@ class PinholeCamera:
         cam = (np.asarray(points) - np.asarray(self.position)) @ self.world_to_camera().T
         depth = cam[..., 2]
         safe = np.where(depth > 1e-6, depth, 1.0)
-        px = np.stack([self.focal * cam[..., 0] / safe + 0.5 * self.width,
-                       self.focal * cam[..., 1] / safe + 0.5 * self.height], axis=-1)
+        cx, cy = self.principal_point
+        px = np.stack([self.focal * cam[..., 0] / safe + cx, self.focal * cam[..., 1] / safe + cy], axis=-1)
         inside = (px[..., 0] >= 0) & (px[..., 0] < self.width) & (px[..., 1] >= 0) & (px[..., 1] < self.height)
         return px, (depth > 1e-6) & inside
+
+    def image_similarity(self, scale: float, shift: tuple[float, float], width: int, height: int) -> PinholeCamera:
+        """The camera whose image is this one's scaled by `scale` about the origin, then
+        shifted by `shift` pixels, on a width x height canvas."""
+        cx, cy = self.principal_point
+        return dataclasses.replace(self, width=width, height=height, focal=self.focal * scale,
+                                   principal=(scale * cx + shift[0], scale * cy + shift[1]))
+
+    def to_json(self) -> dict:
+        return {"width": self.width, "height": self.height, "focal": self.focal, "position": list(self.position),
+                "target": list(self.target), "principal_point": list(self.principal_point)}
+
+
+CAMERA_MODES = ("fixed", "follow", "orbit")
 
 
 def fit_camera(motion: Motion, width: int = 512, height: int = 512, fov_deg: float = 40.0, margin: float = 0.15) -> PinholeCamera:
@@ -115,6 +129,99 @@ def fit_camera(motion: Motion, width: int = 512, height: int = 512, fov_deg: flo
     # `need` from the nearest joints' plane, so the nearest joints fit too.
     return PinholeCamera(width, height, float(focal), (float(centre[0]), float(centre[1]), float(hi[2] + need)),
                          (float(centre[0]), float(centre[1]), float(centre[2])))
+
+
+def camera_track(motion: Motion, width: int = 512, height: int = 512, fov_deg: float = 40.0, mode: str = "fixed",
+                 orbit_degrees: float = 360.0) -> list[PinholeCamera]:
+    """One camera per frame. fixed: fit_camera's; follow: fitted to the motion seen from its
+    root's ground path, moving with the root; orbit: as follow, also turning `orbit_degrees`
+    about the root's vertical axis over the clip (counter-clockwise seen from above)."""
+    if mode not in CAMERA_MODES:
+        raise PoseGuideError(f"unknown camera mode {mode!r}; valid: {', '.join(CAMERA_MODES)}")
+    if mode == "fixed":
+        return [fit_camera(motion, width, height, fov_deg)] * motion.num_frames
+    ground = motion.root_translation * np.array([1.0, 0.0, 1.0])  # (T, 3) the root's ground path
+    local = Motion.from_rotations(motion.root_translation - ground, motion.local_quat_wxyz, motion.rest_offsets, motion.fps)
+    base = fit_camera(local, width, height, fov_deg)
+    turns = np.deg2rad(orbit_degrees) * np.linspace(0.0, 1.0, motion.num_frames) if mode == "orbit" else \
+        np.zeros(motion.num_frames)
+    cameras = []
+    for t in range(motion.num_frames):
+        c, s = np.cos(turns[t]), np.sin(turns[t])
+        about_y = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        target = np.asarray(base.target)
+        position = target + about_y @ (np.asarray(base.position) - target)
+        px, py, pz = (float(v) for v in position + ground[t])
+        tx, ty, tz = (float(v) for v in target + ground[t])
+        cameras.append(dataclasses.replace(base, position=(px, py, pz), target=(tx, ty, tz)))
+    return cameras
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """The person in a reference image that the guides are aligned to: the image's size and
+    a box (x0, y0, x1, y1) in its pixels, either around the whole person ("person") or around
+    their visible OpenPose keypoints of a layout ("coco18", "body25")."""
+
+    width: int
+    height: int
+    box: tuple[float, float, float, float]
+    kind: str = "person"
+
+    def __post_init__(self) -> None:
+        x0, y0, x1, y1 = self.box
+        if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE):
+            raise PoseGuideError(f"reference image needs sides of 1 to {MAX_GUIDE_SIDE} pixels, got {self.width}x{self.height}")
+        if not (x1 > x0 and y1 > y0 and np.all(np.isfinite(self.box))):
+            raise PoseGuideError(f"reference box must be x0,y0,x1,y1 with x1 > x0 and y1 > y0, got {self.box}")
+        if self.kind not in ("person", *LAYOUTS):
+            raise PoseGuideError(f"unknown reference kind {self.kind!r}; valid: person, {', '.join(LAYOUTS)}")
+
+    @classmethod
+    def from_openpose_json(cls, path: str, width: int | None = None, height: int | None = None) -> Reference:
+        """From the OpenPose / DWPose JSON of the reference image (its first person's
+        pose_keypoints_2d, 18 or 25 keypoints; canvas_width/height, else width/height)."""
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = json.load(f)
+            flat = np.asarray(data["people"][0]["pose_keypoints_2d"], np.float64)
+            width = int(data.get("canvas_width", width))
+            height = int(data.get("canvas_height", height))
+        except (OSError, ValueError, KeyError, IndexError, TypeError) as e:
+            raise PoseGuideError(f"{path}: not an OpenPose keypoint file with a person and a canvas size "
+                                 f"({type(e).__name__}: {e})") from None
+        layout = {54: "coco18", 75: "body25"}.get(flat.size)
+        if layout is None:
+            raise PoseGuideError(f"{path}: pose_keypoints_2d holds {flat.size} numbers; want 54 (COCO-18) or 75 (BODY_25)")
+        points = flat.reshape(-1, 3)
+        seen = points[points[:, 2] > 0, :2]
+        if len(seen) < 2:
+            raise PoseGuideError(f"{path}: fewer than two keypoints with confidence > 0")
+        return cls(width, height, (*seen.min(0), *seen.max(0)), layout)
+
+
+def _silhouette_points(motion: Motion) -> np.ndarray:
+    """(T, K, 3) points on the body's outline: BODY_25's keypoints (toes and heels included)
+    and the top of the head."""
+    world = rig_world_matrices(motion.local_quat_wxyz)
+    head = J["head"]
+    top = motion.joints[:, head] + world[:, head] @ np.array([0.0, 0.13, 0.0])
+    return np.concatenate([keypoints_3d(motion, "body25"), top[:, None]], axis=1)
+
+
+def align_to_reference(cameras: list[PinholeCamera], motion: Motion, reference: Reference) -> list[PinholeCamera]:
+    """The cameras with their images scaled and shifted (one similarity for all frames) so
+    that the first frame's person box has the reference's height and its bottom centre (the
+    feet) lands on the reference box's, on the reference's canvas."""
+    points = _silhouette_points(motion)[:1] if reference.kind == "person" else keypoints_3d(motion, reference.kind)[:1]
+    px, _ = cameras[0].project(points[0])
+    (x0, y0), (x1, y1) = px.min(0), px.max(0)
+    if y1 - y0 < 1e-6:
+        raise PoseGuideError("the first frame's person has no height on screen; cannot align it to the reference")
+    rx0, ry0, rx1, ry1 = reference.box
+    scale = (ry1 - ry0) / (y1 - y0)
+    shift = (0.5 * (rx0 + rx1) - scale * 0.5 * (x0 + x1), ry1 - scale * y1)
+    return [c.image_similarity(scale, shift, reference.width, reference.height) for c in cameras]
 
 
 def keypoints_3d(motion: Motion, layout: str = "coco18") -> np.ndarray:
@@ -137,9 +244,15 @@ def keypoints_3d(motion: Motion, layout: str = "coco18") -> np.ndarray:
     return np.stack(out, axis=1)
 
 
-def keypoints_2d(motion: Motion, camera: PinholeCamera, layout: str = "coco18") -> np.ndarray:
-    """(T, K, 3) OpenPose keypoints: x, y pixels and confidence (1 visible, 0 not, with x = y = 0)."""
-    px, visible = camera.project(keypoints_3d(motion, layout))
+def keypoints_2d(motion: Motion, camera: PinholeCamera | list[PinholeCamera], layout: str = "coco18") -> np.ndarray:
+    """(T, K, 3) OpenPose keypoints: x, y pixels and confidence (1 visible, 0 not, with x = y
+    = 0); one camera for every frame, or a list with one per frame."""
+    points = keypoints_3d(motion, layout)
+    if isinstance(camera, PinholeCamera):
+        px, visible = camera.project(points)
+    else:
+        projected = [c.project(p) for c, p in zip(camera, points)]
+        px, visible = np.stack([p for p, _ in projected]), np.stack([v for _, v in projected])
     out = np.concatenate([px, np.ones(px.shape[:-1] + (1,))], axis=-1)
     out[~visible] = 0.0
     return out
@@ -160,43 +273,108 @@ def openpose_frame(keypoints: np.ndarray, camera: PinholeCamera) -> dict:
     }
 
 
-def draw_coco18(keypoints: np.ndarray, width: int, height: int, stick: int = 4):
-    """A PIL image of one frame's COCO-18 keypoints (K, 3) in OpenPose's colours: limbs at 60%
-    brightness, joints as discs, black background."""
-    from PIL import Image, ImageDraw
-
-    image = Image.new("RGB", (width, height), (0, 0, 0))
-    draw = ImageDraw.Draw(image)
-    for i, (a, b) in enumerate(COCO_LIMBS):
-        if keypoints[a, 2] > 0 and keypoints[b, 2] > 0:
-            colour = tuple(int(0.6 * c) for c in COCO_COLOURS[i])
-            draw.line([tuple(keypoints[a, :2]), tuple(keypoints[b, :2])], fill=colour, width=2 * stick)
-    for k in range(len(keypoints)):
-        if keypoints[k, 2] > 0:
-            x, y = keypoints[k, :2]
-            draw.ellipse([x - stick, y - stick, x + stick, y + stick], fill=COCO_COLOURS[k])
-    return image
 
 
-def write_pose_guides(motion: Motion, folder: str, camera: PinholeCamera | None = None,
-                      layouts: tuple[str, ...] = ("coco18", "body25"), images: bool = True) -> str:
-    """Write `folder`/ with, per frame f, {layout}/frame_{f:06d}_keypoints.json for each layout
-    and images/frame_{f:06d}.png (COCO-18), plus camera.json. The folder appears complete or
-    not at all (built beside it, then renamed). Returns the folder."""
-    camera = camera or fit_camera(motion)
-    per_layout = {layout: keypoints_2d(motion, camera, layout) for layout in layouts}
-    if images and "coco18" not in per_layout:
-        per_layout["coco18"] = keypoints_2d(motion, camera, "coco18")
+BODY_MAPS = ("depth", "normal", "semantic_map", "mask")  # Champ's folder names
+
+
+@dataclasses.dataclass(frozen=True)
+class GuideOptions:
+    """What write_pose_guides writes. width, height: the canvas (a reference's size replaces
+    it); fov_deg: the fitted camera's field of view; camera: one of CAMERA_MODES
+    (orbit_degrees for "orbit"); fps: resample the motion first (None: its own); video: an
+    H.264 dwpose.mp4 beside the images; maps: any of BODY_MAPS; reference: align to it."""
+
+    width: int = 512
+    height: int = 512
+    fov_deg: float = 40.0
+    camera: str = "fixed"
+    orbit_degrees: float = 360.0
+    fps: float | None = None
+    video: bool = False
+    maps: tuple[str, ...] = ()
+    reference: Reference | None = None
+
+    def __post_init__(self) -> None:
+        width, height = self.canvas
+        if not (1 <= width <= MAX_GUIDE_SIDE and 1 <= height <= MAX_GUIDE_SIDE) or not 1 <= self.fov_deg < 180:
+            raise PoseGuideError(f"pose guides need sides of 1 to {MAX_GUIDE_SIDE} pixels and a field of view of "
+                                 f"1 to 179 degrees, got {width}x{height} and {self.fov_deg}")
+        if self.camera not in CAMERA_MODES:
+            raise PoseGuideError(f"unknown camera mode {self.camera!r}; valid: {', '.join(CAMERA_MODES)}")
+        unknown = [m for m in self.maps if m not in BODY_MAPS]
+        if unknown:
+            raise PoseGuideError(f"unknown body map(s) {', '.join(unknown)}; valid: {', '.join(BODY_MAPS)}")
+        if self.fps is not None and not (np.isfinite(self.fps) and self.fps > 0):
+            raise PoseGuideError(f"guide fps must be a positive number, got {self.fps}")
+        if self.video:
+            from .video import check_video_size
+
+            check_video_size(width, height)
+
+    @property
+    def canvas(self) -> tuple[int, int]:
+        return (self.reference.width, self.reference.height) if self.reference else (self.width, self.height)
+
+
+def guide_cameras(motion: Motion, options: GuideOptions) -> list[PinholeCamera]:
+    """The per-frame cameras of the guides: the camera track, aligned to the reference."""
+    cameras = camera_track(motion, options.width, options.height, options.fov_deg, options.camera, options.orbit_degrees)
+    return align_to_reference(cameras, motion, options.reference) if options.reference else cameras
+
+
+def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = GuideOptions()) -> str:
+    """Write `folder`/ with, per frame f: coco18/ and body25/frame_{f:06d}_keypoints.json
+    (OpenPose / ControlNet JSON), dwpose/frame_{f:06d}.png (DWPose drawing); with
+    options.video dwpose.mp4; with options.maps depth/, normal/, semantic_map/, mask/ images
+    of the body; and camera.json (each frame's camera). The folder appears complete or not
+    at all (built beside it, then renamed). Returns the folder."""
+    from .png import write_png
+    from .pose_drawing import draw_dwpose_body
+
+    if options.fps is not None:
+        motion = motion.resampled(options.fps)
+    cameras = guide_cameras(motion, options)
+    width, height = options.canvas
+    keypoints = {layout: keypoints_2d(motion, cameras, layout) for layout in LAYOUTS}
     with atomic_folder(folder) as tmp:
         with open(os.path.join(tmp, "camera.json"), "w") as f:
-            json.dump({**dataclasses.asdict(camera), "fps": motion.fps, "frames": motion.num_frames}, f, indent=2)
-        for layout in layouts:
+            json.dump({"fps": motion.fps, "frames": motion.num_frames, "mode": options.camera,
+                       "reference": dataclasses.asdict(options.reference) if options.reference else None,
+                       "cameras": [c.to_json() for c in cameras]}, f, indent=1)
+        for layout, per_frame in keypoints.items():
             os.mkdir(os.path.join(tmp, layout))
-            for t, kp in enumerate(per_layout[layout]):
+            for t, kp in enumerate(per_frame):
                 with open(os.path.join(tmp, layout, f"frame_{t:06d}_keypoints.json"), "w") as f:
-                    json.dump(openpose_frame(kp, camera), f)
-        if images:
-            os.mkdir(os.path.join(tmp, "images"))
-            for t, kp in enumerate(per_layout["coco18"]):
-                draw_coco18(kp, camera.width, camera.height).save(os.path.join(tmp, "images", f"frame_{t:06d}.png"))
+                    json.dump(openpose_frame(kp, cameras[t]), f)
+        os.mkdir(os.path.join(tmp, "dwpose"))
+
+        def skeleton_frames():
+            for t, kp in enumerate(keypoints["coco18"]):
+                image = draw_dwpose_body(kp, width, height)
+                write_png(os.path.join(tmp, "dwpose", f"frame_{t:06d}.png"), image)
+                yield image
+
+        if options.video:
+            from .video import write_mp4
+
+            write_mp4(skeleton_frames(), os.path.join(tmp, "dwpose.mp4"), motion.fps)
+        else:
+            for _ in skeleton_frames():
+                pass
+        if options.maps:
+            _write_body_maps(motion, cameras, tmp, options.maps)
     return folder
+
+
+def _write_body_maps(motion: Motion, cameras: list[PinholeCamera], folder: str, maps: tuple[str, ...]) -> None:
+    from .body_maps import iter_body_maps
+    from .png import write_png
+
+    for name in maps:
+        os.mkdir(os.path.join(folder, name))
+    for t, frame in enumerate(iter_body_maps(motion, cameras)):
+        images = {"depth": frame.depth_image, "normal": frame.normal_image, "semantic_map": frame.part_image,
+                  "mask": frame.mask_image}
+        for name in maps:
+            write_png(os.path.join(folder, name, f"frame_{t:06d}.png"), images[name]())

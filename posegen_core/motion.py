@@ -162,6 +162,25 @@ class Motion:
                             rest_offsets=rest, **labels[start + i]) for i in range(len(q))]
         return motions
 
+    def resampled(self, fps: float) -> Motion:
+        """The motion at another frame rate over the same duration (the last frame at or
+        before the end): root translation interpolated linearly, rotations by slerp."""
+        from . import rotations as rot
+
+        if not (np.isfinite(fps) and fps > 0):
+            raise MotionError(f"cannot resample to {fps!r} fps; give a positive frame rate")
+        if abs(fps - self.fps) < 1e-9 * fps:
+            return self
+        times = np.arange(int(np.floor(self.duration * fps + 1e-6)) + 1) / fps
+        position = times * self.fps
+        i0 = np.minimum(np.floor(position).astype(np.int64), self.num_frames - 1)
+        i1 = np.minimum(i0 + 1, self.num_frames - 1)
+        w = position - i0
+        root = (1 - w)[:, None] * self.root_translation[i0] + w[:, None] * self.root_translation[i1]
+        quats = rot.quat_wxyz_slerp(self.local_quat_wxyz[i0], self.local_quat_wxyz[i1], np.repeat(w[:, None], NUM_JOINTS, 1))
+        return Motion.from_rotations(root, quats, self.rest_offsets, fps, action=self.action, style=self.style,
+                                     metadata={**self.metadata, "resampled_from_fps": self.fps})
+
     def save_npz(self, path: str) -> None:
         """Write the motion to an .npz file (atomically)."""
         import json

@@ -130,6 +130,25 @@ def quat_wxyz_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
     )
 
 
+def quat_wxyz_slerp(a_wxyz: np.ndarray, b_wxyz: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Spherical interpolation along the shorter arc: a, b (..., 4) unit, weight (...) in
+    [0, 1] (0 gives a) -> (..., 4) unit."""
+    a = np.asarray(a_wxyz, dtype=np.float64)
+    b = np.asarray(b_wxyz, dtype=np.float64)
+    w = np.asarray(weight, dtype=np.float64)[..., None]
+    dot = np.sum(a * b, axis=-1, keepdims=True)
+    b = np.where(dot < 0, -b, b)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin = np.sin(theta)
+    near = sin < 1e-6  # (almost) the same rotation: linear, then normalised
+    safe = np.where(near, 1.0, sin)
+    wa = np.where(near, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
+    wb = np.where(near, w, np.sin(w * theta) / safe)
+    q = wa * a + wb * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
 def quat_wxyz_conjugate(quat_wxyz: np.ndarray) -> np.ndarray:
     """(..., 4) -> inverse rotation of unit quaternions (w, -x, -y, -z)."""
     q = np.array(quat_wxyz, dtype=np.float64)

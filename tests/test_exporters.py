@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 from PIL import Image
-from posegen.exporters import openpose
+from posegen.exporters import openpose, pose_drawing
 from posegen.exporters.formats import FormatError, convert, parse_formats, read_motions
 from posegen.exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
 
@@ -128,7 +128,7 @@ def test_openpose_keypoints_layouts(sample_dir):
         openpose.keypoints_2d(motion, cam, "h36m")
 
 
-def test_pose_guide_folder(tmp_path):
+def test_pose_guide_folder(tmp_path, monkeypatch):
     motion = some_motion()
     folder = openpose.write_pose_guides(motion, str(tmp_path / "guides"))
     files = sorted(os.listdir(os.path.join(folder, "coco18")))
@@ -136,15 +136,23 @@ def test_pose_guide_folder(tmp_path):
     frame = json.load(open(os.path.join(folder, "body25", files[0].replace("coco18", "body25"))))
     assert len(frame["people"]) == 1 and len(frame["people"][0]["pose_keypoints_2d"]) == 75
     kp = np.array(json.load(open(os.path.join(folder, "coco18", files[0])))["people"][0]["pose_keypoints_2d"]).reshape(18, 3)
-    img = np.asarray(Image.open(os.path.join(folder, "images", "frame_000000.png")).convert("RGB"))
+    img = np.asarray(Image.open(os.path.join(folder, "dwpose", "frame_000000.png")).convert("RGB"))
     assert img.shape == (512, 512, 3) and (img[0, 0] == 0).all()
     for k in range(18):  # each keypoint disc has its OpenPose colour
-        x, y = int(round(kp[k, 0])), int(round(kp[k, 1]))
-        assert np.abs(img[y, x].astype(int) - openpose.COCO_COLOURS[k]).max() <= 2, k
+        x, y = int(kp[k, 0]), int(kp[k, 1])
+        assert tuple(img[y, x]) == pose_drawing.DWPOSE_COLOURS[k], k
     # Rewriting replaces the folder; a failure leaves the old one and no temporary folder.
-    with pytest.raises(openpose.PoseGuideError):
-        openpose.write_pose_guides(motion, folder, layouts=("coco18", "nope"))
-    assert sorted(os.listdir(tmp_path)) == ["guides"] and len(os.listdir(os.path.join(folder, "images"))) == motion.num_frames
+    calls = iter(range(10 ** 6))
+
+    def fail_at_frame_3(*args, **kwargs):
+        if next(calls) == 3:
+            raise OSError("disk full")
+        return np.zeros((512, 512, 3), np.uint8)
+
+    monkeypatch.setattr(pose_drawing, "draw_dwpose_body", fail_at_frame_3)
+    with pytest.raises(OSError, match="disk full"):
+        openpose.write_pose_guides(motion, folder)
+    assert sorted(os.listdir(tmp_path)) == ["guides"] and len(os.listdir(os.path.join(folder, "dwpose"))) == motion.num_frames
 
 
 def test_formats_and_convert_round_trip(tmp_path, sample_dir):
@@ -172,7 +180,7 @@ def test_cli_generate_every_format_and_errors(tmp_path, capsys):
     assert sorted(os.listdir(out)) == sorted(os.path.basename(p) for p in listed)
     assert len(read_glb(str(out / "wave-right-hand.glb"))) == 2
     assert bvh.read(str(out / "wave-right-hand_001.bvh")).names[0] == "mixamorig:Hips"
-    assert Image.open(out / "wave-right-hand_000_openpose" / "images" / "frame_000011.png").size == (320, 240)
+    assert Image.open(out / "wave-right-hand_000_openpose" / "dwpose" / "frame_000011.png").size == (320, 240)
     assert main(["generate", "--action", "walk", "--format", "bvh,gif", "--out", str(tmp_path / "none")]) == 2
     assert "valid: npz, bvh, glb, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
     assert main(["convert", str(tmp_path / "missing.bvh"), str(tmp_path / "x.glb")]) == 2
