@@ -6,10 +6,10 @@ limb's colour, the whole canvas then darkened to 60%, then each keypoint as a fi
 radius 4 px. MimicMotion scales each colour by the confidence of the keypoints it joins
 (`confidence_weighted`); PoseGen's keypoints have confidence 1 (visible) or 0 (not drawn).
 
-The ellipse polygon follows OpenCV's ellipse2Poly (one vertex per degree from a sine table of
-float32 values, rounded, repeats dropped) and the fills cover the pixels whose centres lie in
-the polygon or disc, rounded at the span ends as OpenCV's scanline fill does; measured
-against OpenCV in tests/test_pose_guides.py.
+The ellipse polygon follows OpenCV's ellipse2Poly (one vertex per degree from its sine table,
+rounded, repeats dropped); the polygon fill follows OpenCV's fillConvexPoly (Bresenham outline
+drawn left to right, fixed-point scanline spans) and the disc its filled circle (pixels within
+the radius). tests/test_pose_guides.py compares the images with controlnet-aux's.
 """
 from __future__ import annotations
 
@@ -32,7 +32,8 @@ LIMB_BRIGHTNESS = 0.6
 
 # (value * 0.6) truncated, as DWPose darkens its float canvas, for every uint8 value
 _DARKEN = (np.arange(256) * LIMB_BRIGHTNESS).astype(np.uint8)
-_SIN_DEG = np.sin(np.deg2rad(np.arange(451))).astype(np.float32).astype(np.float64)  # sin of 0..450 degrees
+# sin of 0..450 degrees as OpenCV's table holds them: 7 decimals, single precision
+_SIN_DEG = np.round(np.sin(np.deg2rad(np.arange(451))), 7).astype(np.float32).astype(np.float64)
 
 
 def ellipse_polygon(centre: tuple[int, int], axes: tuple[int, int], angle_deg: int) -> np.ndarray:
@@ -53,11 +54,14 @@ _HALF = 1 << (_XY_SHIFT - 1)
 
 
 def _outline_pixels(points: np.ndarray) -> np.ndarray:
-    """(M, 2) pixels of a closed polygon's 8-connected Bresenham edges (vertices (N, 2) int,
-    each edge drawn from the previous vertex), with OpenCV's stepping: on an edge of major
+    """(M, 2) pixels of a closed polygon's 8-connected Bresenham edges (vertices (N, 2) int),
+    with OpenCV's stepping: each edge drawn left to right; on an edge of major
     length d and minor length e, step k moves the minor axis floor((2 e k + d - 1) / (2 d)) times."""
-    start = np.roll(points, 1, axis=0)
-    delta = points - start
+    start, end = np.roll(points, 1, axis=0), points
+    # OpenCV's line iterator runs left to right: an edge going left is drawn from its end.
+    backwards = start[:, 0] > end[:, 0]
+    start, end = np.where(backwards[:, None], end, start), np.where(backwards[:, None], start, end)
+    delta = end - start
     major = (np.abs(delta[:, 1]) > np.abs(delta[:, 0])).astype(np.int64)  # 0: x, 1: y
     rows = np.arange(len(points))
     d_major = np.abs(delta[rows, major])
