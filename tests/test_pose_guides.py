@@ -6,12 +6,12 @@ import os
 import numpy as np
 import pytest
 from PIL import Image
-
 from posegen.exporters import openpose, pose_drawing
 from posegen.exporters.body import CAPSULE_RADIUS
 from posegen.exporters.body_maps import iter_body_maps
 from posegen.exporters.png import png_bytes
 from posegen.exporters.video import VideoError
+
 from posegen_core import bvh, retarget
 from posegen_core.generator import Generator
 from tests.tools import controlnet_aux_dwpose
