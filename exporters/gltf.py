@@ -119,13 +119,15 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
         nodes.append(node)
     gltf: dict = {"asset": {"version": "2.0", "generator": "PoseGen"}, "scene": 0, "nodes": nodes}
     scene_nodes = [0]
+    # The skin, with or without a body: importers (Blender's) build an armature from a skin's
+    # joints, and leave plain nodes as empties. Bind rotations are the identity, so each
+    # inverse bind matrix is a translation.
+    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
+    inverse_bind[:, :3, 3] = -bind
+    # glTF matrices are column-major: store each transposed.
+    ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
+    gltf["skins"] = [{"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}]
     if body:
-        # The skin: bind rotations are the identity, so each inverse bind matrix is a translation.
-        inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
-        inverse_bind[:, :3, 3] = -bind
-        # glTF matrices are column-major: store each transposed.
-        ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
-        gltf["skins"] = [{"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}]
         verts, normals, faces, joint = body_mesh(rest)
         joints4 = np.zeros((len(verts), 4), dtype=np.uint8)
         joints4[:, 0] = joint

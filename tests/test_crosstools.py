@@ -88,9 +88,29 @@ def test_glb_passes_the_khronos_validator_with_no_issues(tmp_path, generated, re
     assert len(reports) == 3
     for report in reports:
         assert (report["errors"], report["warnings"]) == (0, 0), report
-    # With a body every node is used; the bare skeleton's leaf joints are "empty nodes" (infos).
+    # With a body every node and the skin are used; the bare skeleton's skin (kept so that
+    # importers build an armature) is used by no mesh: an info.
     assert reports[0]["infos"] == reports[2]["infos"] == 0, reports
-    assert {m["code"] for m in reports[1]["messages"]} == {"NODE_EMPTY"}, reports[1]
+    assert {m["code"] for m in reports[1]["messages"]} == {"UNUSED_OBJECT"}, reports[1]
+
+
+def test_glb_without_a_body_imports_as_an_armature_in_both_blenders(tmp_path, generated):
+    """The bare skeleton carries its skin, from which Blender's glTF importer builds an
+    armature (plain nodes would come in as 24 empties): bpy 5.0.1 and Debian's 3.4.1."""
+    path = write_glb(generated[0], str(tmp_path / "bones.glb"), body=False)
+    blender = shutil.which("blender")
+    if blender is None:
+        pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+    runs = {"bpy": [sys.executable, os.path.join(TOOLS, "blender_positions.py"), path, "20"],
+            "blender 3.4": [blender, "-b", "--factory-startup", "--python", os.path.join(TOOLS, "blender_positions.py"), "--",
+                            path, "20"]}
+    for which, command in runs.items():
+        r = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, (which, r.stdout[-2000:] + r.stderr[-2000:])
+        got = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("POSITIONS"))[len("POSITIONS"):])
+        (name,) = got["animations"]  # 3.4 names it after the armature too: "walk_PoseGen skeleton"
+        joints = in_smpl_order(got["names"], got["animations"][name])
+        assert name.startswith("walk") and len(got["names"]) == 24 and np.abs(joints - generated[0].joints).max() < 1e-4, which
 
 
 def test_glb_reads_the_same_in_blender_threejs_and_our_reader(tmp_path, generated):

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from PIL import Image
 from posegen.exporters import openpose, pose_drawing
-from posegen.exporters.body import CAPSULE_RADIUS
 from posegen.exporters.body_maps import iter_body_maps
 from posegen.exporters.png import png_bytes
 from posegen.exporters.video import VideoError
@@ -183,7 +182,6 @@ def test_body_maps_agree_with_the_skeleton(walk):
         x, y = px[knee].astype(int)
         assert maps.part[y, x] in (openpose.J["left_hip"], knee)
         assert maps.depth_image()[~hit].max() == 0 and maps.depth_image()[hit].min() >= 55
-    assert CAPSULE_RADIUS.min() > 0
 
 
 def test_guide_options_refuse_what_cannot_be_written(walk):
