@@ -31,7 +31,8 @@ bl_info = {
 }
 
 import bpy  # noqa: E402
-from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
+from bpy_extras.io_utils import ExportHelper  # noqa: E402
 
 from . import operations  # noqa: E402
 
@@ -51,21 +52,36 @@ def _style_items(self, context):
     return _ITEMS["styles"]
 
 
+def _walk_index() -> int:
+    """Dynamic enums take their default as an index: the bundled model's `walk`."""
+    actions = operations.generator().actions
+    return actions.index("walk") if "walk" in actions else 0
+
+
+FPS_MODES = [("SCENE", "Scene's", "Keep the scene's frame rate; the motion is resampled to it"),
+             ("MODEL", "Model's", "Set the scene to the model's own rate"),
+             ("CUSTOM", "Custom", "Set the scene to the rate below")]
+
+
 class POSEGEN_PG_segment(bpy.types.PropertyGroup):
-    action: EnumProperty(name="Action", items=_action_items)
+    action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
 
 
 class POSEGEN_PG_settings(bpy.types.PropertyGroup):
-    action: EnumProperty(name="Action", items=_action_items)
+    action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
     style: EnumProperty(name="Style", items=_style_items)
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
-    fps: IntProperty(name="FPS", default=0, min=0, max=240, description="Scene frame rate (0: the model's own)")
+    frames: IntProperty(name="Frames", default=60, min=1, max=10_000, description="Frames at the model's rate")
+    fps_mode: EnumProperty(name="Frame rate", items=FPS_MODES, default="SCENE")
+    fps: FloatProperty(name="FPS", default=30.0, min=1.0, max=240.0, description="The scene rate to set")
     count: IntProperty(name="Count", default=1, min=1, max=64)
     seed: IntProperty(name="Seed", default=0, min=0)
     on_selected: BoolProperty(name="On selected rig", default=False,
-                              description="Add the motion as a new action on the selected PoseGen rig")
+                              description="Add the motion as a new action on the selected PoseGen rig (the current "
+                                          "action is kept on a muted NLA track)")
     body: BoolProperty(name="Body mesh", default=False, description="Add the skinned capsule body to new rigs")
+    foot_lock: BoolProperty(name="Foot lock", default=True,
+                            description="Pin planted feet (contacts from toe height and speed, two-bone leg IK)")
     to_action: EnumProperty(name="To", items=_action_items)
     steps: IntProperty(name="Steps", default=5, min=2, max=32)
     segments: CollectionProperty(type=POSEGEN_PG_segment)
@@ -74,6 +90,11 @@ class POSEGEN_PG_settings(bpy.types.PropertyGroup):
 
 def _settings(context):
     return context.scene.posegen
+
+
+def _fps(s) -> float | None:
+    """The rate to set the scene to, or None to keep the scene's."""
+    return {"SCENE": None, "MODEL": operations.generator().fps, "CUSTOM": s.fps}[s.fps_mode]
 
 
 class _PoseGenOperator(bpy.types.Operator):
@@ -100,8 +121,9 @@ class POSEGEN_OT_generate(_PoseGenOperator):
 
     def run(self, context, s):
         style = None if s.style == "ANY" else s.style
-        return operations.generate(context, s.action, style, s.frames, s.count, s.seed, s.fps,
-                                   on_rig=context.active_object if s.on_selected else None, body=s.body)
+        return operations.generate(context, s.action, style, s.frames, s.count, s.seed, _fps(s),
+                                   on_rig=context.active_object if s.on_selected else None, body=s.body,
+                                   foot_lock=s.foot_lock)
 
 
 class POSEGEN_OT_interpolate(_PoseGenOperator):
@@ -111,7 +133,8 @@ class POSEGEN_OT_interpolate(_PoseGenOperator):
 
     def run(self, context, s):
         style = None if s.style == "ANY" else s.style
-        return operations.interpolate(context, s.action, s.to_action, s.steps, s.frames, s.seed, style, s.fps, s.body)
+        return operations.interpolate(context, s.action, s.to_action, s.steps, s.frames, s.seed, style, _fps(s), s.body,
+                                      foot_lock=s.foot_lock)
 
 
 class POSEGEN_OT_timeline(_PoseGenOperator):
@@ -122,7 +145,7 @@ class POSEGEN_OT_timeline(_PoseGenOperator):
     def run(self, context, s):
         style = None if s.style == "ANY" else s.style
         segments = [(seg.action, seg.frames) for seg in s.segments]
-        return operations.timeline(context, segments, s.seed, style, s.fps, s.body)
+        return operations.timeline(context, segments, s.seed, style, _fps(s), s.body, foot_lock=s.foot_lock)
 
 
 class POSEGEN_OT_segment_add(bpy.types.Operator):
@@ -153,30 +176,89 @@ class POSEGEN_OT_segment_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class POSEGEN_OT_export(bpy.types.Operator):
-    """Export the selected PoseGen rig's motion as BVH or GLB"""
-    bl_idname = "posegen.export"
-    bl_label = "Export"
-    bl_options = {"REGISTER"}
+class _ExportOperator(bpy.types.Operator, ExportHelper):
+    bl_options = {"REGISTER", "PRESET"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
-    format: EnumProperty(name="Format", items=[("BVH", "BVH", ""), ("GLB", "GLB", "")])
-    body: BoolProperty(name="Body mesh (GLB)", default=True)
+    naming: EnumProperty(name="Joint names", items=[("smpl", "SMPL", ""), ("mixamo", "Mixamo", "")])
 
-    def invoke(self, context, event):
-        if not self.filepath:
-            self.filepath = bpy.path.ensure_ext(bpy.path.abspath("//posegen"), "." + self.format.lower())
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+    @classmethod
+    def poll(cls, context):
+        return context.active_object is not None
+
+    def write(self, context, path: str) -> str:
+        raise NotImplementedError
 
     def execute(self, context):
         try:
-            path = operations.export(context.active_object, self.filepath, self.format.lower(), self.body)
+            path = self.write(context, operations.output_path(self.filepath))
         except operations.USER_ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         self.report({"INFO"}, f"wrote {path}")
         return {"FINISHED"}
+
+
+class POSEGEN_OT_export_bvh(_ExportOperator):
+    """Export the selected PoseGen rig's motion as BVH"""
+    bl_idname = "posegen.export_bvh"
+    bl_label = "Export PoseGen BVH"
+
+    filename_ext = ".bvh"
+    filter_glob: StringProperty(default="*.bvh", options={"HIDDEN"})
+    euler: EnumProperty(name="Rotation order", default="ZXY",
+                        items=[(o, o, "") for o in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")])
+    units: EnumProperty(name="Units", items=[("m", "Metres", ""), ("cm", "Centimetres", "")])
+
+    def write(self, context, path):
+        return operations.export_bvh(context.active_object, path, self.euler, self.units, self.naming)
+
+
+class POSEGEN_OT_export_glb(_ExportOperator):
+    """Export the selected PoseGen rig's motion as binary glTF"""
+    bl_idname = "posegen.export_glb"
+    bl_label = "Export PoseGen GLB"
+
+    filename_ext = ".glb"
+    filter_glob: StringProperty(default="*.glb", options={"HIDDEN"})
+    body: BoolProperty(name="Body mesh", default=True, description="The skinned capsule body with the skeleton")
+
+    def write(self, context, path):
+        return operations.export_glb(context.active_object, path, self.body, self.naming)
+
+
+class POSEGEN_OT_export_guides(_ExportOperator):
+    """Export the selected PoseGen rig's motion as pose guides for video models (OpenPose JSON,
+    DWPose images, optional video and body maps) seen by the scene camera or a fitted one"""
+    bl_idname = "posegen.export_guides"
+    bl_label = "Export PoseGen pose guides"
+
+    filename_ext = ""
+    use_filter_folder = True
+    camera: EnumProperty(name="Camera", items=[("SCENE", "Scene camera", "The scene's active camera, frame by frame"),
+                                               ("fixed", "Fitted, fixed", "Sees the whole motion"),
+                                               ("follow", "Fitted, following", "Moves with the root"),
+                                               ("orbit", "Fitted, orbiting", "Circles the root once")])
+    width: IntProperty(name="Width", default=512, min=2, max=8192)
+    height: IntProperty(name="Height", default=768, min=2, max=8192)
+    video: BoolProperty(name="Video (mp4)", default=False, description="Needs PyAV, which Blender's Python lacks")
+    depth: BoolProperty(name="Depth", default=False)
+    normal: BoolProperty(name="Normal", default=False)
+    semantic_map: BoolProperty(name="Body parts", default=False)
+    mask: BoolProperty(name="Mask", default=False)
+
+    def write(self, context, path):
+        from posegen.exporters.openpose import GuideOptions
+
+        maps = tuple(m for m in ("depth", "normal", "semantic_map", "mask") if getattr(self, m))
+        options = GuideOptions(self.width, self.height, camera="fixed" if self.camera == "SCENE" else self.camera,
+                               video=self.video, maps=maps)
+        return operations.export_guides(context, context.active_object, path, options, scene_camera=self.camera == "SCENE")
+
+
+def _export_menu(self, context):
+    self.layout.operator(POSEGEN_OT_export_bvh.bl_idname, text="PoseGen motion (.bvh)")
+    self.layout.operator(POSEGEN_OT_export_glb.bl_idname, text="PoseGen motion (.glb)")
+    self.layout.operator(POSEGEN_OT_export_guides.bl_idname, text="PoseGen pose guides (folder)")
 
 
 class POSEGEN_UL_segments(bpy.types.UIList):
@@ -195,7 +277,11 @@ class POSEGEN_PT_panel(bpy.types.Panel):
     def draw(self, context):
         s = _settings(context)
         col = self.layout.column()
-        for name in ("action", "style", "frames", "fps", "count", "seed", "on_selected", "body"):
+        for name in ("action", "style", "frames", "fps_mode"):
+            col.prop(s, name)
+        if s.fps_mode == "CUSTOM":
+            col.prop(s, "fps")
+        for name in ("count", "seed", "on_selected", "body", "foot_lock"):
             col.prop(s, name)
         col.operator(POSEGEN_OT_generate.bl_idname, icon="ARMATURE_DATA")
         box = self.layout.box()
@@ -214,22 +300,25 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         box = self.layout.box()
         box.label(text="Export selected rig")
         row = box.row()
-        row.operator(POSEGEN_OT_export.bl_idname, text="BVH").format = "BVH"
-        row.operator(POSEGEN_OT_export.bl_idname, text="GLB").format = "GLB"
+        row.operator(POSEGEN_OT_export_bvh.bl_idname, text="BVH")
+        row.operator(POSEGEN_OT_export_glb.bl_idname, text="GLB")
+        row.operator(POSEGEN_OT_export_guides.bl_idname, text="Guides")
 
 
 CLASSES = (POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate, POSEGEN_OT_interpolate,
-           POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export,
-           POSEGEN_UL_segments, POSEGEN_PT_panel)
+           POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
+           POSEGEN_OT_export_glb, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
 
 
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.posegen = PointerProperty(type=POSEGEN_PG_settings)
+    bpy.types.TOPBAR_MT_file_export.append(_export_menu)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(_export_menu)
     del bpy.types.Scene.posegen
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

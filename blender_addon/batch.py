@@ -4,7 +4,8 @@
     python blender_addon/batch.py --action walk --count 10 --format glb,bvh,blend --out DIR   (bpy module)
 
 Builds one keyed PoseGen rig per sample (as the panel's Generate does), then writes each
-rig's motion as BVH (PoseGen's writer), all of them as one GLB, and the scene as a .blend.
+rig's motion as BVH (PoseGen's writer), all of them as one GLB, pose guides (openpose, with
+the command line's --guide-* flags) and the scene as a .blend.
 Prints one progress line per step; bad flags print one error line and exit with status 2.
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ import os
 import sys
 import time
 
-FORMATS = ("glb", "bvh", "blend")
+FORMATS = ("glb", "bvh", "openpose", "blend")
 
 
 def _import_addon():
@@ -36,12 +37,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--count", type=int, default=1)
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--fps", type=int, default=0, help="scene frame rate (0: the model's)")
+    p.add_argument("--fps", type=float, default=0, help="scene frame rate (0: the model's)")
+    p.add_argument("--foot-lock", action="store_true", help="pin planted feet (two-bone leg IK)")
     p.add_argument("--model", default=None, help="model folder (default: the bundled model)")
     p.add_argument("--body", action="store_true", help="add the skinned body mesh to each rig and to the GLB")
     p.add_argument("--format", default="glb,bvh,blend", help=f"comma-separated: {', '.join(FORMATS)}")
     p.add_argument("--out", required=True)
+    _guide_arguments(p)
     return p.parse_args(argv)
+
+
+def _guide_arguments(parser: argparse.ArgumentParser) -> None:
+    _import_addon()  # puts the packages the add-on carries on sys.path
+    from posegen.exporters.guide_args import add_guide_arguments
+
+    add_guide_arguments(parser)
 
 
 def main(argv: list[str]) -> int:
@@ -56,21 +66,25 @@ def main(argv: list[str]) -> int:
 
     operations, rig = _import_addon()
     from posegen.exporters.formats import write_motions
+    from posegen.exporters.guide_args import guide_options
 
     started = time.perf_counter()
     try:
         os.makedirs(args.out, exist_ok=True)
         if not os.access(args.out, os.W_OK):
             raise PermissionError(f"output folder is not writable: {args.out}")
+        guides = guide_options(args)
         bpy.ops.wm.read_factory_settings(use_empty=True)
         context = bpy.context
         print(f"[posegen] Blender {bpy.app.version_string}: generating {args.count} x {args.action} ({args.frames} frames)", flush=True)
-        operations.generate(context, args.action, args.style, args.frames, args.count, args.seed, args.fps,
-                            body=args.body, model=args.model)
+        operations.generate(context, args.action, args.style, args.frames, args.count, args.seed,
+                            args.fps or operations.generator(args.model).fps, body=args.body, model=args.model,
+                            foot_lock=args.foot_lock)
         rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
         motions = [rig.motion_from_rig(o) for o in rigs]
         stem = args.action + (f"_{args.style}" if args.style else "")
-        for path in write_motions(motions, args.out, stem, [f for f in formats if f != "blend"], body=args.body):
+        for path in write_motions(motions, args.out, stem, [f for f in formats if f != "blend"], body=args.body,
+                                  guides=guides):
             print(f"[posegen] {path}", flush=True)
         if "blend" in formats:
             path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))

@@ -6,6 +6,8 @@ from __future__ import annotations
 import contextlib
 
 import bpy
+import numpy as np
+from mathutils import Matrix
 from posegen.exporters.formats import FormatError
 
 from posegen_core.errors import PoseGenError
@@ -29,9 +31,13 @@ def generator(model: str | None = None) -> Generator:
 
 
 @contextlib.contextmanager
-def _undo_on_error():
-    """Collect new objects, armatures, meshes and actions; remove them if the block fails."""
+def _undo_on_error(context):
+    """Collect new objects, armatures, meshes and actions; if the block fails, remove them
+    and put back the scene's frame rate and range and each object's action."""
     before = {kind: set(getattr(bpy.data, kind)) for kind in ("objects", "armatures", "meshes", "actions")}
+    scene, render = context.scene, context.scene.render
+    settings = (render.fps, render.fps_base, scene.frame_start, scene.frame_end)
+    actions = {o.name: o.animation_data.action for o in bpy.data.objects if o.animation_data}
     try:
         yield
     except BaseException:
@@ -39,29 +45,65 @@ def _undo_on_error():
             collection = getattr(bpy.data, kind)
             for block in [b for b in collection if b not in before[kind]]:
                 collection.remove(block)
+        render.fps, render.fps_base, scene.frame_start, scene.frame_end = settings
+        for name, action in actions.items():
+            bpy.data.objects[name].animation_data.action = action
         raise
 
 
-def _scene_fps(context, motion: Motion, fps: int) -> float:
-    """Set the scene rate (the motion's own when fps is 0) and return it."""
-    rate = fps or motion.fps
-    context.scene.render.fps = int(round(rate))
-    context.scene.render.fps_base = context.scene.render.fps / rate
-    return rate
+def _scene_rate(context, fps: float | None) -> float:
+    """The scene's frame rate; with fps given, the scene is set to it first."""
+    render = context.scene.render
+    if fps:
+        render.fps = int(round(fps))
+        render.fps_base = render.fps / fps
+    return render.fps / render.fps_base
 
 
-def _add_rigs(context, motions: list[Motion], fps: int, body: bool, name: str) -> list:
-    rate = _scene_fps(context, motions[0], fps)
+def _prepare(motions: list[Motion], rate: float, foot_lock: bool) -> list[Motion]:
+    """The motions as they will be keyed: feet pinned if asked, at the scene's rate (so every
+    key lands on a whole frame)."""
+    if foot_lock:
+        from posegen_core.footlock import foot_lock as lock
+
+        motions = [lock(m) for m in motions]
+    return [m.resampled(rate) for m in motions]
+
+
+def _extend_frame_range(context, last_frame: int) -> None:
+    if context.scene.frame_end < last_frame:
+        context.scene.frame_end = last_frame
+
+
+@contextlib.contextmanager
+def _progress(context, steps: int):
+    """window_manager.progress_* around a long step (the cursor shows it); yields update(i)."""
+    wm = context.window_manager
+    wm.progress_begin(0, max(steps, 1))
+    try:
+        yield wm.progress_update
+    finally:
+        wm.progress_end()
+
+
+def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, name: str, foot_lock: bool = False) -> list:
+    """New rigs keyed with the motions, side by side from the 3D cursor, in the active
+    collection; keys from the scene's start frame, whose range grows to hold them."""
+    rate = _scene_rate(context, fps)
+    start = context.scene.frame_start
+    cursor = np.array(context.scene.cursor.location)
     rigs = []
-    for i, motion in enumerate(motions):
-        obj = rig_mod.build_rig(motion, name=f"{name} {i:03d}" if len(motions) > 1 else name)
-        rig_mod.key_motion(obj, motion, fps=rate)
-        rig_mod.place(obj, SPACING * i)
-        if body:
-            rig_mod.add_body(obj)
-        rigs.append(obj)
-    context.scene.frame_start = 0
-    context.scene.frame_end = max(int(round((m.num_frames - 1) * rate / m.fps)) for m in motions)
+    with _progress(context, len(motions)) as update:
+        for i, motion in enumerate(_prepare(motions, rate, foot_lock)):
+            obj = rig_mod.build_rig(motion, name=f"{name} {i:03d}" if len(motions) > 1 else name,
+                                    collection=context.collection)
+            rig_mod.key_motion(obj, motion, start_frame=start)
+            obj.matrix_world = Matrix.Translation((cursor + np.array([SPACING * i, 0.0, 0.0])).tolist())
+            if body:
+                rig_mod.add_body(obj)
+            rigs.append(obj)
+            _extend_frame_range(context, start + motion.num_frames - 1)
+            update(i + 1)
     for obj in context.view_layer.objects:
         obj.select_set(False)
     for obj in rigs:
@@ -70,49 +112,110 @@ def _add_rigs(context, motions: list[Motion], fps: int, body: bool, name: str) -
     return rigs
 
 
-def generate(context, action: str, style: str | None, frames: int, count: int, seed: int, fps: int = 0,
-             on_rig=None, body: bool = False, model: str | None = None) -> str:
-    """Generate `count` motions as new rigs, or one as a new action on the PoseGen rig `on_rig`."""
+def generate(context, action: str, style: str | None, frames: int, count: int, seed: int, fps: float | None = None,
+             on_rig=None, body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
+    """Generate `count` motions as new rigs, or one as a new action on the PoseGen rig `on_rig`
+    (whose earlier action is kept on a muted NLA track). fps: set the scene to this rate
+    (None: keep the scene's); the motions are resampled to the scene's rate."""
     gen = generator(model)
     if on_rig is not None and not rig_mod.is_posegen_rig(on_rig):
         raise rig_mod.RigError(f"{on_rig.name!r} is not a PoseGen rig; select one made by PoseGen or clear 'On selected rig'")
     motions = gen.generate(action, n=1 if on_rig is not None else count, frames=frames, seed=seed, style=style)
-    with _undo_on_error():
+    with _undo_on_error(context):
         if on_rig is not None:
             rest = rig_mod.rest_offsets_of(on_rig)
             motion = Motion.from_rotations(motions[0].root_translation, motions[0].local_quat_wxyz, rest,
                                            motions[0].fps, action=action, style=style)
-            rig_mod.key_motion(on_rig, motion, fps=_scene_fps(context, motion, fps))
+            (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
+            rig_mod.keep_current_action(on_rig)
+            rig_mod.key_motion(on_rig, motion, start_frame=context.scene.frame_start)
+            _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
             return f"new action {action} on {on_rig.name}"
-        _add_rigs(context, motions, fps, body, f"PoseGen {action}")
+        _add_rigs(context, motions, fps, body, f"PoseGen {action}", foot_lock)
     return f"{len(motions)} {action} rig(s), {frames} frames"
 
 
-def interpolate(context, a: str, b: str, steps: int, frames: int, seed: int, style: str | None, fps: int = 0,
-                body: bool = False, model: str | None = None) -> str:
+def interpolate(context, a: str, b: str, steps: int, frames: int, seed: int, style: str | None, fps: float | None = None,
+                body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
     motions = generator(model).interpolate(a, b, steps=steps, frames=frames, seed=seed, style=style)
-    with _undo_on_error():
-        _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}")
+    with _undo_on_error(context):
+        _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}", foot_lock)
     return f"{steps} rigs from {a} to {b}"
 
 
-def timeline(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: int = 0,
-             body: bool = False, model: str | None = None) -> str:
+def timeline(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: float | None = None,
+             body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
     motion = generator(model).timeline(segments, seed=seed, style=style)
-    with _undo_on_error():
-        _add_rigs(context, [motion], fps, body, "PoseGen timeline")
+    with _undo_on_error(context):
+        _add_rigs(context, [motion], fps, body, "PoseGen timeline", foot_lock)
     return f"timeline of {len(segments)} segment(s), {motion.num_frames} frames"
 
 
-def export(obj, path: str, fmt: str, body: bool = True) -> str:
-    """Write the PoseGen rig's current action as .bvh or .glb."""
+def output_path(path: str) -> str:
+    """An export path as the user typed it: `//` is the .blend file's folder (refused while the
+    file is unsaved, as it has no folder yet), `~` the home folder."""
+    import os
+
+    if path.startswith("//") and not bpy.data.filepath:
+        raise FormatError(f"{path!r} is relative to the .blend file, which is not saved yet; save it or give a full path")
+    return os.path.expanduser(bpy.path.abspath(path))
+
+
+def export_bvh(obj, path: str, euler: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
+    """Write the PoseGen rig's current action as .bvh (the command line's options)."""
     from posegen.exporters.bvh import write_bvh
+
+    return write_bvh(rig_mod.motion_from_rig(obj), bpy.path.ensure_ext(path, ".bvh"), order=euler, units=units, naming=naming)
+
+
+def export_glb(obj, path: str, body: bool = True, naming: str = "smpl") -> str:
+    """Write the PoseGen rig's current action as .glb."""
     from posegen.exporters.gltf import write_glb
 
-    if fmt not in ("bvh", "glb"):
-        raise FormatError(f"unknown export format {fmt!r}; valid: bvh, glb")
+    return write_glb(rig_mod.motion_from_rig(obj), bpy.path.ensure_ext(path, ".glb"), body=body, naming=naming)
+
+
+def scene_cameras(context, frames: int, width: int, height: int) -> list:
+    """The scene's active camera at each of `frames` frames from the scene's start, as
+    PinholeCameras (Y-up metres) with the camera's lens, sensor fit and shift."""
+    from posegen.exporters.openpose import camera_from_lens
+
+    camera = context.scene.camera
+    if camera is None or camera.type != "CAMERA":
+        raise FormatError("the scene has no active camera; add one or choose a fitted camera")
+    if camera.data.type != "PERSP":
+        raise FormatError(f"camera {camera.name!r} is {camera.data.type.lower()}; pose guides need a perspective camera")
+    z_up_to_y_up = rig_mod.Y_UP_TO_Z_UP.T
+    current = context.scene.frame_current
+    out = []
+    try:
+        for f in range(frames):
+            context.scene.frame_set(context.scene.frame_start + f)
+            m = np.array(camera.matrix_world)
+            rotation = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)  # without the object's scale
+            data = camera.data
+            sensor = data.sensor_height if data.sensor_fit == "VERTICAL" else data.sensor_width
+            out.append(camera_from_lens(z_up_to_y_up @ m[:3, 3], z_up_to_y_up @ -rotation[:, 2], z_up_to_y_up @ rotation[:, 1],
+                                        data.lens, sensor, width, height, data.sensor_fit, (data.shift_x, data.shift_y)))
+    finally:
+        context.scene.frame_set(current)
+    return out
+
+
+def export_guides(context, obj, folder: str, options, scene_camera: bool = False) -> str:
+    """Write the PoseGen rig's current action as a pose-guide folder (exporters/openpose.py),
+    seen by the scene's camera or a camera fitted to the motion."""
+    from posegen.exporters.openpose import write_pose_guides
+
     motion = rig_mod.motion_from_rig(obj)
-    path = bpy.path.abspath(path)
-    if not path.lower().endswith("." + fmt):
-        path += "." + fmt
-    return write_bvh(motion, path) if fmt == "bvh" else write_glb(motion, path, body=body)
+    if scene_camera:
+        # The rig's keys: one per scene frame from the start; the object's placement moves it.
+        placement = np.array(obj.matrix_world)
+        if np.abs(placement[:3, :3] - np.eye(3)).max() > 1e-6:
+            raise FormatError(f"{obj.name} is rotated or scaled; pose guides from the scene camera need it unrotated")
+        offset = rig_mod.Y_UP_TO_Z_UP.T @ placement[:3, 3]
+        motion = Motion.from_rotations(motion.root_translation + offset, motion.local_quat_wxyz, motion.rest_offsets,
+                                       motion.fps, action=motion.action, style=motion.style)
+        cameras = scene_cameras(context, motion.num_frames, *options.canvas)
+        return write_pose_guides(motion, folder, options, cameras=cameras)
+    return write_pose_guides(motion, folder, options)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
-from mathutils import Matrix
 
 from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rest_joint_positions
@@ -37,8 +36,9 @@ def layered_actions() -> bool:
 
 
 def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
-    """A new armature object for the motion's rest skeleton (no animation yet)."""
-    collection = collection or bpy.context.scene.collection
+    """A new armature object for the motion's rest skeleton (no animation yet), in
+    `collection` (default: the active one)."""
+    collection = collection or bpy.context.collection
     arm = bpy.data.armatures.new(name)
     obj = bpy.data.objects.new(name, arm)
     collection.objects.link(obj)
@@ -79,9 +79,10 @@ def is_posegen_rig(obj) -> bool:
         all(n in obj.pose.bones for n in JOINT_NAMES)
 
 
-def _channels(motion: Motion, fps: float, start_frame: float) -> list[tuple[str, int, str, np.ndarray]]:
-    """(data path, index, bone, keys (T, 2) of frame and value) for every animated channel."""
-    frames = start_frame + np.arange(motion.num_frames) * (fps / motion.fps)
+def _channels(motion: Motion, start_frame: float) -> list[tuple[str, int, str, np.ndarray]]:
+    """(data path, index, bone, keys (T, 2) of frame and value) for every animated channel:
+    one key per frame of the motion, from start_frame."""
+    frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
     bind = rest_joint_positions(motion.rest_offsets)
     location = motion.root_translation - bind[0]  # in the pelvis bone's frame = Y-up
     out = []
@@ -121,23 +122,41 @@ def new_action(obj, name: str):
     return action, new_fcurve
 
 
-def key_motion(obj, motion: Motion, fps: float | None = None, start_frame: float = 0.0, name: str | None = None):
-    """Key the motion on a PoseGen rig as a new action, in bulk; returns the action.
-
-    fps: the scene rate the keys are placed for (default: the motion's own); frame i of the
-    motion lands on start_frame + i * fps / motion.fps.
-    """
-    fps = fps or motion.fps
+def key_motion(obj, motion: Motion, start_frame: float = 0.0, name: str | None = None):
+    """Key the motion on a PoseGen rig as a new action, in bulk, frame i of the motion on
+    scene frame start_frame + i (resample the motion to the scene's rate first); returns the
+    action. The action records the motion's labels and rate, so that reading it back gives
+    the same animation names as the command line."""
     action, new_fcurve = new_action(obj, name or (motion.action or "PoseGen"))
     interpolation = np.full(motion.num_frames, LINEAR, dtype=np.int32)
-    for path, index, bone, keys in _channels(motion, fps, start_frame):
+    for path, index, bone, keys in _channels(motion, start_frame):
         fc = new_fcurve(path, index, bone)
         fc.keyframe_points.add(len(keys))
         fc.keyframe_points.foreach_set("co", keys.astype(np.float32).ravel())
         fc.keyframe_points.foreach_set("interpolation", interpolation)
         fc.update()
     action["posegen_fps"] = float(motion.fps)
+    action["posegen_action"] = motion.action or ""
+    action["posegen_style"] = motion.style or ""
     return action
+
+
+def keep_current_action(obj) -> None:
+    """Before a new action replaces obj's: the current one gets a fake user (it survives save
+    and reload with no object using it) and a strip on a muted NLA track (it stays in view in
+    the NLA editor, ready to be unmuted or blended)."""
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        return
+    action = ad.action
+    action.use_fake_user = True
+    track = ad.nla_tracks.new()
+    track.name = f"PoseGen: {action.name}"
+    start = int(action.frame_range[0])
+    strip = track.strips.new(action.name, start, action)
+    if layered_actions() and ad.action_slot is not None:
+        strip.action_slot = ad.action_slot
+    track.mute = True
 
 
 def add_body(rig):
@@ -203,9 +222,5 @@ def motion_from_rig(obj) -> Motion:
                       for n in JOINT_NAMES], 1)
     root = location + rest_joint_positions(rest)[0]
     fps = float(action.get("posegen_fps", bpy.context.scene.render.fps / bpy.context.scene.render.fps_base))
-    return Motion.from_rotations(root, quats, rest, fps, action=action.name)
-
-
-def place(obj, x_offset: float) -> None:
-    """Move a rig sideways (Blender X) so several samples stand side by side."""
-    obj.matrix_world = Matrix.Translation((x_offset, 0.0, 0.0))
+    return Motion.from_rotations(root, quats, rest, fps, action=action.get("posegen_action") or action.name,
+                                 style=action.get("posegen_style") or None)

@@ -60,8 +60,9 @@ class PoseGuideError(PoseGenError):
 @dataclasses.dataclass(frozen=True)
 class PinholeCamera:
     """A pinhole camera at `position` looking at `target` (Y-up metres); `focal` in pixels,
-    principal point `principal` (x, y) pixels, or the image centre when None. Image x runs
-    right, y down (OpenPose's pixels)."""
+    principal point `principal` (x, y) pixels, or the image centre when None; `up` the
+    world direction that appears upwards (a rolled camera tilts it). Image x runs right, y
+    down (OpenPose's pixels)."""
 
     width: int = 512
     height: int = 512
@@ -69,6 +70,7 @@ class PinholeCamera:
     position: tuple[float, float, float] = (0.0, 1.0, 4.0)
     target: tuple[float, float, float] = (0.0, 0.9, 0.0)
     principal: tuple[float, float] | None = None
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
 
     def __post_init__(self) -> None:
         if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE) or not self.focal > 0:
@@ -85,9 +87,9 @@ class PinholeCamera:
         """(3, 3) rows: image right, image down, viewing direction."""
         forward = np.subtract(self.target, self.position).astype(np.float64)
         forward /= np.linalg.norm(forward)
-        right = np.cross(forward, [0.0, 1.0, 0.0])
+        right = np.cross(forward, self.up)
         if np.linalg.norm(right) < 1e-9:
-            raise PoseGuideError("camera looks straight up or down; move the target")
+            raise PoseGuideError("camera looks along its up direction; move the target or give another up")
         right /= np.linalg.norm(right)
         down = np.cross(forward, right)
         return np.stack([right, down, forward])
@@ -112,7 +114,25 @@ class PinholeCamera:
 
     def to_json(self) -> dict:
         return {"width": self.width, "height": self.height, "focal": self.focal, "position": list(self.position),
-                "target": list(self.target), "principal_point": list(self.principal_point)}
+                "target": list(self.target), "up": list(self.up), "principal_point": list(self.principal_point)}
+
+
+def camera_from_lens(position, forward, up, lens_mm: float, sensor_mm: float, width: int, height: int,
+                     sensor_fit: str = "AUTO", shift: tuple[float, float] = (0.0, 0.0)) -> PinholeCamera:
+    """A PinholeCamera from a physical camera (as Blender describes one): Y-up position,
+    viewing direction and up direction; focal length and sensor size in mm; which image
+    side the sensor spans ("AUTO": the longer, "HORIZONTAL", "VERTICAL"); lens shift as a
+    share of the longer side (Blender's shift_x, shift_y: the view moves right and up, so the
+    principal point moves left and down)."""
+    fit = sensor_fit if sensor_fit != "AUTO" else ("HORIZONTAL" if width >= height else "VERTICAL")
+    focal = lens_mm / sensor_mm * (width if fit == "HORIZONTAL" else height)
+    longer = max(width, height)
+    principal = (0.5 * width - shift[0] * longer, 0.5 * height + shift[1] * longer)
+    p = np.asarray(position, np.float64)
+    tx, ty, tz = (float(v) for v in p + np.asarray(forward, np.float64))
+    px, py, pz = (float(v) for v in p)
+    ux, uy, uz = (float(v) for v in up)
+    return PinholeCamera(width, height, float(focal), (px, py, pz), (tx, ty, tz), principal, (ux, uy, uz))
 
 
 CAMERA_MODES = ("fixed", "follow", "orbit")
@@ -323,23 +343,29 @@ def guide_cameras(motion: Motion, options: GuideOptions) -> list[PinholeCamera]:
     return align_to_reference(cameras, motion, options.reference) if options.reference else cameras
 
 
-def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = GuideOptions()) -> str:
+def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = GuideOptions(),
+                      cameras: list[PinholeCamera] | None = None) -> str:
     """Write `folder`/ with, per frame f: coco18/ and body25/frame_{f:06d}_keypoints.json
     (OpenPose / ControlNet JSON), dwpose/frame_{f:06d}.png (DWPose drawing); with
     options.video dwpose.mp4; with options.maps depth/, normal/, semantic_map/, mask/ images
     of the body; and camera.json (each frame's camera). The folder appears complete or not
-    at all (built beside it, then renamed). Returns the folder."""
+    at all (built beside it, then renamed). `cameras` (one per frame, after any resampling)
+    replace the options' camera track and reference. Returns the folder."""
     from .png import write_png
     from .pose_drawing import draw_dwpose_body
 
     if options.fps is not None:
         motion = motion.resampled(options.fps)
-    cameras = guide_cameras(motion, options)
-    width, height = options.canvas
+    mode = options.camera if cameras is None else "given"
+    if cameras is None:
+        cameras = guide_cameras(motion, options)
+    elif len(cameras) != motion.num_frames:
+        raise PoseGuideError(f"{len(cameras)} cameras for {motion.num_frames} frames; give one per frame")
+    width, height = cameras[0].width, cameras[0].height
     keypoints = {layout: keypoints_2d(motion, cameras, layout) for layout in LAYOUTS}
     with atomic_folder(folder) as tmp:
         with open(os.path.join(tmp, "camera.json"), "w") as f:
-            json.dump({"fps": motion.fps, "frames": motion.num_frames, "mode": options.camera,
+            json.dump({"fps": motion.fps, "frames": motion.num_frames, "mode": mode,
                        "reference": dataclasses.asdict(options.reference) if options.reference else None,
                        "cameras": [c.to_json() for c in cameras]}, f, indent=1)
         for layout, per_frame in keypoints.items():

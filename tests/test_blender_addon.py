@@ -49,7 +49,7 @@ def test_legacy_zip_installs_with_blender_341s_add_on_installer(legacy_zip, tmp_
     rep = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
     assert "Blender 3.4" in r.stdout
     assert rep["install"] == ["FINISHED"] and rep["enable"] == ["FINISHED"], rep
-    assert {"generate", "export", "interpolate"} <= set(rep["operators"])
+    assert {"generate", "export_bvh", "export_glb", "export_guides", "interpolate"} <= set(rep["operators"])
     assert rep["generate"] == ["FINISHED"] and rep["rigs"] == 1 and rep["bones"] == 24
 
 
@@ -71,41 +71,65 @@ def addon_run(built, tmp_path_factory):
 
 def test_extension_installs_and_enables_in_bpy(addon_run):
     rep, _, _ = addon_run
-    assert rep["enabled"] and {"generate", "interpolate", "timeline", "export"} <= set(rep["operators"])
+    assert rep["enabled"] and {"generate", "interpolate", "timeline", "export_bvh", "export_glb", "export_guides"} <= set(rep["operators"])
+    assert rep["export_menu"] and rep["default_action"] == "walk"
 
 
 def test_generated_rigs_follow_the_generator(addon_run):
-    """Two rigs side by side whose joints follow the Generator's motions (same seed) exactly."""
+    """Two rigs side by side from the 3D cursor, in the active collection, whose joints follow
+    the Generator's motions (same seed) exactly, keyed from the scene's start frame."""
     rep, _, expected = addon_run
     assert rep["generate"] == [True, ""] and len(rep["rigs"]) == 2 and len(rep["meshes"]) == 2
-    assert rep["scene_fps"] == expected[0].fps and rep["frame_range"] == [0, 29]
+    assert rep["rig_collections"] == ["Characters"]
+    assert rep["scene_fps"] == expected[0].fps and rep["frame_range"] == [1, 30]
     for i, name in enumerate(sorted(rep["rig_joints"])):
         rig = rep["rig_joints"][name]
         joints = np.asarray(rig["frames"])[:, [rig["names"].index(n) for n in JOINT_NAMES]]
-        joints[..., 0] -= rig["x"]
-        assert rig["x"] == pytest.approx(1.0 * i)
+        assert rig["location"] == pytest.approx([2.0 + 1.0 * i, 3.0, 0.0])
+        joints -= np.array([2.0 + 1.0 * i, 0.0, -3.0])  # the cursor, Z-up (x, y) -> Y-up (x, -z)
         assert np.abs(joints - expected[i].joints).max() < 1e-4, name
     assert sorted(rep["bone_names"]) == sorted(JOINT_NAMES)
     assert all(rep["parents"][n] == (JOINT_NAMES[PARENTS[j]] if j else None) for j, n in enumerate(JOINT_NAMES))
 
 
-def test_export_operator_files_read_back_to_the_motion(addon_run):
+def test_export_operators_write_the_command_lines_files(addon_run):
     rep, out, expected = addon_run
-    assert rep["export_bvh"] == [True, ""] and rep["export_glb"] == [True, ""]
+    assert rep["export_bvh"] == [True, ""] and rep["export_glb"] == [True, ""] and rep["export_bvh_cm_mixamo"] == [True, ""]
     clip = bvh.read(str(out / "ours.bvh"))
     assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - expected[0].joints).max() < 1e-4
+    cm = bvh.read(str(out / "ours_cm.bvh"))
+    assert cm.names[0] == "mixamorig:Hips" and tuple(cm.channels[0][3:]) == ("Xrotation", "Yrotation", "Zrotation")
+    assert np.abs(cm.world_positions[:, 0] / 100 - expected[0].joints[:, 0]).max() < 1e-4
     assert np.abs(read_glb(str(out / "ours.glb"))[0].joints - expected[0].joints).max() < 1e-4
+    ok, message = rep["export_relative_unsaved"]
+    assert not ok and "not saved yet" in message
+
+
+def test_pose_guides_from_the_scene_camera_match_blenders_projection(addon_run):
+    """The guide keypoint of the left knee lands where Blender's own camera projection puts
+    the bone (lens, shift, rotation of the scene camera), within 0.5 px."""
+    rep, out, _ = addon_run
+    assert rep["export_guides"] == [True, ""]
+    assert {"camera.json", "coco18", "body25", "dwpose", "mask"} <= set(rep["guides_files"])
+    frame = json.load(open(out / "guides" / "body25" / "frame_000005_keypoints.json"))
+    kp = np.asarray(frame["people"][0]["pose_keypoints_2d"]).reshape(25, 3)
+    from posegen.exporters.openpose import LAYOUTS
+
+    knee = kp[LAYOUTS["body25"].index("left_knee")]
+    assert knee[2] == 1 and np.abs(knee[:2] - rep["blender_knee_pixel"]).max() < 0.5, (knee, rep["blender_knee_pixel"])
+    assert json.load(open(out / "guides" / "camera.json"))["mode"] == "given"
 
 
 def test_blenders_own_exporters_take_the_rig_and_reimport_the_pose(addon_run):
-    rep, _, _ = addon_run
+    rep, _, expected = addon_run
     assert rep["blender_files"] == ["blender.bvh", "blender.glb"]
     rig0 = rep["rig_joints"][sorted(rep["rig_joints"])[0]]
-    frame10 = np.asarray(rig0["frames"][10])
+    frame10 = np.asarray(rig0["frames"][10]) - np.array([2.0, 0.0, -3.0])
     assert rep["reimport_bvh_bones"] == rep["reimport_glb_bones"] == 24
-    assert np.abs(np.asarray(rep["reimport_bvh"]) - frame10).max() < 1e-4
+    assert np.abs(np.asarray(rep["reimport_bvh_frames"][10]) - frame10).max() < 1e-4  # Blender's BVH leaves the placement out
     glb = np.asarray(rep["reimport_glb"])[[rep["reimport_glb_names"].index(n) for n in rig0["names"]]]
-    assert np.abs(glb - frame10).max() < 1e-4
+    # glTF keeps scene time: the import's frame 10 is the rig's scene frame 10 (its 10th key, index 9).
+    assert np.abs(glb - np.asarray(rig0["frames"][9])).max() < 1e-4
 
 
 def test_read_glb_takes_blenders_own_glb_export(addon_run):
@@ -115,7 +139,7 @@ def test_read_glb_takes_blenders_own_glb_export(addon_run):
     motions = read_glb(str(out / "blender.glb"))
     motion = next(m for m in motions if m.metadata["animation"] == "walk")
     assert motion.num_frames == expected[0].num_frames and motion.fps == pytest.approx(expected[0].fps, rel=1e-3)
-    assert np.abs(motion.joints - expected[0].joints).max() < 1e-3
+    assert np.abs(motion.joints - motion.joints[0, 0] - (expected[0].joints - expected[0].joints[0, 0])).max() < 1e-3
 
 
 def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
@@ -123,12 +147,39 @@ def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
     assert rep["export_non_rig"][0] is False and "is not a PoseGen rig" in rep["export_non_rig"][1]
     assert rep["generate_on_non_rig"][0] is False and "not a PoseGen rig" in rep["generate_on_non_rig"][1]
     assert rep["export_missing_folder"][0] is False and "does not exist" in rep["export_missing_folder"][1]
-    assert rep["objects_unchanged"] and rep["no_stray_files"] == ["blender.bvh", "blender.glb", "ours.bvh", "ours.glb"]
+    assert rep["generate_failing"][0] is False and "body mesh failed" in rep["generate_failing"][1]
+    assert rep["fps_after_failure"] == 25.0 and rep["objects_unchanged"]
+    assert rep["no_stray_files"] == ["blender.bvh", "blender.glb", "guides", "ours.bvh", "ours.glb", "ours_cm.bvh"]
 
 
-def test_new_action_on_a_rig_interpolation_and_timeline(addon_run):
+def test_generate_keeps_the_scene_rate_and_keys_whole_frames(addon_run):
+    """At the scene's 25 fps (kept): a 40-frame walk at the model's 20 fps becomes 49 keys,
+    one per whole frame, whose poses are the foot-locked motion resampled to 25 fps."""
+    from posegen_core.footlock import foot_lock
+
+    rep, _, _ = addon_run
+    assert rep["generate_scene_fps"] == [True, ""] and rep["scene_fps_kept"] == 25.0
+    keys = rep["scene_fps_keys"]
+    assert keys == [float(k) for k in range(1, len(keys) + 1)]
+    want = foot_lock(Generator.load().generate("walk", frames=40, seed=4)[0]).resampled(25.0)
+    assert len(keys) == want.num_frames == 49
+    rig = np.asarray(rep["scene_fps_joints"])
+    names = rep["rig_joints"][sorted(rep["rig_joints"])[0]]["names"]
+    rig = rig[:, [names.index(n) for n in JOINT_NAMES]] - np.array([2.0, 0.0, -3.0])
+    assert np.abs(rig - want.joints).max() < 1e-4
+
+
+def test_new_action_on_a_rig_keeps_the_earlier_one(addon_run):
     rep, _, _ = addon_run
     assert rep["generate_on_rig"] == [True, ""] and rep["actions_added"] == 1
+    assert rep["frame_end_after_longer"] == 99  # 80 frames at the model's 20 fps are 99 at the scene's 25
+    (track,) = rep["nla"]
+    assert track[1] is True and track[2] == ["walk"]  # muted, holding the earlier action
+    assert rep["earlier_action_after_reload"]
+
+
+def test_interpolation_and_timeline(addon_run):
+    rep, _, _ = addon_run
     assert rep["interpolate"] == [True, ""] and rep["interpolate_rigs"] == 3
     assert rep["timeline"] == [True, ""] and rep["timeline_frames"] == 45
 
@@ -138,7 +189,7 @@ def _check_batch_output(out, count, frames):
     assert names == ["walk.blend", "walk.glb", "walk.manifest.json"] + [f"walk_{i:03d}.bvh" for i in range(count)]
     expected = Generator.load().generate("walk", n=count, frames=frames, seed=2)
     motions = read_glb(os.path.join(out, "walk.glb"))
-    assert len(motions) == count
+    assert [m.metadata["animation"] for m in motions] == [f"walk_{i:03d}" for i in range(count)]  # as the CLI names them
     for m, e in zip(motions, expected):
         assert np.abs(m.joints - e.joints).max() < 1e-4
     clip = bvh.read(os.path.join(out, f"walk_{count - 1:03d}.bvh"))
