@@ -238,3 +238,20 @@ def test_blenders_own_z_up_bvh_reads_back_upright(addon_run):
     assert motion.metadata["retarget"]["up"] == "z" and motion.metadata["retarget"]["scale"] == 1.0
     want = retarget.canonical_facing(expected[0].joints)
     assert np.abs(motion.joints - want).max() < 1e-3
+
+
+def test_batch_writes_pose_guides_with_the_command_lines_flags(tmp_path):
+    out = tmp_path / "out"
+    flags = ["--action", "run", "--frames", "16", "--format", "openpose", "--foot-lock", "--guide-size", "256x384",
+             "--guide-maps", "mask", "--guide-video", "--guide-camera", "follow"]
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), *flags, "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    folder = out / "run_000_openpose"
+    assert sorted(os.listdir(folder)) == ["body25", "camera.json", "coco18", "dwpose", "dwpose.mp4", "mask"]
+    assert len(os.listdir(folder / "dwpose")) == len(os.listdir(folder / "mask")) == 16
+    assert json.load(open(folder / "camera.json"))["mode"] == "follow"
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), "--action", "run", "--format",
+                        "openpose", "--guide-size", "255x384", "--guide-video", "--out", str(tmp_path / "bad")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "even image sides" in r.stderr and "Traceback" not in r.stderr
