@@ -63,6 +63,12 @@ FPS_MODES = [("SCENE", "Scene's", "Keep the scene's frame rate; the motion is re
              ("CUSTOM", "Custom", "Set the scene to the rate below")]
 
 
+class POSEGEN_PG_bone_pair(bpy.types.PropertyGroup):
+    """One row of a character's bone map: an SMPL joint and the armature's bone at its place."""
+    joint: StringProperty(name="Joint")
+    bone: StringProperty(name="Bone", description="The armature's bone at this SMPL joint (empty: none)")
+
+
 class POSEGEN_PG_segment(bpy.types.PropertyGroup):
     action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
@@ -124,6 +130,28 @@ class POSEGEN_OT_generate(_PoseGenOperator):
         return operations.generate(context, s.action, style, s.frames, s.count, s.seed, _fps(s),
                                    on_rig=context.active_object if s.on_selected else None, body=s.body,
                                    foot_lock=s.foot_lock)
+
+
+class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
+    """Map the 24 SMPL joints to the selected armature's bones from their names (Rigify, Mixamo,
+    Unreal, ...); the map is kept on the armature and can be edited below"""
+    bl_idname = "posegen.detect_bone_map"
+    bl_label = "Detect bone map"
+
+    def run(self, context, s):
+        return operations.detect_bone_map(context.active_object)
+
+
+class POSEGEN_OT_generate_on_character(_PoseGenOperator):
+    """Generate a motion and key it on the selected character's armature through its bone map
+    (world-space rotations; the root scaled by leg length); the earlier action is kept"""
+    bl_idname = "posegen.generate_on_character"
+    bl_label = "Generate on character"
+
+    def run(self, context, s):
+        style = None if s.style == "ANY" else s.style
+        return operations.generate_on_character(context, context.active_object, s.action, style, s.frames, s.seed,
+                                                _fps(s), foot_lock=s.foot_lock)
 
 
 class POSEGEN_OT_interpolate(_PoseGenOperator):
@@ -268,6 +296,13 @@ class POSEGEN_UL_segments(bpy.types.UIList):
         row.prop(item, "frames", text="")
 
 
+class POSEGEN_UL_bone_map(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.label(text=item.joint)
+        row.prop_search(item, "bone", data.data, "bones", text="")
+
+
 class POSEGEN_PT_panel(bpy.types.Panel):
     bl_label = "PoseGen"
     bl_space_type = "VIEW_3D"
@@ -284,6 +319,14 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         for name in ("count", "seed", "on_selected", "body", "foot_lock"):
             col.prop(s, name)
         col.operator(POSEGEN_OT_generate.bl_idname, icon="ARMATURE_DATA")
+        obj = context.active_object
+        if obj is not None and obj.type == "ARMATURE" and "posegen_rig" not in obj.keys():
+            box = self.layout.box()
+            box.label(text=f"Character: {obj.name}")
+            box.operator(POSEGEN_OT_detect_bone_map.bl_idname, icon="BONE_DATA")
+            if len(obj.posegen_bones):
+                box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
+            box.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
         box = self.layout.box()
         box.label(text="Interpolate")
         box.prop(s, "to_action")
@@ -305,7 +348,8 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         row.operator(POSEGEN_OT_export_guides.bl_idname, text="Guides")
 
 
-CLASSES = (POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate, POSEGEN_OT_interpolate,
+CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate,
+           POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
            POSEGEN_OT_export_glb, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
 
@@ -314,11 +358,15 @@ def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.posegen = PointerProperty(type=POSEGEN_PG_settings)
+    bpy.types.Object.posegen_bones = CollectionProperty(type=POSEGEN_PG_bone_pair)
+    bpy.types.Object.posegen_bone_index = IntProperty()
     bpy.types.TOPBAR_MT_file_export.append(_export_menu)
 
 
 def unregister():
     bpy.types.TOPBAR_MT_file_export.remove(_export_menu)
+    del bpy.types.Object.posegen_bone_index
+    del bpy.types.Object.posegen_bones
     del bpy.types.Scene.posegen
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -151,6 +151,37 @@ def timeline(context, segments: list[tuple[str, int]], seed: int, style: str | N
     return f"timeline of {len(segments)} segment(s), {motion.num_frames} frames"
 
 
+def detect_bone_map(obj) -> str:
+    """Detect the character's bone map from its bone names and keep it on the armature."""
+    from posegen_core.character import detect_bone_map as detect
+
+    from . import character
+
+    character.check_target(obj)
+    bone_map = detect(character.skeleton_of(obj), repr(obj.name))
+    character.keep_bone_map(obj, bone_map)
+    return f"{len(bone_map)} of 24 SMPL joints mapped to bones of {obj.name}"
+
+
+def generate_on_character(context, obj, action: str, style: str | None, frames: int, seed: int,
+                          fps: float | None = None, model: str | None = None, foot_lock: bool = False) -> str:
+    """Generate one motion and key it on the user's armature through its bone map (kept on
+    the armature, or detected), as a new action; the earlier action stays on a muted NLA
+    track."""
+    from . import character
+
+    character.check_target(obj)
+    bone_map = character.bone_map_of(obj)
+    motion = generator(model).generate(action, n=1, frames=frames, seed=seed, style=style)[0]
+    with _undo_on_error(context):
+        (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
+        character.key_on_character(obj, motion, bone_map, context.scene.frame_start, f"{action} (PoseGen)")
+        if not obj.posegen_bones:
+            character.keep_bone_map(obj, bone_map)
+        _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
+    return f"{action} on {obj.name} ({len(bone_map)} bones mapped)"
+
+
 def output_path(path: str) -> str:
     """An export path as the user typed it: `//` is the .blend file's folder (refused while the
     file is unsaved, as it has no folder yet), `~` the home folder."""

@@ -122,19 +122,25 @@ def new_action(obj, name: str):
     return action, new_fcurve
 
 
+def key_channels(obj, name: str, channels) -> object:
+    """A new action on obj keyed in bulk, linearly: channels are (data path, index, group,
+    keys (T, 2) of frame and value); returns the action."""
+    action, new_fcurve = new_action(obj, name)
+    for path, index, group, keys in channels:
+        fc = new_fcurve(path, index, group)
+        fc.keyframe_points.add(len(keys))
+        fc.keyframe_points.foreach_set("co", keys.astype(np.float32).ravel())
+        fc.keyframe_points.foreach_set("interpolation", np.full(len(keys), LINEAR, dtype=np.int32))
+        fc.update()
+    return action
+
+
 def key_motion(obj, motion: Motion, start_frame: float = 0.0, name: str | None = None):
     """Key the motion on a PoseGen rig as a new action, in bulk, frame i of the motion on
     scene frame start_frame + i (resample the motion to the scene's rate first); returns the
     action. The action records the motion's labels and rate, so that reading it back gives
     the same animation names as the command line."""
-    action, new_fcurve = new_action(obj, name or (motion.action or "PoseGen"))
-    interpolation = np.full(motion.num_frames, LINEAR, dtype=np.int32)
-    for path, index, bone, keys in _channels(motion, start_frame):
-        fc = new_fcurve(path, index, bone)
-        fc.keyframe_points.add(len(keys))
-        fc.keyframe_points.foreach_set("co", keys.astype(np.float32).ravel())
-        fc.keyframe_points.foreach_set("interpolation", interpolation)
-        fc.update()
+    action = key_channels(obj, name or (motion.action or "PoseGen"), _channels(motion, start_frame))
     action["posegen_fps"] = float(motion.fps)
     action["posegen_action"] = motion.action or ""
     action["posegen_style"] = motion.style or ""

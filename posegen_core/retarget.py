@@ -7,6 +7,7 @@ skeleton lacks (spine3, the hands) are made up from their neighbours.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -104,9 +105,11 @@ def _plain(name: str) -> str:
     return plain.translate(_SEPARATORS)
 
 
-def detect_joint_map(clip: BvhClip) -> dict[str, str]:
-    """The known map whose required joints all exist in the clip (names without namespace)."""
-    present = {_plain(n) for n in clip.names}
+def detect_joint_map(names: Sequence[str], where: str) -> dict[str, str]:
+    """The known map whose required joints are all among `names` (compared without namespace,
+    prefix, separators or case), as {SMPL joint: known name}; errors say which skeleton it
+    looks like and what it lacks, naming `where` (a file, an armature)."""
+    present = {_plain(n) for n in names}
     missing_by_map = {}
     for name, joint_map in KNOWN_MAPS.items():
         required = [v for k, v in joint_map.items() if k not in OPTIONAL_JOINTS]
@@ -120,16 +123,22 @@ def detect_joint_map(clip: BvhClip) -> dict[str, str]:
 
         hints = []
         for m in missing:
-            near = difflib.get_close_matches(_plain(m), [_plain(n) for n in clip.names], n=1, cutoff=0.5)
-            hints.append(f"{m}" + (f" (closest in the file: {next(n for n in clip.names if _plain(n) == near[0])!r})"
+            near = difflib.get_close_matches(_plain(m), [_plain(n) for n in names], n=1, cutoff=0.5)
+            hints.append(f"{m}" + (f" (closest there: {next(n for n in names if _plain(n) == near[0])!r})"
                                    if near else ""))
-        raise RetargetError(f"{clip.path}: looks like the {closest} skeleton but lacks {', '.join(hints)}; "
-                            "pass joint_map={smpl_name: clip_joint_name}")
+        raise RetargetError(f"{where}: looks like the {closest} skeleton but lacks {', '.join(hints)}; "
+                            "pass joint_map={smpl_name: joint_name}")
     raise RetargetError(
-        f"{clip.path}: skeleton not recognised ({len(clip.names)} joints: {', '.join(clip.names[:12])}"
-        f"{', ...' if len(clip.names) > 12 else ''}); known skeletons: {', '.join(KNOWN_MAPS)}; "
-        "pass joint_map={smpl_name: clip_joint_name}"
+        f"{where}: skeleton not recognised ({len(names)} joints: {', '.join(names[:12])}"
+        f"{', ...' if len(names) > 12 else ''}); known skeletons: {', '.join(KNOWN_MAPS)}; "
+        "pass joint_map={smpl_name: joint_name}"
     )
+
+
+def resolve_joint_map(joint_map: dict[str, str], names: Sequence[str]) -> dict[str, str]:
+    """{SMPL joint: name as `names` spell it} for the map's joints that are among them."""
+    by_plain = {_plain(n): n for n in names}
+    return {smpl: by_plain[_plain(v)] for smpl, v in joint_map.items() if _plain(v) in by_plain}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,7 +280,7 @@ def retarget_joints(
     up: the file's up axis (y, -y, z, -z, x, -x), "auto" to detect it from the pose.
     keep_first_frame: keep frame 0 even when it is a reference T-pose (dropped by default).
     """
-    joint_map = detect_joint_map(clip) if joint_map is None else dict(joint_map)
+    joint_map = detect_joint_map(clip.names, clip.path) if joint_map is None else dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
         raise RetargetError(f"joint_map names unknown SMPL joints {unknown}; valid: {', '.join(JOINT_NAMES)}")

@@ -255,3 +255,74 @@ def test_batch_writes_pose_guides_with_the_command_lines_flags(tmp_path):
                         "openpose", "--guide-size", "255x384", "--guide-video", "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 2 and "even image sides" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.fixture(scope="module")
+def character_run(built, tmp_path_factory):
+    """The report of tests/tools/blender_character_check.py: generated walks retargeted onto
+    Rigify's human metarig and a Mixamo-named FBX-style armature through the installed zip."""
+    zip_path, _ = built
+    tmp = tmp_path_factory.mktemp("characters")
+    out = tmp / "out"
+    out.mkdir()
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", "blender_character_check.py"), zip_path, str(out)],
+                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+
+
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+@pytest.mark.parametrize("which", ["rigify", "mixamo"])
+def test_generated_walk_retargets_onto_characters(character_run, which):
+    """On the 159-bone metarig and the Mixamo-named armature (A-pose, random rolls, cm bones in
+    a 0.01-scaled object turned 90 degrees): every mapped bone points where its SMPL joint's
+    bone points in the generated walk (the goal: within 10 degrees; measured: under 0.01), the
+    posed bones are where posegen_core.character puts them, and the feet step and travel."""
+    from posegen_core import metrics
+    from posegen_core.character import Skeleton, posed_heads, retarget_motion
+
+    rep = character_run[which]
+    assert character_run[f"{which}_generate"] == [True, ""]
+    motion = Generator.load().generate("walk", frames=40, seed=3)[0]
+    names, heads, tails = rep["pose_bones"], np.asarray(rep["heads"]), np.asarray(rep["tails"])
+    bone_map = rep["bone_map"]
+    assert len(bone_map) >= 22 and bone_map["left_knee"] in names
+    worst = 0.0
+    for j, bone in bone_map.items():
+        child = {"pelvis": "spine1", "spine3": "neck"}.get(j) or next(
+            (c for c in JOINT_NAMES if PARENTS[JOINT_NAMES.index(c)] == JOINT_NAMES.index(j)), None)
+        if child is None or (j == "spine3" and "spine3" not in bone_map):
+            continue
+        source = (motion.joints[:, JOINT_NAMES.index(child)] - motion.joints[:, JOINT_NAMES.index(j)]) @ Y_UP_TO_Z_UP.T
+        b = names.index(bone)
+        target = tails[:, b] - heads[:, b]
+        cos = np.sum(source * target, -1) / np.linalg.norm(source, axis=-1) / np.linalg.norm(target, axis=-1)
+        worst = max(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
+    assert worst < 0.01, worst
+    sk = rep["skeleton"]
+    skeleton = Skeleton(tuple(sk["names"]), np.asarray(sk["parents"]), np.asarray(sk["heads"]), np.asarray(sk["tails"]),
+                        np.asarray(sk["rest"]))
+    world = np.asarray(rep["matrix_world"])
+    rotation = world[:3, :3] / np.linalg.norm(world[:3, :3], axis=0)
+    quats, location = retarget_motion(motion, skeleton, bone_map, np.linalg.inv(rotation) @ Y_UP_TO_Z_UP)
+    predicted = posed_heads(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
+    in_world = predicted @ world[:3, :3].T + world[:3, 3]
+    order = [skeleton.names.index(n) for n in names]
+    assert np.abs(in_world[:, order] - heads).max() < 1e-4
+    ankles = np.stack([heads[:, names.index(bone_map[f"{side}_ankle"])] for side in ("left", "right")], 1)
+    travel = np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1)
+    assert (travel > 1.0).all(), travel  # both feet travel over a metre in 2 s
+    assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2
+
+
+def test_character_actions_are_kept_and_the_map_is_saved(character_run):
+    rep = character_run
+    assert rep["metarig_bones"] == 159 and rep["rigify_detect"] == [True, ""]
+    (track,) = rep["nla"]
+    assert track[1] is True and track[2] == ["walk (PoseGen)"] and rep["rigify_second"] == [True, ""]
+    ok, message = rep["bad_map"]
+    assert not ok and "uses a bone for several joints: mixamorig:LeftUpLeg" in message and rep["actions_unchanged"]
+    assert rep["map_after_reload"] == rep["rigify"]["bone_map"]

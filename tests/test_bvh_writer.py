@@ -36,7 +36,7 @@ def test_mixamo_names_retarget_back(tmp_path):
     motion = some_motion()
     path = write_bvh(motion, str(tmp_path / "mixamo.bvh"), naming="mixamo")
     clip = bvh.read(path)
-    assert clip.names[0] == "mixamorig:Hips" and retarget.detect_joint_map(clip) is retarget.MIXAMO_MAP
+    assert clip.names[0] == "mixamorig:Hips" and retarget.detect_joint_map(clip.names, clip.path) is retarget.MIXAMO_MAP
     joints = retarget.to_smpl24_joints(clip, scale=1.0)
     # to_smpl24 turns the body to face +Z at frame 0; compare shapes, not placement.
     bones = lambda j: np.linalg.norm(j[:, 1:] - j[:, :1], axis=-1)

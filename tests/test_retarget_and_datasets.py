@@ -43,7 +43,7 @@ def test_common_skeleton_names_through_the_declared_maps(sample_dir, style):
     if style == "mixamo":
         to_new = {k: "mixamorig:" + v for k, v in to_new.items()}
     clip = bvh.parse(renamed(text, to_new), "renamed.bvh")
-    assert retarget.detect_joint_map(clip) is target
+    assert retarget.detect_joint_map(clip.names, clip.path) is target
     np.testing.assert_allclose(retarget.to_smpl24_joints(clip), retarget.to_smpl24_joints(bvh.parse(text)), atol=1e-9)
 
 

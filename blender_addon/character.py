@@ -1,0 +1,84 @@
+"""The Blender side of retargeting onto a user's character: read an armature's rest skeleton
+for posegen_core.character, keep its bone map on the object (obj.posegen_bones, saved with
+the .blend and edited in the panel), key the retargeted pose bones. The math is in
+posegen_core/character.py."""
+from __future__ import annotations
+
+import numpy as np
+
+from posegen_core.character import CharacterError, Skeleton, detect_bone_map, retarget_motion
+from posegen_core.motion import Motion
+from posegen_core.skeleton import JOINT_NAMES
+
+from . import rig as rig_mod
+
+
+def skeleton_of(obj) -> Skeleton:
+    """The armature's rest skeleton in its own space, bones ordered parents first."""
+    if obj is None or obj.type != "ARMATURE":
+        raise CharacterError(f"{getattr(obj, 'name', None)!r} is not an armature; select the character's armature")
+    bones = list(obj.data.bones)
+    order, seen = [], set()
+
+    def visit(bone):
+        if bone.name in seen:
+            return
+        if bone.parent is not None:
+            visit(bone.parent)
+        seen.add(bone.name)
+        order.append(bone)
+
+    for bone in bones:
+        visit(bone)
+    index = {b.name: i for i, b in enumerate(order)}
+    return Skeleton(
+        names=tuple(b.name for b in order),
+        parents=np.array([index[b.parent.name] if b.parent else -1 for b in order]),
+        heads=np.array([list(b.head_local) for b in order], np.float64),
+        tails=np.array([list(b.tail_local) for b in order], np.float64),
+        rest=np.array([[list(row) for row in b.matrix_local.to_3x3()] for b in order], np.float64),
+    )
+
+
+def bone_map_of(obj) -> dict[str, str]:
+    """{SMPL joint: bone}: the map kept on the armature, or one detected from its bone names."""
+    saved = {pair.joint: pair.bone for pair in obj.posegen_bones if pair.bone}
+    return saved or detect_bone_map(skeleton_of(obj), repr(obj.name))
+
+
+def keep_bone_map(obj, bone_map: dict[str, str]) -> None:
+    """Store the map on the armature, one row per SMPL joint (unmapped ones empty)."""
+    obj.posegen_bones.clear()
+    for joint in JOINT_NAMES:
+        pair = obj.posegen_bones.add()
+        pair.joint, pair.bone = joint, bone_map.get(joint, "")
+
+
+def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame: float, name: str):
+    """Retarget the motion onto the armature and key it as a new action (the earlier one
+    kept on a muted NLA track): every bone's rotation, the pelvis bone's location."""
+    skeleton = skeleton_of(obj)
+    # PoseGen's Y-up world -> Blender's Z-up world -> the armature's space (its rotation).
+    world = np.array(obj.matrix_world)[:3, :3]
+    to_object = np.linalg.inv(world / np.linalg.norm(world, axis=0))
+    quats, location = retarget_motion(motion, skeleton, bone_map, to_object @ rig_mod.Y_UP_TO_Z_UP)
+    frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
+    pelvis = bone_map["pelvis"]
+    channels = []
+    for b, bone in enumerate(skeleton.names):
+        obj.pose.bones[bone].rotation_mode = "QUATERNION"
+        for i in range(4):
+            channels.append((f'pose.bones["{bone}"].rotation_quaternion', i, bone, np.stack([frames, quats[:, b, i]], 1)))
+    for i in range(3):
+        channels.append((f'pose.bones["{pelvis}"].location', i, pelvis, np.stack([frames, location[:, i]], 1)))
+    rig_mod.keep_current_action(obj)
+    action = rig_mod.key_channels(obj, name, channels)
+    action["posegen_fps"] = float(motion.fps)
+    return action
+
+
+def check_target(obj) -> None:
+    if obj is None or obj.type != "ARMATURE":
+        raise CharacterError("select the character's armature first")
+    if rig_mod.is_posegen_rig(obj):
+        raise CharacterError(f"{obj.name!r} is a PoseGen rig; Generate keys it directly (clear 'On selected rig' for new rigs)")

@@ -1,0 +1,194 @@
+"""A Motion onto someone else's skeleton (a character's armature: Rigify metarig, Mixamo,
+Unreal mannequin, any humanoid through a bone map), as per-bone pose rotations in the
+skeleton's own convention.
+
+The skeleton is described as Blender describes an armature at rest, in its own space (any
+units): per bone its parent, head and tail, and its rest orientation (3x3, columns: the bone's
+x, y along the bone, z). A posed bone's armature-space orientation is
+    world_b = world_parent · (rest_parent⁻¹ · rest_b) · pose_b,
+so pose_b is the bone's rotation relative to its rest, in its own axes.
+
+The transfer is by world-space rotations, so that differences of rest pose (A-pose against the
+rig's T-pose) and bone rolls do not matter: each mapped bone turns, in the armature's space,
+as its SMPL joint turns in the Motion, after a fixed rotation that lays the bone's rest
+direction onto the joint's (towards its child joint). Bones between mapped ones follow their
+parent. The pelvis travels as the Motion's root, scaled by the ratio of the legs' lengths.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import rotations as rot
+from .errors import PoseGenError
+from .kinematics import rest_joint_positions, rig_world_matrices
+from .motion import Motion
+from .retarget import OPTIONAL_JOINTS, detect_joint_map, resolve_joint_map
+from .skeleton import JOINT_NAMES, PARENTS
+
+_J = {name: i for i, name in enumerate(JOINT_NAMES)}
+# The child that gives each SMPL joint's bone its direction (where a joint has several).
+_DIRECTION_CHILD = {_J["pelvis"]: _J["spine1"], _J["spine3"]: _J["neck"]}
+for _j in range(len(JOINT_NAMES)):
+    _kids = [c for c in range(len(JOINT_NAMES)) if PARENTS[c] == _j]
+    if len(_kids) == 1:
+        _DIRECTION_CHILD.setdefault(_j, _kids[0])
+_LEG = ("hip", "knee", "ankle")
+
+
+class CharacterError(PoseGenError):
+    """The skeleton or the bone map cannot take the motion."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Skeleton:
+    """A character's skeleton at rest, in its armature's space.
+
+    names (B,), parents (B,) index or -1, heads and tails (B, 3), rest (B, 3, 3) orientations
+    (columns: bone x, y (head to tail), z); parents come before their children.
+    """
+
+    names: tuple[str, ...]
+    parents: np.ndarray
+    heads: np.ndarray
+    tails: np.ndarray
+    rest: np.ndarray
+
+    def __post_init__(self) -> None:
+        count = len(self.names)
+        shapes = {"parents": (count,), "heads": (count, 3), "tails": (count, 3), "rest": (count, 3, 3)}
+        for field, shape in shapes.items():
+            if np.shape(getattr(self, field)) != shape:
+                raise CharacterError(f"Skeleton.{field} must have shape {shape}, got {np.shape(getattr(self, field))}")
+        if any(p >= i for i, p in enumerate(self.parents)):
+            raise CharacterError("Skeleton bones must come after their parents")
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+def detect_bone_map(skeleton: Skeleton, where: str = "the armature") -> dict[str, str]:
+    """{SMPL joint: bone} for a skeleton whose names a known map matches (Rigify, Mixamo,
+    Unreal, ...), spelled as the skeleton spells them."""
+    return resolve_joint_map(detect_joint_map(list(skeleton.names), where), list(skeleton.names))
+
+
+def check_bone_map(skeleton: Skeleton, bone_map: dict[str, str]) -> dict[str, int]:
+    """{SMPL joint: bone index}; unknown joints, missing bones, a bone used twice or a
+    required joint left out raise CharacterError naming them."""
+    unknown = sorted(set(bone_map) - set(JOINT_NAMES))
+    if unknown:
+        raise CharacterError(f"bone map names unknown SMPL joints {unknown}; valid: {', '.join(JOINT_NAMES)}")
+    missing = [f"{j} -> {b!r}" for j, b in bone_map.items() if b and b not in skeleton.names]
+    if missing:
+        raise CharacterError(f"bone map names bones the armature lacks: {', '.join(missing)}")
+    used = [b for b in bone_map.values() if b]
+    twice = sorted({b for b in used if used.count(b) > 1})
+    if twice:
+        raise CharacterError(f"bone map uses a bone for several joints: {', '.join(twice)}")
+    required = [j for j in JOINT_NAMES if j not in OPTIONAL_JOINTS and not bone_map.get(j)]
+    if required:
+        raise CharacterError(f"bone map leaves out {', '.join(required)}; map them to bones of the armature")
+    return {j: skeleton.index(b) for j, b in bone_map.items() if b}
+
+
+def leg_length(positions: np.ndarray, joint_of) -> float:
+    """Mean hip-knee-ankle length of both legs; joint_of(name) -> (3,) position."""
+    total = 0.0
+    for side in ("left", "right"):
+        hip, knee, ankle = (joint_of(f"{side}_{part}") for part in _LEG)
+        total += np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee)
+    return 0.5 * total
+
+
+def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str],
+                    to_skeleton: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The motion on the skeleton: pose rotations (T, B, 4) WXYZ of every bone (identity for
+    bones that only follow), and the pelvis bone's pose location (T, 3) in its own rest axes,
+    skeleton units (its ancestors stay at rest).
+
+    to_skeleton (3, 3): the rotation from PoseGen's Y-up world into the skeleton's space
+    (default: the identity); scale is taken from the legs.
+    """
+    index = check_bone_map(skeleton, bone_map)
+    to_sk = np.eye(3) if to_skeleton is None else np.asarray(to_skeleton, np.float64)
+    frames, bones = motion.num_frames, len(skeleton.names)
+    # The motion's joints turn, in the skeleton's space: C W_j C^-1.
+    source_world = to_sk @ rig_world_matrices(motion.local_quat_wxyz) @ to_sk.T  # (T, 24, 3, 3)
+    bind = rest_joint_positions(motion.rest_offsets)
+    world = np.tile(np.eye(3), (frames, bones, 1, 1))  # each bone's turn from rest, armature space
+    by_bone = {b: j for j, b in ((JOINT_NAMES.index(j), i) for j, i in index.items())}
+    align: dict[int, np.ndarray] = {}
+    for b in range(bones):
+        parent = skeleton.parents[b]
+        if b not in by_bone:
+            if parent >= 0:
+                world[:, b] = world[:, parent]
+            align[b] = align.get(parent, np.eye(3))
+            continue
+        j = by_bone[b]
+        child = _DIRECTION_CHILD.get(j)
+        if child is None:  # a leaf joint (head, toes, hands): turn as aligned as its parent bone
+            align[b] = align.get(parent, np.eye(3)) if parent >= 0 else np.eye(3)
+        else:
+            source_dir = to_sk @ (bind[child] - bind[j])
+            align[b] = rot.rotation_between(skeleton.tails[b] - skeleton.heads[b], source_dir)
+        world[:, b] = source_world[:, j] @ align[b]
+    # pose_b = rest_b^-1 world_parent^-1 world_b rest_b (the parent's own rest cancels out).
+    rest = skeleton.rest
+    parent_world = np.where((skeleton.parents >= 0)[None, :, None, None], world[:, np.maximum(skeleton.parents, 0)], np.eye(3))
+    pose = np.swapaxes(rest, -1, -2)[None] @ np.swapaxes(parent_world, -1, -2) @ world @ rest[None]
+    quats = rot.matrix_to_quat_wxyz(pose)
+    quats = _continuous(quats)
+    # The pelvis: the motion's root travel, scaled by the legs and turned into the skeleton's space.
+    pelvis = index["pelvis"]
+    scale = leg_length(skeleton.heads, lambda n: skeleton.heads[index[n]]) / leg_length(bind, lambda n: bind[_J[n]])
+    travel = (motion.root_translation - bind[0]) @ to_sk.T * scale  # (T, 3) armature space
+    location = travel @ rest[pelvis]  # into the pelvis bone's rest axes (rest^T · v, row-wise)
+    return quats, location
+
+
+def _continuous(quats: np.ndarray) -> np.ndarray:
+    """Flip quaternion signs along time so that neighbouring keys interpolate the short way."""
+    out = quats.copy()
+    for t in range(1, len(out)):
+        flip = np.sum(out[t] * out[t - 1], axis=-1) < 0
+        out[t, flip] *= -1
+    return out
+
+
+def posed_heads(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray, pelvis: int) -> np.ndarray:
+    """Bone head positions (T, B, 3) of the posed skeleton, in its space, as Blender poses an
+    armature (the pelvis bone's location in its rest axes, its ancestors at rest)."""
+    pose = rot.quat_wxyz_to_matrix(pose_quat_wxyz)
+    frames, bones = pose.shape[:2]
+    world = np.zeros((frames, bones, 3, 3))
+    heads = np.zeros((frames, bones, 3))
+    rest = skeleton.rest
+    for b in range(bones):
+        p = skeleton.parents[b]
+        if p < 0:
+            world[:, b] = rest[b] @ pose[:, b] @ rest[b].T
+            heads[:, b] = skeleton.heads[b]
+        else:
+            world[:, b] = world[:, p] @ rest[b] @ pose[:, b] @ rest[b].T
+            heads[:, b] = heads[:, p] + np.einsum("tij,j->ti", world[:, p], skeleton.heads[b] - skeleton.heads[p])
+        if b == pelvis:
+            heads[:, b] += location @ rest[b].T
+    return heads
+
+
+def bone_directions(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, bones: Sequence[int]) -> np.ndarray:
+    """Unit head-to-tail directions (T, len(bones), 3) of posed bones, in the skeleton's space."""
+    pose = rot.quat_wxyz_to_matrix(pose_quat_wxyz)
+    frames = pose.shape[0]
+    world = np.zeros((frames, len(skeleton.names), 3, 3))
+    for b in range(len(skeleton.names)):
+        p = skeleton.parents[b]
+        local = skeleton.rest[b] @ pose[:, b] @ skeleton.rest[b].T
+        world[:, b] = local if p < 0 else world[:, p] @ local
+    rest_dir = skeleton.tails - skeleton.heads
+    out = np.einsum("tbij,bj->tbi", world[:, list(bones)], rest_dir[list(bones)])
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)

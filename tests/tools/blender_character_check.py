@@ -1,0 +1,127 @@
+"""Retarget generated motion onto characters in bpy 5.0.1 through the installed add-on: Rigify's
+human metarig, and a Mixamo-named armature as an FBX import leaves it (centimetre bones, the
+object scaled 0.01 and turned 90 degrees about X, an A-pose, bone rolls all over). Reports
+JSON (tests/test_blender_addon.py asserts on it).
+
+python blender_character_check.py ZIP OUT_DIR   (BLENDER_USER_RESOURCES should point at a temp folder)
+"""
+import json
+import math
+import os
+import sys
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+zip_path, out = sys.argv[1], sys.argv[2]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+addon = next(m for name, m in sys.modules.items() if name.endswith(".posegen") and hasattr(m, "operations"))
+from posegen_core.kinematics import rest_joint_positions  # noqa: E402  (the add-on put its packages on sys.path)
+from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS  # noqa: E402
+
+scene = bpy.context.scene
+s = scene.posegen
+report = {}
+
+
+def try_op(op, **kwargs):
+    try:
+        return "FINISHED" in op(**kwargs), ""
+    except RuntimeError as e:
+        return False, str(e)
+
+
+def select(obj):
+    for o in scene.objects:
+        o.select_set(o == obj)
+    bpy.context.view_layer.objects.active = obj
+
+
+def posed(obj, frames):
+    """World head and tail of every bone at each frame."""
+    heads, tails = [], []
+    for f in frames:
+        scene.frame_set(f)
+        heads.append([list(obj.matrix_world @ b.head) for b in obj.pose.bones])
+        tails.append([list(obj.matrix_world @ b.tail) for b in obj.pose.bones])
+    return heads, tails
+
+
+def character_report(obj):
+    skeleton = addon.character.skeleton_of(obj)
+    heads, tails = posed(obj, range(scene.frame_start, scene.frame_start + 40))
+    return {"bone_map": {p.joint: p.bone for p in obj.posegen_bones if p.bone}, "pose_bones": [b.name for b in obj.pose.bones],
+            "heads": heads, "tails": tails, "matrix_world": [list(r) for r in obj.matrix_world],
+            "skeleton": {"names": list(skeleton.names), "parents": skeleton.parents.tolist(), "heads": skeleton.heads.tolist(),
+                         "tails": skeleton.tails.tolist(), "rest": skeleton.rest.tolist()},
+            "action": obj.animation_data.action.name if obj.animation_data and obj.animation_data.action else None}
+
+
+s.action, s.frames, s.seed, s.fps_mode, s.foot_lock = "walk", 40, 3, "MODEL", False
+
+# Rigify's human metarig.
+bpy.ops.preferences.addon_enable(module="rigify")
+bpy.ops.object.armature_human_metarig_add()
+metarig = bpy.context.active_object
+select(metarig)
+report["metarig_bones"] = len(metarig.data.bones)
+report["rigify_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
+report["rigify_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+report["rigify"] = character_report(metarig)
+s.action = "run"  # a second action on the same character: the walk stays on a muted NLA track
+report["rigify_second"] = try_op(bpy.ops.posegen.generate_on_character)
+report["nla"] = [[t.name, t.mute, [st.action.name for st in t.strips]] for t in metarig.animation_data.nla_tracks]
+s.action = "walk"
+metarig_name = metarig.name
+
+# A Mixamo-named character as an FBX import leaves it.
+bind = rest_joint_positions(DEFAULT_REST_OFFSETS) * 100.0  # centimetres, Y-up
+mixamo = {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head"}
+for side, tag in (("left", "Left"), ("right", "Right")):
+    mixamo.update({f"{side}_hip": f"{tag}UpLeg", f"{side}_knee": f"{tag}Leg", f"{side}_ankle": f"{tag}Foot",
+                   f"{side}_foot": f"{tag}ToeBase", f"{side}_collar": f"{tag}Shoulder", f"{side}_shoulder": f"{tag}Arm",
+                   f"{side}_elbow": f"{tag}ForeArm", f"{side}_wrist": f"{tag}Hand", f"{side}_hand": f"{tag}HandMiddle1"})
+for side, sign in (("left", 1.0), ("right", -1.0)):  # arms 45 degrees down: an A-pose
+    shoulder = bind[JOINT_NAMES.index(f"{side}_shoulder")].copy()
+    c, s_ = math.cos(math.radians(45)), math.sin(math.radians(45))
+    for part in ("elbow", "wrist", "hand"):
+        j = JOINT_NAMES.index(f"{side}_{part}")
+        d = bind[j] - shoulder
+        bind[j] = shoulder + np.array([c * d[0] + sign * s_ * d[1], -sign * s_ * d[0] + c * d[1], d[2]])
+arm_data = bpy.data.armatures.new("Mixamo character")
+character = bpy.data.objects.new("Mixamo character", arm_data)
+scene.collection.objects.link(character)
+select(character)
+bpy.ops.object.mode_set(mode="EDIT")
+edit = {}
+rng = np.random.default_rng(7)
+for j, name in enumerate(JOINT_NAMES):
+    b = arm_data.edit_bones.new(f"mixamorig:{mixamo[name]}")
+    children = [c for c in range(24) if PARENTS[c] == j]
+    main = {0: 3, 9: 12}.get(j, children[0] if children else None)
+    head = bind[j]
+    tail = bind[main] if main is not None else head + 0.5 * (head - bind[PARENTS[j]])
+    b.head, b.tail = (float(head[0]), float(head[1]), float(head[2])), (float(tail[0]), float(tail[1]), float(tail[2]))
+    b.roll = float(rng.uniform(-math.pi, math.pi))
+    if j:
+        b.parent = edit[PARENTS[j]]
+    edit[j] = b
+bpy.ops.object.mode_set(mode="OBJECT")
+character.matrix_world = Matrix.Rotation(math.radians(90), 4, "X") @ Matrix.Scale(0.01, 4)
+report["mixamo_generate"] = try_op(bpy.ops.posegen.generate_on_character)  # no Detect first: detected on the way
+report["mixamo"] = character_report(character)
+
+# A wrong edit of the map names the problem and changes nothing; the map is saved with the file.
+actions_before = len(bpy.data.actions)
+character.posegen_bones[JOINT_NAMES.index("left_knee")].bone = "mixamorig:LeftUpLeg"
+report["bad_map"] = try_op(bpy.ops.posegen.generate_on_character)
+report["actions_unchanged"] = len(bpy.data.actions) == actions_before
+saved = os.path.join(out, "characters.blend")
+bpy.ops.wm.save_as_mainfile(filepath=saved, check_existing=False)
+bpy.ops.wm.open_mainfile(filepath=saved)
+report["map_after_reload"] = {p.joint: p.bone for p in bpy.data.objects[metarig_name].posegen_bones if p.bone}
+report["fps"] = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+report["frame_start"] = bpy.context.scene.frame_start
+print("REPORT" + json.dumps(report))
