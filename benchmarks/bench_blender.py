@@ -1,5 +1,6 @@
 """Blender (bpy 5.0.1 module): bulk keyframing of 24 bones x 1000 frames against
-keyframe_insert on the same data, and Generate of one 60-frame sample from click to keyed rig.
+keyframe_insert on the same data, Generate of one 60-frame sample from click to keyed rig, and
+a retarget of the 1000 frames onto Rigify's human metarig (math and keys).
 The measurements run in one bpy process (benchmarks/blender_keyframes.py)."""
 from __future__ import annotations
 
@@ -23,4 +24,6 @@ def run(frames: int = 1000) -> list[dict]:
         {"benchmark": "Generate, one 60-frame sample, click to keyed rig (bpy)", "value": res["click_s"], "unit": "s",
          "baseline": "first click (loads the model)", "baseline_value": res["first_click_s"], "ratio": None,
          "goal": "<= 0.3 s"},
+        {"benchmark": f"retarget {frames} frames onto the {res['metarig_bones']}-bone metarig, keyed", "value": res["retarget_s"],
+         "unit": "s", "baseline": "-", "baseline_value": None, "ratio": None, "goal": "< 1 s"},
     ]

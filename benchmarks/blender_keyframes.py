@@ -1,5 +1,6 @@
-"""Inside bpy: bulk keyframing against keyframe_insert on the same data, and Generate from
-click to keyed rig. Prints RESULT <json>. Run by bench_blender.py."""
+"""Inside bpy: bulk keyframing against keyframe_insert on the same data, Generate from click
+to keyed rig, and a retarget of the same motion onto Rigify's 159-bone human metarig. Prints
+RESULT <json>. Run by bench_blender.py."""
 import json
 import os
 import sys
@@ -51,5 +52,17 @@ for seed in range(1, 6):
     started = time.perf_counter()
     bpy.ops.posegen.generate()
     clicks.append(time.perf_counter() - started)
+from blender_addon import character  # noqa: E402
+
+bpy.ops.preferences.addon_enable(module="rigify")
+bpy.ops.object.armature_human_metarig_add()
+metarig = bpy.context.active_object
+bone_map = character.bone_map_of(metarig)
+retargets = []
+for _ in range(3):
+    started = time.perf_counter()
+    character.key_on_character(metarig, motion, bone_map, 1, "walk (PoseGen)")
+    retargets.append(time.perf_counter() - started)
 print("RESULT" + json.dumps({"frames": frames, "bulk_s": bulk, "keyframe_insert_s": insert,
-                             "first_click_s": first_click, "click_s": min(clicks)}))
+                             "first_click_s": first_click, "click_s": min(clicks), "retarget_s": min(retargets),
+                             "metarig_bones": len(metarig.data.bones)}))

@@ -64,11 +64,15 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
     quats, location = retarget_motion(motion, skeleton, bone_map, to_object @ rig_mod.Y_UP_TO_Z_UP)
     frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
     pelvis = bone_map["pelvis"]
+    mapped = set(bone_map.values())
     channels = []
     for b, bone in enumerate(skeleton.names):
         obj.pose.bones[bone].rotation_mode = "QUATERNION"
+        # Bones that only follow their parent hold their rest: a key at each end is enough.
+        keyed = slice(None) if bone in mapped else [0, -1]
         for i in range(4):
-            channels.append((f'pose.bones["{bone}"].rotation_quaternion', i, bone, np.stack([frames, quats[:, b, i]], 1)))
+            channels.append((f'pose.bones["{bone}"].rotation_quaternion', i, bone,
+                             np.stack([frames[keyed], quats[keyed, b, i]], 1)))
     for i in range(3):
         channels.append((f'pose.bones["{pelvis}"].location', i, pelvis, np.stack([frames, location[:, i]], 1)))
     rig_mod.keep_current_action(obj)

@@ -122,7 +122,7 @@ def new_action(obj, name: str):
     return action, new_fcurve
 
 
-def key_channels(obj, name: str, channels) -> object:
+def key_channels(obj, name: str, channels):
     """A new action on obj keyed in bulk, linearly: channels are (data path, index, group,
     keys (T, 2) of frame and value); returns the action."""
     action, new_fcurve = new_action(obj, name)

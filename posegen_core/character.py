@@ -99,7 +99,7 @@ def leg_length(positions: np.ndarray, joint_of) -> float:
     total = 0.0
     for side in ("left", "right"):
         hip, knee, ankle = (joint_of(f"{side}_{part}") for part in _LEG)
-        total += np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee)
+        total += float(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))
     return 0.5 * total
 
 
@@ -118,30 +118,35 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     # The motion's joints turn, in the skeleton's space: C W_j C^-1.
     source_world = to_sk @ rig_world_matrices(motion.local_quat_wxyz) @ to_sk.T  # (T, 24, 3, 3)
     bind = rest_joint_positions(motion.rest_offsets)
-    world = np.tile(np.eye(3), (frames, bones, 1, 1))  # each bone's turn from rest, armature space
-    by_bone = {b: j for j, b in ((JOINT_NAMES.index(j), i) for j, i in index.items())}
-    align: dict[int, np.ndarray] = {}
+    joint_of = {b: JOINT_NAMES.index(j) for j, b in index.items()}
+    # Bones that are not mapped turn with their parent: each bone's nearest mapped ancestor
+    # (itself if mapped; -1: none, at rest) carries its turn, and its rest alignment.
+    carrier = np.full(bones, -1)
     for b in range(bones):
-        parent = skeleton.parents[b]
-        if b not in by_bone:
-            if parent >= 0:
-                world[:, b] = world[:, parent]
-            align[b] = align.get(parent, np.eye(3))
-            continue
-        j = by_bone[b]
+        p = skeleton.parents[b]
+        carrier[b] = b if b in joint_of else (carrier[p] if p >= 0 else -1)
+    mapped = sorted(joint_of)
+    slot = {b: k for k, b in enumerate(mapped)}
+    align = np.zeros((len(mapped), 3, 3))
+    for b in mapped:  # parents first, so a leaf can take its parent's alignment
+        j, p = joint_of[b], skeleton.parents[b]
         child = _DIRECTION_CHILD.get(j)
-        if child is None:  # a leaf joint (head, toes, hands): turn as aligned as its parent bone
-            align[b] = align.get(parent, np.eye(3)) if parent >= 0 else np.eye(3)
+        if child is None:  # a leaf joint (head, toes, hands): aligned as its parent bone
+            align[slot[b]] = align[slot[carrier[p]]] if p >= 0 and carrier[p] >= 0 else np.eye(3)
         else:
-            source_dir = to_sk @ (bind[child] - bind[j])
-            align[b] = rot.rotation_between(skeleton.tails[b] - skeleton.heads[b], source_dir)
-        world[:, b] = source_world[:, j] @ align[b]
-    # pose_b = rest_b^-1 world_parent^-1 world_b rest_b (the parent's own rest cancels out).
+            align[slot[b]] = rot.rotation_between(skeleton.tails[b] - skeleton.heads[b], to_sk @ (bind[child] - bind[j]))
+    world = source_world[:, [joint_of[b] for b in mapped]] @ align  # (T, M, 3, 3) turns from rest
+    # pose_b = rest_b^-1 world_parent^-1 world_b rest_b (the parent's own rest cancels out); the
+    # parent's turn is its carrier's. Bones that only follow have the identity.
+    parent_carrier = np.array([carrier[skeleton.parents[b]] if skeleton.parents[b] >= 0 else -1 for b in mapped])
+    parent_world = np.where((parent_carrier >= 0)[None, :, None, None],
+                            world[:, [slot.get(c, 0) for c in parent_carrier]], np.eye(3))
     rest = skeleton.rest
-    parent_world = np.where((skeleton.parents >= 0)[None, :, None, None], world[:, np.maximum(skeleton.parents, 0)], np.eye(3))
-    pose = np.swapaxes(rest, -1, -2)[None] @ np.swapaxes(parent_world, -1, -2) @ world @ rest[None]
-    quats = rot.matrix_to_quat_wxyz(pose)
-    quats = _continuous(quats)
+    mapped_rest = rest[mapped]
+    pose = np.swapaxes(mapped_rest, -1, -2)[None] @ np.swapaxes(parent_world, -1, -2) @ world @ mapped_rest[None]
+    quats = np.zeros((frames, bones, 4))
+    quats[..., 0] = 1.0
+    quats[:, mapped] = _continuous(rot.matrix_to_quat_wxyz(pose))
     # The pelvis: the motion's root travel, scaled by the legs and turned into the skeleton's space.
     pelvis = index["pelvis"]
     scale = leg_length(skeleton.heads, lambda n: skeleton.heads[index[n]]) / leg_length(bind, lambda n: bind[_J[n]])
@@ -152,11 +157,9 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
 
 def _continuous(quats: np.ndarray) -> np.ndarray:
     """Flip quaternion signs along time so that neighbouring keys interpolate the short way."""
-    out = quats.copy()
-    for t in range(1, len(out)):
-        flip = np.sum(out[t] * out[t - 1], axis=-1) < 0
-        out[t, flip] *= -1
-    return out
+    step = np.where(np.sum(quats[1:] * quats[:-1], axis=-1) < 0, -1.0, 1.0)  # (T-1, B) flips between neighbours
+    sign = np.concatenate([np.ones((1,) + step.shape[1:]), np.cumprod(step, axis=0)])
+    return quats * sign[..., None]
 
 
 def posed_heads(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray, pelvis: int) -> np.ndarray:
