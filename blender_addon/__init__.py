@@ -78,8 +78,8 @@ class POSEGEN_PG_settings(bpy.types.PropertyGroup):
     action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
     style: EnumProperty(name="Style", items=_style_items)
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000, description="Frames at the model's rate")
-    fps_mode: EnumProperty(name="Frame rate", items=FPS_MODES, default="SCENE")
-    fps: FloatProperty(name="FPS", default=30.0, min=1.0, max=240.0, description="The scene rate to set")
+    fps_mode: EnumProperty(name="FPS", items=FPS_MODES, default="SCENE")
+    fps: FloatProperty(name="Custom FPS", default=30.0, min=1.0, max=240.0, description="The scene rate to set")
     count: IntProperty(name="Count", default=1, min=1, max=64)
     seed: IntProperty(name="Seed", default=0, min=0)
     on_selected: BoolProperty(name="On selected rig", default=False,
