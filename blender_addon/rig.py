@@ -1,9 +1,11 @@
 """The Blender side of PoseGen: a 24-bone armature for a Motion and its keyframes.
 
-Every bone's rest frame is posegen_core's Y-up frame carried into Blender's Z-up (bones point
-up, roll 0: bone X = world X, bone Y = world Z, bone Z = world -Y). So a Motion's
-parent-relative quaternions are the pose bones' rotation_quaternion as they are (both WXYZ),
-and the pelvis location is the root translation less its rest position, in the same frame.
+Bones run from joint to joint (kinematics.bone_tails), so the skeleton reads in Pose mode.
+A bone's rest orientation B (in posegen_core's Y-up axes, read back from Blender) is then
+not the identity, so a Motion's parent-relative quaternion q is keyed as B^-1 q B
+(kinematics.local_to_bone_quat_wxyz), and the pelvis location, the root translation less its
+rest position, as B^-1 of it. Rigs built before joint-to-joint bones (bones pointing up,
+B = identity) read and key the same way.
 
 Keys are written in bulk (foreach_set on keyframe points), on layered actions with slots
 (Blender 4.4 and later) or on action.fcurves (3.4 to 4.3).
@@ -14,12 +16,11 @@ import bpy
 import numpy as np
 
 from posegen_core.errors import PoseGenError
-from posegen_core.kinematics import rest_joint_positions
+from posegen_core.kinematics import bone_tails, bone_to_local_quat_wxyz, local_to_bone_quat_wxyz, rest_joint_positions
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
-BONE_LENGTH = 0.08
 LINEAR = 1  # the enum value of 'LINEAR' in Keyframe.interpolation
 
 # Y-up posegen_core coordinates -> Blender Z-up: (x, y, z) -> (x, -z, y).
@@ -45,6 +46,7 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
     obj[RIG_TAG] = 1
     obj["posegen_rest_offsets"] = [float(v) for v in motion.rest_offsets.reshape(-1)]
     bind = rest_joint_positions(motion.rest_offsets) @ Y_UP_TO_Z_UP.T
+    tails = bone_tails(motion.rest_offsets) @ Y_UP_TO_Z_UP.T
     view_layer = bpy.context.view_layer
     previous = view_layer.objects.active
     view_layer.objects.active = obj
@@ -54,19 +56,26 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
         for j in range(NUM_JOINTS):
             b = arm.edit_bones.new(JOINT_NAMES[j])
             b.head = bind[j]
-            b.tail = bind[j] + np.array([0.0, 0.0, BONE_LENGTH])
+            b.tail = tails[j]
             b.roll = 0.0
             if j:
-                b.parent = bones[PARENTS[j]]
+                b.parent = bones[PARENTS[j]]  # not connected: the rig's joints may translate apart
             bones.append(b)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
         view_layer.objects.active = previous
     for pb in obj.pose.bones:
         pb.rotation_mode = "QUATERNION"
-    arm.display_type = "STICK"
+    arm.display_type = "OCTAHEDRAL"
     obj.show_in_front = True
     return obj
+
+
+def bone_rest_of(obj) -> np.ndarray:
+    """(24, 3, 3) each bone's rest orientation in posegen_core's Y-up axes (columns: the bone's
+    x, y, z), from Blender's rest matrices."""
+    z_up = np.array([[list(r) for r in obj.data.bones[n].matrix_local.to_3x3()] for n in JOINT_NAMES])
+    return Y_UP_TO_Z_UP.T @ z_up
 
 
 def rest_offsets_of(obj) -> np.ndarray:
@@ -79,19 +88,20 @@ def is_posegen_rig(obj) -> bool:
         all(n in obj.pose.bones for n in JOINT_NAMES)
 
 
-def _channels(motion: Motion, start_frame: float) -> list[tuple[str, int, str, np.ndarray]]:
+def _channels(motion: Motion, start_frame: float, bone_rest: np.ndarray) -> list[tuple[str, int, str, np.ndarray]]:
     """(data path, index, bone, keys (T, 2) of frame and value) for every animated channel:
-    one key per frame of the motion, from start_frame."""
+    one key per frame of the motion, from start_frame; bone_rest (24, 3, 3) as bone_rest_of."""
     frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
     bind = rest_joint_positions(motion.rest_offsets)
-    location = motion.root_translation - bind[0]  # in the pelvis bone's frame = Y-up
+    location = (motion.root_translation - bind[0]) @ bone_rest[0]  # B^-1 v for each row v
+    quats = local_to_bone_quat_wxyz(motion.local_quat_wxyz, bone_rest)
     out = []
     for i in range(3):
         out.append(('pose.bones["pelvis"].location', i, "pelvis", np.stack([frames, location[:, i]], 1)))
     for j, name in enumerate(JOINT_NAMES):
         for i in range(4):
             out.append((f'pose.bones["{name}"].rotation_quaternion', i, name,
-                        np.stack([frames, motion.local_quat_wxyz[:, j, i]], 1)))
+                        np.stack([frames, quats[:, j, i]], 1)))
     return out
 
 
@@ -140,7 +150,7 @@ def key_motion(obj, motion: Motion, start_frame: float = 0.0, name: str | None =
     scene frame start_frame + i (resample the motion to the scene's rate first); returns the
     action. The action records the motion's labels and rate, so that reading it back gives
     the same animation names as the command line."""
-    action = key_channels(obj, name or (motion.action or "PoseGen"), _channels(motion, start_frame))
+    action = key_channels(obj, name or (motion.action or "PoseGen"), _channels(motion, start_frame, bone_rest_of(obj)))
     action["posegen_fps"] = float(motion.fps)
     action["posegen_action"] = motion.action or ""
     action["posegen_style"] = motion.style or ""
@@ -223,9 +233,11 @@ def motion_from_rig(obj) -> Motion:
         fc.keyframe_points.foreach_get("co", co)
         return co[1::2].astype(np.float64)
 
-    location = np.stack([values('pose.bones["pelvis"].location', i) for i in range(3)], 1)
-    quats = np.stack([np.stack([values(f'pose.bones["{n}"].rotation_quaternion', i) for i in range(4)], 1)
-                      for n in JOINT_NAMES], 1)
+    bone_rest = bone_rest_of(obj)
+    location = np.stack([values('pose.bones["pelvis"].location', i) for i in range(3)], 1) @ bone_rest[0].T
+    bone_quats = np.stack([np.stack([values(f'pose.bones["{n}"].rotation_quaternion', i) for i in range(4)], 1)
+                           for n in JOINT_NAMES], 1)
+    quats = bone_to_local_quat_wxyz(bone_quats, bone_rest)
     root = location + rest_joint_positions(rest)[0]
     fps = float(action.get("posegen_fps", bpy.context.scene.render.fps / bpy.context.scene.render.fps_base))
     return Motion.from_rotations(root, quats, rest, fps, action=action.get("posegen_action") or action.name,

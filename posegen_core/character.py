@@ -26,15 +26,9 @@ from .errors import PoseGenError
 from .kinematics import rest_joint_positions, rig_world_matrices
 from .motion import Motion
 from .retarget import OPTIONAL_JOINTS, detect_joint_map, resolve_joint_map
-from .skeleton import JOINT_NAMES, PARENTS
+from .skeleton import BONE_CHILD, JOINT_NAMES
 
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
-# The child that gives each SMPL joint's bone its direction (where a joint has several).
-_DIRECTION_CHILD = {_J["pelvis"]: _J["spine1"], _J["spine3"]: _J["neck"]}
-for _j in range(len(JOINT_NAMES)):
-    _kids = [c for c in range(len(JOINT_NAMES)) if PARENTS[c] == _j]
-    if len(_kids) == 1:
-        _DIRECTION_CHILD.setdefault(_j, _kids[0])
 _LEG = ("hip", "knee", "ankle")
 
 
@@ -130,7 +124,7 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     align = np.zeros((len(mapped), 3, 3))
     for b in mapped:  # parents first, so a leaf can take its parent's alignment
         j, p = joint_of[b], skeleton.parents[b]
-        child = _DIRECTION_CHILD.get(j)
+        child = BONE_CHILD.get(j)
         if child is None:  # a leaf joint (head, toes, hands): aligned as its parent bone
             align[slot[b]] = align[slot[carrier[p]]] if p >= 0 and carrier[p] >= 0 else np.eye(3)
         else:

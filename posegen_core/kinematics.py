@@ -10,7 +10,7 @@ import numpy as np
 
 from . import rotations as rot
 from .errors import PoseGenError
-from .skeleton import LEVELS, NUM_JOINTS, PARENTS
+from .skeleton import BONE_CHILD, LEVELS, NUM_JOINTS, PARENTS
 
 
 def local_to_world(parents, local_t: np.ndarray, local_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,3 +66,26 @@ def rig_to_joints(root_translation: np.ndarray, local_quat_wxyz: np.ndarray, res
         parents = PARENTS[level]
         joints[..., level, :] = joints[..., parents, :] + np.einsum("...ij,...j->...i", world[..., parents, :, :], rest[..., level, :])
     return joints
+
+
+def bone_tails(rest_offsets: np.ndarray) -> np.ndarray:
+    """(24, 3) rest offsets -> (24, 3) the tail of each joint's bone in the bind pose (feet on
+    y = 0): its BONE_CHILD joint; a leaf's bone continues its incoming bone by half its length."""
+    rest = np.asarray(rest_offsets, dtype=np.float64)
+    heads = rest_joint_positions(rest)
+    return np.array([heads[BONE_CHILD[j]] if j in BONE_CHILD else heads[j] + 0.5 * rest[j] for j in range(NUM_JOINTS)])
+
+
+def local_to_bone_quat_wxyz(local_quat_wxyz: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """The rig's parent-relative rotations (..., 24, 4), whose rest frames are the world's, as
+    rotations in bones' own axes (a bone with rest orientation B turns by B^-1 q B), for
+    bones whose rest orientations (24, 3, 3) are not the identity (Blender's joint-to-joint
+    bones)."""
+    b = rot.matrix_to_quat_wxyz(np.asarray(bone_rest, dtype=np.float64))
+    return rot.quat_wxyz_multiply(rot.quat_wxyz_conjugate(b), rot.quat_wxyz_multiply(local_quat_wxyz, b))
+
+
+def bone_to_local_quat_wxyz(bone_quat_wxyz: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """The inverse of local_to_bone_quat_wxyz: B q B^-1."""
+    b = rot.matrix_to_quat_wxyz(np.asarray(bone_rest, dtype=np.float64))
+    return rot.quat_wxyz_multiply(b, rot.quat_wxyz_multiply(bone_quat_wxyz, rot.quat_wxyz_conjugate(b)))

@@ -20,6 +20,10 @@ PARENTS = np.array(
     dtype=np.int64,
 )
 
+# The child joint a joint's bone points at (a bone from joint to joint): the only child, or
+# for the joints with several, the one along the spine. Leaves (head, feet, hands) have none.
+BONE_CHILD: dict[int, int] = {0: 3, 9: 12} | {int(PARENTS[c]): c for c in range(1, len(JOINT_NAMES)) if PARENTS[c] not in (0, 9)}
+
 # Action2Motion's kinematic chains: each starts from the identity rotation (the arm chains
 # do not inherit the spine's rotation), so the Lie parameters hold swing only.
 KINEMATIC_CHAINS: tuple[tuple[int, ...], ...] = (

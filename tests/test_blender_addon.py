@@ -92,6 +92,17 @@ def test_generated_rigs_follow_the_generator(addon_run):
     assert all(rep["parents"][n] == (JOINT_NAMES[PARENTS[j]] if j else None) for j, n in enumerate(JOINT_NAMES))
 
 
+def test_bones_run_from_joint_to_joint(addon_run):
+    """Each bone's tail is its child joint (the spine's for the pelvis and spine3), so the
+    skeleton reads in Pose mode; the joints above still follow the Generator exactly."""
+    from posegen_core.skeleton import BONE_CHILD
+
+    rep, _, _ = addon_run
+    for j, child in BONE_CHILD.items():
+        tail, head = np.asarray(rep["bone_tails"][JOINT_NAMES[j]]), np.asarray(rep["bone_heads"][JOINT_NAMES[child]])
+        assert np.abs(tail - head).max() < 1e-5, JOINT_NAMES[j]
+
+
 def test_export_operators_write_the_command_lines_files(addon_run):
     rep, out, expected = addon_run
     assert rep["export_bvh"] == [True, ""] and rep["export_glb"] == [True, ""] and rep["export_bvh_cm_mixamo"] == [True, ""]

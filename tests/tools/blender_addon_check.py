@@ -68,6 +68,8 @@ for obj in rigs:
     report["rig_joints"][obj.name] = {"names": world_joints(obj, 1)[1], "frames": frames,
                                       "location": list(obj.matrix_world.translation)}
 report["bone_names"] = [b.name for b in rigs[0].data.bones]
+report["bone_tails"] = {b.name: list(b.tail_local) for b in rigs[0].data.bones}
+report["bone_heads"] = {b.name: list(b.head_local) for b in rigs[0].data.bones}
 report["parents"] = {b.name: (b.parent.name if b.parent else None) for b in rigs[0].data.bones}
 
 # Export through PoseGen's operators (the command line's BVH options), and through Blender's
