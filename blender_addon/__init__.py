@@ -125,11 +125,20 @@ class POSEGEN_OT_generate(_PoseGenOperator):
     bl_idname = "posegen.generate"
     bl_label = "Generate"
 
+    # The redo panel (F9) changes these and runs again; left unset they come from the panel.
+    seed: IntProperty(name="Seed", default=0, min=0)
+    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
+    count: IntProperty(name="Count", default=1, min=1, max=64)
+    foot_lock: BoolProperty(name="Foot lock", default=True)
+
     def run(self, context, s):
+        for name in ("seed", "frames", "count", "foot_lock"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(s, name))
         style = None if s.style == "ANY" else s.style
-        return operations.generate(context, s.action, style, s.frames, s.count, s.seed, _fps(s),
+        return operations.generate(context, s.action, style, self.frames, self.count, self.seed, _fps(s),
                                    on_rig=context.active_object if s.on_selected else None, body=s.body,
-                                   foot_lock=s.foot_lock)
+                                   foot_lock=self.foot_lock)
 
 
 class POSEGEN_OT_detect_bone_map(_PoseGenOperator):

@@ -193,6 +193,7 @@ def test_interpolation_and_timeline(addon_run):
     rep, _, _ = addon_run
     assert rep["interpolate"] == [True, ""] and rep["interpolate_rigs"] == 3
     assert rep["timeline"] == [True, ""] and rep["timeline_frames"] == 45
+    assert rep["generate_with_properties"] == [True, ""] and rep["generated_with_properties"] == [2, 12]
 
 
 def _check_batch_output(out, count, frames):
@@ -327,6 +328,20 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     travel = np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1)
     assert (travel > 1.0).all(), travel  # both feet travel over a metre in 2 s
     assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2
+
+
+def test_mixamo_joints_land_on_the_generated_walk(character_run):
+    """The Mixamo-named character has the generator's proportions in an A-pose: its bone
+    heads land on the generated walk's joints (the goal: within 2 cm at the limbs' ends)."""
+    rep = character_run["mixamo"]
+    motion = Generator.load().generate("walk", frames=40, seed=3)[0]
+    heads = np.asarray(rep["heads"])
+    names = rep["pose_bones"]
+    want = motion.joints @ Y_UP_TO_Z_UP.T  # the object's 90-degree turn makes its Y-up bones Z-up
+    got = np.stack([heads[:, names.index(rep["bone_map"][j])] for j in JOINT_NAMES], 1)
+    ends = [JOINT_NAMES.index(f"{side}_{part}") for side in ("left", "right") for part in ("wrist", "hand", "ankle", "foot")]
+    error = np.linalg.norm(got - want, axis=-1)
+    assert error[:, ends].max() < 0.02 and error.max() < 1e-3, error.max(0)
 
 
 def test_character_actions_are_kept_and_the_map_is_saved(character_run):

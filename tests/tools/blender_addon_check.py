@@ -172,6 +172,11 @@ s.fps_mode = "MODEL"
 report["timeline"] = try_op(bpy.ops.posegen.timeline)
 timeline_rig = next(o for o in rigs_now() if o.name.startswith("PoseGen timeline"))
 report["timeline_frames"] = len(addon.rig.rig_fcurves(timeline_rig)[1][0].keyframe_points)
+# The operator's own properties (what the redo panel edits) override the panel's settings.
+before = {o.name for o in rigs_now()}
+report["generate_with_properties"] = try_op(bpy.ops.posegen.generate, frames=12, count=2, seed=11)
+added = [o for o in rigs_now() if o.name not in before]
+report["generated_with_properties"] = [len(added), len(addon.rig.rig_fcurves(added[0])[1][0].keyframe_points)]
 
 # Re-import Blender's own exports into an empty scene.
 bpy.ops.wm.read_factory_settings(use_empty=True)

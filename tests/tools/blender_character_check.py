@@ -19,7 +19,7 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
 addon = next(m for name, m in sys.modules.items() if name.endswith(".posegen") and hasattr(m, "operations"))
 from posegen_core.kinematics import rest_joint_positions  # noqa: E402  (the add-on put its packages on sys.path)
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS  # noqa: E402
+from posegen_core.skeleton import JOINT_NAMES, PARENTS  # noqa: E402
 
 scene = bpy.context.scene
 s = scene.posegen
@@ -77,7 +77,8 @@ s.action = "walk"
 metarig_name = metarig.name
 
 # A Mixamo-named character as an FBX import leaves it.
-bind = rest_joint_positions(DEFAULT_REST_OFFSETS) * 100.0  # centimetres, Y-up
+# The generator's own proportions (so the walk can land joint on joint), in centimetres, Y-up.
+bind = rest_joint_positions(addon.operations.generator().rest_offsets) * 100.0
 mixamo = {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head"}
 for side, tag in (("left", "Left"), ("right", "Right")):
     mixamo.update({f"{side}_hip": f"{tag}UpLeg", f"{side}_knee": f"{tag}Leg", f"{side}_ankle": f"{tag}Foot",
