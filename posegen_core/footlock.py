@@ -40,8 +40,8 @@ class FootLockOptions:
     blend_frames: frames over which the correction fades in before and out after a contact.
     """
 
-    contact_height: float = 0.03
-    contact_speed: float = 0.8
+    contact_height: float = 0.05
+    contact_speed: float = 0.7
     min_contact_frames: int = 2
     blend_frames: int = 2
 

@@ -17,7 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = ("posegen", "posegen_core", "exporters", "train", "blender_addon")
 ALLOWED = {
     "posegen_core": {"posegen_core", "numpy", "threadpoolctl"},
-    "exporters": {"exporters", "posegen_core", "numpy", "PIL", "trimesh"},
+    "exporters": {"exporters", "posegen_core", "numpy", "PIL", "trimesh", "av"},
     "train": {"train", "posegen_core", "numpy", "torch", "matplotlib"},
     "blender_addon": {"blender_addon", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
     "posegen": {"posegen", "train", "exporters", "posegen_core", "numpy"},
