@@ -74,11 +74,18 @@ RIGIFY_MAP = _sided(  # Blender's human metarig, and its generated rig's DEF-/OR
      "collar": "shoulder.{S}", "shoulder": "upper_arm.{S}", "elbow": "forearm.{S}", "wrist": "hand.{S}"},
     "L", "R",
 )
+POSER_MAP = _sided(  # Poser / DAZ figures (three.js's pirouette.bvh): no head joint, the neck's End Site is the head's top
+    {"pelvis": "hip", "spine1": "abdomen", "spine2": "chest", "neck": "neck", "head": "neck End Site",
+     "hip": "{S}thigh", "knee": "{S}shin", "ankle": "{S}foot", "foot": "{S}foot End Site",
+     "collar": "{S}collar", "shoulder": "{S}shldr", "elbow": "{S}forearm", "wrist": "{S}hand", "hand": "{S}hand End Site"},
+    "l", "r",
+)
 SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
 KNOWN_MAPS: dict[str, dict[str, str]] = {
     "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
-    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "smpl": SMPL_MAP,
+    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "smpl": SMPL_MAP,
 }
+END_SITE = " End Site"  # a map value "JOINT End Site" names the End Site below JOINT
 
 HAND_LENGTH_RATIO = 0.34  # wrist-to-hand over elbow-to-wrist, as in SMPL's neutral body
 
@@ -261,6 +268,18 @@ def canonical_facing(joints: np.ndarray) -> np.ndarray:
     return out
 
 
+def _joints_and_end_sites(clip: BvhClip) -> tuple[list[str], np.ndarray]:
+    """The clip's joint names followed by "JOINT End Site" for each End Site, and their world
+    positions (T, J + E, 3) (an End Site moves with its joint)."""
+    ends = sorted(clip.end_sites)
+    names = list(clip.names) + [clip.names[j] + END_SITE for j in ends]
+    if not ends:
+        return names, clip.world_positions
+    offsets = np.stack([clip.end_sites[j] for j in ends])
+    end_pos = clip.world_positions[:, ends] + np.einsum("tjab,jb->tja", clip.world_rotations[:, ends], offsets)
+    return names, np.concatenate([clip.world_positions, end_pos], axis=1)
+
+
 def to_smpl24_joints(clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
                      up: str = "auto", keep_first_frame: bool = False) -> np.ndarray:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0 (see retarget_joints)."""
@@ -273,14 +292,16 @@ def retarget_joints(
 ) -> tuple[np.ndarray, dict]:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0, and what was
     decided on the way ({"joint_map": ..., "scale": metres per unit, "up": file axis,
-    "dropped_first_frame": bool}).
+    "dropped_first_frame": bool, "lifted_to_floor_m": how far a clip whose root has no position
+    channels was raised to stand on its lowest point}).
 
     joint_map: {SMPL joint: clip joint}, default: the known skeleton whose names the clip has.
     scale: metres per file unit, default guessed from the bone lengths (guess_scale).
     up: the file's up axis (y, -y, z, -z, x, -x), "auto" to detect it from the pose.
     keep_first_frame: keep frame 0 even when it is a reference T-pose (dropped by default).
     """
-    joint_map = detect_joint_map(clip.names, clip.path) if joint_map is None else dict(joint_map)
+    names, pos = _joints_and_end_sites(clip)
+    joint_map = detect_joint_map(names, clip.path) if joint_map is None else dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
         raise RetargetError(f"joint_map names unknown SMPL joints {unknown}; valid: {', '.join(JOINT_NAMES)}")
@@ -289,7 +310,7 @@ def retarget_joints(
         raise RetargetError(f"unknown up axis {up!r}; valid: {', '.join(UP_AXES)}")
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise RetargetError(f"scale must be a positive number of metres per file unit, got {scale!r}")
-    by_plain = {_plain(n): i for i, n in enumerate(clip.names)}
+    by_plain = {_plain(n): i for i, n in enumerate(names)}
     index: dict[str, int] = {}
     for smpl in JOINT_NAMES:
         src = joint_map.get(smpl)
@@ -297,7 +318,6 @@ def retarget_joints(
             index[smpl] = by_plain[_plain(src)]
         elif smpl not in OPTIONAL_JOINTS:
             raise RetargetError(f"{clip.path}: joint {src or '(unmapped)'!r} for SMPL {smpl} not in the file")
-    pos = clip.world_positions
     out = np.zeros((clip.num_frames, len(JOINT_NAMES), 3))
     for smpl, i in index.items():
         out[:, JOINT_NAMES.index(smpl)] = pos[:, i]
@@ -322,8 +342,15 @@ def retarget_joints(
     if scale is None:
         scale = guess_scale(out)
     out = canonical_facing(out * scale)
-    named = {smpl: clip.names[i] for smpl, i in index.items()}
-    return out, {"joint_map": named, "scale": float(scale), "up": file_up, "dropped_first_frame": bool(dropped)}
+    lifted = 0.0
+    if not any(c.lower().endswith("position") for c in clip.channels[0]):
+        # A root without position channels (Poser-style files) has no floor: stand the clip on
+        # its lowest point.
+        lifted = -float(out[..., 1].min())
+        out[..., 1] += lifted
+    named = {smpl: names[i] for smpl, i in index.items()}
+    return out, {"joint_map": named, "scale": float(scale), "up": file_up, "dropped_first_frame": bool(dropped),
+                 "lifted_to_floor_m": lifted}
 
 
 def to_smpl24(

@@ -123,3 +123,32 @@ def test_every_reader_and_the_generator_make_self_consistent_motions(sample_dir,
     for name, m in motions.items():
         assert fk_error(m) < 1e-4, name
     assert motions["non-rigid joints"].metadata["fit_error_m"] > 0.005  # the fit cannot follow the wobble, and says so
+
+
+POSER = os.path.join(WILD, "threejs_pirouette_excerpt.bvh")
+
+
+def test_poser_skeleton_without_a_head_joint_or_root_translation_converts():
+    """three.js's Poser-style pirouette: End Sites stand in for the head, toes and hand tips,
+    the root has no position channels (the clip is stood on its lowest point), and the rest
+    holds as for the CMU walk."""
+    (m,) = read_motions(POSER)
+    decided = m.metadata["retarget"]
+    assert decided["joint_map"]["head"] == "neck End Site" and decided["joint_map"]["left_hip"] == "lthigh"
+    assert decided["up"] == "y" and decided["scale"] == 0.01 and decided["lifted_to_floor_m"] > 0.7
+    j = m.joints
+    assert abs(j[..., 1].min()) < 1e-9  # stood on the floor
+    span = j[:, J["head"], 1] - j[:, :, 1].min(axis=1)
+    assert 1.1 < span.min() and span.max() < 1.9
+    assert (j[:, J["head"], 1] > j[:, J["pelvis"], 1] + 0.3).all()
+    assert (j[:, J["left_shoulder"], 0] > j[:, J["right_shoulder"], 0]).all()
+    assert fk_error(m) < 1e-4
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
+def test_poser_clip_round_trips_through_every_format(ext, tmp_path):
+    (original,) = read_motions(POSER)
+    out = str(tmp_path / f"pirouette{ext}")
+    assert main(["convert", POSER, out]) == 0
+    (back,) = read_motions(out)
+    assert back.num_frames == original.num_frames and np.abs(back.joints - original.joints).max() < 1e-4
