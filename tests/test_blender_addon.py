@@ -53,19 +53,23 @@ def test_legacy_zip_installs_with_blender_341s_add_on_installer(legacy_zip, tmp_
     assert rep["generate"] == ["FINISHED"] and rep["rigs"] == 1 and rep["bones"] == 24
 
 
-@pytest.fixture(scope="module")
-def addon_run(built, tmp_path_factory):
-    """(report, output folder, expected Motions) of one run of tests/tools/blender_addon_check.py:
-    the zip installed into bpy 5.0.1 with Blender's extension installer, its operators driven."""
-    zip_path, _ = built
-    tmp = tmp_path_factory.mktemp("addon-run")
+def _run_check(script: str, zip_path: str, tmp) -> tuple[dict, object]:
+    """Run one of tests/tools' bpy scripts on the built zip (installed with Blender's extension
+    installer into a fresh user folder); its REPORT and its output folder."""
     out = tmp / "out"
     out.mkdir()
     env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", "blender_addon_check.py"), zip_path, str(out)],
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", script), zip_path, str(out)],
                        capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
     assert r.returncode == 0, r.stderr[-3000:]
-    rep = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+    return json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):]), out
+
+
+@pytest.fixture(scope="module")
+def addon_run(built, tmp_path_factory):
+    """(report, output folder, expected Motions) of one run of tests/tools/blender_addon_check.py:
+    the zip installed into bpy 5.0.1, its operators driven."""
+    rep, out = _run_check("blender_addon_check.py", built[0], tmp_path_factory.mktemp("addon-run"))
     return rep, out, Generator.load().generate("walk", n=2, frames=30, seed=4)
 
 
@@ -273,15 +277,7 @@ def test_batch_writes_pose_guides_with_the_command_lines_flags(tmp_path):
 def character_run(built, tmp_path_factory):
     """The report of tests/tools/blender_character_check.py: generated walks retargeted onto
     Rigify's human metarig and a Mixamo-named FBX-style armature through the installed zip."""
-    zip_path, _ = built
-    tmp = tmp_path_factory.mktemp("characters")
-    out = tmp / "out"
-    out.mkdir()
-    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", "blender_character_check.py"), zip_path, str(out)],
-                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
-    assert r.returncode == 0, r.stderr[-3000:]
-    return json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):])
+    return _run_check("blender_character_check.py", built[0], tmp_path_factory.mktemp("characters"))[0]
 
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
