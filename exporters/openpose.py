@@ -8,6 +8,8 @@ of the head and of each foot (the rig's world rotation of the joint carrying the
 """
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -374,20 +376,28 @@ def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = Guide
                 with open(os.path.join(tmp, layout, f"frame_{t:06d}_keypoints.json"), "w") as f:
                     json.dump(openpose_frame(kp, cameras[t]), f)
         os.mkdir(os.path.join(tmp, "dwpose"))
+        # PNG compression (zlib) releases the GIL: it runs on a second thread beside the drawing
+        # and the video encoder.
+        with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
+            pending: collections.deque = collections.deque()
 
-        def skeleton_frames():
-            for t, kp in enumerate(keypoints["coco18"]):
-                image = draw_dwpose_body(kp, width, height)
-                write_png(os.path.join(tmp, "dwpose", f"frame_{t:06d}.png"), image)
-                yield image
+            def skeleton_frames():
+                for t, kp in enumerate(keypoints["coco18"]):
+                    image = draw_dwpose_body(kp, width, height)
+                    pending.append(pool.submit(write_png, os.path.join(tmp, "dwpose", f"frame_{t:06d}.png"), image))
+                    while len(pending) > 8:  # at most 8 frames wait in memory
+                        pending.popleft().result()
+                    yield image
 
-        if options.video:
-            from .video import write_mp4
+            if options.video:
+                from .video import write_mp4
 
-            write_mp4(skeleton_frames(), os.path.join(tmp, "dwpose.mp4"), motion.fps)
-        else:
-            for _ in skeleton_frames():
-                pass
+                write_mp4(skeleton_frames(), os.path.join(tmp, "dwpose.mp4"), motion.fps)
+            else:
+                for _ in skeleton_frames():
+                    pass
+            for done in pending:
+                done.result()  # re-raises a failed write here, inside the temporary folder
         if options.maps:
             _write_body_maps(motion, cameras, tmp, options.maps)
     return folder
