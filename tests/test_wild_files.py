@@ -152,3 +152,29 @@ def test_poser_clip_round_trips_through_every_format(ext, tmp_path):
     assert main(["convert", POSER, out]) == 0
     (back,) = read_motions(out)
     assert back.num_frames == original.num_frames and np.abs(back.joints - original.joints).max() < 1e-4
+
+
+ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
+
+
+def test_rokoko_capture_with_bone_local_offsets_converts():
+    """A Rokoko capture (via AnimatedDrawings): bones laid along their own +X with the rest
+    pose in the rotation channels, fingers under the hands; read upright, human-sized, left
+    side at +X, with no option."""
+    (m,) = read_motions(ROKOKO)
+    decided = m.metadata["retarget"]
+    assert decided["joint_map"]["left_hand"] == "LeftHandMiddle1" and decided["scale"] == 0.01 and decided["up"] == "y"
+    j = m.joints
+    assert 1.4 < j[0, J["head"], 1] - j[0, :, 1].min() < 1.9
+    assert abs(j[..., 1].min()) < 0.1 and (j[:, J["head"], 1] > j[:, J["pelvis"], 1] + 0.3).all()
+    assert (j[:, J["left_shoulder"], 0] > j[:, J["right_shoulder"], 0]).all()
+    assert fk_error(m) < 1e-4
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
+def test_rokoko_clip_round_trips_through_every_format(ext, tmp_path):
+    (original,) = read_motions(ROKOKO)
+    out = str(tmp_path / f"dance{ext}")
+    assert main(["convert", ROKOKO, out]) == 0
+    (back,) = read_motions(out)
+    assert np.abs(back.joints - original.joints).max() < 1e-4
