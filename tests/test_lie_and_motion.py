@@ -105,3 +105,20 @@ def test_many_from_lie_equals_one_motion_at_a_time_across_chunks():
         assert m.metadata == {"sample": i} and m.action == "walk"
     with pytest.raises(MotionError, match="5 roots, 5 Lie sequences and 4 label dicts"):
         Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels[:4])
+
+
+def test_resampled_motion_keeps_the_frames_it_shares_and_interpolates_between():
+    from posegen_core.generator import Generator
+    from posegen_core.motion import MotionError
+
+    m = Generator.load().generate("walk", frames=61, seed=5)[0]  # 3 s at 20 fps
+    fast = m.resampled(60.0)
+    assert fast.fps == 60.0 and fast.num_frames == 181 and fast.duration == pytest.approx(m.duration)
+    assert np.abs(fast.joints[::3] - m.joints).max() < 1e-9  # every 3rd frame is an original one
+    between = fast.joints[1::3]  # a third of the way from one original frame to the next
+    assert np.abs(between - (2 * m.joints[:-1] + m.joints[1:]) / 3).max() < 0.01  # slerp ~ lerp at 20 fps
+    slow = m.resampled(7.0)
+    assert slow.num_frames == 21 and slow.metadata["resampled_from_fps"] == 20.0
+    assert m.resampled(20.0) is m
+    with pytest.raises(MotionError, match="positive frame rate"):
+        m.resampled(0.0)
