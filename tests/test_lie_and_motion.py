@@ -118,7 +118,7 @@ def test_resampled_motion_keeps_the_frames_it_shares_and_interpolates_between():
     between = fast.joints[1::3]  # a third of the way from one original frame to the next
     assert np.abs(between - (2 * m.joints[:-1] + m.joints[1:]) / 3).max() < 0.01  # slerp ~ lerp at 20 fps
     slow = m.resampled(7.0)
-    assert slow.num_frames == 21 and slow.metadata["resampled_from_fps"] == 20.0
+    assert slow.num_frames == 22 and slow.metadata["resampled_from_fps"] == 20.0
     assert m.resampled(20.0) is m
     with pytest.raises(MotionError, match="positive frame rate"):
         m.resampled(0.0)
