@@ -59,6 +59,10 @@ class PoseGuideError(PoseGenError):
     """Bad camera or layout settings."""
 
 
+def _sides_ok(width: int, height: int) -> bool:
+    return 1 <= width <= MAX_GUIDE_SIDE and 1 <= height <= MAX_GUIDE_SIDE
+
+
 @dataclasses.dataclass(frozen=True)
 class PinholeCamera:
     """A pinhole camera at `position` looking at `target` (Y-up metres); `focal` in pixels,
@@ -75,7 +79,7 @@ class PinholeCamera:
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE) or not self.focal > 0:
+        if not _sides_ok(self.width, self.height) or not self.focal > 0:
             raise PoseGuideError(f"camera needs sides of 1 to {MAX_GUIDE_SIDE} pixels and a positive focal length, "
                                  f"got {self.width}x{self.height}, f={self.focal}")
         if np.linalg.norm(np.subtract(self.target, self.position)) < 1e-9:
@@ -192,7 +196,7 @@ class Reference:
 
     def __post_init__(self) -> None:
         x0, y0, x1, y1 = self.box
-        if not (1 <= self.width <= MAX_GUIDE_SIDE and 1 <= self.height <= MAX_GUIDE_SIDE):
+        if not _sides_ok(self.width, self.height):
             raise PoseGuideError(f"reference image needs sides of 1 to {MAX_GUIDE_SIDE} pixels, got {self.width}x{self.height}")
         if not (x1 > x0 and y1 > y0 and np.all(np.isfinite(self.box))):
             raise PoseGuideError(f"reference box must be x0,y0,x1,y1 with x1 > x0 and y1 > y0, got {self.box}")
@@ -319,7 +323,7 @@ class GuideOptions:
 
     def __post_init__(self) -> None:
         width, height = self.canvas
-        if not (1 <= width <= MAX_GUIDE_SIDE and 1 <= height <= MAX_GUIDE_SIDE) or not 1 <= self.fov_deg < 180:
+        if not _sides_ok(width, height) or not 1 <= self.fov_deg < 180:
             raise PoseGuideError(f"pose guides need sides of 1 to {MAX_GUIDE_SIDE} pixels and a field of view of "
                                  f"1 to 179 degrees, got {width}x{height} and {self.fov_deg}")
         if self.camera not in CAMERA_MODES:

@@ -130,17 +130,13 @@ def _paint(canvas: np.ndarray, pixels: np.ndarray, colour) -> None:
     canvas[pixels[ok, 1], pixels[ok, 0]] = colour
 
 
-_DISC: dict[int, np.ndarray] = {}
-
-
+@functools.lru_cache(maxsize=16)
 def _disc_offsets(radius: int) -> np.ndarray:
     """(N, 2) integer (dx, dy) of a filled disc: the pixels within `radius` of its centre (as OpenCV fills circles)."""
-    if radius not in _DISC:
-        d = np.arange(-radius, radius + 1)
-        dx, dy = np.meshgrid(d, d)
-        inside = dx * dx + dy * dy <= radius * radius
-        _DISC[radius] = np.stack([dx[inside], dy[inside]], -1)
-    return _DISC[radius]
+    d = np.arange(-radius, radius + 1)
+    dx, dy = np.meshgrid(d, d)
+    inside = dx * dx + dy * dy <= radius * radius
+    return np.stack([dx[inside], dy[inside]], -1)
 
 
 

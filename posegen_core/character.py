@@ -25,11 +25,10 @@ from . import rotations as rot
 from .errors import PoseGenError
 from .kinematics import rest_joint_positions, rig_world_matrices
 from .motion import Motion
-from .retarget import OPTIONAL_JOINTS, detect_joint_map, resolve_joint_map
+from .retarget import LEG_CHAINS, OPTIONAL_JOINTS, chain_length, detect_joint_map, resolve_joint_map
 from .skeleton import BONE_CHILD, JOINT_NAMES
 
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
-_LEG = ("hip", "knee", "ankle")
 
 
 class CharacterError(PoseGenError):
@@ -88,15 +87,6 @@ def check_bone_map(skeleton: Skeleton, bone_map: dict[str, str]) -> dict[str, in
     return {j: skeleton.index(b) for j, b in bone_map.items() if b}
 
 
-def leg_length(positions: np.ndarray, joint_of) -> float:
-    """Mean hip-knee-ankle length of both legs; joint_of(name) -> (3,) position."""
-    total = 0.0
-    for side in ("left", "right"):
-        hip, knee, ankle = (joint_of(f"{side}_{part}") for part in _LEG)
-        total += float(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))
-    return 0.5 * total
-
-
 def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str],
                     to_skeleton: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The motion on the skeleton: pose rotations (T, B, 4) WXYZ of every bone (identity for
@@ -143,7 +133,10 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     quats[:, mapped] = _continuous(rot.matrix_to_quat_wxyz(pose))
     # The pelvis: the motion's root travel, scaled by the legs and turned into the skeleton's space.
     pelvis = index["pelvis"]
-    scale = leg_length(skeleton.heads, lambda n: skeleton.heads[index[n]]) / leg_length(bind, lambda n: bind[_J[n]])
+    legs = np.zeros((1, len(JOINT_NAMES), 3))
+    for joint in {j for chain in LEG_CHAINS for j in chain}:
+        legs[0, _J[joint]] = skeleton.heads[index[joint]]
+    scale = sum(chain_length(legs, c) for c in LEG_CHAINS) / sum(chain_length(bind[None], c) for c in LEG_CHAINS)
     travel = (motion.root_translation - bind[0]) @ to_sk.T * scale  # (T, 3) armature space
     location = travel @ rest[pelvis]  # into the pelvis bone's rest axes (rest^T · v, row-wise)
     return quats, location

@@ -183,11 +183,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
 # Metres per file unit of the units motion files come in: metres, centimetres, millimetres,
 # inches, feet, and the CMU conversion's unit (1/0.45 inch).
 KNOWN_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "foot": 0.3048, "cmu": 0.0254 / 0.45}
-_BODY_CHAINS = (("left_hip", "left_knee", "left_ankle"), ("right_hip", "right_knee", "right_ankle"),
-                ("pelvis", "spine1", "spine2", "spine3", "neck", "head"))
+LEG_CHAINS = (("left_hip", "left_knee", "left_ankle"), ("right_hip", "right_knee", "right_ankle"))
+_BODY_CHAINS = (*LEG_CHAINS, ("pelvis", "spine1", "spine2", "spine3", "neck", "head"))
 
 
-def _chain_length(joints: np.ndarray, chain: tuple[str, ...]) -> float:
+def chain_length(joints: np.ndarray, chain: tuple[str, ...]) -> float:
+    """Mean length (over frames) of a chain of SMPL joints: joints (T, 24, 3)."""
     idx = [JOINT_NAMES.index(n) for n in chain]
     return float(sum(np.linalg.norm(joints[:, b] - joints[:, a], axis=-1).mean() for a, b in zip(idx, idx[1:])))
 
@@ -198,10 +199,10 @@ def guess_scale(joints: np.ndarray) -> float:
     rest = np.zeros((1, len(JOINT_NAMES), 3))
     for j in range(1, len(JOINT_NAMES)):
         rest[0, j] = rest[0, PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
-    ours = sum(_chain_length(joints, c) for c in _BODY_CHAINS)
+    ours = sum(chain_length(joints, c) for c in _BODY_CHAINS)
     if not ours > 0:
         raise RetargetError("the skeleton's legs and spine have no length; cannot tell its units (pass scale=)")
-    ratio = sum(_chain_length(rest, c) for c in _BODY_CHAINS) / ours
+    ratio = sum(chain_length(rest, c) for c in _BODY_CHAINS) / ours
     unit = min(KNOWN_UNITS.values(), key=lambda u: abs(np.log(u / ratio)))
     return unit if abs(np.log(unit / ratio)) < np.log(1.25) else ratio
 

@@ -16,6 +16,8 @@ from posegen_core.skeleton import JOINT_NAMES
 
 WILD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "wild")
 CMU = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
+POSER = os.path.join(WILD, "threejs_pirouette_excerpt.bvh")
+ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 
@@ -57,10 +59,11 @@ def test_cmu_reference_pose_is_kept_when_asked_and_options_reach_the_cli(tmp_pat
 
 
 @pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
-def test_cmu_walk_round_trips_through_every_format(ext, tmp_path):
-    (original,) = read_motions(CMU)
-    out = str(tmp_path / f"walk{ext}")
-    assert main(["convert", CMU, out]) == 0
+@pytest.mark.parametrize("path", [CMU, POSER, ROKOKO], ids=["cmu", "poser", "rokoko"])
+def test_wild_files_round_trip_through_every_format(path, ext, tmp_path):
+    (original,) = read_motions(path)
+    out = str(tmp_path / f"converted{ext}")
+    assert main(["convert", path, out]) == 0
     (back,) = read_motions(out)
     assert back.num_frames == original.num_frames
     assert np.abs(back.joints - original.joints).max() < 1e-4
@@ -125,8 +128,6 @@ def test_every_reader_and_the_generator_make_self_consistent_motions(sample_dir,
     assert motions["non-rigid joints"].metadata["fit_error_m"] > 0.005  # the fit cannot follow the wobble, and says so
 
 
-POSER = os.path.join(WILD, "threejs_pirouette_excerpt.bvh")
-
 
 def test_poser_skeleton_without_a_head_joint_or_root_translation_converts():
     """three.js's Poser-style pirouette: End Sites stand in for the head, toes and hand tips,
@@ -145,16 +146,6 @@ def test_poser_skeleton_without_a_head_joint_or_root_translation_converts():
     assert fk_error(m) < 1e-4
 
 
-@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
-def test_poser_clip_round_trips_through_every_format(ext, tmp_path):
-    (original,) = read_motions(POSER)
-    out = str(tmp_path / f"pirouette{ext}")
-    assert main(["convert", POSER, out]) == 0
-    (back,) = read_motions(out)
-    assert back.num_frames == original.num_frames and np.abs(back.joints - original.joints).max() < 1e-4
-
-
-ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
 
 
 def test_rokoko_capture_with_bone_local_offsets_converts():
@@ -170,11 +161,3 @@ def test_rokoko_capture_with_bone_local_offsets_converts():
     assert (j[:, J["left_shoulder"], 0] > j[:, J["right_shoulder"], 0]).all()
     assert fk_error(m) < 1e-4
 
-
-@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
-def test_rokoko_clip_round_trips_through_every_format(ext, tmp_path):
-    (original,) = read_motions(ROKOKO)
-    out = str(tmp_path / f"dance{ext}")
-    assert main(["convert", ROKOKO, out]) == 0
-    (back,) = read_motions(out)
-    assert np.abs(back.joints - original.joints).max() < 1e-4
