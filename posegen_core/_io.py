@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator
 from typing import BinaryIO
@@ -61,7 +62,11 @@ def atomic_folder(path: str | os.PathLike) -> Iterator[str]:
     parent = os.path.dirname(path)
     if not os.path.isdir(parent):
         raise FileNotFoundError(f"output folder does not exist: {parent}")
-    if os.path.exists(path) and not os.path.isdir(path):
+    try:  # one stat: another writer may be swapping the folder out and in right now
+        is_file = not stat.S_ISDIR(os.stat(path).st_mode)
+    except FileNotFoundError:
+        is_file = False
+    if is_file:
         raise FileExistsError(f"not a folder: {path}")
     try:
         tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(path)}.", suffix=PARTIAL, dir=parent)
