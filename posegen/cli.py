@@ -117,7 +117,7 @@ def _cmd_train(args) -> int:
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
-                      monitor_every=args.monitor_every)
+                      monitor_every=args.monitor_every, ema_decay=args.ema_decay)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from posegen.train.export import export_run
@@ -286,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
                    help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")
     t.add_argument("--detach-feedback", action="store_true", help="no gradient through the fed-back outputs")
+    t.add_argument("--ema-decay", type=float, default=0.0,
+                   help="keep a moving average of the weights with this decay (e.g. 0.995); the monitor and the "
+                        "export use it (default 0: off)")
     t.add_argument("--threads", type=int, default=1)
     t.add_argument("--checkpoint-every", type=int, default=250)
     t.add_argument("--monitor-every", type=int, default=250,

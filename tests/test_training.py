@@ -16,6 +16,7 @@ def train_cmd(sample_dir, out, iterations=16):
             "--out", str(out)]
 
 
+
 @pytest.fixture
 def env(tmp_path):
     e = dict(os.environ, POSEGEN_CACHE=str(tmp_path / "cache"))
@@ -67,6 +68,47 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     m = gen.generate("walk", frames=30, style="elderly")[0]
     assert m.num_frames == 30 and np.isfinite(m.joints).all()
 
+
+@pytest.mark.slow
+def test_weight_average_resumes_exactly_and_is_what_gets_exported(tmp_path, sample_dir, env):
+    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
+
+    def cmd(out):
+        return train_cmd(sample_dir, out, iterations=6) + ["--ema-decay", "0.5", "--monitor-every", "0"]
+
+    unbroken, broken = tmp_path / "unbroken", tmp_path / "broken"
+    subprocess.run(cmd(unbroken), env=env, check=True, capture_output=True)
+    r = subprocess.run(cmd(broken), env={**env, KILL_AFTER_CHECKPOINT: "4"}, capture_output=True)
+    assert r.returncode == -signal.SIGKILL and weights(broken)["average"]["steps"] == 4
+    subprocess.run(cmd(broken), env=env, check=True, capture_output=True)
+    a, b = weights(unbroken), weights(broken)
+    assert a["average"]["steps"] == b["average"]["steps"] == 6
+    for k in a["average"]["model"]:
+        assert torch.equal(a["average"]["model"][k], b["average"]["model"][k]), k
+    # The average lags the raw weights, and it is what the export ships.
+    assert not torch.equal(a["average"]["model"]["dec_embed.weight"], a["model"]["dec_embed.weight"])
+    exported = np.load(unbroken / "model" / "weights.npz")
+    np.testing.assert_allclose(exported["dec_embed.weight"], a["average"]["model"]["dec_embed.weight"].numpy(), atol=1e-7)
+    import json
+
+    card = json.loads((unbroken / "model" / "card.json").read_text())
+    assert card["training"]["exported_because"] == "last checkpoint of the weight average (decay 0.5)"
+
+
+def test_weight_average_follows_the_ramped_decay():
+    from posegen.train.trainer import WeightAverage
+
+    model = torch.nn.Linear(2, 1, bias=False)
+    torch.nn.init.zeros_(model.weight)
+    average = WeightAverage(model, decay=0.99)
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    average.update(model)  # step 1: decay min(0.99, 2/11)
+    assert average.model.weight[0, 0].item() == pytest.approx(1 - 2 / 11)
+    for _ in range(2000):
+        average.update(model)
+    assert average.model.weight[0, 0].item() == pytest.approx(1.0, abs=1e-6)
+    assert not average.model.weight.requires_grad
 
 def test_training_step_is_fast_path_equivalent_to_reference_loop():
     """The batched training pass and the plain per-frame loop compute the same loss."""

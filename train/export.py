@@ -57,12 +57,13 @@ def write_model(folder: str, arrays: dict[str, np.ndarray], card: dict) -> str:
 def load_run(run_dir: str, last: bool = False) -> tuple[MotionVAE, dict, dict | None]:
     """The trained model of a run folder, the run's checkpoint state, and the monitor row of
     the weights chosen: those of the best free-running monitor score (best.pt) unless `last`
-    or the run has no monitor, else the last checkpoint's (row None)."""
+    or the run has no monitor, else the last checkpoint's (its weight average where the run kept
+    one; row None)."""
     path = os.path.join(run_dir, "checkpoint.pt")
     if not os.path.exists(path):
         raise TrainingError(f"{path}: no checkpoint (is {run_dir} a training run?)")
     state = load_checkpoint(path)
-    weights, row = state["model"], None
+    weights, row = (state["average"]["model"] if "average" in state else state["model"]), None
     best_path = os.path.join(run_dir, BEST_NAME)
     if not last and os.path.exists(best_path):
         best = load_checkpoint(best_path, "best-weights file")
@@ -97,7 +98,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
             "exported_iteration": int(row["iteration"]) if row else int(state["iteration"]),
-            "exported_because": "best free-running monitor score" if row else "last checkpoint",
+            "exported_because": ("best free-running monitor score" if row else "last checkpoint")
+                                + (f" of the weight average (decay {tcfg['ema_decay']:g})" if tcfg.get("ema_decay") else ""),
             "monitor": row,
             "fixed_features": [int(i) for i in np.flatnonzero(~model.get_buffer("feature_active").numpy())],
             "started_from": state.get("lineage", []),

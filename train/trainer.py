@@ -6,6 +6,7 @@ checkpoint reaches the same weights as an unbroken run.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -56,6 +57,8 @@ class TrainConfig:
     monitor_every: int = 250       # free-running monitor (train/monitor.py) every this many iterations; 0: off
     threads: int = 1
     init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
+    ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights with this decay;
+                                   # the monitor measures, and export takes, the averaged weights (0: off)
 
 
 def learning_rate(cfg: TrainConfig, iteration: int) -> float:
@@ -85,6 +88,32 @@ def load_checkpoint(path: str, what: str = "checkpoint") -> dict:
     if not isinstance(state, dict) or "model" not in state:
         raise TrainingError(f"{path}: not a PoseGen {what} (no model weights in it)")
     return state
+
+
+class WeightAverage:
+    """An exponential moving average of a model's parameters (Polyak averaging): the weights a
+    run's last few hundred steps wander between, averaged, sample better than any one of them.
+    The decay ramps up as (1 + n) / (10 + n) over the run's first steps so that early weights
+    are not held for long."""
+
+    def __init__(self, model: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.model = copy.deepcopy(model).requires_grad_(False).eval()
+        self.steps = 0
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        self.steps += 1
+        decay = min(self.decay, (1 + self.steps) / (10 + self.steps))
+        averaged = list(self.model.parameters())
+        torch._foreach_lerp_(averaged, [p.detach() for p in model.parameters()], 1.0 - decay)
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "steps": self.steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.steps = int(state["steps"])
 
 
 def batch_generators(seed: int, iteration: int) -> tuple[np.random.Generator, torch.Generator]:
@@ -135,14 +164,16 @@ def _progress(it: int, total: int, started: float, first: int, msg: str) -> None
 
 
 def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig,
-                    lineage: list, monitor_rows: list) -> None:
+                    lineage: list, monitor_rows: list, average: WeightAverage | None = None) -> None:
     """lineage: the settings and iteration counts of the runs this one started from (--init-from);
-    monitor_rows: the free-running monitor's rows so far."""
+    monitor_rows: the free-running monitor's rows so far; average: the weight average, if kept."""
     state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(), "iteration": iteration,
         "history": history, "train_config": dataclasses.asdict(cfg), "model_config": dataclasses.asdict(mcfg),
         "lineage": lineage, "monitor": monitor_rows,
     }
+    if average is not None:
+        state["average"] = average.state_dict()
     with atomic_write(path) as f:
         torch.save(state, f)
 
@@ -169,7 +200,7 @@ def _distributed() -> tuple[int, int]:
 
 @flushing_denormals
 def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
-    """Train (or resume) into out_dir; returns the model.
+    """Train (or resume) into out_dir; returns the model (its weight average if one is kept).
 
     Under torchrun each of the W processes takes every W-th sample of the batch and DDP
     averages the gradients, which equals the single-process step on the whole batch.
@@ -210,6 +241,10 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
+    # The average starts from the weights the run starts from; a resumed run takes its saved one.
+    average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
+    if average is not None and start > 0 and state is not None:
+        average.load_state_dict(state["average"])
     if rank == 0:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
@@ -228,6 +263,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
+        if average is not None:
+            average.update(model)
         history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item()])
         if rank != 0:
             continue
@@ -236,9 +273,10 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
             _progress(it + 1, cfg.iterations, started, start,
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}")
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
-            _monitor_step(model, windows, reference, it + 1, monitor_rows, out_dir, cfg, log)
+            _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
+                          out_dir, cfg, log)
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
-            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows)
+            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows, average)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
             if os.environ.get(KILL_AFTER_CHECKPOINT) == str(it + 1):  # fault injection for the resume test
                 os.kill(os.getpid(), signal.SIGKILL)
@@ -246,7 +284,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         sys.stderr.write("\n")
     if world > 1:
         torch.distributed.barrier()
-    return model
+    return model if average is None else average.model
 
 
 BEST_NAME = "best.pt"
@@ -254,8 +292,8 @@ BEST_NAME = "best.pt"
 
 def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict, iteration: int, rows: list,
                   out_dir: str, cfg: TrainConfig, log) -> None:
-    """Run the free-running monitor, log and plot it, and keep the weights of the best score so
-    far in best.pt (what `posegen export` exports)."""
+    """Run the free-running monitor on `model` (the weights that would be exported), log and plot
+    it, and keep the weights of the best score so far in best.pt (what `posegen export` exports)."""
     row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1], seed=cfg.seed)
     row["iteration"] = iteration
     row["score"] = monitor.score(row, reference)
