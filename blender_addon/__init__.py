@@ -236,7 +236,7 @@ class _ExportOperator(bpy.types.Operator, ExportHelper):
 
 
 class POSEGEN_OT_export_bvh(_ExportOperator):
-    """Export the selected PoseGen rig's motion as BVH"""
+    """Export the selected rig's motion as BVH (a PoseGen rig, or a character through its bone map)"""
     bl_idname = "posegen.export_bvh"
     bl_label = "Export PoseGen BVH"
 
@@ -247,11 +247,11 @@ class POSEGEN_OT_export_bvh(_ExportOperator):
     units: EnumProperty(name="Units", items=[("m", "Metres", ""), ("cm", "Centimetres", "")])
 
     def write(self, context, path):
-        return operations.export_bvh(context.active_object, path, self.euler, self.units, self.naming)
+        return operations.export_bvh(context, context.active_object, path, self.euler, self.units, self.naming)
 
 
 class POSEGEN_OT_export_glb(_ExportOperator):
-    """Export the selected PoseGen rig's motion as binary glTF"""
+    """Export the selected rig's motion as binary glTF (a PoseGen rig, or a character through its bone map)"""
     bl_idname = "posegen.export_glb"
     bl_label = "Export PoseGen GLB"
 
@@ -260,12 +260,13 @@ class POSEGEN_OT_export_glb(_ExportOperator):
     body: BoolProperty(name="Body mesh", default=True, description="The skinned capsule body with the skeleton")
 
     def write(self, context, path):
-        return operations.export_glb(context.active_object, path, self.body, self.naming)
+        return operations.export_glb(context, context.active_object, path, self.body, self.naming)
 
 
 class POSEGEN_OT_export_guides(_ExportOperator):
-    """Export the selected PoseGen rig's motion as pose guides for video models (OpenPose JSON,
-    DWPose images, optional video and body maps) seen by the scene camera or a fitted one"""
+    """Export the selected rig's motion (a PoseGen rig, or a character through its bone map) as pose
+    guides for video models (OpenPose JSON, DWPose images, optional video and body maps) seen by
+    the scene camera or a fitted one"""
     bl_idname = "posegen.export_guides"
     bl_label = "Export PoseGen pose guides"
 

@@ -1,12 +1,13 @@
 """The Blender side of retargeting onto a user's character: read an armature's rest skeleton
 for posegen_core.character, keep its bone map on the object (obj.posegen_bones, saved with
-the .blend and edited in the panel), key the retargeted pose bones. The math is in
+the .blend and edited in the panel), key the retargeted pose bones, and read any mapped
+armature's animation back as a Motion for PoseGen's writers. The math is in
 posegen_core/character.py."""
 from __future__ import annotations
 
 import numpy as np
 
-from posegen_core.character import CharacterError, Skeleton, detect_bone_map, retarget_motion
+from posegen_core.character import CharacterError, Skeleton, character_to_motion, detect_bone_map, retarget_motion
 from posegen_core.motion import Motion
 from posegen_core.skeleton import JOINT_NAMES
 
@@ -86,3 +87,32 @@ def check_target(obj) -> None:
         raise CharacterError("select the character's armature first")
     if rig_mod.is_posegen_rig(obj):
         raise CharacterError(f"{obj.name!r} is a PoseGen rig; Generate keys it directly (clear 'On selected rig' for new rigs)")
+
+
+def motion_of_character(context, obj) -> Motion:
+    """The armature's current animation as a Motion in PoseGen's world (its placement, units
+    and rest pose included): every scene frame of its action's range, as Blender evaluates the
+    bones (keys, constraints, drivers), through its bone map."""
+    skeleton = skeleton_of(obj)
+    bone_map = bone_map_of(obj)
+    action = obj.animation_data.action if obj.animation_data else None
+    if action is None:
+        raise CharacterError(f"{obj.name} has no animation to export")
+    first, last = (int(round(f)) for f in action.frame_range)
+    mapped = sorted({skeleton.index(b) for b in bone_map.values()})
+    bones = [obj.pose.bones[skeleton.names[b]] for b in mapped]
+    scene = context.scene
+    posed = np.tile(np.eye(4), (last - first + 1, len(skeleton.names), 1, 1))
+    current = scene.frame_current
+    try:
+        for i, frame in enumerate(range(first, last + 1)):
+            scene.frame_set(frame)
+            posed[i, mapped] = [np.array(pb.matrix) for pb in bones]
+    finally:
+        scene.frame_set(current)
+    to_world = np.eye(4)
+    to_world[:3, :3] = rig_mod.Y_UP_TO_Z_UP.T
+    to_world = to_world @ np.array(obj.matrix_world)
+    fps = scene.render.fps / scene.render.fps_base
+    return character_to_motion(skeleton, bone_map, posed, to_world, fps,
+                               action=action.get("posegen_action") or action.name)

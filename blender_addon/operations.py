@@ -192,18 +192,33 @@ def output_path(path: str) -> str:
     return os.path.expanduser(bpy.path.abspath(path))
 
 
-def export_bvh(obj, path: str, euler: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
-    """Write the PoseGen rig's current action as .bvh (the command line's options)."""
+def motion_of(context, obj) -> tuple[Motion, bool]:
+    """The selected armature's current animation as a Motion, and whether it is already placed
+    in the world: a PoseGen rig's keys as they are (in the rig's own frame), or any other
+    armature through its bone map (kept or detected), as Blender evaluates it."""
+    if obj is None or obj.type != "ARMATURE":
+        raise rig_mod.RigError(f"{getattr(obj, 'name', None)!r} is not an armature; select a PoseGen rig or a character's armature")
+    if rig_mod.is_posegen_rig(obj):
+        return rig_mod.motion_from_rig(obj), False
+    from . import character
+
+    return character.motion_of_character(context, obj), True
+
+
+def export_bvh(context, obj, path: str, euler: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
+    """Write the armature's current action as .bvh (the command line's options)."""
     from posegen.exporters.bvh import write_bvh
 
-    return write_bvh(rig_mod.motion_from_rig(obj), bpy.path.ensure_ext(path, ".bvh"), order=euler, units=units, naming=naming)
+    motion, _ = motion_of(context, obj)
+    return write_bvh(motion, bpy.path.ensure_ext(path, ".bvh"), order=euler, units=units, naming=naming)
 
 
-def export_glb(obj, path: str, body: bool = True, naming: str = "smpl") -> str:
-    """Write the PoseGen rig's current action as .glb."""
+def export_glb(context, obj, path: str, body: bool = True, naming: str = "smpl") -> str:
+    """Write the armature's current action as .glb."""
     from posegen.exporters.gltf import write_glb
 
-    return write_glb(rig_mod.motion_from_rig(obj), bpy.path.ensure_ext(path, ".glb"), body=body, naming=naming)
+    motion, _ = motion_of(context, obj)
+    return write_glb(motion, bpy.path.ensure_ext(path, ".glb"), body=body, naming=naming)
 
 
 def scene_cameras(context, frames: int, width: int, height: int) -> list:
@@ -234,19 +249,20 @@ def scene_cameras(context, frames: int, width: int, height: int) -> list:
 
 
 def export_guides(context, obj, folder: str, options, scene_camera: bool = False) -> str:
-    """Write the PoseGen rig's current action as a pose-guide folder (exporters/openpose.py),
+    """Write the armature's current action as a pose-guide folder (exporters/openpose.py),
     seen by the scene's camera or a camera fitted to the motion."""
     from posegen.exporters.openpose import write_pose_guides
 
-    motion = rig_mod.motion_from_rig(obj)
+    motion, placed = motion_of(context, obj)
     if scene_camera:
-        # The rig's keys: one per scene frame from the start; the object's placement moves it.
-        placement = np.array(obj.matrix_world)
-        if np.abs(placement[:3, :3] - np.eye(3)).max() > 1e-6:
-            raise FormatError(f"{obj.name} is rotated or scaled; pose guides from the scene camera need it unrotated")
-        offset = rig_mod.Y_UP_TO_Z_UP.T @ placement[:3, 3]
-        motion = Motion.from_rotations(motion.root_translation + offset, motion.local_quat_wxyz, motion.rest_offsets,
-                                       motion.fps, action=motion.action, style=motion.style)
+        # A PoseGen rig's keys: one per scene frame from the start; the object's placement moves it.
+        if not placed:
+            placement = np.array(obj.matrix_world)
+            if np.abs(placement[:3, :3] - np.eye(3)).max() > 1e-6:
+                raise FormatError(f"{obj.name} is rotated or scaled; pose guides from the scene camera need it unrotated")
+            offset = rig_mod.Y_UP_TO_Z_UP.T @ placement[:3, 3]
+            motion = Motion.from_rotations(motion.root_translation + offset, motion.local_quat_wxyz, motion.rest_offsets,
+                                           motion.fps, action=motion.action, style=motion.style)
         cameras = scene_cameras(context, motion.num_frames, *options.canvas)
         return write_pose_guides(motion, folder, options, cameras=cameras)
     return write_pose_guides(motion, folder, options)

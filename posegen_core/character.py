@@ -26,7 +26,7 @@ from .errors import PoseGenError
 from .kinematics import rest_joint_positions, rig_world_matrices
 from .motion import Motion
 from .retarget import LEG_CHAINS, OPTIONAL_JOINTS, chain_length, detect_joint_map, resolve_joint_map
-from .skeleton import BONE_CHILD, JOINT_NAMES
+from .skeleton import BONE_CHILD, JOINT_NAMES, PARENTS
 
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
 
@@ -149,36 +149,84 @@ def _continuous(quats: np.ndarray) -> np.ndarray:
     return quats * sign[..., None]
 
 
-def posed_heads(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray, pelvis: int) -> np.ndarray:
-    """Bone head positions (T, B, 3) of the posed skeleton, in its space, as Blender poses an
-    armature (the pelvis bone's location in its rest axes, its ancestors at rest)."""
+def posed_matrices(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray | None = None,
+                   pelvis: int = 0) -> np.ndarray:
+    """Armature-space matrices (T, B, 4, 4) of the posed bones, as Blender's pose_bone.matrix:
+    rotation columns the bone's posed axes, translation its head. The pelvis bone's location
+    (T, 3, in its rest axes; None: at rest) moves it and what hangs from it; its ancestors
+    stay at rest."""
     pose = rot.quat_wxyz_to_matrix(pose_quat_wxyz)
     frames, bones = pose.shape[:2]
-    world = np.zeros((frames, bones, 3, 3))
+    turn = np.zeros((frames, bones, 3, 3))  # each bone's rotation from its rest, in armature space
     heads = np.zeros((frames, bones, 3))
     rest = skeleton.rest
     for b in range(bones):
         p = skeleton.parents[b]
+        local = rest[b] @ pose[:, b] @ rest[b].T
         if p < 0:
-            world[:, b] = rest[b] @ pose[:, b] @ rest[b].T
-            heads[:, b] = skeleton.heads[b]
+            turn[:, b], heads[:, b] = local, skeleton.heads[b]
         else:
-            world[:, b] = world[:, p] @ rest[b] @ pose[:, b] @ rest[b].T
-            heads[:, b] = heads[:, p] + np.einsum("tij,j->ti", world[:, p], skeleton.heads[b] - skeleton.heads[p])
-        if b == pelvis:
+            turn[:, b] = turn[:, p] @ local
+            heads[:, b] = heads[:, p] + np.einsum("tij,j->ti", turn[:, p], skeleton.heads[b] - skeleton.heads[p])
+        if b == pelvis and location is not None:
             heads[:, b] += location @ rest[b].T
-    return heads
+    out = np.zeros((frames, bones, 4, 4))
+    out[..., :3, :3] = turn @ rest
+    out[..., :3, 3] = heads
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def posed_heads(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray, pelvis: int) -> np.ndarray:
+    """Bone head positions (T, B, 3) of the posed skeleton, in its space (see posed_matrices)."""
+    return posed_matrices(skeleton, pose_quat_wxyz, location, pelvis)[..., :3, 3]
 
 
 def bone_directions(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, bones: Sequence[int]) -> np.ndarray:
     """Unit head-to-tail directions (T, len(bones), 3) of posed bones, in the skeleton's space."""
-    pose = rot.quat_wxyz_to_matrix(pose_quat_wxyz)
-    frames = pose.shape[0]
-    world = np.zeros((frames, len(skeleton.names), 3, 3))
-    for b in range(len(skeleton.names)):
-        p = skeleton.parents[b]
-        local = skeleton.rest[b] @ pose[:, b] @ skeleton.rest[b].T
-        world[:, b] = local if p < 0 else world[:, p] @ local
-    rest_dir = skeleton.tails - skeleton.heads
-    out = np.einsum("tbij,bj->tbi", world[:, list(bones)], rest_dir[list(bones)])
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    bones = list(bones)
+    axes = posed_matrices(skeleton, pose_quat_wxyz)[..., :3, 1][:, bones]  # the bone's y axis runs head to tail
+    return axes / np.linalg.norm(axes, axis=-1, keepdims=True)
+
+
+def character_to_motion(skeleton: Skeleton, bone_map: dict[str, str], posed: np.ndarray, to_world: np.ndarray,
+                        fps: float, **labels) -> Motion:
+    """The character's animation as a Motion, for PoseGen's writers (BVH, glTF, pose guides).
+
+    posed (T, B, 4, 4): the armature-space matrices of its bones frame by frame, as Blender
+    evaluates them (pose_bone.matrix: keys, constraints and drivers applied); to_world (4, 4):
+    armature space -> PoseGen's world (Y-up metres), a rotation times a uniform scale plus a
+    shift. The Motion's rest is the character's own (its proportions, its A- or T-pose): each
+    joint at its mapped bone's head (an unmapped optional joint at its parent bone's tail), so
+    the Motion's joints are the bones' heads wherever a mapped bone's Blender parent is the
+    bone of its SMPL parent joint. Each joint turns as its bone turns from rest.
+    """
+    index = check_bone_map(skeleton, bone_map)
+    posed = np.asarray(posed, np.float64)
+    if posed.ndim != 4 or posed.shape[1:] != (len(skeleton.names), 4, 4):
+        raise CharacterError(f"posed bone matrices must have shape (T, {len(skeleton.names)}, 4, 4), got {posed.shape}")
+    to_world = np.asarray(to_world, np.float64)
+    scale = np.cbrt(abs(np.linalg.det(to_world[:3, :3])))
+    turn_to_world = to_world[:3, :3] / scale
+
+    def place(points: np.ndarray) -> np.ndarray:
+        return points @ to_world[:3, :3].T + to_world[:3, 3]
+
+    rest_joints = np.zeros((len(JOINT_NAMES), 3))
+    turns = np.zeros((len(posed), len(JOINT_NAMES), 3, 3))
+    for j, joint in enumerate(JOINT_NAMES):  # parents first
+        if joint in index:
+            b = index[joint]
+            rest_joints[j] = place(skeleton.heads[b])
+            axes = posed[:, b, :3, :3] / np.linalg.norm(posed[:, b, :3, :3], axis=-2, keepdims=True)  # without bone scale
+            turns[:, j] = turn_to_world @ axes @ skeleton.rest[b].T @ turn_to_world.T
+        else:  # an optional joint the character lacks: at the tail of its parent's bone, turning with it
+            parent = PARENTS[j]  # always mapped: spine2 and the wrists are required
+            rest_joints[j] = place(skeleton.tails[index[JOINT_NAMES[parent]]])
+            turns[:, j] = turns[:, parent]
+    offsets = rest_joints.copy()
+    offsets[1:] -= rest_joints[PARENTS[1:]]
+    local = turns.copy()
+    local[:, 1:] = np.swapaxes(turns[:, PARENTS[1:]], -1, -2) @ turns[:, 1:]
+    root = place(posed[:, index["pelvis"], :3, 3])
+    return Motion.from_rotations(root, _continuous(rot.matrix_to_quat_wxyz(local)), offsets, fps, **labels)

@@ -159,7 +159,7 @@ def test_read_glb_takes_blenders_own_glb_export(addon_run):
 
 def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
     rep, _, _ = addon_run
-    assert rep["export_non_rig"][0] is False and "is not a PoseGen rig" in rep["export_non_rig"][1]
+    assert rep["export_non_rig"][0] is False and "'not a rig' is not an armature" in rep["export_non_rig"][1]
     assert rep["generate_on_non_rig"][0] is False and "not a PoseGen rig" in rep["generate_on_non_rig"][1]
     assert rep["export_missing_folder"][0] is False and "does not exist" in rep["export_missing_folder"][1]
     assert rep["generate_failing"][0] is False and "body mesh failed" in rep["generate_failing"][1]
@@ -277,7 +277,7 @@ def test_batch_writes_pose_guides_with_the_command_lines_flags(tmp_path):
 def character_run(built, tmp_path_factory):
     """The report of tests/tools/blender_character_check.py: generated walks retargeted onto
     Rigify's human metarig and a Mixamo-named FBX-style armature through the installed zip."""
-    return _run_check("blender_character_check.py", built[0], tmp_path_factory.mktemp("characters"))[0]
+    return _run_check("blender_character_check.py", built[0], tmp_path_factory.mktemp("characters"))
 
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -292,8 +292,9 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     from posegen_core import metrics
     from posegen_core.character import Skeleton, posed_heads, retarget_motion
 
-    rep = character_run[which]
-    assert character_run[f"{which}_generate"] == [True, ""]
+    run = character_run[0]
+    rep = run[which]
+    assert run[f"{which}_generate"] == [True, ""]
     motion = Generator.load().generate("walk", frames=40, seed=3)[0]
     names, heads, tails = rep["pose_bones"], np.asarray(rep["heads"]), np.asarray(rep["tails"])
     bone_map = rep["bone_map"]
@@ -329,7 +330,7 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
 def test_mixamo_joints_land_on_the_generated_walk(character_run):
     """The Mixamo-named character has the generator's proportions in an A-pose: its bone
     heads land on the generated walk's joints (the goal: within 2 cm at the limbs' ends)."""
-    rep = character_run["mixamo"]
+    rep = character_run[0]["mixamo"]
     motion = Generator.load().generate("walk", frames=40, seed=3)[0]
     heads = np.asarray(rep["heads"])
     names = rep["pose_bones"]
@@ -341,10 +342,33 @@ def test_mixamo_joints_land_on_the_generated_walk(character_run):
 
 
 def test_character_actions_are_kept_and_the_map_is_saved(character_run):
-    rep = character_run
+    rep = character_run[0]
     assert rep["metarig_bones"] == 159 and rep["rigify_detect"] == [True, ""]
     (track,) = rep["nla"]
     assert track[1] is True and track[2] == ["walk (PoseGen)"] and rep["rigify_second"] == [True, ""]
     ok, message = rep["bad_map"]
     assert not ok and "uses a bone for several joints: mixamorig:LeftUpLeg" in message and rep["actions_unchanged"]
     assert rep["map_after_reload"] == rep["rigify"]["bone_map"]
+
+
+def test_a_characters_animation_exports_through_posegens_writers(character_run):
+    """The Mixamo character's action (cm bones in a 0.01-scaled, turned object) through the
+    export operators: the BVH's joints are the character's evaluated bone heads in metres,
+    Y-up (its A-pose kept as the rest); the GLB reads back as the same motion; the guides hold
+    one pose per frame."""
+    from posegen.exporters.gltf import read_glb
+    from posegen_core import bvh
+
+    rep, out = character_run
+    assert rep["mixamo_export_bvh"] == rep["mixamo_export_glb"] == rep["mixamo_export_guides"] == [True, ""]
+    heads, names, bone_map = np.asarray(rep["mixamo"]["heads"]), rep["mixamo"]["pose_bones"], rep["mixamo"]["bone_map"]
+    want = np.stack([heads[:, names.index(bone_map[j])] for j in JOINT_NAMES], 1) @ Y_UP_TO_Z_UP  # Z-up -> Y-up
+    clip = bvh.read(out / "mixamo.bvh")
+    assert clip.num_frames == 40 and clip.names[0] == "mixamorig:Hips"
+    got = clip.world_positions[:, [clip.index(f"mixamorig:{bone_map[j].split(':')[1]}") for j in JOINT_NAMES]] / 100.0
+    assert np.abs(got - want).max() < 1e-4
+    arm = clip.offsets[clip.index("mixamorig:LeftForeArm")]
+    assert np.degrees(np.arctan2(-arm[1], arm[0])) == pytest.approx(45.0, abs=0.01)  # the A-pose's arm
+    (motion,) = read_glb(str(out / "mixamo.glb"))
+    assert np.abs(motion.joints - want).max() < 1e-4
+    assert len(os.listdir(out / "mixamo_guides" / "coco18")) == 40

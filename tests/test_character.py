@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from posegen_core import rotations as rot
-from posegen_core.character import CharacterError, Skeleton, bone_directions, check_bone_map, detect_bone_map, posed_heads, retarget_motion
+from posegen_core.character import (CharacterError, Skeleton, bone_directions, character_to_motion, check_bone_map, detect_bone_map,
+                                    posed_heads, posed_matrices, retarget_motion)
 from posegen_core.generator import Generator
 from posegen_core.kinematics import rest_joint_positions
 from posegen_core.retarget import MIXAMO_MAP
@@ -89,6 +90,44 @@ def test_root_travel_scales_with_the_legs(walk):
     _, loc_small = retarget_motion(walk, small, detect_bone_map(small), Z_UP)
     _, loc_large = retarget_motion(walk, large, detect_bone_map(large), Z_UP)
     assert np.allclose(loc_large, 1.5 * loc_small)
+
+
+def _z_up_units_to_world(skeleton, motion, scale=120.0):
+    """The affine map from the character's space (Z-up, `scale` units per metre, its pelvis at
+    its own rest head) back onto the motion's world, its pelvis at the motion's rest pelvis."""
+    to_world = np.eye(4)
+    to_world[:3, :3] = Z_UP.T / scale
+    to_world[:3, 3] = rest_joint_positions(motion.rest_offsets)[0] - Z_UP.T @ skeleton.heads[0] / scale
+    return to_world
+
+
+def test_a_characters_animation_reads_back_as_the_motion_it_was_given(walk):
+    skeleton = character(walk)
+    bone_map = detect_bone_map(skeleton)
+    quats, location = retarget_motion(walk, skeleton, bone_map, to_skeleton=Z_UP)
+    posed = posed_matrices(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
+    back = character_to_motion(skeleton, bone_map, posed, _z_up_units_to_world(skeleton, walk), walk.fps, action="walk")
+    assert back.action == "walk" and back.num_frames == walk.num_frames
+    assert np.abs(back.joints - walk.joints).max() < 1e-6
+    # Its rest is the character's: the A-pose's arms hang 40 degrees below the T-pose's.
+    arm = back.rest_offsets[JOINT_NAMES.index("left_elbow")]
+    t_arm = walk.rest_offsets[JOINT_NAMES.index("left_elbow")]
+    cos = arm @ t_arm / np.linalg.norm(arm) / np.linalg.norm(t_arm)
+    assert np.degrees(np.arccos(cos)) == pytest.approx(40.0, abs=1e-6)
+
+
+def test_an_optional_joint_the_character_lacks_sits_at_its_parent_bones_tail(walk):
+    skeleton = character(walk)
+    bone_map = {k: v for k, v in detect_bone_map(skeleton).items() if k != "spine3"}
+    quats, location = retarget_motion(walk, skeleton, bone_map, to_skeleton=Z_UP)
+    posed = posed_matrices(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
+    to_world = _z_up_units_to_world(skeleton, walk)
+    back = character_to_motion(skeleton, bone_map, posed, to_world, walk.fps)
+    heads = posed[..., :3, 3] @ to_world[:3, :3].T + to_world[:3, 3]
+    for joint, bone in bone_map.items():
+        assert np.abs(back.joints[:, JOINT_NAMES.index(joint)] - heads[:, skeleton.index(bone)]).max() < 1e-6, joint
+    with pytest.raises(CharacterError, match="shape \\(T, 24, 4, 4\\)"):
+        character_to_motion(skeleton, bone_map, posed[:, :3], to_world, walk.fps)
 
 
 def test_bad_bone_maps_are_named(walk):

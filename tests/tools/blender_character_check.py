@@ -113,6 +113,12 @@ bpy.ops.object.mode_set(mode="OBJECT")
 character.matrix_world = Matrix.Rotation(math.radians(90), 4, "X") @ Matrix.Scale(0.01, 4)
 report["mixamo_generate"] = try_op(bpy.ops.posegen.generate_on_character)  # no Detect first: detected on the way
 report["mixamo"] = character_report(character)
+# The character's animation through PoseGen's writers, read from Blender's evaluated bones.
+report["mixamo_export_bvh"] = try_op(bpy.ops.posegen.export_bvh, filepath=os.path.join(out, "mixamo.bvh"), units="cm",
+                                     naming="mixamo")
+report["mixamo_export_glb"] = try_op(bpy.ops.posegen.export_glb, filepath=os.path.join(out, "mixamo.glb"), body=False)
+report["mixamo_export_guides"] = try_op(bpy.ops.posegen.export_guides, filepath=os.path.join(out, "mixamo_guides"),
+                                        camera="fixed", width=128, height=192)
 
 # A wrong edit of the map names the problem and changes nothing; the map is saved with the file.
 actions_before = len(bpy.data.actions)
