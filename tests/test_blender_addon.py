@@ -357,6 +357,7 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     Y-up (its A-pose kept as the rest); the GLB reads back as the same motion; the guides hold
     one pose per frame."""
     from posegen.exporters.gltf import read_glb
+
     from posegen_core import bvh
 
     rep, out = character_run

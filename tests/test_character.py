@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 
 from posegen_core import rotations as rot
-from posegen_core.character import (CharacterError, Skeleton, bone_directions, character_to_motion, check_bone_map, detect_bone_map,
-                                    posed_heads, posed_matrices, retarget_motion)
+from posegen_core.character import (
+    CharacterError,
+    Skeleton,
+    bone_directions,
+    character_to_motion,
+    check_bone_map,
+    detect_bone_map,
+    posed_heads,
+    posed_matrices,
+    retarget_motion,
+)
 from posegen_core.generator import Generator
 from posegen_core.kinematics import rest_joint_positions
 from posegen_core.retarget import MIXAMO_MAP
