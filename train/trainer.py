@@ -96,16 +96,16 @@ class WeightAverage:
     The decay ramps up as (1 + n) / (10 + n) over the run's first steps so that early weights
     are not held for long."""
 
-    def __init__(self, model: torch.nn.Module, decay: float):
+    def __init__(self, model: MotionVAE, decay: float):
         self.decay = decay
-        self.model = copy.deepcopy(model).requires_grad_(False).eval()
+        self.model: MotionVAE = copy.deepcopy(model).requires_grad_(False).eval()
         self.steps = 0
 
     @torch.no_grad()
     def update(self, model: torch.nn.Module) -> None:
         self.steps += 1
         decay = min(self.decay, (1 + self.steps) / (10 + self.steps))
-        averaged = list(self.model.parameters())
+        averaged: list[torch.Tensor] = list(self.model.parameters())
         torch._foreach_lerp_(averaged, [p.detach() for p in model.parameters()], 1.0 - decay)
 
     def state_dict(self) -> dict:
