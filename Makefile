@@ -15,13 +15,14 @@ $(VENV)/.run-installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 # Training, tests and lint on top: torch (the CPU build on this machine's disk), bpy (needs
-# numpy<2), the Node tools, and Debian's Blender 3.4.1 for the tests' `blender -b` runs.
+# numpy<2), the Node tools, and Debian's Blender 3.4.1 (with Xvfb for its GUI) for the tests' Blender runs.
 $(VENV)/.dev-installed: pyproject.toml tools/node/package-lock.json | $(VENV)/.run-installed
 	$(BIN)/pip install -q -e '.[train,video,test,lint]' 'numpy<2'
 	$(BIN)/pip install -q --no-deps controlnet-aux==0.0.10
 	cd tools/node && npm ci --no-audit --no-fund --silent
-	command -v blender >/dev/null || (apt-get install -y -q blender python3-numpy >/dev/null || \
-		(apt-get update -q >/dev/null && apt-get install -y -q blender python3-numpy >/dev/null))
+	(command -v blender && command -v xvfb-run) >/dev/null || \
+		(apt-get install -y -q blender python3-numpy xvfb xauth >/dev/null || \
+		(apt-get update -q >/dev/null && apt-get install -y -q blender python3-numpy xvfb xauth >/dev/null))
 	touch $@
 
 install-run: $(VENV)/.run-installed

@@ -120,25 +120,80 @@ class _PoseGenOperator(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class POSEGEN_OT_generate(_PoseGenOperator):
+class _SteppedOperator(_PoseGenOperator):
+    """An operator that builds rigs one at a time (operations.*_steps). Clicked in the UI it
+    runs modal, a rig per timer tick, with progress on the cursor; Esc cancels and leaves the
+    scene as it was. The redo panel (F9) and scripts run it through in execute. Properties in
+    PANEL_PROPS are the redo panel's; left unset they come from the sidebar's settings."""
+    PANEL_PROPS: tuple[str, ...] = ()
+
+    def make_steps(self, context, s):
+        raise NotImplementedError
+
+    def _steps(self, context):
+        s = _settings(context)
+        for name in self.PANEL_PROPS:
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(s, name))
+        return self.make_steps(context, s)
+
+    def run(self, context, s):
+        return operations.run_steps(self._steps(context))
+
+    def invoke(self, context, event):
+        if context.window is None:  # no event loop to tick (background, some scripts): run through
+            return self.execute(context)
+        self._running = self._steps(context)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.0, window=context.window)
+        wm.progress_begin(0.0, 1.0)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context) -> None:
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._stop(context)
+            self._running.close()  # rolls back what was built so far
+            self.report({"WARNING"}, "cancelled: nothing was added")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}  # the scene must not change under the rigs being built
+        try:
+            done, total = next(self._running)
+        except StopIteration as finished:
+            self._stop(context)
+            if finished.value:
+                self.report({"INFO"}, finished.value)
+            return {"FINISHED"}
+        except operations.USER_ERRORS as e:
+            self._stop(context)
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        context.window_manager.progress_update(done / total)
+        return {"RUNNING_MODAL"}
+
+
+class POSEGEN_OT_generate(_SteppedOperator):
     """Generate motions of the chosen action: new rigs side by side, or a new action on the selected rig"""
     bl_idname = "posegen.generate"
     bl_label = "Generate"
+    PANEL_PROPS = ("seed", "frames", "count", "foot_lock")
 
-    # The redo panel (F9) changes these and runs again; left unset they come from the panel.
     seed: IntProperty(name="Seed", default=0, min=0)
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
     count: IntProperty(name="Count", default=1, min=1, max=64)
     foot_lock: BoolProperty(name="Foot lock", default=True)
 
-    def run(self, context, s):
-        for name in ("seed", "frames", "count", "foot_lock"):
-            if not self.properties.is_property_set(name):
-                setattr(self, name, getattr(s, name))
+    def make_steps(self, context, s):
         style = None if s.style == "ANY" else s.style
-        return operations.generate(context, s.action, style, self.frames, self.count, self.seed, _fps(s),
-                                   on_rig=context.active_object if s.on_selected else None, body=s.body,
-                                   foot_lock=self.foot_lock)
+        return operations.generate_steps(context, s.action, style, self.frames, self.count, self.seed, _fps(s),
+                                         on_rig=context.active_object if s.on_selected else None, body=s.body,
+                                         foot_lock=self.foot_lock)
 
 
 class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
@@ -163,26 +218,36 @@ class POSEGEN_OT_generate_on_character(_PoseGenOperator):
                                                 _fps(s), foot_lock=s.foot_lock)
 
 
-class POSEGEN_OT_interpolate(_PoseGenOperator):
+class POSEGEN_OT_interpolate(_SteppedOperator):
     """Latent interpolation from one action to another, one rig per step"""
     bl_idname = "posegen.interpolate"
     bl_label = "Interpolate"
+    PANEL_PROPS = ("seed", "frames", "steps", "foot_lock")
 
-    def run(self, context, s):
+    seed: IntProperty(name="Seed", default=0, min=0)
+    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
+    steps: IntProperty(name="Steps", default=5, min=2, max=32)
+    foot_lock: BoolProperty(name="Foot lock", default=True)
+
+    def make_steps(self, context, s):
         style = None if s.style == "ANY" else s.style
-        return operations.interpolate(context, s.action, s.to_action, s.steps, s.frames, s.seed, style, _fps(s), s.body,
-                                      foot_lock=s.foot_lock)
+        return operations.interpolate_steps(context, s.action, s.to_action, self.steps, self.frames, self.seed, style,
+                                            _fps(s), s.body, foot_lock=self.foot_lock)
 
 
-class POSEGEN_OT_timeline(_PoseGenOperator):
+class POSEGEN_OT_timeline(_SteppedOperator):
     """One motion that plays the listed actions in turn"""
     bl_idname = "posegen.timeline"
     bl_label = "Generate timeline"
+    PANEL_PROPS = ("seed", "foot_lock")
 
-    def run(self, context, s):
+    seed: IntProperty(name="Seed", default=0, min=0)
+    foot_lock: BoolProperty(name="Foot lock", default=True)
+
+    def make_steps(self, context, s):
         style = None if s.style == "ANY" else s.style
         segments = [(seg.action, seg.frames) for seg in s.segments]
-        return operations.timeline(context, segments, s.seed, style, _fps(s), s.body, foot_lock=s.foot_lock)
+        return operations.timeline_steps(context, segments, self.seed, style, _fps(s), s.body, foot_lock=self.foot_lock)
 
 
 class POSEGEN_OT_segment_add(bpy.types.Operator):

@@ -4,6 +4,7 @@ scene is as it was."""
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 
 import bpy
 import numpy as np
@@ -75,45 +76,48 @@ def _extend_frame_range(context, last_frame: int) -> None:
         context.scene.frame_end = last_frame
 
 
-@contextlib.contextmanager
-def _progress(context, steps: int):
-    """window_manager.progress_* around a long step (the cursor shows it); yields update(i)."""
-    wm = context.window_manager
-    wm.progress_begin(0, max(steps, 1))
-    try:
-        yield wm.progress_update
-    finally:
-        wm.progress_end()
+def run_steps(steps: Iterator[tuple[int, int]]) -> str:
+    """Run a stepwise operation (see generate_steps) to its end; its closing message."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
 
 
-def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, name: str, foot_lock: bool = False) -> list:
+def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, name: str,
+              foot_lock: bool = False) -> Iterator[tuple[int, int]]:
     """New rigs keyed with the motions, side by side from the 3D cursor, in the active
-    collection; keys from the scene's start frame, whose range grows to hold them."""
+    collection; keys from the scene's start frame, whose range grows to hold them. Yields
+    (rigs done, rigs) after each rig."""
     rate = _scene_rate(context, fps)
     start = context.scene.frame_start
     cursor = np.array(context.scene.cursor.location)
     rigs = []
-    with _progress(context, len(motions)) as update:
-        for i, motion in enumerate(_prepare(motions, rate, foot_lock)):
-            obj = rig_mod.build_rig(motion, name=f"{name} {i:03d}" if len(motions) > 1 else name,
-                                    collection=context.collection)
-            rig_mod.key_motion(obj, motion, start_frame=start)
-            obj.matrix_world = Matrix.Translation((cursor + np.array([SPACING * i, 0.0, 0.0])).tolist())
-            if body:
-                rig_mod.add_body(obj)
-            rigs.append(obj)
-            _extend_frame_range(context, start + motion.num_frames - 1)
-            update(i + 1)
+    for i, motion in enumerate(_prepare(motions, rate, foot_lock)):
+        obj = rig_mod.build_rig(motion, name=f"{name} {i:03d}" if len(motions) > 1 else name,
+                                collection=context.collection)
+        rig_mod.key_motion(obj, motion, start_frame=start)
+        obj.matrix_world = Matrix.Translation((cursor + np.array([SPACING * i, 0.0, 0.0])).tolist())
+        if body:
+            rig_mod.add_body(obj)
+        rigs.append(obj)
+        _extend_frame_range(context, start + motion.num_frames - 1)
+        yield i + 1, len(motions)
     for obj in context.view_layer.objects:
         obj.select_set(False)
     for obj in rigs:
         obj.select_set(True)
     context.view_layer.objects.active = rigs[-1]
-    return rigs
 
 
-def generate(context, action: str, style: str | None, frames: int, count: int, seed: int, fps: float | None = None,
-             on_rig=None, body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
+# The operations that build rigs run in steps, one rig each: the panel's operators advance them
+# from a modal timer (progress shown, Esc cancels); closing a step generator part-way rolls
+# back everything it made (_undo_on_error sees the GeneratorExit). run_steps runs one through.
+
+def generate_steps(context, action: str, style: str | None, frames: int, count: int, seed: int,
+                   fps: float | None = None, on_rig=None, body: bool = False, model: str | None = None,
+                   foot_lock: bool = False) -> Iterator[tuple[int, int]]:
     """Generate `count` motions as new rigs, or one as a new action on the PoseGen rig `on_rig`
     (whose earlier action is kept on a muted NLA track). fps: set the scene to this rate
     (None: keep the scene's); the motions are resampled to the scene's rate."""
@@ -131,23 +135,31 @@ def generate(context, action: str, style: str | None, frames: int, count: int, s
             rig_mod.key_motion(on_rig, motion, start_frame=context.scene.frame_start)
             _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
             return f"new action {action} on {on_rig.name}"
-        _add_rigs(context, motions, fps, body, f"PoseGen {action}", foot_lock)
+        yield from _add_rigs(context, motions, fps, body, f"PoseGen {action}", foot_lock)
     return f"{len(motions)} {action} rig(s), {frames} frames"
 
 
-def interpolate(context, a: str, b: str, steps: int, frames: int, seed: int, style: str | None, fps: float | None = None,
-                body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
+def generate(context, *args, **kwargs) -> str:
+    """generate_steps, run through."""
+    return run_steps(generate_steps(context, *args, **kwargs))
+
+
+def interpolate_steps(context, a: str, b: str, steps: int, frames: int, seed: int, style: str | None,
+                      fps: float | None = None, body: bool = False, model: str | None = None,
+                      foot_lock: bool = False) -> Iterator[tuple[int, int]]:
+    """Latent interpolation from action a to b, one new rig per step."""
     motions = generator(model).interpolate(a, b, steps=steps, frames=frames, seed=seed, style=style)
     with _undo_on_error(context):
-        _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}", foot_lock)
+        yield from _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}", foot_lock)
     return f"{steps} rigs from {a} to {b}"
 
 
-def timeline(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: float | None = None,
-             body: bool = False, model: str | None = None, foot_lock: bool = False) -> str:
+def timeline_steps(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: float | None = None,
+                   body: bool = False, model: str | None = None, foot_lock: bool = False) -> Iterator[tuple[int, int]]:
+    """One new rig whose motion plays the segments' actions in turn."""
     motion = generator(model).timeline(segments, seed=seed, style=style)
     with _undo_on_error(context):
-        _add_rigs(context, [motion], fps, body, "PoseGen timeline", foot_lock)
+        yield from _add_rigs(context, [motion], fps, body, "PoseGen timeline", foot_lock)
     return f"timeline of {len(segments)} segment(s), {motion.num_frames} frames"
 
 

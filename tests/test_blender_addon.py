@@ -53,6 +53,31 @@ def test_legacy_zip_installs_with_blender_341s_add_on_installer(legacy_zip, tmp_
     assert rep["generate"] == ["FINISHED"] and rep["rigs"] == 1 and rep["bones"] == 24
 
 
+def test_generate_clicked_in_the_gui_shows_progress_and_esc_cancels_cleanly(legacy_zip, tmp_path):
+    """Debian's Blender 3.4.1 with its GUI (Xvfb, simulated events): Generate of 6 bodied rigs
+    of 200 frames runs modal, a rig per tick; Esc after two rigs removes them and puts the
+    scene's rate and range back; run again it finishes and the redo panel (F9) holds the
+    settings it ran with."""
+    blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
+    if blender is None or xvfb is None:
+        pytest.fail("Debian's blender or xvfb-run is missing: run `make install` (apt-get install blender xvfb xauth)")
+    env = {**os.environ, "BLENDER_USER_SCRIPTS": str(tmp_path / "scripts"), "BLENDER_USER_CONFIG": str(tmp_path / "config")}
+    empty = tmp_path / "empty.blend"  # opening a file skips the splash screen
+    subprocess.run([blender, "-b", "--factory-startup", "--python-expr",
+                    f"import bpy; bpy.ops.wm.save_as_mainfile(filepath={str(empty)!r})"], check=True, capture_output=True, env=env)
+    r = subprocess.run([xvfb, "-a", "-s", "-screen 0 1280x800x24", blender, "--factory-startup", "--enable-event-simulate",
+                        str(empty), "-P", os.path.join(ROOT, "tests", "tools", "blender_modal_check.py"), "--", legacy_zip,
+                        str(tmp_path)], capture_output=True, text=True, timeout=300, env=env)
+    lines = [line for line in r.stdout.splitlines() if line.startswith("REPORT")]
+    assert lines, r.stdout[-3000:] + r.stderr[-3000:]
+    rep = json.loads(lines[0][len("REPORT"):])
+    assert rep["invoke"] == rep["invoke_again"] == ["RUNNING_MODAL"]
+    assert 2 <= rep["rigs_at_cancel"] < 6 and rep["rigs_seen"] == sorted(rep["rigs_seen"])  # rigs came one by one
+    assert rep["after_cancel"] == {"rigs": 0, "objects": 0, "actions": 0, "fps": 24.0, "frame_end": 100}
+    assert rep["finished"] == {"rigs": 6, "fps": 20.0, "frame_end": 200,
+                               "redo": {"seed": 1, "frames": 200, "count": 6, "foot_lock": True}}
+
+
 def _run_check(script: str, zip_path: str, tmp) -> tuple[dict, object]:
     """Run one of tests/tools' bpy scripts on the built zip (installed with Blender's extension
     installer into a fresh user folder); its REPORT and its output folder."""
