@@ -4,6 +4,7 @@ scene is as it was."""
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Generator as StepGenerator
 from collections.abc import Iterator
 
 import bpy
@@ -76,7 +77,11 @@ def _extend_frame_range(context, last_frame: int) -> None:
         context.scene.frame_end = last_frame
 
 
-def run_steps(steps: Iterator[tuple[int, int]]) -> str:
+# A stepwise operation: yields (done, total) after each rig, returns its closing message.
+Steps = StepGenerator[tuple[int, int], None, str]
+
+
+def run_steps(steps: Steps) -> str:
     """Run a stepwise operation (see generate_steps) to its end; its closing message."""
     while True:
         try:
@@ -117,7 +122,7 @@ def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, nam
 
 def generate_steps(context, action: str, style: str | None, frames: int, count: int, seed: int,
                    fps: float | None = None, on_rig=None, body: bool = False, model: str | None = None,
-                   foot_lock: bool = False) -> Iterator[tuple[int, int]]:
+                   foot_lock: bool = False) -> Steps:
     """Generate `count` motions as new rigs, or one as a new action on the PoseGen rig `on_rig`
     (whose earlier action is kept on a muted NLA track). fps: set the scene to this rate
     (None: keep the scene's); the motions are resampled to the scene's rate."""
@@ -146,7 +151,7 @@ def generate(context, *args, **kwargs) -> str:
 
 def interpolate_steps(context, a: str, b: str, steps: int, frames: int, seed: int, style: str | None,
                       fps: float | None = None, body: bool = False, model: str | None = None,
-                      foot_lock: bool = False) -> Iterator[tuple[int, int]]:
+                      foot_lock: bool = False) -> Steps:
     """Latent interpolation from action a to b, one new rig per step."""
     motions = generator(model).interpolate(a, b, steps=steps, frames=frames, seed=seed, style=style)
     with _undo_on_error(context):
@@ -155,7 +160,7 @@ def interpolate_steps(context, a: str, b: str, steps: int, frames: int, seed: in
 
 
 def timeline_steps(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: float | None = None,
-                   body: bool = False, model: str | None = None, foot_lock: bool = False) -> Iterator[tuple[int, int]]:
+                   body: bool = False, model: str | None = None, foot_lock: bool = False) -> Steps:
     """One new rig whose motion plays the segments' actions in turn."""
     motion = generator(model).timeline(segments, seed=seed, style=style)
     with _undo_on_error(context):

@@ -6,7 +6,6 @@ tests/test_blender_addon.py.
 xvfb-run blender --factory-startup --enable-event-simulate EMPTY.blend -P blender_modal_check.py -- ZIP OUT_DIR
 """
 import json
-import os
 import sys
 
 import bpy
