@@ -5,11 +5,24 @@ armature's animation back as a Motion for PoseGen's writers. The math is in
 posegen_core/character.py."""
 from __future__ import annotations
 
+import bpy
 import numpy as np
+from mathutils import Matrix
 
-from posegen_core.character import CharacterError, Skeleton, character_to_motion, detect_bone_map, retarget_motion
+from posegen_core.character import (
+    RIGIFY_FK_SWITCHES,
+    CharacterError,
+    Skeleton,
+    character_to_motion,
+    control_matrix,
+    controls_of,
+    detect_bone_map,
+    joint_targets,
+    retarget_motion,
+)
 from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.rotations import quat_wxyz_sign_continuous
+from posegen_core.skeleton import JOINT_NAMES, PARENTS
 
 from . import rig as rig_mod
 
@@ -57,18 +70,35 @@ def keep_bone_map(obj, bone_map: dict[str, str]) -> None:
 
 def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame: float, name: str):
     """Retarget the motion onto the armature and key it as a new action (the earlier one
-    kept on a muted NLA track): every bone's rotation, the pelvis bone's location."""
+    kept on a muted NLA track): every bone's rotation and the pelvis bone's location, or on a
+    control rig (Rigify's generated rig) the controls that move the mapped bones."""
     skeleton = skeleton_of(obj)
     # PoseGen's Y-up world -> Blender's Z-up world -> the armature's space (its rotation).
     world = np.array(obj.matrix_world)[:3, :3]
     to_object = np.linalg.inv(world / np.linalg.norm(world, axis=0))
     quats, location = retarget_motion(motion, skeleton, bone_map, to_object @ rig_mod.Y_UP_TO_Z_UP)
     frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
+    controls = controls_of(skeleton.names, bone_map)
+    rig_mod.keep_current_action(obj)
+    if controls:
+        targets = joint_targets(skeleton, bone_map, quats, location)
+        channels = _control_channels(obj, skeleton, bone_map, controls, targets, frames)
+    else:
+        for bone in skeleton.names:
+            obj.pose.bones[bone].rotation_mode = "QUATERNION"
+        channels = _bone_channels(skeleton, bone_map, quats, location, frames)
+    action = rig_mod.key_channels(obj, name, channels)
+    action["posegen_fps"] = float(motion.fps)
+    return action
+
+
+def _bone_channels(skeleton: Skeleton, bone_map: dict[str, str], quats: np.ndarray, location: np.ndarray,
+                   frames: np.ndarray) -> list:
+    """Keys of the retargeted pose itself: every bone's rotation, the pelvis bone's location."""
     pelvis = bone_map["pelvis"]
     mapped = set(bone_map.values())
     channels = []
     for b, bone in enumerate(skeleton.names):
-        obj.pose.bones[bone].rotation_mode = "QUATERNION"
         # Bones that only follow their parent hold their rest: a key at each end is enough.
         keyed = slice(None) if bone in mapped else [0, -1]
         for i in range(4):
@@ -76,10 +106,58 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
                              np.stack([frames[keyed], quats[keyed, b, i]], 1)))
     for i in range(3):
         channels.append((f'pose.bones["{pelvis}"].location', i, pelvis, np.stack([frames, location[:, i]], 1)))
-    rig_mod.keep_current_action(obj)
-    action = rig_mod.key_channels(obj, name, channels)
-    action["posegen_fps"] = float(motion.fps)
-    return action
+    return channels
+
+
+def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], controls: list[tuple[str, str, str]],
+                      targets: np.ndarray, frames: np.ndarray) -> list:
+    """Keys of the controls (controls_of) that bring each mapped bone to its target (T, B, 4,
+    4), found by letting Blender evaluate the rig: frame by frame, joint depth by joint depth
+    (a control's constraints and parents may hang on the ones above), each control turned by
+    the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK."""
+    depth = [0] * len(JOINT_NAMES)
+    for j in range(1, len(JOINT_NAMES)):
+        depth[j] = depth[PARENTS[j]] + 1
+    joint_of = {bone: joint for joint, bone in bone_map.items()}
+    levels: dict[float, list] = {}
+    for bone, control, head in controls:
+        # A control that only places a head goes first, on its own (Blender re-evaluates after it).
+        level = depth[JOINT_NAMES.index(joint_of[bone])] - (0.5 if head == "only" else 0.0)
+        levels.setdefault(level, []).append(
+            (skeleton.index(bone), obj.pose.bones[bone], obj.pose.bones[control], head))
+    keyed = [c for level in levels.values() for _, _, c, _ in level]
+    ad = obj.animation_data
+    if ad is not None:
+        ad.action = None  # nothing may animate the pose while it is set by hand
+    switches = [(bone, prop, value) for bone, (prop, value) in RIGIFY_FK_SWITCHES.items() if bone in obj.pose.bones]
+    for bone, prop, value in switches:
+        obj.pose.bones[bone][prop] = value
+    for pb in keyed:
+        pb.rotation_mode = "QUATERNION"
+    view_layer = bpy.context.view_layer
+    rotations = np.zeros((len(frames), len(keyed), 4))
+    locations = np.zeros((len(frames), len(keyed), 3))
+    for t in range(len(frames)):
+        for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
+            pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        for level in sorted(levels):
+            view_layer.update()
+            for b, driven, control, head in levels[level]:
+                new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head)
+                control.matrix = Matrix(new.tolist())
+        for i, pb in enumerate(keyed):
+            rotations[t, i] = list(pb.rotation_quaternion)
+            locations[t, i] = list(pb.location)
+    for pb in keyed:  # back to rest: the keys hold the motion
+        pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    rotations = quat_wxyz_sign_continuous(rotations)
+    channels = [(f'pose.bones["{pb.name}"].rotation_quaternion', i, pb.name, np.stack([frames, rotations[:, k, i]], 1))
+                for k, pb in enumerate(keyed) for i in range(4)]
+    located = {control for _, control, head in controls if head != "kept"}
+    channels += [(f'pose.bones["{pb.name}"].location', i, pb.name, np.stack([frames, locations[:, k, i]], 1))
+                 for k, pb in enumerate(keyed) if pb.name in located for i in range(3)]
+    channels += [(f'pose.bones["{bone}"]["{prop}"]', 0, bone, np.array([[frames[0], value]])) for bone, prop, value in switches]
+    return channels
 
 
 def check_target(obj) -> None:

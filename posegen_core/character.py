@@ -62,6 +62,52 @@ class Skeleton:
         return self.names.index(name)
 
 
+# Rigify's generated rig: ORG- bones follow the metarig's geometry but are driven by constraints,
+# so an animation is keyed on the controls an animator would key: per mapped ORG- bone, the
+# control that turns it and how that control's head moves (see control_matrix). FK controls
+# for the limbs (switched to FK), the neck and the head; the torso carries the whole body; the
+# spine's tweak bones turn its segments and sit on their heads, since Rigify bends the
+# deforming spine between the tweaks' heads (the tweak at the neck's base only moves).
+RIGIFY_CONTROLS: tuple[tuple[str, str, str], ...] = (
+    ("ORG-spine", "torso", "rigid"), ("ORG-spine.001", "tweak_spine.001", "follow"),
+    ("ORG-spine.002", "tweak_spine.002", "follow"), ("ORG-spine.003", "spine_fk.003", "kept"),
+    ("ORG-spine.003", "tweak_spine.003", "only"), ("ORG-spine.004", "neck", "kept"), ("ORG-spine.004", "tweak_spine.004", "only"),
+    ("ORG-spine.006", "head", "kept"),
+) + tuple((f"ORG-{bone}.{side}", f"{control}.{side}", "kept") for side in ("L", "R") for bone, control in (
+    ("shoulder", "shoulder"), ("upper_arm", "upper_arm_fk"), ("forearm", "forearm_fk"), ("hand", "hand_fk"),
+    ("thigh", "thigh_fk"), ("shin", "shin_fk"), ("foot", "foot_fk"), ("toe", "toe_fk")))
+RIGIFY_FK_SWITCHES: dict[str, tuple[str, float]] = {
+    f"{limb}_parent.{side}": ("IK_FK", 1.0) for limb in ("thigh", "upper_arm") for side in ("L", "R")}
+
+
+def controls_of(names: Sequence[str], bone_map: dict[str, str]) -> list[tuple[str, str, str]]:
+    """[(mapped bone, control, head mode)] for a known control rig (Rigify's generated rig:
+    RIGIFY_CONTROLS), or [] where the mapped bones are keyed themselves."""
+    present, mapped = set(names), set(bone_map.values())
+    controls = [row for row in RIGIFY_CONTROLS if row[0] in mapped and row[1] in present]
+    return controls if any(control == "torso" for _, control, _ in controls) else []
+
+
+def control_matrix(target: np.ndarray, driven_now: np.ndarray, control_now: np.ndarray, head: str = "kept") -> np.ndarray:
+    """The armature-space matrix (..., 4, 4) of a control that turns the bone it moves to
+    `target`'s orientation, the bone turning with the control: target · driven_now⁻¹ ·
+    control_now. The control's head: "kept" where its parent puts it; "rigid" moved with that
+    product (the bone follows the control rigidly: the whole body on the torso); "follow" on
+    the target's head with the offset it has now (a tweak bone the bone's head sits on);
+    "only": placed as "follow" without turning."""
+    out = target @ np.linalg.inv(driven_now) @ control_now
+    if head == "kept":
+        out[..., :3, 3] = control_now[..., :3, 3]
+    elif head == "follow":
+        out[..., :3, 3] = target[..., :3, 3] + control_now[..., :3, 3] - driven_now[..., :3, 3]
+    elif head == "only":  # the control keeps its orientation, its head goes as "follow"
+        out = control_now.copy()
+        out[..., :3, 3] = target[..., :3, 3] + control_now[..., :3, 3] - driven_now[..., :3, 3]
+    elif head != "rigid":
+        raise ValueError(f"head must be 'kept', 'rigid', 'follow' or 'only', got {head!r}")
+    return out
+
+
 def detect_bone_map(skeleton: Skeleton, where: str = "the armature") -> dict[str, str]:
     """{SMPL joint: bone} for a skeleton whose names a known map matches (Rigify, Mixamo,
     Unreal, ...), spelled as the skeleton spells them."""
@@ -130,7 +176,7 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     pose = np.swapaxes(mapped_rest, -1, -2)[None] @ np.swapaxes(parent_world, -1, -2) @ world @ mapped_rest[None]
     quats = np.zeros((frames, bones, 4))
     quats[..., 0] = 1.0
-    quats[:, mapped] = _continuous(rot.matrix_to_quat_wxyz(pose))
+    quats[:, mapped] = rot.quat_wxyz_sign_continuous(rot.matrix_to_quat_wxyz(pose))
     # The pelvis: the motion's root travel, scaled by the legs and turned into the skeleton's space.
     pelvis = index["pelvis"]
     legs = np.zeros((1, len(JOINT_NAMES), 3))
@@ -140,13 +186,6 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     travel = (motion.root_translation - bind[0]) @ to_sk.T * scale  # (T, 3) armature space
     location = travel @ rest[pelvis]  # into the pelvis bone's rest axes (rest^T · v, row-wise)
     return quats, location
-
-
-def _continuous(quats: np.ndarray) -> np.ndarray:
-    """Flip quaternion signs along time so that neighbouring keys interpolate the short way."""
-    step = np.where(np.sum(quats[1:] * quats[:-1], axis=-1) < 0, -1.0, 1.0)  # (T-1, B) flips between neighbours
-    sign = np.concatenate([np.ones((1,) + step.shape[1:]), np.cumprod(step, axis=0)])
-    return quats * sign[..., None]
 
 
 def posed_matrices(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray | None = None,
@@ -189,6 +228,28 @@ def bone_directions(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, bones: Seque
     return axes / np.linalg.norm(axes, axis=-1, keepdims=True)
 
 
+def joint_targets(skeleton: Skeleton, bone_map: dict[str, str], pose_quat_wxyz: np.ndarray,
+                  location: np.ndarray) -> np.ndarray:
+    """Armature-space matrices (T, B, 4, 4) the mapped bones of a retargeted pose must reach:
+    their orientations as posed_matrices gives them, their heads along the body (each mapped
+    bone's head hangs from the bone of its nearest mapped SMPL ancestor, turning with it) rather
+    than along the armature's parenting, which on a control rig (Rigify's generated one) runs
+    through mechanism bones. Unmapped bones keep posed_matrices' values."""
+    index = check_bone_map(skeleton, bone_map)
+    pelvis = index["pelvis"]
+    out = posed_matrices(skeleton, pose_quat_wxyz, location, pelvis)
+    for j, joint in enumerate(JOINT_NAMES):  # parents first
+        if joint == "pelvis" or joint not in index:
+            continue
+        p = PARENTS[j]
+        while JOINT_NAMES[p] not in index:  # only optional joints are unmapped: their parents are mapped
+            p = PARENTS[p]
+        b, a = index[joint], index[JOINT_NAMES[p]]
+        turn = out[:, a, :3, :3] @ skeleton.rest[a].T
+        out[:, b, :3, 3] = out[:, a, :3, 3] + turn @ (skeleton.heads[b] - skeleton.heads[a])
+    return out
+
+
 def character_to_motion(skeleton: Skeleton, bone_map: dict[str, str], posed: np.ndarray, to_world: np.ndarray,
                         fps: float, **labels) -> Motion:
     """The character's animation as a Motion, for PoseGen's writers (BVH, glTF, pose guides).
@@ -229,4 +290,4 @@ def character_to_motion(skeleton: Skeleton, bone_map: dict[str, str], posed: np.
     local = turns.copy()
     local[:, 1:] = np.swapaxes(turns[:, PARENTS[1:]], -1, -2) @ turns[:, 1:]
     root = place(posed[:, index["pelvis"], :3, 3])
-    return Motion.from_rotations(root, _continuous(rot.matrix_to_quat_wxyz(local)), offsets, fps, **labels)
+    return Motion.from_rotations(root, rot.quat_wxyz_sign_continuous(rot.matrix_to_quat_wxyz(local)), offsets, fps, **labels)

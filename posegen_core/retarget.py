@@ -142,9 +142,21 @@ def detect_joint_map(names: Sequence[str], where: str) -> dict[str, str]:
     )
 
 
+# Where several names compare equal (Rigify's generated rig holds ORG-thigh.L, DEF-thigh.L and
+# controls such as shoulder.L), the one a prefix marks as the original bone wins, then the
+# plain name, then the deform copy: ORG- bones follow the metarig's geometry exactly.
+_PREFIX_RANK = {"org-": 0, "": 1, "def-": 2}
+
+
+def _rank(name: str) -> int:
+    plain = name.rsplit(":", 1)[-1].strip().lower()
+    return next((r for p, r in _PREFIX_RANK.items() if p and plain.startswith(p)), _PREFIX_RANK[""])
+
+
 def resolve_joint_map(joint_map: dict[str, str], names: Sequence[str]) -> dict[str, str]:
-    """{SMPL joint: name as `names` spell it} for the map's joints that are among them."""
-    by_plain = {_plain(n): n for n in names}
+    """{SMPL joint: name as `names` spell it} for the map's joints that are among them (of
+    names that compare equal: ORG-, then plain, then DEF-)."""
+    by_plain = {_plain(n): n for n in sorted(names, key=_rank, reverse=True)}  # the best rank is written last
     return {smpl: by_plain[_plain(v)] for smpl, v in joint_map.items() if _plain(v) in by_plain}
 
 

@@ -78,6 +78,14 @@ def quat_wxyz_standardize(quat_wxyz: np.ndarray) -> np.ndarray:
     return np.where(q[..., :1] < 0, -q, q)
 
 
+def quat_wxyz_sign_continuous(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(T, ..., 4) -> (T, ..., 4): the same rotations, signs flipped along time (axis 0) so that
+    neighbouring keys interpolate the short way."""
+    step = np.where(np.sum(quat_wxyz[1:] * quat_wxyz[:-1], axis=-1) < 0, -1.0, 1.0)  # flips between neighbours
+    sign = np.concatenate([np.ones((1,) + step.shape[1:]), np.cumprod(step, axis=0)])
+    return quat_wxyz * sign[..., None]
+
+
 def quat_wxyz_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (w, x, y, z), normalised first -> (..., 3, 3) matrices."""
     q = np.asarray(quat_wxyz, dtype=np.float64)

@@ -398,3 +398,38 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     (motion,) = read_glb(str(out / "mixamo.glb"))
     assert np.abs(motion.joints - want).max() < 1e-4
     assert len(os.listdir(out / "mixamo_guides" / "coco18")) == 40
+
+
+def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run):
+    """Rigify's generated rig (bpy 5.0.1, 700+ bones, ORG- bones driven by constraints): the walk
+    is keyed on its FK, torso and spine-tweak controls with the limbs switched to FK, and the
+    deforming bones follow: limbs as the generated walk's to 0.01 degrees (measured: under
+    1e-3), the spine and neck, which Rigify bends between tweaks, within 25 degrees (measured:
+    19 at the neck); the feet travel and step."""
+    from posegen_core import metrics
+
+    rep = character_run[0]
+    assert rep["rigify_generated_detect"] == rep["rigify_generated_generate"] == [True, ""]
+    run = rep["rigify_generated"]
+    assert run["switches"] == {"thigh_parent.L": 1.0, "upper_arm_parent.R": 1.0}
+    bone_map, names = run["bone_map"], run["pose_bones"]
+    assert bone_map["left_knee"] == "ORG-shin.L" and len(names) > 700
+    motion = Generator.load().generate("walk", frames=40, seed=3)[0]
+    heads, tails = np.asarray(run["heads"]), np.asarray(run["tails"])
+    errors = {}
+    for j, bone in bone_map.items():
+        child = {"pelvis": "spine1", "spine3": "neck"}.get(j) or next(
+            (c for c in JOINT_NAMES if PARENTS[JOINT_NAMES.index(c)] == JOINT_NAMES.index(j)), None)
+        if child is None:
+            continue
+        source = (motion.joints[:, JOINT_NAMES.index(child)] - motion.joints[:, JOINT_NAMES.index(j)]) @ Y_UP_TO_Z_UP.T
+        deform = names.index(bone.replace("ORG-", "DEF-"))
+        target = tails[:, deform] - heads[:, deform]
+        cos = np.sum(source * target, -1) / np.linalg.norm(source, axis=-1) / np.linalg.norm(target, axis=-1)
+        errors[j] = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
+    trunk = {"pelvis", "spine1", "spine2", "spine3", "neck"}
+    assert max(e for j, e in errors.items() if j not in trunk) < 0.01, errors
+    assert max(errors[j] for j in trunk) < 25.0, errors
+    ankles = np.stack([heads[:, names.index(f"DEF-foot.{side}")] for side in ("L", "R")], 1)
+    assert (np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1) > 1.0).all()
+    assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2

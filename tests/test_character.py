@@ -150,3 +150,80 @@ def test_bad_bone_maps_are_named(walk):
         check_bone_map(skeleton, {k: v for k, v in bone_map.items() if k != "left_wrist"})
     with pytest.raises(CharacterError, match="unknown SMPL joints \\['tail'\\]"):
         check_bone_map(skeleton, {**bone_map, "tail": "mixamorig:Hips"})
+
+
+def test_names_that_compare_equal_resolve_to_the_original_bone():
+    from posegen_core.retarget import RIGIFY_MAP, resolve_joint_map
+
+    names = ["DEF-thigh.L", "thigh.L", "ORG-thigh.L", "DEF-shin.L"]
+    resolved = resolve_joint_map(RIGIFY_MAP, names)
+    assert resolved["left_hip"] == "ORG-thigh.L" and resolved["left_knee"] == "DEF-shin.L"
+    assert resolve_joint_map(RIGIFY_MAP, ["thigh.L", "DEF-thigh.L"])["left_hip"] == "thigh.L"
+
+
+def test_rigify_controls_are_found_only_on_a_generated_rig():
+    from posegen_core.character import RIGIFY_CONTROLS, controls_of
+    from posegen_core.retarget import RIGIFY_MAP
+
+    bone_map = {"pelvis": "ORG-spine", "left_hip": "ORG-thigh.L", "left_knee": "ORG-shin.L"}
+    names = ["root", "torso", "thigh_fk.L", "ORG-spine", "ORG-thigh.L", "ORG-shin.L"]
+    assert controls_of(names, bone_map) == [("ORG-spine", "torso", "rigid"), ("ORG-thigh.L", "thigh_fk.L", "kept")]
+    assert controls_of([n for n in names if n != "torso"], bone_map) == []  # no torso: not a generated rig
+    assert controls_of(["spine", "thigh.L"], {"pelvis": "spine", "left_hip": "thigh.L"}) == []  # the metarig
+    assert {bone for bone, _, _ in RIGIFY_CONTROLS} == {f"ORG-{bone}" for bone in RIGIFY_MAP.values()}  # each has a control
+
+
+def _random_pose(rng):
+    m = np.eye(4)
+    m[:3, :3] = rot.axis_angle_to_matrix(rng.normal(size=3))
+    m[:3, 3] = rng.normal(size=3)
+    return m
+
+
+@pytest.mark.parametrize("head", ["rigid", "kept", "follow", "only"])
+def test_control_matrix_brings_a_rigidly_driven_bone_to_its_target(head):
+    from posegen_core.character import control_matrix
+
+    rng = np.random.default_rng(3)
+    control, offset, target = _random_pose(rng), _random_pose(rng), _random_pose(rng)
+    driven = control @ offset  # the bone follows the control rigidly
+    new = control_matrix(target, driven, control, head)
+    lands = new @ offset
+    if head == "only":
+        assert np.allclose(new[:3, :3], control[:3, :3])
+    else:
+        assert np.allclose(lands[:3, :3], target[:3, :3])  # the bone turns onto the target
+    if head == "rigid":
+        assert np.allclose(lands, target)
+    elif head == "kept":
+        assert np.allclose(new[:3, 3], control[:3, 3])
+    else:  # the control keeps its offset from the bone's head, which lands on the target's
+        assert np.allclose(new[:3, 3] - target[:3, 3], control[:3, 3] - driven[:3, 3])
+    with pytest.raises(ValueError, match="'kept', 'rigid', 'follow' or 'only'"):
+        control_matrix(target, driven, control, "moved")
+
+
+def test_joint_targets_hang_heads_from_the_body_not_from_mechanism_bones(walk):
+    from posegen_core.character import joint_targets
+
+    skeleton = character(walk)
+    bone_map = detect_bone_map(skeleton)
+    quats, location = retarget_motion(walk, skeleton, bone_map, to_skeleton=Z_UP)
+    plain = joint_targets(skeleton, bone_map, quats, location)
+    assert np.allclose(plain, posed_matrices(skeleton, quats, location, skeleton.index(bone_map["pelvis"])))
+    # The same skeleton with the left knee's bone parented to a mechanism bone at the root, as
+    # a control rig's ORG- bones are: its pose no longer says where the knee is, the body does.
+    knee = skeleton.index(bone_map["left_knee"])
+    names = skeleton.names + ("MCH-knee",)
+    parents = np.append(skeleton.parents, -1)
+    parents[knee] = len(names) - 1
+    order = [len(names) - 1] + list(range(len(names) - 1))
+    index = {old: new for new, old in enumerate(order)}
+    rigged = Skeleton(tuple(names[i] for i in order), np.array([index[parents[i]] if parents[i] >= 0 else -1 for i in order]),
+                      np.vstack([skeleton.heads, skeleton.heads[knee]])[order], np.vstack([skeleton.tails, skeleton.tails[knee]])[order],
+                      np.concatenate([skeleton.rest, skeleton.rest[knee][None]])[order])
+    quats2, location2 = retarget_motion(walk, rigged, bone_map, to_skeleton=Z_UP)
+    targets = joint_targets(rigged, bone_map, quats2, location2)
+    for joint in ("left_knee", "left_ankle", "right_knee"):
+        b, b2 = skeleton.index(bone_map[joint]), rigged.index(bone_map[joint])
+        assert np.allclose(targets[:, b2], plain[:, b], atol=1e-9), joint

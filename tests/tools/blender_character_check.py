@@ -9,6 +9,7 @@ import json
 import math
 import os
 import sys
+import time
 
 import bpy
 import numpy as np
@@ -75,6 +76,19 @@ report["rigify_second"] = try_op(bpy.ops.posegen.generate_on_character)
 report["nla"] = [[t.name, t.mute, [st.action.name for st in t.strips]] for t in metarig.animation_data.nla_tracks]
 s.action = "walk"
 metarig_name = metarig.name
+
+# The rig Rigify generates from a fresh metarig (one never posed: Rigify reads some bones of a
+# posed metarig as they stand): keyed on its FK controls, limbs switched to FK.
+bpy.ops.object.armature_human_metarig_add()
+bpy.ops.pose.rigify_generate()
+generated = bpy.context.active_object
+select(generated)
+report["rigify_generated_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
+started = time.perf_counter()
+report["rigify_generated_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+report["rigify_generated_seconds"] = time.perf_counter() - started
+report["rigify_generated"] = character_report(generated)
+report["rigify_generated"]["switches"] = {n: generated.pose.bones[n]["IK_FK"] for n in ("thigh_parent.L", "upper_arm_parent.R")}
 
 # A Mixamo-named character as an FBX import leaves it.
 # The generator's own proportions (so the walk can land joint on joint), in centimetres, Y-up.
