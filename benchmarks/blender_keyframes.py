@@ -52,7 +52,7 @@ for seed in range(1, 6):
     started = time.perf_counter()
     bpy.ops.posegen.generate()
     clicks.append(time.perf_counter() - started)
-from blender_addon import character  # noqa: E402
+from blender_addon import character, operations  # noqa: E402
 
 bpy.ops.preferences.addon_enable(module="rigify")
 bpy.ops.object.armature_human_metarig_add()
@@ -61,7 +61,7 @@ bone_map = character.bone_map_of(metarig)
 retargets = []
 for _ in range(3):
     started = time.perf_counter()
-    character.key_on_character(metarig, motion, bone_map, 1, "walk (PoseGen)")
+    operations.run_steps(character.key_on_character(metarig, motion, bone_map, 1, "walk (PoseGen)"))
     retargets.append(time.perf_counter() - started)
 print("RESULT" + json.dumps({"frames": frames, "bulk_s": bulk, "keyframe_insert_s": insert,
                              "first_click_s": first_click, "click_s": min(clicks), "retarget_s": min(retargets),

@@ -206,16 +206,21 @@ class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
         return operations.detect_bone_map(context.active_object)
 
 
-class POSEGEN_OT_generate_on_character(_PoseGenOperator):
+class POSEGEN_OT_generate_on_character(_SteppedOperator):
     """Generate a motion and key it on the selected character's armature through its bone map
     (world-space rotations; the root scaled by leg length); the earlier action is kept"""
     bl_idname = "posegen.generate_on_character"
     bl_label = "Generate on character"
+    PANEL_PROPS = ("seed", "frames", "foot_lock")
 
-    def run(self, context, s):
+    seed: IntProperty(name="Seed", default=0, min=0)
+    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
+    foot_lock: BoolProperty(name="Foot lock", default=True)
+
+    def make_steps(self, context, s):
         style = None if s.style == "ANY" else s.style
-        return operations.generate_on_character(context, context.active_object, s.action, style, s.frames, s.seed,
-                                                _fps(s), foot_lock=s.foot_lock)
+        return operations.generate_on_character_steps(context, context.active_object, s.action, style, self.frames,
+                                                      self.seed, _fps(s), foot_lock=self.foot_lock)
 
 
 class POSEGEN_OT_interpolate(_SteppedOperator):

@@ -5,6 +5,8 @@ armature's animation back as a Motion for PoseGen's writers. The math is in
 posegen_core/character.py."""
 from __future__ import annotations
 
+from collections.abc import Generator
+
 import bpy
 import numpy as np
 from mathutils import Matrix
@@ -68,10 +70,12 @@ def keep_bone_map(obj, bone_map: dict[str, str]) -> None:
         pair.joint, pair.bone = joint, bone_map.get(joint, "")
 
 
-def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame: float, name: str):
+def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame: float,
+                     name: str) -> Generator[tuple[int, int], None, object]:
     """Retarget the motion onto the armature and key it as a new action (the earlier one
     kept on a muted NLA track): every bone's rotation and the pelvis bone's location, or on a
-    control rig (Rigify's generated rig) the controls that move the mapped bones."""
+    control rig (Rigify's generated rig) the controls that move the mapped bones. A generator:
+    yields (frames done, frames) while it solves a control rig, returns the action."""
     skeleton = skeleton_of(obj)
     # PoseGen's Y-up world -> Blender's Z-up world -> the armature's space (its rotation).
     world = np.array(obj.matrix_world)[:3, :3]
@@ -82,7 +86,7 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
     rig_mod.keep_current_action(obj)
     if controls:
         targets = joint_targets(skeleton, bone_map, quats, location)
-        channels = _control_channels(obj, skeleton, bone_map, controls, targets, frames)
+        channels = yield from _control_channels(obj, skeleton, bone_map, controls, targets, frames)
     else:
         for bone in skeleton.names:
             obj.pose.bones[bone].rotation_mode = "QUATERNION"
@@ -110,11 +114,12 @@ def _bone_channels(skeleton: Skeleton, bone_map: dict[str, str], quats: np.ndarr
 
 
 def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], controls: list[tuple[str, str, str]],
-                      targets: np.ndarray, frames: np.ndarray) -> list:
+                      targets: np.ndarray, frames: np.ndarray) -> Generator[tuple[int, int], None, list]:
     """Keys of the controls (controls_of) that bring each mapped bone to its target (T, B, 4,
     4), found by letting Blender evaluate the rig: frame by frame, joint depth by joint depth
     (a control's constraints and parents may hang on the ones above), each control turned by
-    the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK."""
+    the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK.
+    Yields after each frame; returns the channels."""
     depth = [0] * len(JOINT_NAMES)
     for j in range(1, len(JOINT_NAMES)):
         depth[j] = depth[PARENTS[j]] + 1
@@ -127,27 +132,41 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
             (skeleton.index(bone), obj.pose.bones[bone], obj.pose.bones[control], head))
     keyed = [c for level in levels.values() for _, _, c, _ in level]
     ad = obj.animation_data
-    if ad is not None:
-        ad.action = None  # nothing may animate the pose while it is set by hand
     switches = [(bone, prop, value) for bone, (prop, value) in RIGIFY_FK_SWITCHES.items() if bone in obj.pose.bones]
-    for bone, prop, value in switches:
-        obj.pose.bones[bone][prop] = value
-    for pb in keyed:
-        pb.rotation_mode = "QUATERNION"
-    view_layer = bpy.context.view_layer
-    rotations = np.zeros((len(frames), len(keyed), 4))
-    locations = np.zeros((len(frames), len(keyed), 3))
-    for t in range(len(frames)):
-        for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
-            pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        for level in sorted(levels):
-            view_layer.update()
-            for b, driven, control, head in levels[level]:
-                new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head)
-                control.matrix = Matrix(new.tolist())
-        for i, pb in enumerate(keyed):
-            rotations[t, i] = list(pb.rotation_quaternion)
-            locations[t, i] = list(pb.location)
+    # What is changed by hand below, put back if the solve fails or is cancelled part-way.
+    before = ([(pb, pb.rotation_mode, tuple(pb.rotation_quaternion), tuple(pb.location)) for pb in keyed],
+              [(bone, prop, obj.pose.bones[bone].get(prop)) for bone, prop, _ in switches])
+    try:
+        if ad is not None:
+            ad.action = None  # nothing may animate the pose while it is set by hand
+        for bone, prop, value in switches:
+            obj.pose.bones[bone][prop] = value
+        for pb in keyed:
+            pb.rotation_mode = "QUATERNION"
+        view_layer = bpy.context.view_layer
+        rotations = np.zeros((len(frames), len(keyed), 4))
+        locations = np.zeros((len(frames), len(keyed), 3))
+        for t in range(len(frames)):
+            for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
+                pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+            for level in sorted(levels):
+                view_layer.update()
+                for b, driven, control, head in levels[level]:
+                    new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head)
+                    control.matrix = Matrix(new.tolist())
+            for i, pb in enumerate(keyed):
+                rotations[t, i] = list(pb.rotation_quaternion)
+                locations[t, i] = list(pb.location)
+            yield t + 1, len(frames)
+    except BaseException:
+        for pb, mode, quat, loc in before[0]:
+            pb.rotation_mode, pb.rotation_quaternion, pb.location = mode, quat, loc
+        for bone, prop, value in before[1]:
+            if value is None:
+                del obj.pose.bones[bone][prop]
+            else:
+                obj.pose.bones[bone][prop] = value
+        raise
     for pb in keyed:  # back to rest: the keys hold the motion
         pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     rotations = quat_wxyz_sign_continuous(rotations)

@@ -180,11 +180,11 @@ def detect_bone_map(obj) -> str:
     return f"{len(bone_map)} of 24 SMPL joints mapped to bones of {obj.name}"
 
 
-def generate_on_character(context, obj, action: str, style: str | None, frames: int, seed: int,
-                          fps: float | None = None, model: str | None = None, foot_lock: bool = False) -> str:
+def generate_on_character_steps(context, obj, action: str, style: str | None, frames: int, seed: int,
+                                fps: float | None = None, model: str | None = None, foot_lock: bool = False) -> Steps:
     """Generate one motion and key it on the user's armature through its bone map (kept on
     the armature, or detected), as a new action; the earlier action stays on a muted NLA
-    track."""
+    track. On a control rig it steps frame by frame."""
     from . import character
 
     character.check_target(obj)
@@ -192,7 +192,7 @@ def generate_on_character(context, obj, action: str, style: str | None, frames: 
     motion = generator(model).generate(action, n=1, frames=frames, seed=seed, style=style)[0]
     with _undo_on_error(context):
         (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
-        character.key_on_character(obj, motion, bone_map, context.scene.frame_start, f"{action} (PoseGen)")
+        yield from character.key_on_character(obj, motion, bone_map, context.scene.frame_start, f"{action} (PoseGen)")
         if not obj.posegen_bones:
             character.keep_bone_map(obj, bone_map)
         _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)

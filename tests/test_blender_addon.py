@@ -410,6 +410,10 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
 
     rep = character_run[0]
     assert rep["rigify_generated_detect"] == rep["rigify_generated_generate"] == [True, ""]
+    # Cancelled part-way first: it had stepped frame by frame, and left the rig as it was.
+    assert rep["rigify_cancel_progress"] == [[i, 40] for i in range(1, 6)]
+    assert rep["rigify_cancelled"] == {"actions_added": 0, "action": None, "ik_fk": 0.0, "shoulder_mode": "YXZ",
+                                       "thigh_rotation": [1.0, 0.0, 0.0, 0.0]}
     run = rep["rigify_generated"]
     assert run["switches"] == {"thigh_parent.L": 1.0, "upper_arm_parent.R": 1.0}
     bone_map, names = run["bone_map"], run["pose_bones"]

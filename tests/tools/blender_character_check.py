@@ -84,6 +84,17 @@ bpy.ops.pose.rigify_generate()
 generated = bpy.context.active_object
 select(generated)
 report["rigify_generated_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
+# Cancelled after 5 of 40 frames (as Esc closes the modal operator's steps): nothing changed.
+steps = addon.operations.generate_on_character_steps(bpy.context, generated, "walk", None, 40, 3)
+actions_before = len(bpy.data.actions)
+report["rigify_cancel_progress"] = [next(steps) for _ in range(5)]
+steps.close()
+animation = generated.animation_data
+report["rigify_cancelled"] = {"actions_added": len(bpy.data.actions) - actions_before,
+                              "action": animation.action.name if animation and animation.action else None,
+                              "ik_fk": generated.pose.bones["thigh_parent.L"]["IK_FK"],
+                              "shoulder_mode": generated.pose.bones["shoulder.L"].rotation_mode,
+                              "thigh_rotation": list(generated.pose.bones["thigh_fk.L"].rotation_quaternion)}
 started = time.perf_counter()
 report["rigify_generated_generate"] = try_op(bpy.ops.posegen.generate_on_character)
 report["rigify_generated_seconds"] = time.perf_counter() - started
