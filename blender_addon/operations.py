@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Generator as StepGenerator
 from collections.abc import Iterator
+from typing import TypeVar
 
 import bpy
 import numpy as np
@@ -79,10 +80,11 @@ def _extend_frame_range(context, last_frame: int) -> None:
 
 # A stepwise operation: yields (done, total) after each rig, returns its closing message.
 Steps = StepGenerator[tuple[int, int], None, str]
+Result = TypeVar("Result")
 
 
-def run_steps(steps: Steps) -> str:
-    """Run a stepwise operation (see generate_steps) to its end; its closing message."""
+def run_steps(steps: StepGenerator[tuple[int, int], None, Result]) -> Result:
+    """Run a stepwise operation (see generate_steps) to its end; what it returns."""
     while True:
         try:
             next(steps)
