@@ -98,6 +98,10 @@ def _settings(context):
     return context.scene.posegen
 
 
+def _style(s) -> str | None:
+    return None if s.style == "ANY" else s.style
+
+
 def _fps(s) -> float | None:
     """The rate to set the scene to, or None to keep the scene's."""
     return {"SCENE": None, "MODEL": operations.generator().fps, "CUSTOM": s.fps}[s.fps_mode]
@@ -124,15 +128,19 @@ class _SteppedOperator(_PoseGenOperator):
     """An operator that builds rigs one at a time (operations.*_steps). Clicked in the UI it
     runs modal, a rig per timer tick, with progress on the cursor; Esc cancels and leaves the
     scene as it was. The redo panel (F9) and scripts run it through in execute. Properties in
-    PANEL_PROPS are the redo panel's; left unset they come from the sidebar's settings."""
-    PANEL_PROPS: tuple[str, ...] = ()
+    seed, foot_lock and those in EXTRA_PROPS are the redo panel's; left unset they come from
+    the sidebar's settings."""
+    EXTRA_PROPS: tuple[str, ...] = ()
+
+    seed: IntProperty(name="Seed", default=0, min=0)
+    foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
         raise NotImplementedError
 
     def _steps(self, context):
         s = _settings(context)
-        for name in self.PANEL_PROPS:
+        for name in ("seed", "foot_lock") + self.EXTRA_PROPS:
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(s, name))
         return self.make_steps(context, s)
@@ -182,16 +190,13 @@ class POSEGEN_OT_generate(_SteppedOperator):
     """Generate motions of the chosen action: new rigs side by side, or a new action on the selected rig"""
     bl_idname = "posegen.generate"
     bl_label = "Generate"
-    PANEL_PROPS = ("seed", "frames", "count", "foot_lock")
+    EXTRA_PROPS = ("frames", "count")
 
-    seed: IntProperty(name="Seed", default=0, min=0)
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
     count: IntProperty(name="Count", default=1, min=1, max=64)
-    foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
-        style = None if s.style == "ANY" else s.style
-        return operations.generate_steps(context, s.action, style, self.frames, self.count, self.seed, _fps(s),
+        return operations.generate_steps(context, s.action, _style(s), self.frames, self.count, self.seed, _fps(s),
                                          on_rig=context.active_object if s.on_selected else None, body=s.body,
                                          foot_lock=self.foot_lock)
 
@@ -211,15 +216,12 @@ class POSEGEN_OT_generate_on_character(_SteppedOperator):
     (world-space rotations; the root scaled by leg length); the earlier action is kept"""
     bl_idname = "posegen.generate_on_character"
     bl_label = "Generate on character"
-    PANEL_PROPS = ("seed", "frames", "foot_lock")
+    EXTRA_PROPS = ("frames",)
 
-    seed: IntProperty(name="Seed", default=0, min=0)
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
-    foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
-        style = None if s.style == "ANY" else s.style
-        return operations.generate_on_character_steps(context, context.active_object, s.action, style, self.frames,
+        return operations.generate_on_character_steps(context, context.active_object, s.action, _style(s), self.frames,
                                                       self.seed, _fps(s), foot_lock=self.foot_lock)
 
 
@@ -227,16 +229,13 @@ class POSEGEN_OT_interpolate(_SteppedOperator):
     """Latent interpolation from one action to another, one rig per step"""
     bl_idname = "posegen.interpolate"
     bl_label = "Interpolate"
-    PANEL_PROPS = ("seed", "frames", "steps", "foot_lock")
+    EXTRA_PROPS = ("frames", "steps")
 
-    seed: IntProperty(name="Seed", default=0, min=0)
     frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
     steps: IntProperty(name="Steps", default=5, min=2, max=32)
-    foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
-        style = None if s.style == "ANY" else s.style
-        return operations.interpolate_steps(context, s.action, s.to_action, self.steps, self.frames, self.seed, style,
+        return operations.interpolate_steps(context, s.action, s.to_action, self.steps, self.frames, self.seed, _style(s),
                                             _fps(s), s.body, foot_lock=self.foot_lock)
 
 
@@ -244,15 +243,10 @@ class POSEGEN_OT_timeline(_SteppedOperator):
     """One motion that plays the listed actions in turn"""
     bl_idname = "posegen.timeline"
     bl_label = "Generate timeline"
-    PANEL_PROPS = ("seed", "foot_lock")
-
-    seed: IntProperty(name="Seed", default=0, min=0)
-    foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
-        style = None if s.style == "ANY" else s.style
         segments = [(seg.action, seg.frames) for seg in s.segments]
-        return operations.timeline_steps(context, segments, self.seed, style, _fps(s), s.body, foot_lock=self.foot_lock)
+        return operations.timeline_steps(context, segments, self.seed, _style(s), _fps(s), s.body, foot_lock=self.foot_lock)
 
 
 class POSEGEN_OT_segment_add(bpy.types.Operator):
