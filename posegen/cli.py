@@ -117,7 +117,8 @@ def _cmd_train(args) -> int:
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
-                      monitor_every=args.monitor_every, ema_decay=args.ema_decay)
+                      monitor_every=args.monitor_every, ema_decay=args.ema_decay,
+                      monitor_classifier=args.monitor_classifier)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from posegen.train.export import export_run
@@ -293,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--checkpoint-every", type=int, default=250)
     t.add_argument("--monitor-every", type=int, default=250,
                    help="free-running monitor every this many iterations (0: off); it picks the exported weights")
+    t.add_argument("--monitor-classifier", default="", metavar="DIR",
+                   help="an exported classifier (e.g. models/classifier-bandai2): the monitor also takes its FID on "
+                        "300 samples per action and counts it in the score that picks the exported weights")
     t.add_argument("--no-styles", action="store_true")
     t.add_argument("--no-export", action="store_true")
     t.add_argument("--out", required=True)

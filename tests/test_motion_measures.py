@@ -1,10 +1,14 @@
 """The per-action motion measures (posegen_core.metrics) on signals with known answers, on
 real dataset-2 windows, and the free-running monitor's probes on a model."""
+import os
+
 import numpy as np
 import pytest
 
 from posegen_core import metrics
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
@@ -102,3 +106,32 @@ def test_monitor_probes_a_model(tmp_path):
     assert monitor.score(row, ref) == pytest.approx(0.0, abs=1e-12)
     monitor.plot([{**row, "iteration": 1, "score": 0.0}], ref, str(tmp_path / "m.png"))
     assert (tmp_path / "m.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_the_monitor_takes_the_classifiers_fid(dataset2_sample_dir, tmp_path, monkeypatch):
+    """Given the evaluation classifier the monitor measures Table 1's FID of free-running samples,
+    beside that of data windows at the same count, repeatably, and counts it in the score."""
+    torch = pytest.importorskip("torch")
+    from posegen.train import data, monitor
+    from posegen.train.classifier import load_exported
+    from posegen.train.model import ModelConfig, MotionVAE
+
+    monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
+    windows = data.load_or_build(dataset2_sample_dir, log=None)
+    classifier, exported = load_exported(os.path.join(ROOT, "models", "classifier-bandai2"))
+    assert list(exported.labels) == list(windows.actions)
+    every = windows.subset("all")
+    probe = monitor.fid_probe(windows, every, every, classifier, per_action=40)
+    torch.manual_seed(0)
+    model = MotionVAE(ModelConfig(variant="ipg", num_actions=len(windows.actions), num_styles=0),
+                      windows.feature_mean, windows.feature_std)
+    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, fid=probe)
+    assert row["fid"] > 3 * probe.data_fid > 0  # an untrained model is far from the data
+    assert row == monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, fid=probe)
+    ref = monitor.data_reference(windows, every, per_action=100)
+    without = {k: v for k, v in row.items() if k != "fid"}
+    terms = 1 + sum(len(monitor.SHARED_MEASURES) + len(monitor.LOCOMOTION_MEASURES if a in monitor.LOCOMOTION
+                    else monitor.WAVE_MEASURES) + ("turn" in a) for a in ref)
+    assert monitor.score(row, ref, probe.data_fid) == pytest.approx(
+        (monitor.score(without, ref) * (terms - 1) + abs(np.log(row["fid"] / probe.data_fid))) / terms)

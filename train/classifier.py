@@ -71,8 +71,24 @@ def export_classifier(model: MotionClassifier, folder: str, card: dict) -> str:
 
 
 @torch.no_grad()
+def load_exported(folder: str):
+    """A classifier folder written by export_classifier: the torch model (eval mode), and the
+    numpy ActionClassifier (labels, card)."""
+    from posegen_core.classifier import ActionClassifier
+
+    exported = ActionClassifier.load(folder)
+    model = MotionClassifier(len(exported.labels))
+    model.load_state_dict({k: torch.from_numpy(v) for k, v in exported.w.arrays.items()})
+    return model.eval(), exported
+
+
 def predict(model: MotionClassifier, joints: np.ndarray, batch: int = 2000) -> tuple[np.ndarray, np.ndarray]:
     """(N, T, 24, 3) joints -> features (N, 30), logits (N, C)."""
+    with torch.no_grad():
+        return _predict(model, joints, batch)
+
+
+def _predict(model: MotionClassifier, joints: np.ndarray, batch: int) -> tuple[np.ndarray, np.ndarray]:
     feats, logits = [], []
     for s in range(0, len(joints), batch):
         f = model.features(torch.from_numpy(classifier_input(joints[s:s + batch])))

@@ -21,7 +21,7 @@ from posegen_core.generator import Generator
 from posegen_core.metrics import EvaluationError
 from posegen_core.nn import ModelFileError
 
-from .classifier import MotionClassifier, load_a2m_checkpoint, predict
+from .classifier import MotionClassifier, load_a2m_checkpoint, load_exported, predict
 from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
 from .monitor import window_measures
 
@@ -175,16 +175,11 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
                     repetitions: int = 20, seed: int = 0, log=print) -> dict:
     """Table 1 on a Bandai-Namco dataset: ground truth, the bundled default model and every model
     in models_dir (the bundled one once if models_dir holds a copy)."""
-    from posegen_core.classifier import ActionClassifier
-
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     folders = with_bundled(find_models(models_dir))
-    clf_np = ActionClassifier.load(classifier_dir)
-    classifier = MotionClassifier(len(clf_np.labels))
-    classifier.load_state_dict({k: torch.from_numpy(v) for k, v in clf_np.w.arrays.items()})
-    classifier.eval()
+    classifier, clf_np = load_exported(classifier_dir)
     windows = data_mod.load_or_build(data, log=log)
     if list(clf_np.labels) != list(windows.actions):
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")

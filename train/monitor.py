@@ -6,11 +6,14 @@ turning), waves (wrist swings and speed), how much samples of one action differ,
 probes of the network itself: how much the per-frame noise changes a walk (0: the latent is
 unused) and how many candidate units of the first decoder GRU are saturated. The measures
 are taken on the rig joints users receive (Motion.joints), beside the same measures of the
-training windows, and a score (mean absolute log-ratio to the data) picks the checkpoint
-that is exported. The monitor draws from its own seeded generators, so exact resume holds.
+training windows. Given the evaluation classifier, it also takes Table 1's FID on a few
+samples of every action, beside the held-out windows' FID at the same count. A score (mean
+absolute log-ratio to the data) picks the checkpoint that is exported. The monitor draws
+from its own seeded generators, so exact resume holds.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,7 +23,8 @@ from posegen_core import metrics
 from posegen_core.features import features_to_lie
 from posegen_core.motion import Motion
 
-from .model import MotionVAE, make_condition
+from .classifier import MotionClassifier, predict
+from .model import MotionVAE, features_to_joints, make_condition
 
 # Actions and the measures that tell whether each moves like its data (dataset-2 names).
 LOCOMOTION = ("walk", "run", "walk-turn-left", "walk-turn-right")
@@ -31,6 +35,7 @@ SHARED_MEASURES = ("pose_diversity", "jitter")
 SAMPLES = 16
 LONG_FRAMES = 200
 SATURATED = math.atanh(0.99)  # |pre-activation| beyond which tanh is within 1% of +-1
+FID_SAMPLES_PER_ACTION = 300  # as many as `posegen eval` takes (3000 over 10 actions): fewer are too noisy
 
 
 def monitored_actions(actions: list[str]) -> list[str]:
@@ -53,6 +58,43 @@ def window_measures(windows, idx: np.ndarray, actions, per_action: int = 300, se
 def data_reference(windows, train_idx: np.ndarray, per_action: int = 300, seed: int = 0) -> dict[str, dict[str, float]]:
     """The measures of up to `per_action` training windows of each monitored action."""
     return window_measures(windows, train_idx, monitored_actions(windows.actions), per_action, seed)
+
+
+@dataclasses.dataclass
+class FidProbe:
+    """What the monitor needs for the classifier's FID: the classifier, the Gaussian of its
+    features on the training windows (as `posegen eval`), the FID of as many held-out windows
+    (the floor at this sample count), the rig's bone lengths and the samples per action."""
+    classifier: MotionClassifier
+    reference: tuple[np.ndarray, np.ndarray]
+    data_fid: float
+    bone_lengths: np.ndarray
+    per_action: int
+
+
+def fid_probe(windows, train_idx: np.ndarray, test_idx: np.ndarray, classifier: MotionClassifier,
+              seed: int = 0, per_action: int = FID_SAMPLES_PER_ACTION) -> FidProbe:
+    reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
+    rng = np.random.default_rng(seed)
+    held_out = np.concatenate([rng.choice(test_idx[windows.action[test_idx] == a], per_action)
+                               for a in range(len(windows.actions))])
+    return FidProbe(classifier, reference, _fid(classifier, windows.joints[held_out], reference),
+                    np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
+
+
+def _fid(classifier: MotionClassifier, joints: np.ndarray, reference) -> float:
+    mu, cov = metrics.gaussian(predict(classifier, joints)[0])
+    return metrics.frechet_distance(reference[0], reference[1], mu, cov)
+
+
+def _probe_fid(model: MotionVAE, probe: FidProbe, actions: int, frames: int, g: torch.Generator) -> float:
+    """Table 1's FID of probe.per_action free-running samples of every action."""
+    labels = torch.arange(actions).repeat_interleave(probe.per_action)
+    cond = make_condition(labels, torch.full_like(labels, -1), frames, model.cfg)
+    feats = model.sample(cond, torch.randn(len(labels), frames, model.cfg.dim_z, generator=g),
+                         torch.randn(len(labels), model.cfg.dim_z, generator=g))
+    joints = features_to_joints(feats, torch.from_numpy(probe.bone_lengths).float().expand(len(labels), -1))
+    return _fid(probe.classifier, joints.numpy(), probe.reference)
 
 
 def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
@@ -86,9 +128,10 @@ class _SaturationProbe:
 
 @torch.no_grad()
 def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps: float, frames: int,
-            seed: int = 0) -> dict:
+            seed: int = 0, fid: FidProbe | None = None) -> dict:
     """Free-running measures of the model: {"actions": {action: measures}, "noise_effect_m",
-    "saturation", "long_walk_leg_swing"}. The same seed gives the same noise at every call."""
+    "saturation", "long_walk_leg_swing"}, and "fid" given its FidProbe. The same seed gives the
+    same noise at every call."""
     was_training = model.training
     model.eval()
     cfg = model.cfg
@@ -117,13 +160,16 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
         long_eps = torch.randn(8, LONG_FRAMES, cfg.dim_z, generator=g)
         long_joints = _to_joints(model.sample(long_cond, long_eps, eps_init[rows][:8]), rest_offsets, fps)
         out["long_walk_leg_swing"] = metrics.leg_swing(long_joints[:, -frames:])
+    if fid is not None:
+        out["fid"] = _probe_fid(model, fid, len(actions), frames, g)
     model.train(was_training)
     return out
 
 
-def score(row: dict, reference: dict) -> float:
+def score(row: dict, reference: dict, data_fid: float | None = None) -> float:
     """Mean absolute log-ratio of the generated measures to the data's (0: like the data);
-    turning counts as the relative error of the signed heading change."""
+    turning counts as the relative error of the signed heading change; the FID, where taken,
+    as its log-ratio to the held-out windows' (data_fid)."""
     errors = []
     for action, ref in reference.items():
         got = row["actions"][action]
@@ -132,6 +178,8 @@ def score(row: dict, reference: dict) -> float:
             errors.append(abs(math.log((got[name] + 1e-3) / (ref[name] + 1e-3))))
         if action in ("walk-turn-left", "walk-turn-right"):
             errors.append(min(abs(got["turn_deg"] - ref["turn_deg"]) / max(abs(ref["turn_deg"]), 1.0), 3.0))
+    if data_fid is not None and "fid" in row:
+        errors.append(abs(math.log(row["fid"] / data_fid)))
     return float(np.mean(errors))
 
 
@@ -163,7 +211,7 @@ def plot(rows: list[dict], reference: dict, path: str) -> None:
         ax.set_xlabel("iteration")
     axes.flat[0].legend(fontsize=7)
     extras = (("score", "score (0: like the data)"), ("noise_effect_m", "noise effect on walks (m)"),
-              ("saturation", "decoder GRU-1 saturated share"))
+              ("saturation", "decoder GRU-1 saturated share"), ("fid", "classifier FID (few samples)"))
     for ax, (key, title) in zip(axes.flat[len(names):], extras):
         ax.plot(its, [r.get(key, float("nan")) for r in rows])
         ax.set_title(title)

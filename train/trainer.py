@@ -57,6 +57,7 @@ class TrainConfig:
     monitor_every: int = 250       # free-running monitor (train/monitor.py) every this many iterations; 0: off
     threads: int = 1
     init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
+    monitor_classifier: str = ""   # an exported classifier folder: the monitor also takes its FID and counts it in the score
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights with this decay;
                                    # the monitor measures, and export takes, the averaged weights (0: off)
 
@@ -249,6 +250,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
     reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
+    probe = _fid_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
     net: torch.nn.Module = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
@@ -274,7 +276,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}")
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
-                          out_dir, cfg, log)
+                          out_dir, cfg, log, probe)
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows, average)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
@@ -290,26 +292,46 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
 BEST_NAME = "best.pt"
 
 
+def _fid_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.ndarray) -> monitor.FidProbe | None:
+    if not cfg.monitor_classifier:
+        return None
+    from posegen_core.nn import ModelFileError
+
+    from .classifier import load_exported
+
+    try:
+        classifier, exported = load_exported(cfg.monitor_classifier)
+    except (ModelFileError, OSError) as e:
+        raise TrainingError(f"--monitor-classifier {cfg.monitor_classifier}: {e}") from None
+    if list(exported.labels) != list(windows.actions):
+        raise TrainingError(f"--monitor-classifier {cfg.monitor_classifier}: its labels {exported.labels} are not "
+                            f"the data's actions {windows.actions}")
+    return monitor.fid_probe(windows, train_idx, windows.subset("test"), classifier, cfg.seed)
+
+
 def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict, iteration: int, rows: list,
-                  out_dir: str, cfg: TrainConfig, log) -> None:
+                  out_dir: str, cfg: TrainConfig, log, probe: monitor.FidProbe | None = None) -> None:
     """Run the free-running monitor on `model` (the weights that would be exported), log and plot
     it, and keep the weights of the best score so far in best.pt (what `posegen export` exports)."""
-    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1], seed=cfg.seed)
+    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1],
+                          seed=cfg.seed, fid=probe)
     row["iteration"] = iteration
-    row["score"] = monitor.score(row, reference)
+    data_fid = probe.data_fid if probe is not None else None
+    row["score"] = monitor.score(row, reference, data_fid)
     best = min((r["score"] for r in rows), default=float("inf"))
     rows.append(row)
     if row["score"] < best:
         with atomic_write(os.path.join(out_dir, BEST_NAME)) as f:
             torch.save({"model": model.state_dict(), "iteration": iteration, "monitor": row}, f)
     with atomic_write(os.path.join(out_dir, "monitor.json")) as f:
-        f.write(json.dumps({"data": reference, "rows": rows}, indent=1).encode())
+        f.write(json.dumps({"data": reference, "data_fid": data_fid, "rows": rows}, indent=1).encode())
     monitor.plot(rows, reference, os.path.join(out_dir, "monitor.png"))
     walk = row["actions"].get("walk", {})
+    fid = f", FID {row['fid']:.3f} (held-out data {data_fid:.3f})" if probe is not None else ""
     sys.stderr.write("\n")
     log(f"monitor {iteration}: score {row['score']:.3f}{' (best)' if row['score'] < best else ''}, walk leg swing "
         f"{walk.get('leg_swing', 0):.3f} m (data {reference.get('walk', {}).get('leg_swing', 0):.3f}), steps "
-        f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}")
+        f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}{fid}")
 
 
 def _load_init(path: str, mcfg: ModelConfig) -> dict:
