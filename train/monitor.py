@@ -64,7 +64,7 @@ def data_reference(windows, train_idx: np.ndarray, per_action: int = 300, seed: 
 class FidProbe:
     """What the monitor needs for the classifier's FID: the classifier, the Gaussian of its
     features on the training windows (as `posegen eval`), the FID of as many held-out windows
-    (the floor at this sample count), the rig's bone lengths and the samples per action."""
+    (the data's own FID at this sample count), the rig's bone lengths and the samples per action."""
     classifier: MotionClassifier
     reference: tuple[np.ndarray, np.ndarray]
     data_fid: float
@@ -75,9 +75,9 @@ class FidProbe:
 def fid_probe(windows, train_idx: np.ndarray, test_idx: np.ndarray, classifier: MotionClassifier,
               seed: int = 0, per_action: int = FID_SAMPLES_PER_ACTION) -> FidProbe:
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
-    rng = np.random.default_rng(seed)
-    held_out = np.concatenate([rng.choice(test_idx[windows.action[test_idx] == a], per_action)
-                               for a in range(len(windows.actions))])
+    # As `posegen eval`'s ground-truth row: held-out windows drawn as they come (the actions in
+    # the data's own proportions, which the training windows' reference has too).
+    held_out = np.random.default_rng(seed).choice(test_idx, per_action * len(windows.actions))
     return FidProbe(classifier, reference, _fid(classifier, windows.joints[held_out], reference),
                     np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
 
