@@ -296,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="free-running monitor every this many iterations (0: off); it picks the exported weights")
     t.add_argument("--monitor-classifier", default="", metavar="DIR",
                    help="an exported classifier (e.g. models/classifier-bandai2): the monitor also takes its FID on "
-                        "300 samples per action and counts it in the score that picks the exported weights")
+                        "300 samples per action and counts it as half the score that picks the exported weights")
     t.add_argument("--no-styles", action="store_true")
     t.add_argument("--no-export", action="store_true")
     t.add_argument("--out", required=True)

@@ -131,7 +131,5 @@ def test_the_monitor_takes_the_classifiers_fid(dataset2_sample_dir, tmp_path, mo
     assert row == monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, fid=probe)
     ref = monitor.data_reference(windows, every, per_action=100)
     without = {k: v for k, v in row.items() if k != "fid"}
-    terms = 1 + sum(len(monitor.SHARED_MEASURES) + len(monitor.LOCOMOTION_MEASURES if a in monitor.LOCOMOTION
-                    else monitor.WAVE_MEASURES) + ("turn" in a) for a in ref)
     assert monitor.score(row, ref, probe.data_fid) == pytest.approx(
-        (monitor.score(without, ref) * (terms - 1) + abs(np.log(row["fid"] / probe.data_fid))) / terms)
+        0.5 * monitor.score(without, ref) + 0.5 * abs(np.log(row["fid"] / probe.data_fid)))

@@ -8,7 +8,8 @@ unused) and how many candidate units of the first decoder GRU are saturated. The
 are taken on the rig joints users receive (Motion.joints), beside the same measures of the
 training windows. Given the evaluation classifier, it also takes Table 1's FID on a few
 samples of every action, beside the held-out windows' FID at the same count. A score (mean
-absolute log-ratio to the data) picks the checkpoint that is exported. The monitor draws
+absolute log-ratio to the data, half of it the FID's where taken) picks the checkpoint that
+is exported. The monitor draws
 from its own seeded generators, so exact resume holds.
 """
 from __future__ import annotations
@@ -168,8 +169,8 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
 
 def score(row: dict, reference: dict, data_fid: float | None = None) -> float:
     """Mean absolute log-ratio of the generated measures to the data's (0: like the data);
-    turning counts as the relative error of the signed heading change; the FID, where taken,
-    as its log-ratio to the held-out windows' (data_fid)."""
+    turning counts as the relative error of the signed heading change. Where the FID is taken,
+    the score is half that mean and half the FID's log-ratio to the held-out windows' (data_fid)."""
     errors = []
     for action, ref in reference.items():
         got = row["actions"][action]
@@ -178,9 +179,10 @@ def score(row: dict, reference: dict, data_fid: float | None = None) -> float:
             errors.append(abs(math.log((got[name] + 1e-3) / (ref[name] + 1e-3))))
         if action in ("walk-turn-left", "walk-turn-right"):
             errors.append(min(abs(got["turn_deg"] - ref["turn_deg"]) / max(abs(ref["turn_deg"]), 1.0), 3.0))
-    if data_fid is not None and "fid" in row:
-        errors.append(abs(math.log(row["fid"] / data_fid)))
-    return float(np.mean(errors))
+    motion = float(np.mean(errors))
+    if data_fid is not None and "fid" in row:  # Table 1's headline measure weighs as much as all the others
+        return 0.5 * motion + 0.5 * abs(math.log(row["fid"] / data_fid))
+    return motion
 
 
 def plot(rows: list[dict], reference: dict, path: str) -> None:
