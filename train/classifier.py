@@ -70,7 +70,6 @@ def export_classifier(model: MotionClassifier, folder: str, card: dict) -> str:
     return folder
 
 
-@torch.no_grad()
 def load_exported(folder: str):
     """A classifier folder written by export_classifier: the torch model (eval mode), and the
     numpy ActionClassifier (labels, card)."""
@@ -82,13 +81,9 @@ def load_exported(folder: str):
     return model.eval(), exported
 
 
+@torch.no_grad()
 def predict(model: MotionClassifier, joints: np.ndarray, batch: int = 2000) -> tuple[np.ndarray, np.ndarray]:
     """(N, T, 24, 3) joints -> features (N, 30), logits (N, C)."""
-    with torch.no_grad():
-        return _predict(model, joints, batch)
-
-
-def _predict(model: MotionClassifier, joints: np.ndarray, batch: int) -> tuple[np.ndarray, np.ndarray]:
     feats, logits = [], []
     for s in range(0, len(joints), batch):
         f = model.features(torch.from_numpy(classifier_input(joints[s:s + batch])))

@@ -22,7 +22,7 @@ from posegen_core.metrics import EvaluationError
 from posegen_core.nn import ModelFileError
 
 from .classifier import MotionClassifier, load_a2m_checkpoint, load_exported, predict
-from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
+from .model import ModelConfig, MotionVAE, flushing_denormals, sample_joints
 from .monitor import window_measures
 
 MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "jitter", "leg_swing")
@@ -44,22 +44,6 @@ def torch_generator(gen: Generator) -> MotionVAE:
     if unexpected or any(not k.startswith(("post_", "init_encoder", "feature_active")) for k in missing):
         raise ModelFileError(f"{gen.path}: weights do not fit the {gen.variant} model (missing {missing[:3]}, extra {unexpected[:3]})")
     return model.eval()
-
-
-@torch.no_grad()
-def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_lengths: np.ndarray, seed: int,
-                  batch: int = 1000) -> np.ndarray:
-    """(N,) action indices -> (N, T, 24, 3) joints sampled with any style."""
-    g = torch.Generator().manual_seed(seed)
-    out = []
-    for s in range(0, len(labels), batch):
-        a = torch.from_numpy(labels[s:s + batch])
-        cond = make_condition(a, torch.full_like(a, -1), frames, model.cfg)
-        eps = torch.randn(len(a), frames, model.cfg.dim_z, generator=g)
-        eps_init = torch.randn(len(a), model.cfg.dim_z, generator=g)
-        feats = model.sample(cond, eps, eps_init)
-        out.append(features_to_joints(feats, torch.from_numpy(bone_lengths).float().expand(len(a), -1)).numpy())
-    return np.concatenate(out)
 
 
 def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
@@ -129,7 +113,7 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
     runs = []
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 1])
-        joints = sample_joints(model, labels, frames, lengths, seed=seed * 1000 + r)
+        joints = sample_joints(model, labels, frames, lengths, torch.Generator().manual_seed(seed * 1000 + r))
         runs.append(measure(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
             "per_action": generated_action_measures(gen, frames, seed=seed)}

@@ -341,3 +341,19 @@ def features_to_joints(features, bone_lengths):
             scale = lengths[child] * float(RAW_OFFSETS[child, axis])
             joints[child] = tuple(joints[parent][r] + scale * world[3 * r + axis] for r in range(3))
     return torch.stack([torch.stack(j, -1) for j in joints], -2)
+
+
+@torch.no_grad()
+def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_lengths: np.ndarray, g: torch.Generator,
+                  batch: int = 1000) -> np.ndarray:
+    """(N,) action indices -> (N, T, 24, 3) joints sampled with any style, the noise drawn from
+    g batch by batch (`posegen eval` and the monitor's FID)."""
+    out = []
+    for s in range(0, len(labels), batch):
+        a = torch.from_numpy(labels[s:s + batch])
+        cond = make_condition(a, torch.full_like(a, -1), frames, model.cfg)
+        eps = torch.randn(len(a), frames, model.cfg.dim_z, generator=g)
+        eps_init = torch.randn(len(a), model.cfg.dim_z, generator=g)
+        feats = model.sample(cond, eps, eps_init)
+        out.append(features_to_joints(feats, torch.from_numpy(bone_lengths).float().expand(len(a), -1)).numpy())
+    return np.concatenate(out)

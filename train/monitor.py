@@ -9,8 +9,7 @@ are taken on the rig joints users receive (Motion.joints), beside the same measu
 training windows. Given the evaluation classifier, it also takes Table 1's FID on a few
 samples of every action, beside the held-out windows' FID at the same count. A score (mean
 absolute log-ratio to the data, half of it the FID's where taken) picks the checkpoint that
-is exported. The monitor draws
-from its own seeded generators, so exact resume holds.
+is exported. The monitor draws from its own seeded generators, so exact resume holds.
 """
 from __future__ import annotations
 
@@ -25,7 +24,7 @@ from posegen_core.features import features_to_lie
 from posegen_core.motion import Motion
 
 from .classifier import MotionClassifier, predict
-from .model import MotionVAE, features_to_joints, make_condition
+from .model import MotionVAE, make_condition, sample_joints
 
 # Actions and the measures that tell whether each moves like its data (dataset-2 names).
 LOCOMOTION = ("walk", "run", "walk-turn-left", "walk-turn-right")
@@ -90,12 +89,8 @@ def _fid(classifier: MotionClassifier, joints: np.ndarray, reference) -> float:
 
 def _probe_fid(model: MotionVAE, probe: FidProbe, actions: int, frames: int, g: torch.Generator) -> float:
     """Table 1's FID of probe.per_action free-running samples of every action."""
-    labels = torch.arange(actions).repeat_interleave(probe.per_action)
-    cond = make_condition(labels, torch.full_like(labels, -1), frames, model.cfg)
-    feats = model.sample(cond, torch.randn(len(labels), frames, model.cfg.dim_z, generator=g),
-                         torch.randn(len(labels), model.cfg.dim_z, generator=g))
-    joints = features_to_joints(feats, torch.from_numpy(probe.bone_lengths).float().expand(len(labels), -1))
-    return _fid(probe.classifier, joints.numpy(), probe.reference)
+    labels = np.repeat(np.arange(actions), probe.per_action)
+    return _fid(probe.classifier, sample_joints(model, labels, frames, probe.bone_lengths, g), probe.reference)
 
 
 def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
