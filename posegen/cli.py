@@ -277,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lr-final", type=float, default=0.0,
                    help="cosine-decay the learning rate from --lr to this over the run (default: constant)")
     t.add_argument("--init-from", default="", metavar="CHECKPOINT",
-                   help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings)")
+                   help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings), "
+                        "or from its best.pt (the weights its monitor chose; fresh Adam state)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--lambda-f", type=float, default=1.0,
                    help="weight of the initial pose generator's KL L_f (the paper gives none; 1e-3 lets the first poses drift)")
@@ -295,8 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--monitor-every", type=int, default=250,
                    help="free-running monitor every this many iterations (0: off); it picks the exported weights")
     t.add_argument("--monitor-classifier", default="", metavar="DIR",
-                   help="an exported classifier (e.g. models/classifier-bandai2): the monitor also takes its FID on "
-                        "300 samples per action and counts it as half the score that picks the exported weights")
+                   help="an exported classifier (e.g. models/classifier-bandai2): the monitor also takes Table 1's FID, "
+                        "foot skating and jitter on 300 samples per action and counts them as half the score that "
+                        "picks the exported weights")
     t.add_argument("--no-styles", action="store_true")
     t.add_argument("--no-export", action="store_true")
     t.add_argument("--out", required=True)

@@ -56,6 +56,15 @@ CMU_MAP = _sided(
      "hand": "{S}FingerBase"},
     "Left", "Right",
 )
+# CMU's capture in the naming of its ASF skeleton (as AnimatedDrawings ships it): the same bones
+# as CMU_MAP, but "LeftHip" is the thigh and "LeftShoulder" the upper arm (the collar is "LeftCollar").
+CMU_ASF_MAP = {
+    **_sided({"pelvis": "Hips", "spine1": "lowerback", "spine2": "Chest", "spine3": "Chest2", "neck": "lowerneck",
+              "head": "Head", "hip": "{S}Hip", "knee": "{S}Knee", "ankle": "{S}Ankle", "foot": "{S}Toe",
+              "collar": "{S}Collar", "shoulder": "{S}Shoulder", "elbow": "{S}Elbow", "wrist": "{S}Wrist"},
+             "Left", "Right"),
+    "left_hand": "lhand", "right_hand": "rhand",
+}
 LAFAN1_MAP = _sided(
     {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head",
      "hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "foot": "{S}Toe",
@@ -82,7 +91,7 @@ POSER_MAP = _sided(  # Poser / DAZ figures (three.js's pirouette.bvh): no head j
 )
 SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
 KNOWN_MAPS: dict[str, dict[str, str]] = {
-    "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
+    "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "cmu-asf": CMU_ASF_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
     "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "smpl": SMPL_MAP,
 }
 END_SITE = " End Site"  # a map value "JOINT End Site" names the End Site below JOINT

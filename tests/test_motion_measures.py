@@ -109,27 +109,37 @@ def test_monitor_probes_a_model(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_monitor_takes_the_classifiers_fid(dataset2_sample_dir, tmp_path, monkeypatch):
-    """Given the evaluation classifier the monitor measures Table 1's FID of free-running samples,
-    beside that of data windows at the same count, repeatably, and counts it in the score."""
+def test_the_monitor_takes_table_1(dataset2_sample_dir, tmp_path, monkeypatch):
+    """Given the evaluation classifier the monitor measures Table 1's FID, foot skating and
+    jitter of free-running samples, beside those of data windows at the same count, repeatably,
+    and counts them in the score."""
     torch = pytest.importorskip("torch")
     from posegen.train import data, monitor
     from posegen.train.classifier import load_exported
     from posegen.train.model import ModelConfig, MotionVAE
+
+    from posegen_core import metrics
 
     monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
     windows = data.load_or_build(dataset2_sample_dir, log=None)
     classifier, exported = load_exported(os.path.join(ROOT, "models", "classifier-bandai2"))
     assert list(exported.labels) == list(windows.actions)
     every = windows.subset("all")
-    probe = monitor.fid_probe(windows, every, every, classifier, per_action=40)
+    probe = monitor.table1_probe(windows, every, every, classifier, per_action=40)
+    held_out = np.random.default_rng(0).choice(every, 40 * len(windows.actions))
+    assert probe.data["jitter"] == pytest.approx(metrics.jitter(windows.joints[held_out], windows.fps))
+    assert probe.data["foot_skating"] == pytest.approx(metrics.foot_skating(windows.joints[held_out], windows.fps))
     torch.manual_seed(0)
     model = MotionVAE(ModelConfig(variant="ipg", num_actions=len(windows.actions), num_styles=0),
                       windows.feature_mean, windows.feature_std)
-    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, fid=probe)
-    assert row["fid"] > 3 * probe.data_fid > 0  # an untrained model is far from the data
-    assert row == monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, fid=probe)
+    row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, table1=probe)
+    assert row["table1"]["fid"] > 3 * probe.data["fid"] > 0  # an untrained model is far from the data
+    assert row["table1"]["jitter"] != pytest.approx(probe.data["jitter"], rel=0.05)
+    assert row == monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, 60, table1=probe)
     ref = monitor.data_reference(windows, every, per_action=100)
-    without = {k: v for k, v in row.items() if k != "fid"}
-    assert monitor.score(row, ref, probe.data_fid) == pytest.approx(
-        0.5 * monitor.score(without, ref) + 0.5 * abs(np.log(row["fid"] / probe.data_fid)))
+    without = {k: v for k, v in row.items() if k != "table1"}
+    assert monitor.score(row, ref, probe.data) == pytest.approx(
+        0.5 * monitor.score(without, ref)
+        + 0.5 * sum(abs(np.log(row["table1"][k] / probe.data[k])) for k in ("fid", "foot_skating", "jitter")))
+    monitor.plot([{**row, "iteration": 1, "score": 0.5}], ref, str(tmp_path / "m.png"), probe.data)
+    assert (tmp_path / "m.png").stat().st_size > 1000

@@ -243,3 +243,34 @@ def test_init_from_continues_an_earlier_run_and_the_card_says_so(tmp_path, sampl
     other = [a if a != "full" else "a2m" for a in train_cmd(sample_dir, tmp_path / "third", iterations=2)]
     r = subprocess.run(other + ["--init-from", str(first / "checkpoint.pt")], env=env, capture_output=True, text=True)
     assert r.returncode != 0 and f"--init-from {first / 'checkpoint.pt'} holds another model" in r.stderr
+
+
+@pytest.mark.slow
+def test_init_from_a_best_pt_takes_the_monitors_weights_with_fresh_adam(tmp_path, sample_dir, env):
+    import json
+    import shutil
+
+    from posegen.train.trainer import load_checkpoint
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    subprocess.run(train_cmd(sample_dir, first, iterations=4) + ["--monitor-every", "2"], env=env, check=True,
+                   capture_output=True)
+    best = load_checkpoint(str(first / "best.pt"))
+    # lr 0: Adam moves nothing, so the second run ends on the weights it started from.
+    cmd = train_cmd(sample_dir, second, iterations=2) + ["--init-from", str(first / "best.pt"), "--lr", "0",
+                                                          "--monitor-every", "0"]
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    assert f"starting from the weights of {first / 'best.pt'} (iteration {best['iteration']})" in out.stdout
+    ended = weights(second)["model"]
+    assert all(torch.equal(ended[k], v) for k, v in best["model"].items())
+    (earlier,) = json.loads((second / "model" / "card.json").read_text())["training"]["started_from"]
+    assert earlier["iterations"] == best["iteration"] and earlier["train_config"]["iterations"] == 4
+    if best["iteration"] != 4:
+        assert f"weights of iteration {best['iteration']} of a run of 4 iterations" in (second / "model" / "MODEL_CARD.md").read_text()
+    # Weights alone, away from their run, are refused by name.
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copy(first / "best.pt", lone / "best.pt")
+    r = subprocess.run(train_cmd(sample_dir, tmp_path / "third", iterations=2) + ["--init-from", str(lone / "best.pt")],
+                       env=env, capture_output=True, text=True)
+    assert r.returncode != 0 and f"no {lone / 'checkpoint.pt'} beside them" in r.stderr

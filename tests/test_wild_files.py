@@ -18,6 +18,8 @@ WILD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "wild")
 CMU = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
 POSER = os.path.join(WILD, "threejs_pirouette_excerpt.bvh")
 ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
+FAIR_JUMP = os.path.join(WILD, "fair_jumping_excerpt.bvh")
+CMU_ASF = os.path.join(WILD, "cmu_asf_jumping_jacks_excerpt.bvh")
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 
@@ -59,7 +61,8 @@ def test_cmu_reference_pose_is_kept_when_asked_and_options_reach_the_cli(tmp_pat
 
 
 @pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
-@pytest.mark.parametrize("path", [CMU, POSER, ROKOKO], ids=["cmu", "poser", "rokoko"])
+@pytest.mark.parametrize("path", [CMU, POSER, ROKOKO, FAIR_JUMP, CMU_ASF],
+                         ids=["cmu", "poser", "rokoko", "fair-z-up", "cmu-asf"])
 def test_wild_files_round_trip_through_every_format(path, ext, tmp_path):
     (original,) = read_motions(path)
     out = str(tmp_path / f"converted{ext}")
@@ -161,3 +164,41 @@ def test_rokoko_capture_with_bone_local_offsets_converts():
     assert (j[:, J["left_shoulder"], 0] > j[:, J["right_shoulder"], 0]).all()
     assert fk_error(m) < 1e-4
 
+
+def bone_length(m: Motion, a: str, b: str) -> float:
+    return float(np.linalg.norm(m.joints[:, J[b]] - m.joints[:, J[a]], axis=-1).mean())
+
+
+def test_z_up_capture_jumps_forward_with_no_option():
+    """A Z-up capture with Mixamo-style names (AnimatedDrawings' FAIR jump: Spine3 and HandEnd
+    joints besides, an unknown unit): read upright, human-sized, jumping about 2 m along +Z
+    with both feet leaving the floor."""
+    (m,) = read_motions(FAIR_JUMP)
+    decided = m.metadata["retarget"]
+    assert decided["up"] == "z" and decided["joint_map"]["left_shoulder"] == "LeftArm"
+    j = m.joints
+    assert 1.4 < j[0, J["head"], 1] - j[0, :, 1].min() < 2.0
+    assert j[0, :, 1].min() < 0.05  # standing on the floor before the jump
+    assert 1.5 < j[-1, 0, 2] - j[0, 0, 2] < 2.5 and abs(j[-1, 0, 0] - j[0, 0, 0]) < 0.2  # forward, not sideways
+    ankles = j[:, [J["left_ankle"], J["right_ankle"]], 1]
+    assert ankles.min(axis=1).max() > 0.3  # in flight both feet are off the floor
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()
+    assert fk_error(m) < 1e-4
+
+
+def test_cmu_capture_in_asf_names_maps_shoulder_to_the_upper_arm():
+    """CMU's jumping jacks in the naming of its ASF skeleton (LeftHip is the thigh, LeftCollar
+    the collar, LeftShoulder the upper arm): recognised in CMU's unit, the arms' bones as long
+    as arms, the hands over the head at the top of a jack."""
+    (m,) = read_motions(CMU_ASF)
+    decided = m.metadata["retarget"]
+    assert decided["joint_map"]["left_shoulder"] == "LeftShoulder" and decided["joint_map"]["left_collar"] == "LeftCollar"
+    assert decided["scale"] == pytest.approx(retarget.KNOWN_UNITS["cmu"]) and decided["up"] == "y"
+    assert 0.25 < bone_length(m, "left_shoulder", "left_elbow") < 0.35  # an upper arm, not a collar bone
+    assert bone_length(m, "left_collar", "left_shoulder") < 0.15
+    j = m.joints
+    assert 1.2 < j[0, J["head"], 1] - j[0, :, 1].min() < 1.9 and j[..., 1].min() < 0.05
+    above = j[:, [J["left_wrist"], J["right_wrist"]], 1] > j[:, [J["head"]], 1]
+    assert above.all(axis=1).any() and not above.any(axis=1).all()  # hands up and down again
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()
+    assert fk_error(m) < 1e-4

@@ -192,8 +192,13 @@ def _lr_text(settings: dict) -> str:
 
 def _lineage_markdown(lineage: list) -> str:
     """One line per earlier run the weights started from (posegen train --init-from)."""
+    def which(run: dict) -> str:  # a run's last weights, or those its monitor chose earlier (best.pt)
+        planned = run["train_config"]["iterations"]
+        done = run["iterations"]
+        return f"a run of {done} iterations" if done == planned else f"iteration {done} of a run of {planned} iterations"
+
     return "".join(
-        f"- Started from the weights of a run of {run['iterations']} iterations ({run['train_config']['variant']}, "
+        f"- Started from the weights of {which(run)} ({run['train_config']['variant']}, "
         f"batch {run['train_config']['batch_size']}, {_lr_text(run['train_config'])}, "
         f"lambda_f {run['train_config'].get('lambda_f', 1e-3):g}).\n"
         for run in lineage)

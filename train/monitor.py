@@ -6,10 +6,11 @@ turning), waves (wrist swings and speed), how much samples of one action differ,
 probes of the network itself: how much the per-frame noise changes a walk (0: the latent is
 unused) and how many candidate units of the first decoder GRU are saturated. The measures
 are taken on the rig joints users receive (Motion.joints), beside the same measures of the
-training windows. Given the evaluation classifier, it also takes Table 1's FID on a few
-samples of every action, beside the held-out windows' FID at the same count. A score (mean
-absolute log-ratio to the data, half of it the FID's where taken) picks the checkpoint that
-is exported. The monitor draws from its own seeded generators, so exact resume holds.
+training windows. Given the evaluation classifier, it also takes Table 1's FID, foot skating
+and jitter on samples of every action, beside the held-out windows' at the same count. A
+score (mean absolute log-ratio to the data, half of it Table 1's where taken) picks the
+checkpoint that is exported. The monitor draws from its own seeded generators, so exact
+resume holds.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ SAMPLES = 16
 LONG_FRAMES = 200
 SATURATED = math.atanh(0.99)  # |pre-activation| beyond which tanh is within 1% of +-1
 FID_SAMPLES_PER_ACTION = 300  # as many as `posegen eval` takes (3000 over 10 actions): fewer are too noisy
+TABLE1_MEASURES = ("fid", "foot_skating", "jitter")  # Table 1's measures that have a data value to match
 
 
 def monitored_actions(actions: list[str]) -> list[str]:
@@ -61,36 +63,40 @@ def data_reference(windows, train_idx: np.ndarray, per_action: int = 300, seed: 
 
 
 @dataclasses.dataclass
-class FidProbe:
-    """What the monitor needs for the classifier's FID: the classifier, the Gaussian of its
-    features on the training windows (as `posegen eval`), the FID of as many held-out windows
-    (the data's own FID at this sample count), the rig's bone lengths and the samples per action."""
+class Table1Probe:
+    """What the monitor needs for Table 1's measures: the classifier, the Gaussian of its
+    features on the training windows (as `posegen eval`), the measures of as many held-out
+    windows (`data`: the data's own FID at this sample count, its foot skating and jitter), the
+    rig's bone lengths and the samples per action."""
     classifier: MotionClassifier
     reference: tuple[np.ndarray, np.ndarray]
-    data_fid: float
+    data: dict[str, float]
     bone_lengths: np.ndarray
     per_action: int
 
 
-def fid_probe(windows, train_idx: np.ndarray, test_idx: np.ndarray, classifier: MotionClassifier,
-              seed: int = 0, per_action: int = FID_SAMPLES_PER_ACTION) -> FidProbe:
+def table1_probe(windows, train_idx: np.ndarray, test_idx: np.ndarray, classifier: MotionClassifier,
+                 seed: int = 0, per_action: int = FID_SAMPLES_PER_ACTION) -> Table1Probe:
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
     # As `posegen eval`'s ground-truth row: held-out windows drawn as they come (the actions in
     # the data's own proportions, which the training windows' reference has too).
     held_out = np.random.default_rng(seed).choice(test_idx, per_action * len(windows.actions))
-    return FidProbe(classifier, reference, _fid(classifier, windows.joints[held_out], reference),
-                    np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
+    return Table1Probe(classifier, reference, _table1(classifier, windows.joints[held_out], reference, windows.fps),
+                       np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
 
 
-def _fid(classifier: MotionClassifier, joints: np.ndarray, reference) -> float:
+def _table1(classifier: MotionClassifier, joints: np.ndarray, reference, fps: float) -> dict[str, float]:
+    """TABLE1_MEASURES of (N, T, 24, 3) joints."""
     mu, cov = metrics.gaussian(predict(classifier, joints)[0])
-    return metrics.frechet_distance(reference[0], reference[1], mu, cov)
+    return {"fid": metrics.frechet_distance(reference[0], reference[1], mu, cov),
+            "foot_skating": metrics.foot_skating(joints, fps), "jitter": metrics.jitter(joints, fps)}
 
 
-def _probe_fid(model: MotionVAE, probe: FidProbe, actions: int, frames: int, g: torch.Generator) -> float:
-    """Table 1's FID of probe.per_action free-running samples of every action."""
+def _probe_table1(model: MotionVAE, probe: Table1Probe, actions: int, frames: int, fps: float,
+                  g: torch.Generator) -> dict[str, float]:
+    """TABLE1_MEASURES of probe.per_action free-running samples of every action."""
     labels = np.repeat(np.arange(actions), probe.per_action)
-    return _fid(probe.classifier, sample_joints(model, labels, frames, probe.bone_lengths, g), probe.reference)
+    return _table1(probe.classifier, sample_joints(model, labels, frames, probe.bone_lengths, g), probe.reference, fps)
 
 
 def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
@@ -124,10 +130,10 @@ class _SaturationProbe:
 
 @torch.no_grad()
 def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps: float, frames: int,
-            seed: int = 0, fid: FidProbe | None = None) -> dict:
+            seed: int = 0, table1: Table1Probe | None = None) -> dict:
     """Free-running measures of the model: {"actions": {action: measures}, "noise_effect_m",
-    "saturation", "long_walk_leg_swing"}, and "fid" given its FidProbe. The same seed gives the
-    same noise at every call."""
+    "saturation", "long_walk_leg_swing"}, and "table1" (TABLE1_MEASURES) given its probe. The
+    same seed gives the same noise at every call."""
     was_training = model.training
     model.eval()
     cfg = model.cfg
@@ -156,16 +162,17 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
         long_eps = torch.randn(8, LONG_FRAMES, cfg.dim_z, generator=g)
         long_joints = _to_joints(model.sample(long_cond, long_eps, eps_init[rows][:8]), rest_offsets, fps)
         out["long_walk_leg_swing"] = metrics.leg_swing(long_joints[:, -frames:])
-    if fid is not None:
-        out["fid"] = _probe_fid(model, fid, len(actions), frames, g)
+    if table1 is not None:
+        out["table1"] = _probe_table1(model, table1, len(actions), frames, fps, g)
     model.train(was_training)
     return out
 
 
-def score(row: dict, reference: dict, data_fid: float | None = None) -> float:
+def score(row: dict, reference: dict, table1_data: dict[str, float] | None = None) -> float:
     """Mean absolute log-ratio of the generated measures to the data's (0: like the data);
-    turning counts as the relative error of the signed heading change. Where the FID is taken,
-    the score is half that mean and half the FID's log-ratio to the held-out windows' (data_fid)."""
+    turning counts as the relative error of the signed heading change. Where Table 1's measures
+    are taken, the score is half that mean and half the sum of their absolute log-ratios to the
+    held-out windows' (table1_data)."""
     errors = []
     for action, ref in reference.items():
         got = row["actions"][action]
@@ -175,14 +182,15 @@ def score(row: dict, reference: dict, data_fid: float | None = None) -> float:
         if action in ("walk-turn-left", "walk-turn-right"):
             errors.append(min(abs(got["turn_deg"] - ref["turn_deg"]) / max(abs(ref["turn_deg"]), 1.0), 3.0))
     motion = float(np.mean(errors))
-    if data_fid is not None and "fid" in row:  # Table 1's headline measure weighs as much as all the others
-        return 0.5 * motion + 0.5 * abs(math.log(row["fid"] / data_fid))
+    if table1_data is not None and "table1" in row:  # Table 1 weighs as much as all the per-action measures
+        return 0.5 * motion + 0.5 * sum(abs(math.log(row["table1"][k] / table1_data[k])) for k in TABLE1_MEASURES)
     return motion
 
 
-def plot(rows: list[dict], reference: dict, path: str) -> None:
+def plot(rows: list[dict], reference: dict, path: str, table1_data: dict[str, float] | None = None) -> None:
     """Each measure's ratio to the data over the iterations, one line per action, plus the
-    score, the noise effect and the decoder saturation."""
+    score, the noise effect, the decoder saturation and Table 1's measures (FID as it is,
+    the others as ratios to table1_data)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,7 +202,7 @@ def plot(rows: list[dict], reference: dict, path: str) -> None:
         return
     its = [r["iteration"] for r in rows]
     names = LOCOMOTION_MEASURES + WAVE_MEASURES + SHARED_MEASURES + ("turn_deg",)
-    fig, axes = plt.subplots(3, 4, figsize=(16, 9))
+    fig, axes = plt.subplots(4, 4, figsize=(16, 12))
     for ax, name in zip(axes.flat, names):
         for action, ref in reference.items():
             if name in LOCOMOTION_MEASURES and action not in LOCOMOTION or name in WAVE_MEASURES and action not in WAVES:
@@ -207,10 +215,19 @@ def plot(rows: list[dict], reference: dict, path: str) -> None:
         ax.set_title(f"{name} (generated / data)")
         ax.set_xlabel("iteration")
     axes.flat[0].legend(fontsize=7)
-    extras = (("score", "score (0: like the data)"), ("noise_effect_m", "noise effect on walks (m)"),
-              ("saturation", "decoder GRU-1 saturated share"), ("fid", "classifier FID (few samples)"))
-    for ax, (key, title) in zip(axes.flat[len(names):], extras):
-        ax.plot(its, [r.get(key, float("nan")) for r in rows])
+    table1 = table1_data or {}
+    extras = [("score (0: like the data)", [r["score"] for r in rows]),
+              ("noise effect on walks (m)", [r.get("noise_effect_m", float("nan")) for r in rows]),
+              ("decoder GRU-1 saturated share", [r["saturation"] for r in rows])]
+    if "fid" in table1:
+        extras.append((f"Table 1 FID (held-out data {table1['fid']:.3f})",
+                       [r.get("table1", {}).get("fid", float("nan")) for r in rows]))
+    for key in TABLE1_MEASURES[1:]:
+        if key in table1:
+            extras.append((f"Table 1 {key} (generated / data)",
+                           [r.get("table1", {}).get(key, float("nan")) / table1[key] for r in rows]))
+    for ax, (title, values) in zip(axes.flat[len(names):], extras):
+        ax.plot(its, values)
         ax.set_title(title)
         ax.set_xlabel("iteration")
     for ax in axes.flat[len(names) + len(extras):]:

@@ -57,6 +57,7 @@ class TrainConfig:
     monitor_every: int = 250       # free-running monitor (train/monitor.py) every this many iterations; 0: off
     threads: int = 1
     init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
+                                   # (or its best.pt: the monitor's chosen weights, fresh moments)
     monitor_classifier: str = ""   # an exported classifier folder: the monitor also takes its FID and counts it in the score
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights with this decay;
                                    # the monitor measures, and export takes, the averaged weights (0: off)
@@ -241,7 +242,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
             log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
     if state is not None:
         model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
+        if "optimizer" in state:
+            optimizer.load_state_dict(state["optimizer"])
     # The average starts from the weights the run starts from; a resumed run takes its saved one.
     average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     if average is not None and start > 0 and state is not None:
@@ -250,7 +252,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
     reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
-    probe = _fid_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
+    probe = _table1_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
     net: torch.nn.Module = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
@@ -292,7 +294,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
 BEST_NAME = "best.pt"
 
 
-def _fid_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.ndarray) -> monitor.FidProbe | None:
+def _table1_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.ndarray) -> monitor.Table1Probe | None:
     if not cfg.monitor_classifier:
         return None
     from posegen_core.nn import ModelFileError
@@ -306,37 +308,50 @@ def _fid_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.ndar
     if list(exported.labels) != list(windows.actions):
         raise TrainingError(f"--monitor-classifier {cfg.monitor_classifier}: its labels {exported.labels} are not "
                             f"the data's actions {windows.actions}")
-    return monitor.fid_probe(windows, train_idx, windows.subset("test"), classifier, cfg.seed)
+    return monitor.table1_probe(windows, train_idx, windows.subset("test"), classifier, cfg.seed)
 
 
 def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict, iteration: int, rows: list,
-                  out_dir: str, cfg: TrainConfig, log, probe: monitor.FidProbe | None = None) -> None:
+                  out_dir: str, cfg: TrainConfig, log, probe: monitor.Table1Probe | None = None) -> None:
     """Run the free-running monitor on `model` (the weights that would be exported), log and plot
     it, and keep the weights of the best score so far in best.pt (what `posegen export` exports)."""
     row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1],
-                          seed=cfg.seed, fid=probe)
+                          seed=cfg.seed, table1=probe)
     row["iteration"] = iteration
-    data_fid = probe.data_fid if probe is not None else None
-    row["score"] = monitor.score(row, reference, data_fid)
+    table1_data = probe.data if probe is not None else None
+    row["score"] = monitor.score(row, reference, table1_data)
     best = min((r["score"] for r in rows), default=float("inf"))
     rows.append(row)
     if row["score"] < best:
         with atomic_write(os.path.join(out_dir, BEST_NAME)) as f:
             torch.save({"model": model.state_dict(), "iteration": iteration, "monitor": row}, f)
     with atomic_write(os.path.join(out_dir, "monitor.json")) as f:
-        f.write(json.dumps({"data": reference, "data_fid": data_fid, "rows": rows}, indent=1).encode())
-    monitor.plot(rows, reference, os.path.join(out_dir, "monitor.png"))
+        f.write(json.dumps({"data": reference, "table1_data": table1_data, "rows": rows}, indent=1).encode())
+    monitor.plot(rows, reference, os.path.join(out_dir, "monitor.png"), table1_data)
     walk = row["actions"].get("walk", {})
-    fid = f", FID {row['fid']:.3f} (held-out data {data_fid:.3f})" if probe is not None else ""
+    table1 = ""
+    if table1_data is not None:
+        got = row["table1"]
+        table1 = (f", FID {got['fid']:.3f} (held-out data {table1_data['fid']:.3f}), foot skating "
+                  f"{got['foot_skating'] / table1_data['foot_skating']:.2f}x, jitter {got['jitter'] / table1_data['jitter']:.2f}x")
     sys.stderr.write("\n")
     log(f"monitor {iteration}: score {row['score']:.3f}{' (best)' if row['score'] < best else ''}, walk leg swing "
         f"{walk.get('leg_swing', 0):.3f} m (data {reference.get('walk', {}).get('leg_swing', 0):.3f}), steps "
-        f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}{fid}")
+        f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}{table1}")
 
 
 def _load_init(path: str, mcfg: ModelConfig) -> dict:
-    """The state of an earlier run's checkpoint, checked to hold the same model."""
+    """The state of an earlier run's checkpoint, checked to hold the same model. A run's best.pt
+    (the weights its monitor chose) comes with no Adam moments: the run's checkpoint.pt beside it
+    tells the model and the run, and the optimizer starts fresh."""
     state = load_checkpoint(path, "checkpoint (--init-from)")
+    if "optimizer" not in state:
+        run_checkpoint = os.path.join(os.path.dirname(path), "checkpoint.pt")
+        if not os.path.exists(run_checkpoint):
+            raise TrainingError(f"--init-from {path}: weights without a run: no {run_checkpoint} beside them")
+        run = load_checkpoint(run_checkpoint, "checkpoint (--init-from)")
+        state = {**{k: run[k] for k in ("model_config", "train_config", "lineage") if k in run},
+                 "model": state["model"], "iteration": state["iteration"]}
     if state["model_config"] != dataclasses.asdict(mcfg):
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
