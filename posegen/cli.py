@@ -142,7 +142,7 @@ def _cmd_eval(args) -> int:
 
     if args.protocol == "bandai":
         report = evaluate.evaluate_bandai(args.models or models_dir(), args.classifier, data=args.data or "bandai2", samples=args.samples,
-                                          repetitions=args.repetitions, seed=args.seed)
+                                          repetitions=args.repetitions, seed=args.seed, labels=args.labels)
     elif args.protocol == "humanact12":
         if not args.data:
             raise evaluate.EvaluationError("--protocol humanact12 needs --data PATH (a HumanAct12 folder or humanact12poses.pkl)")
@@ -151,21 +151,23 @@ def _cmd_eval(args) -> int:
         clf = args.classifier if args.classifier != DEFAULT_CLASSIFIER else os.path.join(
             shared_dir(), "models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
         report = evaluate.evaluate_humanact12(args.data, clf, args.models, samples=args.samples,
-                                              repetitions=args.repetitions, seed=args.seed)
+                                              repetitions=args.repetitions, seed=args.seed, labels=args.labels)
     else:
         raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12")
     report["command"] = args.invocation
-    for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}"):
+    suffix = "" if args.labels == "uniform" else f"-{args.labels}-labels"
+    for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}{suffix}"):
         print(p)
     if args.update_cards:
         from posegen.train.export import record_metrics
 
         for row in report["rows"].values():
             if row["folder"]:
-                record_metrics(row["folder"], "table1", {
-                    "protocol": args.protocol, "samples": report["samples"], "repetitions": report["repetitions"],
-                    "command": report["command"], "summary": row["summary"], "per_action": row.get("per_action"),
-                    "data_per_action": evaluate.data_per_action(report)})
+                record = {"protocol": args.protocol, "labels": args.labels, "samples": report["samples"],
+                          "repetitions": report["repetitions"], "command": report["command"], "summary": row["summary"]}
+                if args.labels == "uniform":  # the per-action measures do not depend on the label mix: one copy
+                    record.update(per_action=row.get("per_action"), data_per_action=evaluate.data_per_action(report))
+                record_metrics(row["folder"], "table1" + suffix.replace("-", "_"), record)
     print(evaluate.markdown_table(report), end="")
     return 0
 
@@ -323,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--samples", type=int, default=3000)
     ev.add_argument("--repetitions", type=int, default=20)
     ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--labels", default="uniform", choices=("uniform", "data"),
+                    help="the models' labels: uniform (an equal number per action, Action2Motion's evaluation) or "
+                         "data (the training data's proportions, as ACTOR and MDM, and as the ground-truth row holds)")
     ev.add_argument("--update-cards", action="store_true", help="record each model's row in its model card")
     ev.set_defaults(func=_cmd_eval)
 

@@ -122,6 +122,29 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     card = Generator.load(str(models / "bundled")).card
     assert card["metrics"]["table1"]["summary"] == report["rows"]["bundled"]["summary"]
     assert "Evaluation (bandai protocol, 100 samples x 3 repetitions" in open(models / "bundled" / "MODEL_CARD.md").read()
+    # --labels data: the models sample the actions in the training windows' proportions, in a report of its own.
+    code = main(["eval", "--models", str(models), "--data", data, "--classifier", CLASSIFIER, "--samples", "100",
+                 "--repetitions", "2", "--report", str(tmp_path / "reports"), "--update-cards", "--labels", "data"])
+    assert code == 0, capsys.readouterr().err
+    mixed = json.load(open(tmp_path / "reports" / "table1-bandai-data-labels.json"))
+    assert mixed["labels"] == "data" and sum(mixed["label_counts"]) == 100 and mixed["repetitions"] == 2
+    assert mixed["label_counts"] != report.get("label_counts")
+    card = Generator.load(str(models / "bundled")).card
+    assert card["metrics"]["table1_data_labels"]["summary"] == mixed["rows"]["bundled"]["summary"]
+    assert card["metrics"]["table1"]["summary"] == report["rows"]["bundled"]["summary"]  # the uniform row stays
+    assert "labels in the training data's proportions, 100 samples x 2" in open(models / "bundled" / "MODEL_CARD.md").read()
+
+
+def test_label_mixes():
+    from posegen.train.evaluate import EvaluationError, sample_labels
+
+    np.testing.assert_array_equal(sample_labels(np.array([0, 1]), 3, 7, "uniform"), [0, 0, 1, 1, 2, 2])
+    windows = np.array([0] * 6 + [1] * 3 + [2] * 1)  # shares 0.6, 0.3, 0.1
+    assert np.bincount(sample_labels(windows, 3, 3000, "data")).tolist() == [1800, 900, 300]
+    counts = np.bincount(sample_labels(windows, 4, 7, "data"), minlength=4)  # 4.2, 2.1, 0.7, 0: rounded to sum 7
+    assert counts.tolist() == [4, 2, 1, 0]
+    with pytest.raises(EvaluationError, match="valid: uniform, data"):
+        sample_labels(windows, 3, 10, "balanced")
 
 
 def test_eval_bad_input(tmp_path, capsys):

@@ -1,10 +1,12 @@
 """The paper's Table 1 with Action2Motion's protocol, on our data and classifier, plus foot
 skating and jitter; and the HumanAct12 protocol with the released classifier.
 
-Per repetition each model samples `samples` sequences (an equal number per action, any
-style, 60 frames) with fresh noise; the ground-truth row draws as many windows of the
-held-out test clips. FID compares the classifier features of each set with those of the
-training windows. Sampling and classifier features run in torch here for speed; the numpy
+Per repetition each model samples `samples` sequences (an equal number per action, as
+Action2Motion's evaluation draws its labels uniformly; or, with labels="data", as many of each
+action as the training windows hold, as ACTOR and MDM take their labels from the data; any
+style, 60 frames) with fresh noise; the ground-truth row draws as many windows of the held-out
+test clips. FID compares the classifier features of each set with those of the training
+windows. Sampling and classifier features run in torch here for speed; the numpy
 classifier gives the same features (tests).
 """
 from __future__ import annotations
@@ -29,6 +31,20 @@ MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "ji
 HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
            "foot_skating": "Foot skating (m/s) ↓", "jitter": "Jitter (m/s²) ↓", "leg_swing": "Leg swing (m) →"}
 ROW_ORDER = ("a2m", "full", "ipg", "gcn")
+LABEL_MIXES = ("uniform", "data")  # the generated labels: an equal number per action, or the data's proportions
+
+
+def sample_labels(action_of_windows: np.ndarray, actions: int, samples: int, mix: str) -> np.ndarray:
+    """(samples,) sorted action labels: an equal number per action ("uniform"; samples // actions
+    each), or in the proportions of action_of_windows ("data"; largest remainders rounded up)."""
+    if mix == "uniform":
+        return np.repeat(np.arange(actions), samples // actions)
+    if mix != "data":
+        raise EvaluationError(f"unknown label mix {mix!r}; valid: {', '.join(LABEL_MIXES)}")
+    share = np.bincount(action_of_windows, minlength=actions) / len(action_of_windows)
+    counts = np.floor(share * samples).astype(int)
+    counts[np.argsort(counts - share * samples)[:samples - counts.sum()]] += 1
+    return np.repeat(np.arange(actions), counts)
 
 
 def torch_generator(gen: Generator) -> MotionVAE:
@@ -99,17 +115,16 @@ def find_models(folder: str) -> dict[str, str]:
     return found
 
 
-def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, samples: int,
+def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, labels: np.ndarray,
               frames: int, repetitions: int, seed: int, to_classifier=None) -> dict:
-    """One model's row: `repetitions` times, samples // len(actions) sequences per action with
-    fresh noise, measured against the reference features."""
+    """One model's row: `repetitions` times, a sequence per label with fresh noise, measured
+    against the reference features."""
     gen = Generator.load(folder)
     if list(gen.actions) != list(actions):
         raise EvaluationError(f"{folder}: its actions ({', '.join(gen.actions[:3])}, ...) are not {data_name}'s "
                               f"({', '.join(actions)})")
     model = torch_generator(gen)
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
-    labels = np.repeat(np.arange(len(actions)), samples // len(actions))
     runs = []
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 1])
@@ -156,9 +171,10 @@ def _summarise(runs: list[dict]) -> dict:
 
 @flushing_denormals
 def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2", samples: int = 3000,
-                    repetitions: int = 20, seed: int = 0, log=print) -> dict:
+                    repetitions: int = 20, seed: int = 0, labels: str = "uniform", log=print) -> dict:
     """Table 1 on a Bandai-Namco dataset: ground truth, the bundled default model and every model
-    in models_dir (the bundled one once if models_dir holds a copy)."""
+    in models_dir (the bundled one once if models_dir holds a copy); the models' labels as
+    sample_labels draws them with the training windows' actions."""
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
@@ -168,25 +184,27 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     if list(clf_np.labels) != list(windows.actions):
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
+    model_labels = sample_labels(windows.action[train_idx], len(windows.actions), samples, labels)
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
-    labels = np.repeat(np.arange(len(windows.actions)), samples // len(windows.actions))
     rows: dict[str, dict] = {}
     started = time.time()
     runs = []
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
-        idx = rng.choice(test_idx, len(labels))
+        idx = rng.choice(test_idx, len(model_labels))
         runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None,
                                          "per_action": {"actions": window_measures(windows, test_idx, windows.actions, seed=seed)}}
     for name, folder in folders.items():
-        rows[name] = model_row(folder, windows.actions, data, classifier, reference, samples, windows.joints.shape[1],
-                               repetitions, seed)
+        rows[name] = model_row(folder, windows.actions, data, classifier, reference, model_labels,
+                               windows.joints.shape[1], repetitions, seed)
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
     return {
-        "protocol": "bandai", "data": data, "samples": len(labels), "repetitions": repetitions, "seed": seed,
+        "protocol": "bandai", "data": data, "samples": len(model_labels), "labels": labels,
+        "label_counts": np.bincount(model_labels, minlength=len(windows.actions)).tolist(),
+        "repetitions": repetitions, "seed": seed,
         "classifier": {k: clf_np.card.get(k) for k in ("data", "test_accuracy_windows", "test_accuracy_clips", "test_clips")},
         "reference": f"classifier features of the {len(train_idx)} training windows",
         "rows": rows, "seconds": time.time() - started,
@@ -210,11 +228,13 @@ def humanact12_windows(path: str, frames: int = 60, seed: int = 0) -> tuple[np.n
 
 @flushing_denormals
 def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | None = None, samples: int = 3000,
-                        repetitions: int = 20, seed: int = 0, log=print) -> dict:
+                        repetitions: int = 20, seed: int = 0, labels: str = "uniform", log=print) -> dict:
     """The HumanAct12 protocol: ground truth, and every model in models_dir trained on
-    HumanAct12's 12 actions (others are refused: the classifier knows only these)."""
+    HumanAct12's 12 actions (others are refused: the classifier knows only these); the models'
+    labels as sample_labels draws them with the clips' actions."""
     classifier = load_a2m_checkpoint(classifier_path)
-    joints, labels = humanact12_windows(data_path, seed=seed)
+    joints, clip_labels = humanact12_windows(data_path, seed=seed)
+    model_labels = sample_labels(clip_labels, len(datasets.HUMANACT12_ACTIONS), samples, labels)
     camera = datasets.humanact12_camera_to_y_up  # its own inverse: upright -> the classifier's camera frame
     feats, _ = predict(classifier, camera(joints).astype(np.float32))
     reference = metrics.gaussian(feats)
@@ -223,13 +243,14 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
     runs = []
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
-        idx = rng.choice(len(labels), min(samples, len(labels)), replace=False)
-        runs.append(measure(classifier, joints[idx], labels[idx], reference, datasets.HUMANACT12_FPS, rng, camera))
+        idx = rng.choice(len(clip_labels), min(samples, len(clip_labels)), replace=False)
+        runs.append(measure(classifier, joints[idx], clip_labels[idx], reference, datasets.HUMANACT12_FPS, rng, camera))
     rows["ground truth"] = {"summary": _summarise(runs), "folder": None}
     for name, folder in (find_models(models_dir).items() if models_dir else []):
-        rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, samples,
+        rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, model_labels,
                                joints.shape[1], repetitions, seed, camera)
-    return {"protocol": "humanact12", "data": data_path, "clips": int(len(labels)), "samples": samples,
+    return {"protocol": "humanact12", "data": data_path, "clips": int(len(clip_labels)), "samples": len(model_labels),
+            "labels": labels,
             "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
             "rows": rows, "seconds": time.time() - started}
 

@@ -168,7 +168,7 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 | action | data | generated |
 |---|---|---|
 {rows}
-{_table1_markdown(card["metrics"].get("table1"))}"""
+{_table1_markdown(card["metrics"].get("table1"))}{_table1_markdown(card["metrics"].get("table1_data_labels"))}"""
 
 
 def _chosen_markdown(training: dict) -> str:
@@ -209,8 +209,9 @@ def _table1_markdown(table1: dict | None) -> str:
         return ""
     from .evaluate import HEADERS, MEASURES, action_table_markdown, summary_cells
 
-    text = (f"\nEvaluation ({table1['protocol']} protocol, {table1['samples']} samples x {table1['repetitions']} repetitions, "
-            f"mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(HEADERS[m] for m in MEASURES)
+    labels = {"uniform": "", "data": ", labels in the training data's proportions"}[table1.get("labels", "uniform")]
+    text = (f"\nEvaluation ({table1['protocol']} protocol{labels}, {table1['samples']} samples x {table1['repetitions']} "
+            f"repetitions, mean ± 95% interval; `{table1['command']}`):\n\n| " + " | ".join(HEADERS[m] for m in MEASURES)
             + " |\n|" + "---|" * len(MEASURES) + f"\n| {' | '.join(summary_cells(table1['summary']))} |\n")
     if table1.get("per_action") and table1.get("data_per_action"):
         text += ("\nPer action, on the Motion.joints of 64 generated 60-frame motions (cells: held-out data / "
