@@ -52,6 +52,7 @@ demo: install-run
 # The paper's Table 1 on dataset-2 for every model in models/ -> reports/ (and each model card).
 eval: install
 	$(BIN)/posegen eval --models models --report reports --update-cards
+	$(BIN)/posegen eval --models models --report reports --update-cards --labels data
 
 # The Blender add-on zip, built and validated by Blender's own extension tool.
 addon: install
