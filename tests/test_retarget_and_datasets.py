@@ -55,7 +55,7 @@ def test_unknown_skeleton_lists_known_ones_and_explicit_map_works(sample_dir):
         retarget.to_smpl24(clip)
     stranger = bvh.parse(renamed(text, {n: f"bone{i}" for i, n in enumerate(("Hips", "Spine", "Chest", "Neck", "Head",
                                                                                  "Hand_L", "Hand_R"))}), "odd.bvh")
-    with pytest.raises(retarget.RetargetError, match="not recognised .*known skeletons: bandai-namco, cmu, mixamo"):
+    with pytest.raises(retarget.RetargetError, match="not recognised .*known skeletons: bandai-namco, cmu, cmu-asf, mixamo"):
         retarget.to_smpl24(stranger)
     explicit = dict(retarget.BANDAI_NAMCO_MAP, pelvis="Pelvis_X")
     assert retarget.to_smpl24(clip, joint_map=explicit).num_frames == clip.num_frames
