@@ -250,8 +250,7 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
         rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, model_labels,
                                joints.shape[1], repetitions, seed, camera)
     return {"protocol": "humanact12", "data": data_path, "clips": int(len(clip_labels)), "samples": len(model_labels),
-            "labels": labels,
-            "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
+            "labels": labels, "repetitions": repetitions, "seed": seed, "reference": "classifier features of all clips",
             "rows": rows, "seconds": time.time() - started}
 
 

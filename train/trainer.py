@@ -58,7 +58,8 @@ class TrainConfig:
     threads: int = 1
     init_from: str = ""            # checkpoint.pt of an earlier run: start from its weights and Adam moments
                                    # (or its best.pt: the monitor's chosen weights, fresh moments)
-    monitor_classifier: str = ""   # an exported classifier folder: the monitor also takes its FID and counts it in the score
+    monitor_classifier: str = ""   # an exported classifier folder: the monitor also takes Table 1's FID, foot skating
+                                   # and jitter and counts them in the score
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights with this decay;
                                    # the monitor measures, and export takes, the averaged weights (0: off)
 
