@@ -282,7 +282,8 @@ class _Doc:
             raise self.fail(where, "runs past the end of its bufferView or of the binary chunk")
         rows: np.ndarray = np.ndarray((count, width), dtype, buffer=self.binary, offset=view_start + offset,
                                       strides=(stride, dtype.itemsize))
-        values = rows.astype(np.float64)
+        with np.errstate(invalid="ignore", over="ignore"):  # a NaN bit pattern warns in the cast; refused below
+            values = rows.astype(np.float64)
         if not np.isfinite(values).all():
             raise self.fail(where, "holds non-finite values")
         return values

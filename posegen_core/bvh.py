@@ -20,6 +20,9 @@ from .kinematics import local_to_world
 
 _ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
+# The largest value a file may hold (file units or degrees): far beyond any real capture, small
+# enough that bone lengths, matrices and float32 exports cannot overflow.
+MAX_ABS_VALUE = 1e9
 
 
 class BvhError(PoseGenError):
@@ -115,6 +118,8 @@ class _Tokens:
             raise BvhError(self.path, line, f"expected a number for {what}, found {tok!r}") from None
         if not np.isfinite(value):
             raise BvhError(self.path, line, f"{what} is not finite ({tok})")
+        if abs(value) > MAX_ABS_VALUE:
+            raise BvhError(self.path, line, f"{what} is {tok}, beyond the {MAX_ABS_VALUE:g} a BVH value may hold")
         return value
 
 
@@ -186,7 +191,8 @@ def _parse_hierarchy(tokens: _Tokens):
 
 
 def _find_bad_line(path: str, lines: list[str], first_line: int, per_frame: int) -> BvhError:
-    """Slow path, only on error: the first data line with a wrong count or a non-number."""
+    """Slow path, only on error: the first data line with a wrong count, a non-number or a value
+    beyond MAX_ABS_VALUE."""
     for n, line in enumerate(lines, first_line):
         toks = line.split()
         if not toks:
@@ -200,6 +206,8 @@ def _find_bad_line(path: str, lines: list[str], first_line: int, per_frame: int)
                 return BvhError(path, n, f"not a number: {tok!r}")
             if not np.isfinite(value):
                 return BvhError(path, n, f"non-finite value: {tok!r}")
+            if abs(value) > MAX_ABS_VALUE:
+                return BvhError(path, n, f"value {tok} is beyond the {MAX_ABS_VALUE:g} a BVH value may hold")
     return BvhError(path, None, "malformed MOTION data")
 
 
@@ -241,7 +249,8 @@ def _check_motion(path: str, values: np.ndarray, frames: int, per_frame: int, ro
     """The (T, C) data from the parsed values; `rows` is the number of data lines when known
     cheaply (None: count them), `body()` gives the data lines for the slow path of an error."""
     want = frames * per_frame
-    if values.size == want and np.isfinite(values).all():
+    # min and max, not isfinite and abs: no temporary the size of the data (NaN fails both).
+    if values.size == want and (want == 0 or -MAX_ABS_VALUE <= values.min() and values.max() <= MAX_ABS_VALUE):
         # A line that holds two frames' worth while another holds none would pass the total.
         if rows is None or rows != frames:
             rows = sum(1 for ln in body() if ln.strip())

@@ -15,6 +15,7 @@ from posegen.exporters.gltf import write_glb
 
 from posegen.cli import main
 from posegen_core.generator import DEFAULT_MODEL_DIR, Generator
+from posegen_core.motion import Motion
 
 pytestmark = pytest.mark.slow
 
@@ -419,18 +420,35 @@ def test_the_folder_writer_is_safe_under_concurrency(tmp_path):
     assert len(contents) == 1 and sorted(os.listdir(target)) == [f"frame_{f}.txt" for f in range(5)]
 
 
-def test_values_that_do_not_survive_float32_are_refused_for_glb(tmp_path, capsys):
-    """A BVH whose left hip sits 1e300 units out reads (float64) but would turn into inf in a
-    glb's 32-bit floats: refused with a message, nothing written."""
+@pytest.mark.parametrize("where", ["offset", "frame"])
+def test_bvh_values_beyond_any_capture_are_refused_at_their_line(tmp_path, capsys, where):
+    """A BVH whose left hip sits 1e300 units out (or a frame holding 1e12) would overflow bone
+    lengths and a glb's 32-bit floats: refused naming the file and line, nothing written."""
     motion = Generator.load().generate("walk", n=1, frames=4, seed=0)[0]
     src = tmp_path / "big.bvh"
     write_bvh(motion, str(src))
     lines = src.read_text().splitlines()
-    at = next(i for i, ln in enumerate(lines) if ln.strip() == "JOINT left_hip") + 2
-    lines[at] = lines[at].split("OFFSET")[0] + "OFFSET 1e300 0 0"
+    if where == "offset":
+        at = next(i for i, ln in enumerate(lines) if ln.strip() == "JOINT left_hip") + 2
+        lines[at] = lines[at].split("OFFSET")[0] + "OFFSET 1e300 0 0"
+    else:
+        at = len(lines) - 2
+        values = lines[at].split()
+        lines[at] = " ".join(["1e12"] + values[1:])
     src.write_text("\n".join(lines) + "\n")
     code, err = run_case(["convert", src, tmp_path / "x.glb"], capsys, [str(tmp_path / "x.glb")])
-    assert code == 2 and ("32-bit" in err or "non-finite" in err), err
+    assert code == 2 and f"big.bvh:{at + 1}:" in err and "beyond the 1e+09" in err, err
+
+
+def test_motions_that_do_not_survive_float32_are_refused_for_glb(tmp_path, capsys):
+    """A motion 1e35 m out is fine in float64 (.npz) but its skin matrices would overflow a
+    glb's 32-bit floats: refused with a message, nothing written."""
+    motion = Generator.load().generate("walk", n=1, frames=4, seed=0)[0]
+    far = Motion.from_rotations(motion.root_translation + 1e35, motion.local_quat_wxyz, motion.rest_offsets, motion.fps)
+    src = tmp_path / "far.npz"
+    far.save_npz(str(src))
+    code, err = run_case(["convert", src, tmp_path / "x.glb"], capsys, [str(tmp_path / "x.glb")])
+    assert code == 2 and "32-bit" in err, err
 
 
 def test_a_second_run_into_the_same_output_set_is_refused(tmp_path, capsys):
