@@ -126,8 +126,10 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
     joint_of = {bone: joint for joint, bone in bone_map.items()}
     levels: dict[float, list] = {}
     for bone, control, head in controls:
-        # A control that only places a head goes first, on its own (Blender re-evaluates after it).
-        level = depth[JOINT_NAMES.index(joint_of[bone])] - (0.5 if head == "only" else 0.0)
+        # A control turned from the rest pose alone goes first, on its own: the others at its
+        # depth may hang on it (Rigify's chest tweak on the chest's FK control) and are solved
+        # after Blender re-evaluates.
+        level = depth[JOINT_NAMES.index(joint_of[bone])] - (0.5 if head == "rest" else 0.0)
         levels.setdefault(level, []).append(
             (skeleton.index(bone), obj.pose.bones[bone], obj.pose.bones[control], head))
     keyed = [c for level in levels.values() for _, _, c, _ in level]
@@ -152,7 +154,8 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
             for level in sorted(levels):
                 view_layer.update()
                 for b, driven, control, head in levels[level]:
-                    new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head)
+                    new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head,
+                                         np.array(driven.bone.matrix_local), np.array(control.bone.matrix_local))
                     control.matrix = Matrix(new.tolist())
             for i, pb in enumerate(keyed):
                 rotations[t, i] = list(pb.rotation_quaternion)
@@ -172,7 +175,7 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
     rotations = quat_wxyz_sign_continuous(rotations)
     channels = [(f'pose.bones["{pb.name}"].rotation_quaternion', i, pb.name, np.stack([frames, rotations[:, k, i]], 1))
                 for k, pb in enumerate(keyed) for i in range(4)]
-    located = {control for _, control, head in controls if head != "kept"}
+    located = {control for _, control, head in controls if head not in ("kept", "rest")}
     channels += [(f'pose.bones["{pb.name}"].location', i, pb.name, np.stack([frames, locations[:, k, i]], 1))
                  for k, pb in enumerate(keyed) if pb.name in located for i in range(3)]
     channels += [(f'pose.bones["{bone}"]["{prop}"]', 0, bone, np.array([[frames[0], value]])) for bone, prop, value in switches]

@@ -65,14 +65,15 @@ class Skeleton:
 # Rigify's generated rig: ORG- bones follow the metarig's geometry but are driven by constraints,
 # so an animation is keyed on the controls an animator would key: per mapped ORG- bone, the
 # control that turns it and how that control's head moves (see control_matrix). FK controls
-# for the limbs (switched to FK), the neck and the head; the torso carries the whole body; the
-# spine's tweak bones turn its segments and sit on their heads, since Rigify bends the
-# deforming spine between the tweaks' heads (the tweak at the neck's base only moves).
+# for the limbs (switched to FK), the neck and the head; the torso carries the whole body. The
+# spine's tweak bones turn the lower segments and sit on their heads, since Rigify bends the
+# deforming spine between the tweaks' heads; the chest's FK control turns as the segment below
+# it, and the upper one carries the chest (and the neck on its tip) onto the target, which
+# brings the chest's tweak and the neck's base, hanging from it at rest, onto the joints too.
 RIGIFY_CONTROLS: tuple[tuple[str, str, str], ...] = (
     ("ORG-spine", "torso", "rigid"), ("ORG-spine.001", "tweak_spine.001", "follow"),
-    ("ORG-spine.002", "tweak_spine.002", "follow"), ("ORG-spine.003", "spine_fk.003", "kept"),
-    ("ORG-spine.003", "tweak_spine.003", "only"), ("ORG-spine.004", "neck", "kept"), ("ORG-spine.004", "tweak_spine.004", "only"),
-    ("ORG-spine.006", "head", "kept"),
+    ("ORG-spine.002", "spine_fk.002", "rest"), ("ORG-spine.002", "tweak_spine.002", "follow"),
+    ("ORG-spine.003", "spine_fk.003", "rigid"), ("ORG-spine.004", "neck", "kept"), ("ORG-spine.006", "head", "kept"),
 ) + tuple((f"ORG-{bone}.{side}", f"{control}.{side}", "kept") for side in ("L", "R") for bone, control in (
     ("shoulder", "shoulder"), ("upper_arm", "upper_arm_fk"), ("forearm", "forearm_fk"), ("hand", "hand_fk"),
     ("thigh", "thigh_fk"), ("shin", "shin_fk"), ("foot", "foot_fk"), ("toe", "toe_fk")))
@@ -88,23 +89,28 @@ def controls_of(names: Sequence[str], bone_map: dict[str, str]) -> list[tuple[st
     return controls if any(control == "torso" for _, control, _ in controls) else []
 
 
-def control_matrix(target: np.ndarray, driven_now: np.ndarray, control_now: np.ndarray, head: str = "kept") -> np.ndarray:
+def control_matrix(target: np.ndarray, driven_now: np.ndarray, control_now: np.ndarray, head: str = "kept",
+                   driven_rest: np.ndarray | None = None, control_rest: np.ndarray | None = None) -> np.ndarray:
     """The armature-space matrix (..., 4, 4) of a control that turns the bone it moves to
     `target`'s orientation, the bone turning with the control: target · driven_now⁻¹ ·
     control_now. The control's head: "kept" where its parent puts it; "rigid" moved with that
     product (the bone follows the control rigidly: the whole body on the torso); "follow" on
-    the target's head with the offset it has now (a tweak bone the bone's head sits on);
-    "only": placed as "follow" without turning."""
-    out = target @ np.linalg.inv(driven_now) @ control_now
-    if head == "kept":
+    the target's head with the offset it has now (a tweak bone the bone's head sits on).
+    "rest": a control that does not move the bone but is to turn as it does (a chain's FK
+    control beside its tweak): target · driven_rest⁻¹ · control_rest, from both bones' rest
+    matrices (..., 4, 4), its head kept."""
+    if head == "rest":
+        if driven_rest is None or control_rest is None:
+            raise ValueError("head 'rest' needs driven_rest and control_rest")
+        out = target @ np.linalg.inv(driven_rest) @ control_rest
+    else:
+        out = target @ np.linalg.inv(driven_now) @ control_now
+    if head in ("kept", "rest"):
         out[..., :3, 3] = control_now[..., :3, 3]
     elif head == "follow":
         out[..., :3, 3] = target[..., :3, 3] + control_now[..., :3, 3] - driven_now[..., :3, 3]
-    elif head == "only":  # the control keeps its orientation, its head goes as "follow"
-        out = control_now.copy()
-        out[..., :3, 3] = target[..., :3, 3] + control_now[..., :3, 3] - driven_now[..., :3, 3]
     elif head != "rigid":
-        raise ValueError(f"head must be 'kept', 'rigid', 'follow' or 'only', got {head!r}")
+        raise ValueError(f"head must be 'kept', 'rigid', 'follow' or 'rest', got {head!r}")
     return out
 
 

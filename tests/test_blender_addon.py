@@ -404,8 +404,10 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
     """Rigify's generated rig (bpy 5.0.1, 700+ bones, ORG- bones driven by constraints): the walk
     is keyed on its FK, torso and spine-tweak controls with the limbs switched to FK, and the
     deforming bones follow: limbs as the generated walk's to 0.01 degrees (measured: under
-    1e-3), the spine and neck, which Rigify bends between tweaks, within 25 degrees (measured:
-    19 at the neck); the feet travel and step."""
+    1e-3), the spine and neck, which Rigify bends between its tweaks, to 0.1 (measured: 0.03;
+    19 at the neck before the chest's FK controls carried it); every mapped joint within 1 mm of
+    where the metarig keyed with the same walk puts it (it was 14 cm at the head); the feet
+    travel and step."""
     from posegen_core import metrics
 
     rep = character_run[0]
@@ -433,7 +435,12 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
         errors[j] = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
     trunk = {"pelvis", "spine1", "spine2", "spine3", "neck"}
     assert max(e for j, e in errors.items() if j not in trunk) < 0.01, errors
-    assert max(errors[j] for j in trunk) < 25.0, errors
+    assert max(errors[j] for j in trunk) < 0.1, errors
+    metarig = rep["rigify"]  # the same walk keyed directly on the (identical) metarig's bones
+    meta_heads = np.asarray(metarig["heads"])
+    for j, bone in bone_map.items():
+        gap = np.linalg.norm(heads[:, names.index(bone)] - meta_heads[:, metarig["pose_bones"].index(metarig["bone_map"][j])], axis=-1)
+        assert gap.max() < 1e-3, (j, gap.max())
     ankles = np.stack([heads[:, names.index(f"DEF-foot.{side}")] for side in ("L", "R")], 1)
     assert (np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1) > 1.0).all()
     assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2

@@ -180,7 +180,7 @@ def _random_pose(rng):
     return m
 
 
-@pytest.mark.parametrize("head", ["rigid", "kept", "follow", "only"])
+@pytest.mark.parametrize("head", ["rigid", "kept", "follow"])
 def test_control_matrix_brings_a_rigidly_driven_bone_to_its_target(head):
     from posegen_core.character import control_matrix
 
@@ -189,18 +189,29 @@ def test_control_matrix_brings_a_rigidly_driven_bone_to_its_target(head):
     driven = control @ offset  # the bone follows the control rigidly
     new = control_matrix(target, driven, control, head)
     lands = new @ offset
-    if head == "only":
-        assert np.allclose(new[:3, :3], control[:3, :3])
-    else:
-        assert np.allclose(lands[:3, :3], target[:3, :3])  # the bone turns onto the target
+    assert np.allclose(lands[:3, :3], target[:3, :3])  # the bone turns onto the target
     if head == "rigid":
         assert np.allclose(lands, target)
     elif head == "kept":
         assert np.allclose(new[:3, 3], control[:3, 3])
     else:  # the control keeps its offset from the bone's head, which lands on the target's
         assert np.allclose(new[:3, 3] - target[:3, 3], control[:3, 3] - driven[:3, 3])
-    with pytest.raises(ValueError, match="'kept', 'rigid', 'follow' or 'only'"):
+    with pytest.raises(ValueError, match="'kept', 'rigid', 'follow' or 'rest'"):
         control_matrix(target, driven, control, "moved")
+
+
+def test_control_matrix_rest_turns_a_control_as_a_bone_it_does_not_move():
+    """'rest': the control turns from its rest as the bone turns from its own (Rigify's chest
+    FK control beside the tweak that carries the bone), whatever either stands at now."""
+    from posegen_core.character import control_matrix
+
+    rng = np.random.default_rng(4)
+    driven_rest, control_rest, target, driven_now, control_now = (_random_pose(rng) for _ in range(5))
+    new = control_matrix(target, driven_now, control_now, "rest", driven_rest, control_rest)
+    turn = target[:3, :3] @ driven_rest[:3, :3].T  # the bone's turn from its rest, in armature space
+    assert np.allclose(new[:3, :3], turn @ control_rest[:3, :3]) and np.allclose(new[:3, 3], control_now[:3, 3])
+    with pytest.raises(ValueError, match="needs driven_rest and control_rest"):
+        control_matrix(target, driven_now, control_now, "rest")
 
 
 def test_joint_targets_hang_heads_from_the_body_not_from_mechanism_bones(walk):
