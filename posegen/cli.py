@@ -209,9 +209,12 @@ def _cmd_export(args) -> int:
 
 
 def _add_file_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--units", default="m", choices=("m", "cm"), help="BVH units")
-    parser.add_argument("--euler", default="ZXY", choices=("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"), help="BVH rotation channel order")
-    parser.add_argument("--naming", default="smpl", choices=("smpl", "mixamo"), help="joint names in BVH and glTF")
+    from posegen.exporters.bvh import NAMINGS, UNITS
+    from posegen_core.rotations import EULER_ORDERS
+
+    parser.add_argument("--units", default="m", choices=tuple(UNITS), help="BVH units")
+    parser.add_argument("--euler", default="ZXY", choices=EULER_ORDERS, help="BVH rotation channel order")
+    parser.add_argument("--naming", default="smpl", choices=NAMINGS, help="joint names in BVH and glTF")
     parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
     parser.add_argument("--foot-lock", action="store_true",
                         help="pin planted feet (contacts from toe height and speed, two-bone leg IK)")
@@ -230,6 +233,8 @@ def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from posegen.exporters.formats import FORMATS
     from posegen.exporters.guide_args import add_guide_arguments
+    from posegen_core.generator import VARIANTS
+    from posegen_core.metrics import LABEL_MIXES
 
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
     sub = p.add_subparsers(dest="subcommand", required=True)
@@ -272,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a model (needs the train extra: torch)")
     t.add_argument("--data", default="bandai2")
-    t.add_argument("--variant", default="full", choices=("a2m", "ipg", "gcn", "full"))
+    t.add_argument("--variant", default="full", choices=VARIANTS)
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")
@@ -325,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--samples", type=int, default=3000)
     ev.add_argument("--repetitions", type=int, default=20)
     ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--labels", default="uniform", choices=("uniform", "data"),
+    ev.add_argument("--labels", default="uniform", choices=LABEL_MIXES,
                     help="the models' labels: uniform (an equal number per action, Action2Motion's evaluation) or "
                          "data (the training data's proportions, as ACTOR and MDM, and as the ground-truth row holds)")
     ev.add_argument("--update-cards", action="store_true", help="record each model's row in its model card")

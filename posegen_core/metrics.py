@@ -13,6 +13,22 @@ class EvaluationError(PoseGenError):
     """Missing models or data, or an unknown protocol."""
 
 
+LABEL_MIXES = ("uniform", "data")  # the generated labels: an equal number per action, or the data's proportions
+
+
+def sample_labels(action_of_windows: np.ndarray, actions: int, samples: int, mix: str) -> np.ndarray:
+    """(samples,) sorted action labels: an equal number per action ("uniform"; samples // actions
+    each), or in the proportions of action_of_windows ("data"; largest remainders rounded up)."""
+    if mix == "uniform":
+        return np.repeat(np.arange(actions), samples // actions)
+    if mix != "data":
+        raise EvaluationError(f"unknown label mix {mix!r}; valid: {', '.join(LABEL_MIXES)}")
+    share = np.bincount(action_of_windows, minlength=actions) / len(action_of_windows)
+    counts = np.floor(share * samples).astype(int)
+    counts[np.argsort(counts - share * samples)[:samples - counts.sum()]] += 1
+    return np.repeat(np.arange(actions), counts)
+
+
 FEET = (JOINT_NAMES.index("left_ankle"), JOINT_NAMES.index("right_ankle"),
         JOINT_NAMES.index("left_foot"), JOINT_NAMES.index("right_foot"))
 

@@ -136,7 +136,7 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
 
 
 def test_label_mixes():
-    from posegen.train.evaluate import EvaluationError, sample_labels
+    from posegen_core.metrics import EvaluationError, sample_labels
 
     np.testing.assert_array_equal(sample_labels(np.array([0, 1]), 3, 7, "uniform"), [0, 0, 1, 1, 2, 2])
     windows = np.array([0] * 6 + [1] * 3 + [2] * 1)  # shares 0.6, 0.3, 0.1

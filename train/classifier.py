@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from posegen_core import metrics
 from posegen_core._io import atomic_write
 from posegen_core.classifier import CARD_NAME, WEIGHTS_NAME, classifier_input
 from posegen_core.nn import ModelFileError
@@ -131,3 +132,23 @@ def train_classifier(data: str = "bandai2", iterations: int = 2000, batch_size: 
         "command": f"posegen train-classifier --data {data} --iterations {iterations} --seed {seed}",
     }
     return model, card
+
+
+def table1_measures(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
+                    rng: np.random.Generator, to_classifier=None) -> dict[str, float]:
+    """Table 1's measures (and leg swing) of (N, T, 24, 3) upright joints with their (N,)
+    action labels, against reference = the real features' (mean, covariance); to_classifier
+    maps the joints into the frame the classifier was trained in (HumanAct12's camera frame),
+    if it is another. What `posegen eval` reports and the training monitor scores."""
+    feats, logits = predict(classifier, joints if to_classifier is None else to_classifier(joints).astype(np.float32))
+    mu_real, cov_real = reference
+    mu_gen, cov_gen = metrics.gaussian(feats)
+    return {
+        "accuracy": metrics.accuracy(logits, labels),
+        "fid": metrics.frechet_distance(mu_real, cov_real, mu_gen, cov_gen),
+        "diversity": metrics.diversity(feats, rng),
+        "multimodality": metrics.multimodality(feats, labels, rng),
+        "foot_skating": metrics.foot_skating(joints, fps),
+        "jitter": metrics.jitter(joints, fps),
+        "leg_swing": metrics.leg_swing(joints),
+    }

@@ -23,7 +23,7 @@ from posegen_core.generator import Generator
 from posegen_core.metrics import EvaluationError
 from posegen_core.nn import ModelFileError
 
-from .classifier import MotionClassifier, load_a2m_checkpoint, load_exported, predict
+from .classifier import MotionClassifier, load_a2m_checkpoint, load_exported, predict, table1_measures
 from .model import ModelConfig, MotionVAE, flushing_denormals, sample_joints
 from .monitor import window_measures
 
@@ -31,22 +31,6 @@ MEASURES = ("accuracy", "fid", "diversity", "multimodality", "foot_skating", "ji
 HEADERS = {"accuracy": "Accuracy ↑", "fid": "FID ↓", "diversity": "Diversity →", "multimodality": "Multimodality →",
            "foot_skating": "Foot skating (m/s) ↓", "jitter": "Jitter (m/s²) ↓", "leg_swing": "Leg swing (m) →"}
 ROW_ORDER = ("a2m", "full", "ipg", "gcn")
-LABEL_MIXES = ("uniform", "data")  # the generated labels: an equal number per action, or the data's proportions
-
-
-def sample_labels(action_of_windows: np.ndarray, actions: int, samples: int, mix: str) -> np.ndarray:
-    """(samples,) sorted action labels: an equal number per action ("uniform"; samples // actions
-    each), or in the proportions of action_of_windows ("data"; largest remainders rounded up)."""
-    if mix == "uniform":
-        return np.repeat(np.arange(actions), samples // actions)
-    if mix != "data":
-        raise EvaluationError(f"unknown label mix {mix!r}; valid: {', '.join(LABEL_MIXES)}")
-    share = np.bincount(action_of_windows, minlength=actions) / len(action_of_windows)
-    counts = np.floor(share * samples).astype(int)
-    counts[np.argsort(counts - share * samples)[:samples - counts.sum()]] += 1
-    return np.repeat(np.arange(actions), counts)
-
-
 def torch_generator(gen: Generator) -> MotionVAE:
     """The numpy Generator's weights in the torch model, for fast batched sampling."""
     cfg = ModelConfig(variant=gen.variant, num_actions=len(gen.actions), num_styles=len(gen.styles), dim_z=gen.dim_z,
@@ -60,24 +44,6 @@ def torch_generator(gen: Generator) -> MotionVAE:
     if unexpected or any(not k.startswith(("post_", "init_encoder", "feature_active")) for k in missing):
         raise ModelFileError(f"{gen.path}: weights do not fit the {gen.variant} model (missing {missing[:3]}, extra {unexpected[:3]})")
     return model.eval()
-
-
-def measure(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float,
-            rng: np.random.Generator, to_classifier=None) -> dict:
-    """Table 1's measures of (N, T, 24, 3) upright joints; to_classifier maps them into the
-    frame the classifier was trained in (HumanAct12's camera frame), if it is another."""
-    feats, logits = predict(classifier, joints if to_classifier is None else to_classifier(joints).astype(np.float32))
-    mu_real, cov_real = reference
-    mu_gen, cov_gen = metrics.gaussian(feats)
-    return {
-        "accuracy": metrics.accuracy(logits, labels),
-        "fid": metrics.frechet_distance(mu_real, cov_real, mu_gen, cov_gen),
-        "diversity": metrics.diversity(feats, rng),
-        "multimodality": metrics.multimodality(feats, labels, rng),
-        "foot_skating": metrics.foot_skating(joints, fps),
-        "jitter": metrics.jitter(joints, fps),
-        "leg_swing": metrics.leg_swing(joints),
-    }
 
 
 BUNDLED_ROW = "bundled default"
@@ -129,7 +95,7 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 1])
         joints = sample_joints(model, labels, frames, lengths, torch.Generator().manual_seed(seed * 1000 + r))
-        runs.append(measure(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
+        runs.append(table1_measures(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
             "per_action": generated_action_measures(gen, frames, seed=seed)}
 
@@ -174,7 +140,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
                     repetitions: int = 20, seed: int = 0, labels: str = "uniform", log=print) -> dict:
     """Table 1 on a Bandai-Namco dataset: ground truth, the bundled default model and every model
     in models_dir (the bundled one once if models_dir holds a copy); the models' labels as
-    sample_labels draws them with the training windows' actions."""
+    metrics.sample_labels draws them with the training windows' actions."""
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
@@ -184,7 +150,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     if list(clf_np.labels) != list(windows.actions):
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
-    model_labels = sample_labels(windows.action[train_idx], len(windows.actions), samples, labels)
+    model_labels = metrics.sample_labels(windows.action[train_idx], len(windows.actions), samples, labels)
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
     rows: dict[str, dict] = {}
     started = time.time()
@@ -192,7 +158,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(test_idx, len(model_labels))
-        runs.append(measure(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
+        runs.append(table1_measures(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None,
                                          "per_action": {"actions": window_measures(windows, test_idx, windows.actions, seed=seed)}}
     for name, folder in folders.items():
@@ -231,10 +197,10 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
                         repetitions: int = 20, seed: int = 0, labels: str = "uniform", log=print) -> dict:
     """The HumanAct12 protocol: ground truth, and every model in models_dir trained on
     HumanAct12's 12 actions (others are refused: the classifier knows only these); the models'
-    labels as sample_labels draws them with the clips' actions."""
+    labels as metrics.sample_labels draws them with the clips' actions."""
     classifier = load_a2m_checkpoint(classifier_path)
     joints, clip_labels = humanact12_windows(data_path, seed=seed)
-    model_labels = sample_labels(clip_labels, len(datasets.HUMANACT12_ACTIONS), samples, labels)
+    model_labels = metrics.sample_labels(clip_labels, len(datasets.HUMANACT12_ACTIONS), samples, labels)
     camera = datasets.humanact12_camera_to_y_up  # its own inverse: upright -> the classifier's camera frame
     feats, _ = predict(classifier, camera(joints).astype(np.float32))
     reference = metrics.gaussian(feats)
@@ -244,7 +210,7 @@ def evaluate_humanact12(data_path: str, classifier_path: str, models_dir: str | 
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(len(clip_labels), min(samples, len(clip_labels)), replace=False)
-        runs.append(measure(classifier, joints[idx], clip_labels[idx], reference, datasets.HUMANACT12_FPS, rng, camera))
+        runs.append(table1_measures(classifier, joints[idx], clip_labels[idx], reference, datasets.HUMANACT12_FPS, rng, camera))
     rows["ground truth"] = {"summary": _summarise(runs), "folder": None}
     for name, folder in (find_models(models_dir).items() if models_dir else []):
         rows[name] = model_row(folder, datasets.HUMANACT12_ACTIONS, "HumanAct12", classifier, reference, model_labels,

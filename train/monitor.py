@@ -24,7 +24,7 @@ from posegen_core import metrics
 from posegen_core.features import features_to_lie
 from posegen_core.motion import Motion
 
-from .classifier import MotionClassifier, predict
+from .classifier import MotionClassifier, predict, table1_measures
 from .model import MotionVAE, make_condition, sample_joints
 
 # Actions and the measures that tell whether each moves like its data (dataset-2 names).
@@ -81,22 +81,21 @@ def table1_probe(windows, train_idx: np.ndarray, test_idx: np.ndarray, classifie
     # As `posegen eval`'s ground-truth row: held-out windows drawn as they come (the actions in
     # the data's own proportions, which the training windows' reference has too).
     held_out = np.random.default_rng(seed).choice(test_idx, per_action * len(windows.actions))
-    return Table1Probe(classifier, reference, _table1(classifier, windows.joints[held_out], reference, windows.fps),
-                       np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
+    measured = _table1(classifier, windows.joints[held_out], windows.action[held_out], reference, windows.fps)
+    return Table1Probe(classifier, reference, measured, np.linalg.norm(windows.rest_offsets, axis=-1), per_action)
 
 
-def _table1(classifier: MotionClassifier, joints: np.ndarray, reference, fps: float) -> dict[str, float]:
-    """TABLE1_MEASURES of (N, T, 24, 3) joints."""
-    mu, cov = metrics.gaussian(predict(classifier, joints)[0])
-    return {"fid": metrics.frechet_distance(reference[0], reference[1], mu, cov),
-            "foot_skating": metrics.foot_skating(joints, fps), "jitter": metrics.jitter(joints, fps)}
+def _table1(classifier: MotionClassifier, joints: np.ndarray, labels: np.ndarray, reference, fps: float) -> dict[str, float]:
+    """TABLE1_MEASURES of (N, T, 24, 3) joints with their (N,) labels."""
+    measured = table1_measures(classifier, joints, labels, reference, fps, np.random.default_rng(0))
+    return {name: measured[name] for name in TABLE1_MEASURES}
 
 
 def _probe_table1(model: MotionVAE, probe: Table1Probe, actions: int, frames: int, fps: float,
                   g: torch.Generator) -> dict[str, float]:
     """TABLE1_MEASURES of probe.per_action free-running samples of every action."""
     labels = np.repeat(np.arange(actions), probe.per_action)
-    return _table1(probe.classifier, sample_joints(model, labels, frames, probe.bone_lengths, g), probe.reference, fps)
+    return _table1(probe.classifier, sample_joints(model, labels, frames, probe.bone_lengths, g), labels, probe.reference, fps)
 
 
 def _to_joints(features: torch.Tensor, rest_offsets: np.ndarray, fps: float) -> np.ndarray:
