@@ -78,15 +78,25 @@ def test_generate_clicked_in_the_gui_shows_progress_and_esc_cancels_cleanly(lega
                                "redo": {"seed": 1, "frames": 200, "count": 6, "foot_lock": True}}
 
 
-def _run_check(script: str, zip_path: str, tmp) -> tuple[dict, object]:
-    """Run one of tests/tools' bpy scripts on the built zip (installed with Blender's extension
-    installer into a fresh user folder); its REPORT and its output folder."""
+def _run_check(script: str, zip_path: str, tmp, debian_blender: bool = False) -> tuple[dict, object]:
+    """Run one of tests/tools' bpy scripts on the built zip, installed into a fresh user folder:
+    in bpy 5.0.1 with Blender's extension installer, or (debian_blender) the legacy zip in
+    Debian's Blender 3.4.1 with its add-on installer; its REPORT and its output folder."""
     out = tmp / "out"
     out.mkdir()
-    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "tests", "tools", script), zip_path, str(out)],
-                       capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
-    assert r.returncode == 0, r.stderr[-3000:]
+    path = os.path.join(ROOT, "tests", "tools", script)
+    if debian_blender:
+        blender = shutil.which("blender")
+        if blender is None:
+            pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+        legacy = zip_path[:-len(".zip")] + "-legacy.zip"
+        command = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", path, "--", legacy, str(out)]
+        env = {**os.environ, "BLENDER_USER_SCRIPTS": str(tmp / "scripts"), "BLENDER_USER_CONFIG": str(tmp / "config")}
+    else:
+        command = [sys.executable, path, zip_path, str(out)]
+        env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp / "user")}
+    r = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp))
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return json.loads(next(line for line in r.stdout.splitlines() if line.startswith("REPORT"))[len("REPORT"):]), out
 
 
@@ -298,11 +308,14 @@ def test_batch_writes_pose_guides_with_the_command_lines_flags(tmp_path):
     assert r.returncode == 2 and "even image sides" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.fixture(scope="module")
-def character_run(built, tmp_path_factory):
+@pytest.fixture(scope="module", params=["bpy-5.0.1", "blender-3.4.1"])
+def character_run(built, tmp_path_factory, request):
     """The report of tests/tools/blender_character_check.py: generated walks retargeted onto
-    Rigify's human metarig and a Mixamo-named FBX-style armature through the installed zip."""
-    return _run_check("blender_character_check.py", built[0], tmp_path_factory.mktemp("characters"))
+    Rigify's human metarig, the rig Rigify generates from it, and a Mixamo-named FBX-style
+    armature through the installed zip, in bpy 5.0.1 (layered actions) and in Debian's Blender
+    3.4.1 (its own Rigify, legacy action.fcurves)."""
+    return _run_check("blender_character_check.py", built[0], tmp_path_factory.mktemp("characters"),
+                      debian_blender=request.param == "blender-3.4.1")
 
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -401,7 +414,8 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
 
 
 def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run):
-    """Rigify's generated rig (bpy 5.0.1, 700+ bones, ORG- bones driven by constraints): the walk
+    """Rigify's generated rig (700+ bones, ORG- bones driven by constraints; each Blender's own
+    Rigify): the walk
     is keyed on its FK, torso and spine-tweak controls with the limbs switched to FK, and the
     deforming bones follow: limbs as the generated walk's to 0.01 degrees (measured: under
     1e-3), the spine and neck, which Rigify bends between its tweaks, to 0.1 (measured: 0.03;

@@ -3,7 +3,9 @@ human metarig, and a Mixamo-named armature as an FBX import leaves it (centimetr
 object scaled 0.01 and turned 90 degrees about X, an A-pose, bone rolls all over). Reports
 JSON (tests/test_blender_addon.py asserts on it).
 
-python blender_character_check.py ZIP OUT_DIR   (BLENDER_USER_RESOURCES should point at a temp folder)
+python blender_character_check.py ZIP OUT_DIR   (bpy 5.0.1; BLENDER_USER_RESOURCES should point at a temp folder)
+blender -b --factory-startup -P blender_character_check.py -- LEGACY_ZIP OUT_DIR   (Debian's Blender 3.4.1;
+    BLENDER_USER_SCRIPTS and BLENDER_USER_CONFIG should point at temp folders)
 """
 import json
 import math
@@ -15,10 +17,14 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-zip_path, out = sys.argv[1], sys.argv[2]
+zip_path, out = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:3]
 bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
-addon = next(m for name, m in sys.modules.items() if name.endswith(".posegen") and hasattr(m, "operations"))
+if bpy.app.version >= (4, 2):
+    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+else:  # the legacy zip, through Preferences' add-on installer
+    bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True)
+    bpy.ops.preferences.addon_enable(module="posegen")
+addon = next(m for name, m in sys.modules.items() if name.split(".")[-1] == "posegen" and hasattr(m, "operations"))
 from posegen_core.kinematics import rest_joint_positions  # noqa: E402  (the add-on put its packages on sys.path)
 from posegen_core.skeleton import JOINT_NAMES, PARENTS  # noqa: E402
 
