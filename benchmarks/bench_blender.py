@@ -1,6 +1,7 @@
 """Blender (bpy 5.0.1 module): bulk keyframing of 24 bones x 1000 frames against
 keyframe_insert on the same data, Generate of one 60-frame sample from click to keyed rig, and
-a retarget of the 1000 frames onto Rigify's human metarig (math and keys).
+a retarget of the 1000 frames onto Rigify's human metarig (math and keys), and 100 frames onto
+the rig Rigify generates (solved on its controls) against the same frames on the metarig.
 The measurements run in one bpy process (benchmarks/blender_keyframes.py)."""
 from __future__ import annotations
 
@@ -26,4 +27,8 @@ def run(frames: int = 1000) -> list[dict]:
          "goal": "<= 0.3 s"},
         {"benchmark": f"retarget {frames} frames onto the {res['metarig_bones']}-bone metarig, keyed", "value": res["retarget_s"],
          "unit": "s", "baseline": "-", "baseline_value": None, "ratio": None, "goal": "< 1 s"},
+        {"benchmark": f"retarget {res['rig_frames']} frames onto Rigify's generated rig ({res['generated_bones']} bones), "
+                      "keyed on its controls", "value": res["generated_s"], "unit": "s",
+         "baseline": "the same frames keyed on the metarig", "baseline_value": res["metarig_short_s"],
+         "ratio": res["generated_s"] / res["metarig_short_s"], "goal": "-"},
     ]

@@ -1,5 +1,6 @@
 """Inside bpy: bulk keyframing against keyframe_insert on the same data, Generate from click
-to keyed rig, and a retarget of the same motion onto Rigify's 159-bone human metarig. Prints
+to keyed rig, a retarget of the same motion onto Rigify's 159-bone human metarig, and 100
+frames keyed on the rig Rigify generates from it (on its controls) against the metarig. Prints
 RESULT <json>. Run by bench_blender.py."""
 import json
 import os
@@ -63,6 +64,22 @@ for _ in range(3):
     started = time.perf_counter()
     operations.run_steps(character.key_on_character(metarig, motion, bone_map, 1, "walk (PoseGen)"))
     retargets.append(time.perf_counter() - started)
+# Rigify's generated rig: keyed on its controls, solved by letting Blender evaluate the rig; the
+# same frames keyed directly on the metarig are the baseline.
+rig_frames = min(frames, 100)
+bpy.ops.object.armature_human_metarig_add()
+bpy.ops.pose.rigify_generate()
+generated = bpy.context.active_object
+generated_map = character.bone_map_of(generated)
+first = Generator.load().generate("walk", frames=rig_frames, seed=0)[0]
+started = time.perf_counter()
+operations.run_steps(character.key_on_character(generated, first, generated_map, 1, "walk (PoseGen)"))
+generated_s = time.perf_counter() - started
+started = time.perf_counter()
+operations.run_steps(character.key_on_character(metarig, first, bone_map, 1, "walk (PoseGen)"))
+metarig_short_s = time.perf_counter() - started
 print("RESULT" + json.dumps({"frames": frames, "bulk_s": bulk, "keyframe_insert_s": insert,
                              "first_click_s": first_click, "click_s": min(clicks), "retarget_s": min(retargets),
-                             "metarig_bones": len(metarig.data.bones)}))
+                             "metarig_bones": len(metarig.data.bones), "rig_frames": rig_frames,
+                             "generated_bones": len(generated.data.bones), "generated_s": generated_s,
+                             "metarig_short_s": metarig_short_s}))
