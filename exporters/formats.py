@@ -184,7 +184,8 @@ def _extension(path: str) -> str:
 
 
 def read_motions(path: str, options: RetargetOptions | None = None) -> list[Motion]:
-    """The motions in a .npz, .bvh (any skeleton the retargeting knows; `options` for it) or .glb file."""
+    """The motions in a .npz, .bvh or .glb file (a .bvh or .glb of any skeleton the retargeting
+    knows; `options` for it)."""
     ext = _extension(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path}")
@@ -194,9 +195,9 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
         from posegen_core import bvh
 
         return [(options or RetargetOptions()).apply(bvh.read(path))]
-    from .gltf import read_glb
+    from .gltf_reader import read_glb
 
-    return read_glb(path)
+    return read_glb(path, options)
 
 
 def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True,

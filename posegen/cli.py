@@ -62,15 +62,12 @@ def _cmd_convert(args) -> int:
 
 
 def _cmd_preview(args) -> int:
+    from posegen.exporters.formats import read_motions
     from posegen.exporters.preview import write_strip
-    from posegen_core import bvh, datasets
+    from posegen_core import datasets
 
-    if args.input.lower().endswith(".bvh"):
-        motions = [_retarget_options(args).apply(bvh.read(args.input))]
-    elif args.input.lower().endswith(".npz"):
-        from posegen_core.motion import Motion
-
-        motions = [Motion.load_npz(args.input)]
+    if args.input.lower().endswith((".bvh", ".npz", ".glb")):
+        motions = read_motions(args.input, _retarget_options(args))
     else:
         clips = datasets.open_dataset(args.input)
         motions = []
@@ -223,7 +220,7 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
 def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
     from posegen_core.retarget import UP_AXES
 
-    g = parser.add_argument_group("BVH from other tools (default: decided from the file)")
+    g = parser.add_argument_group("BVH and glTF from other tools (default: decided from the file)")
     g.add_argument("--scale", type=float, default=None, help="metres per file unit (default: from the bone lengths)")
     g.add_argument("--up", default="auto", choices=UP_AXES, help="the file's up axis")
     g.add_argument("--joint-map", default=None, metavar="FILE.json", help="{SMPL joint: file joint} for unknown skeletons")
@@ -260,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_retarget_options(c)
     c.set_defaults(func=_cmd_convert)
 
-    v = sub.add_parser("preview", help="stick-figure strip of a BVH file, .npz motion or dataset clip")
+    v = sub.add_parser("preview", help="stick-figure strip of a .bvh, .glb or .npz motion file, or a dataset clip")
     v.add_argument("input")
     v.add_argument("--clip", default=None, help="with a dataset: part of the clip name")
     v.add_argument("--every", type=int, default=8)

@@ -1,6 +1,7 @@
 """Forward kinematics of the rig: the one place where parent-relative rotations and offsets on
-the SMPL tree become world rotations and joint positions. Motion, the glTF reader and writer,
-and the Blender rig use it; the Lie representation's chain kinematics live in lie.py.
+the SMPL tree (or any skeleton's, or a glTF scene's node transforms) become world rotations
+and joint positions. Motion, the BVH and glTF readers, the glTF writer and the Blender rig use
+it; the Lie representation's chain kinematics live in lie.py.
 
 Y-up metres; quaternions WXYZ.
 """
@@ -29,6 +30,16 @@ def local_to_world(parents, local_t: np.ndarray, local_r: np.ndarray) -> tuple[n
             world_p[..., j, :] = world_p[..., p, :] + np.einsum("...ij,...j->...i", world_r[..., p, :, :], local_t[..., j, :])
             world_r[..., j, :, :] = world_r[..., p, :, :] @ local_r[..., j, :, :]
     return world_p, world_r
+
+
+def local_to_world_matrices(parents, local: np.ndarray) -> np.ndarray:
+    """Forward kinematics of affine node transforms (a glTF scene's, scale and all): parents
+    (N,) (-1 for roots, parents before their children), local (..., N, 4, 4) -> world
+    (..., N, 4, 4)."""
+    world = np.empty(local.shape)
+    for j, p in enumerate(parents):
+        world[..., j, :, :] = local[..., j, :, :] if p < 0 else world[..., p, :, :] @ local[..., j, :, :]
+    return world
 
 
 def rest_joint_positions(rest_offsets: np.ndarray) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Retargeting a BVH clip to the 24 SMPL joints (Y-up metres, canonical facing at frame 0).
+"""Retargeting a clip of any skeleton to the 24 SMPL joints (Y-up metres, canonical facing at
+frame 0): a BVH clip, or a PosedClip of world transforms (what the glTF reader builds).
 
 A joint map names, for each SMPL joint, the clip joint at the same place. Known skeletons
 (Bandai-Namco, CMU-style, Mixamo-style) are recognised by their names; joints that a
@@ -171,7 +172,8 @@ def resolve_joint_map(joint_map: dict[str, str], names: Sequence[str]) -> dict[s
 
 @dataclasses.dataclass(frozen=True)
 class RetargetOptions:
-    """How a BVH file becomes SMPL joints (see retarget_joints): None/"auto" lets PoseGen decide."""
+    """How a BVH (or another tool's glTF) skeleton becomes SMPL joints (see retarget_joints):
+    None/"auto" lets PoseGen decide."""
     joint_map: dict[str, str] | None = None
     scale: float | None = None
     up: str = "auto"
@@ -193,7 +195,7 @@ class RetargetOptions:
             raise RetargetError(f"{path}: a joint map is a JSON object of names, {{\"pelvis\": \"Hips\", ...}}")
         return cls(joint_map=joint_map, **kw)
 
-    def apply(self, clip: BvhClip, **labels) -> Motion:
+    def apply(self, clip: BvhClip | PosedClip, **labels) -> Motion:
         return to_smpl24(clip, self.joint_map, self.scale, self.up, self.keep_first_frame, **labels)
 
 
@@ -290,26 +292,56 @@ def canonical_facing(joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def _joints_and_end_sites(clip: BvhClip) -> tuple[list[str], np.ndarray]:
-    """The clip's joint names followed by "JOINT End Site" for each End Site, and their world
-    positions (T, J + E, 3) (an End Site moves with its joint)."""
+@dataclasses.dataclass(frozen=True, eq=False)
+class PosedClip:
+    """A skeleton's animation as world transforms, in the file's axes and units: what the
+    retargeting reads, whatever the format.
+
+    path: where it came from (for messages); names: J joint names; fps.
+    world_positions (T, J, 3), world_rotations (T, J, 3, 3) (unscaled).
+    rest_bones (J, 3): each joint's offset from its parent joint at rest, in the joint's own
+    rest axes (what its rotation carries along: a BVH's OFFSET, whose rest has no rotation).
+    root_placed: whether the clip places its root (a BVH root without position channels does
+    not: such a clip is stood on its lowest point).
+    """
+
+    path: str
+    names: tuple[str, ...]
+    world_positions: np.ndarray
+    world_rotations: np.ndarray
+    rest_bones: np.ndarray
+    fps: float
+    root_placed: bool = True
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.world_positions.shape[0])
+
+
+def bvh_to_posed_clip(clip: BvhClip) -> PosedClip:
+    """The clip's joints followed by "JOINT End Site" for each End Site (an End Site moves
+    with its joint), as world transforms."""
     ends = sorted(clip.end_sites)
-    names = list(clip.names) + [clip.names[j] + END_SITE for j in ends]
-    if not ends:
-        return names, clip.world_positions
-    offsets = np.stack([clip.end_sites[j] for j in ends])
-    end_pos = clip.world_positions[:, ends] + np.einsum("tjab,jb->tja", clip.world_rotations[:, ends], offsets)
-    return names, np.concatenate([clip.world_positions, end_pos], axis=1)
+    names = tuple(clip.names) + tuple(clip.names[j] + END_SITE for j in ends)
+    positions, rotations, bones = clip.world_positions, clip.world_rotations, clip.offsets
+    if ends:
+        offsets = np.stack([clip.end_sites[j] for j in ends])
+        end_pos = clip.world_positions[:, ends] + np.einsum("tjab,jb->tja", clip.world_rotations[:, ends], offsets)
+        positions = np.concatenate([positions, end_pos], axis=1)
+        rotations = np.concatenate([rotations, clip.world_rotations[:, ends]], axis=1)
+        bones = np.concatenate([bones, offsets])
+    root_placed = any(c.lower().endswith("position") for c in clip.channels[0])
+    return PosedClip(clip.path, names, positions, rotations, bones, clip.fps, root_placed)
 
 
-def to_smpl24_joints(clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
+def to_smpl24_joints(clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
                      up: str = "auto", keep_first_frame: bool = False) -> np.ndarray:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0 (see retarget_joints)."""
     return retarget_joints(clip, joint_map, scale, up, keep_first_frame)[0]
 
 
 def retarget_joints(
-    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
     keep_first_frame: bool = False,
 ) -> tuple[np.ndarray, dict]:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0, and what was
@@ -322,7 +354,9 @@ def retarget_joints(
     up: the file's up axis (y, -y, z, -z, x, -x), "auto" to detect it from the pose.
     keep_first_frame: keep frame 0 even when it is a reference T-pose (dropped by default).
     """
-    names, pos = _joints_and_end_sites(clip)
+    if isinstance(clip, BvhClip):
+        clip = bvh_to_posed_clip(clip)
+    names, pos = list(clip.names), clip.world_positions
     joint_map = detect_joint_map(names, clip.path) if joint_map is None else dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
@@ -352,7 +386,7 @@ def retarget_joints(
         wrist_i = index[f"{side}_wrist"]
         wrist, elbow = out[:, JOINT_NAMES.index(f"{side}_wrist")], out[:, JOINT_NAMES.index(f"{side}_elbow")]
         # Carry the forearm's rest direction through the wrist's own rotation: keeps wrist flex.
-        forearm_rest = _unit(clip.offsets[wrist_i])
+        forearm_rest = _unit(clip.rest_bones[wrist_i])
         direction = np.einsum("tij,j->ti", clip.world_rotations[:, wrist_i], forearm_rest)
         length = HAND_LENGTH_RATIO * np.linalg.norm(wrist[0] - elbow[0])
         out[:, JOINT_NAMES.index(f"{side}_hand")] = wrist + length * direction
@@ -365,7 +399,7 @@ def retarget_joints(
         scale = guess_scale(out)
     out = canonical_facing(out * scale)
     lifted = 0.0
-    if not any(c.lower().endswith("position") for c in clip.channels[0]):
+    if not clip.root_placed:
         # A root without position channels (Poser-style files) has no floor: stand the clip on
         # its lowest point.
         lifted = -float(out[..., 1].min())
@@ -376,10 +410,10 @@ def retarget_joints(
 
 
 def to_smpl24(
-    clip: BvhClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
     keep_first_frame: bool = False, **labels
 ) -> Motion:
-    """A BVH clip as a 24-joint SMPL Motion (Y-up metres, faces +Z at frame 0); the options as
+    """A BVH or posed clip as a 24-joint SMPL Motion (Y-up metres, faces +Z at frame 0); the options as
     in retarget_joints, whose decisions go into the Motion's metadata ("retarget")."""
     joints, decided = retarget_joints(clip, joint_map, scale, up, keep_first_frame)
     metadata = dict(labels.pop("metadata", {}))

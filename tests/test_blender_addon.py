@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from posegen.exporters.gltf import read_glb
+from posegen.exporters.gltf_reader import read_glb
 
 from posegen_core import Generator, bvh
 from posegen_core.skeleton import JOINT_NAMES, PARENTS
@@ -394,7 +394,7 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     export operators: the BVH's joints are the character's evaluated bone heads in metres,
     Y-up (its A-pose kept as the rest); the GLB reads back as the same motion; the guides hold
     one pose per frame."""
-    from posegen.exporters.gltf import read_glb
+    from posegen.exporters.gltf_reader import read_glb
 
     from posegen_core import bvh
 
@@ -411,6 +411,27 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     (motion,) = read_glb(str(out / "mixamo.glb"))
     assert np.abs(motion.joints - want).max() < 1e-4
     assert len(os.listdir(out / "mixamo_guides" / "coco18")) == 40
+
+
+def test_blenders_own_glb_exports_of_characters_read_as_they_stand(character_run):
+    """Blender's own glTF exporter (each Blender's), as other tools' glbs come: the Mixamo-named
+    character (its object turned and scaled 0.01, so on the armature's node) reads as its
+    evaluated bone heads in Y-up metres; the keyed Rigify metarig (159 bones, no skin) is
+    retargeted to the same joints as Blender's BVH export of it read through PoseGen's BVH
+    reader (to 1e-4 m; measured: 3e-6)."""
+    from posegen.exporters.formats import read_motions
+    from posegen.exporters.gltf_reader import read_glb
+
+    rep, out = character_run
+    heads, names, bone_map = np.asarray(rep["mixamo"]["heads"]), rep["mixamo"]["pose_bones"], rep["mixamo"]["bone_map"]
+    want = np.stack([heads[:, names.index(bone_map[j])] for j in JOINT_NAMES], 1) @ Y_UP_TO_Z_UP  # Z-up -> Y-up
+    # Blender 4.4+ writes every action of the file onto the armature: take the character's own.
+    (motion,) = [m for m in read_glb(str(out / "mixamo_blender.glb")) if m.metadata["animation"] == rep["mixamo"]["action"]]
+    assert motion.num_frames == 40 and np.abs(motion.joints - want).max() < 1e-4
+    (walk,) = [m for m in read_glb(str(out / "metarig.glb")) if m.metadata["animation"] == rep["rigify"]["action"]]
+    (from_bvh,) = read_motions(str(out / "metarig.bvh"))
+    assert walk.metadata["retarget"]["joint_map"]["left_knee"] == "shin.L" and walk.fps == from_bvh.fps == 20.0
+    assert walk.num_frames == from_bvh.num_frames == 40 and np.abs(walk.joints - from_bvh.joints).max() < 1e-4
 
 
 def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run):

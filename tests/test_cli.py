@@ -38,6 +38,18 @@ def test_preview_of_a_dataset_clip_and_a_motion_file(tmp_path, sample_dir):
     assert main(["preview", str(path), "--every", "1", "--out", str(tmp_path / "m.png")]) == 0
 
 
+def test_preview_of_a_glb_draws_each_of_its_motions(tmp_path):
+    from posegen.exporters.gltf import write_glb
+
+    from posegen_core.generator import Generator
+
+    path = write_glb(Generator.load().generate("walk", n=2, frames=16, seed=0), str(tmp_path / "w.glb"), body=False)
+    one = write_glb(Generator.load().generate("walk", n=1, frames=16, seed=0), str(tmp_path / "one.glb"), body=False)
+    assert main(["preview", path, "--every", "4", "--out", str(tmp_path / "two.png")]) == 0
+    assert main(["preview", one, "--every", "4", "--out", str(tmp_path / "one.png")]) == 0
+    assert Image.open(tmp_path / "two.png").height > Image.open(tmp_path / "one.png").height  # a row per motion
+
+
 def test_data_stats_counts_clips_per_action_and_style(sample_dir, capsys):
     assert main(["data", "stats", sample_dir]) == 0
     out = capsys.readouterr().out

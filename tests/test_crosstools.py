@@ -13,7 +13,8 @@ import sys
 import numpy as np
 import pytest
 from posegen.exporters.bvh import write_bvh
-from posegen.exporters.gltf import read_glb, write_glb
+from posegen.exporters.gltf import write_glb
+from posegen.exporters.gltf_reader import read_glb
 
 from posegen_core import Generator, bvh, retarget
 from posegen_core.skeleton import JOINT_NAMES

@@ -9,7 +9,8 @@ import pytest
 from PIL import Image
 from posegen.exporters import openpose, pose_drawing
 from posegen.exporters.formats import FormatError, convert, parse_formats, read_motions
-from posegen.exporters.gltf import GltfError, motions_to_glb, read_glb, write_glb
+from posegen.exporters.gltf import GltfError, motions_to_glb, write_glb
+from posegen.exporters.gltf_reader import read_glb
 
 from posegen.cli import main
 from posegen_core import Motion, bvh, retarget
@@ -72,6 +73,93 @@ def test_glb_bad_input_writes_nothing(tmp_path):
     bad.write_bytes(b"not a glb at all")
     with pytest.raises(GltfError, match="bad.glb: not a binary glTF"):
         read_glb(str(bad))
+
+
+def glb_with_json(data: bytes, gltf: dict) -> bytes:
+    """The glb `data` with its JSON chunk replaced by `gltf` (the binary chunk kept)."""
+    (length,) = struct.unpack_from("<I", data, 12)
+    binary = data[20 + length:]
+    text = json.dumps(gltf).encode()
+    text += b" " * ((-len(text)) % 4)
+    return b"".join([struct.pack("<4sII", b"glTF", 2, 20 + len(text) + len(binary)),
+                     struct.pack("<I4s", len(text), b"JSON"), text, binary])
+
+
+def _walk():
+    from posegen_core.generator import Generator
+
+    return Generator.load().generate("walk", frames=30, seed=2)[0]
+
+
+def test_glb_nodes_above_the_skeleton_place_it(tmp_path):
+    """A skeleton under a turned, scaled and moved node (as an FBX import's armature reaches a
+    glTF through Blender): its joints are where the whole node chain puts them."""
+    from posegen_core.rotations import axis_angle_to_matrix, matrix_to_quat_xyzw
+
+    motion = _walk()
+    data = motions_to_glb(motion, body=False, naming="mixamo")
+    gltf = glb_json(data)
+    turn = axis_angle_to_matrix(np.array([0.0, 0.7, 0.0]))
+    gltf["nodes"].append({"name": "Armature", "children": [0], "rotation": matrix_to_quat_xyzw(turn).tolist(),
+                          "scale": [0.5, 0.5, 0.5], "translation": [1.0, 0.0, -2.0]})
+    gltf["scenes"][0]["nodes"] = [len(gltf["nodes"]) - 1]
+    path = tmp_path / "turned.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    (back,) = read_glb(str(path))
+    assert np.abs(back.joints - (0.5 * motion.joints @ turn.T + [1.0, 0.0, -2.0])).max() < 1e-4
+
+
+def test_glb_of_another_skeleton_is_retargeted_as_a_bvh_is(tmp_path, capsys):
+    """A glb whose skeleton PoseGen did not name (Unreal's mannequin names, a weapon bone, a
+    root node above the pelvis) reads through the retargeting: SMPL joints facing +Z at frame
+    0, the hands made up from the wrists; a skeleton no map knows needs --joint-map."""
+    motion = _walk()
+    data = motions_to_glb(motion, body=False)
+    gltf = glb_json(data)
+    unreal = {j: v for j, v in retarget.UNREAL_MAP.items()}
+    for node in gltf["nodes"]:
+        node["name"] = unreal.get(node["name"], "unmapped_" + node["name"])
+    hand_r = JOINT_NAMES.index("right_wrist")
+    gltf["nodes"].append({"name": "weapon_r", "translation": [0.0, 0.1, 0.0]})
+    gltf["nodes"][hand_r].setdefault("children", []).append(len(gltf["nodes"]) - 1)
+    gltf["nodes"].append({"name": "root", "children": [0]})
+    gltf["scenes"][0]["nodes"] = [len(gltf["nodes"]) - 1]
+    path = tmp_path / "mannequin.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    (back,) = read_glb(str(path))
+    assert back.metadata["retarget"]["joint_map"]["left_knee"] == "calf_l"
+    want = retarget.canonical_facing(motion.joints)
+    hands = [JOINT_NAMES.index("left_hand"), JOINT_NAMES.index("right_hand")]
+    body = [j for j in range(24) if j not in hands]
+    assert np.abs(back.joints[:, body] - want[:, body]).max() < 1e-4
+
+    for node in gltf["nodes"]:
+        node["name"] = "bone_" + node["name"]  # a naming no known map has
+    path.write_bytes(glb_with_json(data, gltf))
+    assert main(["convert", str(path), str(tmp_path / "x.bvh")]) == 2
+    assert "skeleton not recognised" in capsys.readouterr().err and not (tmp_path / "x.bvh").exists()
+    joint_map = tmp_path / "map.json"
+    joint_map.write_text(json.dumps({j: "bone_" + v for j, v in unreal.items()}))
+    assert main(["convert", str(path), str(tmp_path / "x.bvh"), "--joint-map", str(joint_map)]) == 0
+    again = read_motions(str(tmp_path / "x.bvh"))[0]
+    assert np.abs(again.joints[:, body] - want[:, body]).max() < 1e-3
+
+
+@pytest.mark.parametrize("problem", ["two parents", "cycle"])
+def test_glb_node_trees_that_are_not_trees_are_refused(tmp_path, problem):
+    data = motions_to_glb(some_motion(), body=False)
+    gltf = glb_json(data)
+    if problem == "two parents":
+        gltf["nodes"][2].setdefault("children", []).append(4)  # left_knee, left_hip's child, under right_hip too
+        match = "nodes\\[4\\] has two parents"
+    else:  # two nodes, each the other's only child
+        n = len(gltf["nodes"])
+        gltf["nodes"] += [{"name": "a", "children": [n + 1]}, {"name": "b", "children": [n]}]
+        match = "is its own ancestor"
+    path = tmp_path / "bad.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    with pytest.raises(GltfError, match=match):
+        read_glb(str(path))
 
 
 def test_unwritable_folder(tmp_path):

@@ -111,7 +111,8 @@ def test_other_naming_schemes_are_recognised(naming, tmp_path):
 
 def test_every_reader_and_the_generator_make_self_consistent_motions(sample_dir, tmp_path):
     """Motion's invariant: rig FK of local_quat_wxyz gives joints (<= 1e-4 m), whatever made it."""
-    from posegen.exporters.gltf import read_glb, write_glb
+    from posegen.exporters.gltf import write_glb
+    from posegen.exporters.gltf_reader import read_glb
 
     motions = {"cmu bvh": read_motions(CMU)[0],
                "bandai-namco bvh": read_motions(os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh"))[0],

@@ -77,6 +77,10 @@ report["metarig_bones"] = len(metarig.data.bones)
 report["rigify_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
 report["rigify_generate"] = try_op(bpy.ops.posegen.generate_on_character)
 report["rigify"] = character_report(metarig)
+# The keyed metarig through Blender's own glTF and BVH exporters (PoseGen reads both back).
+bpy.ops.export_scene.gltf(filepath=os.path.join(out, "metarig.glb"), export_format="GLB", use_selection=True)
+bpy.ops.export_anim.bvh(filepath=os.path.join(out, "metarig.bvh"), frame_start=scene.frame_start,
+                        frame_end=scene.frame_start + 39)
 s.action = "run"  # a second action on the same character: the walk stays on a muted NLA track
 report["rigify_second"] = try_op(bpy.ops.posegen.generate_on_character)
 report["nla"] = [[t.name, t.mute, [st.action.name for st in t.strips]] for t in metarig.animation_data.nla_tracks]
@@ -144,6 +148,9 @@ bpy.ops.object.mode_set(mode="OBJECT")
 character.matrix_world = Matrix.Rotation(math.radians(90), 4, "X") @ Matrix.Scale(0.01, 4)
 report["mixamo_generate"] = try_op(bpy.ops.posegen.generate_on_character)  # no Detect first: detected on the way
 report["mixamo"] = character_report(character)
+# As a Mixamo character usually reaches a glTF: through Blender's exporter, the object's turn
+# and scale on the armature's node.
+bpy.ops.export_scene.gltf(filepath=os.path.join(out, "mixamo_blender.glb"), export_format="GLB", use_selection=True)
 # The character's animation through PoseGen's writers, read from Blender's evaluated bones.
 report["mixamo_export_bvh"] = try_op(bpy.ops.posegen.export_bvh, filepath=os.path.join(out, "mixamo.bvh"), units="cm",
                                      naming="mixamo")

@@ -1,0 +1,374 @@
+"""Reading binary glTF 2.0 (.glb): PoseGen's own files, other tools' re-exports of them, and
+characters from other tools (a Mixamo character through Blender, Unreal, Rigify, ...), whose
+skeletons are retargeted onto the 24 SMPL joints as BVH files from the wild are.
+
+Every node's transform counts, the nodes above the skeleton included (an FBX import's
+armature, turned 90 degrees and scaled 0.01, is one), scale and all. Every malformed or
+unsupported part is a GltfError naming the file and the field.
+"""
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+
+from posegen_core.kinematics import local_to_world_matrices
+from posegen_core.motion import Motion
+from posegen_core.retarget import PosedClip, RetargetOptions
+from posegen_core.rotations import matrix_to_quat_wxyz, quat_wxyz_sign_continuous, quat_xyzw_to_matrix
+from posegen_core.skeleton import CHILDREN
+
+from .bvh import joint_names
+from .gltf import FLOAT, UINT8, UINT16, UINT32, GltfError
+
+_COMPONENTS = {FLOAT: np.float32, UINT8: np.uint8, UINT16: np.uint16, UINT32: np.uint32}
+_WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+_JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
+_PATHS = {"translation": 3, "rotation": 4, "scale": 3}  # the animated node properties, and their widths
+
+
+def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:
+    """(JSON, binary chunk) of a GLB container, checked as a careful importer does: magic,
+    version 2, the declared lengths within the file, chunk types, UTF-8 JSON object."""
+    if len(data) < 20 or data[:4] != b"glTF":
+        raise GltfError(f"{path}: not a binary glTF (.glb) file")
+    version, total = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise GltfError(f"{path}: glTF container version {version}; PoseGen reads version 2")
+    if total > len(data):
+        raise GltfError(f"{path}: truncated: the header declares {total} bytes, the file has {len(data)}")
+    json_len, json_type = struct.unpack_from("<II", data, 12)
+    if json_type != _JSON_CHUNK or 20 + json_len > total:
+        raise GltfError(f"{path}: the first chunk is not a JSON chunk within the file")
+    try:
+        gltf = json.loads(data[20:20 + json_len].decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as e:
+        raise GltfError(f"{path}: the JSON chunk is not valid UTF-8 JSON ({e})") from None
+    if not isinstance(gltf, dict):
+        raise GltfError(f"{path}: the JSON chunk is a {type(gltf).__name__}, not an object")
+    binary = b""
+    rest = 20 + json_len
+    if total - rest >= 8:
+        bin_len, bin_type = struct.unpack_from("<II", data, rest)
+        if bin_type != _BIN_CHUNK or rest + 8 + bin_len > total:
+            raise GltfError(f"{path}: the second chunk is not a binary chunk within the file")
+        binary = data[rest + 8:rest + 8 + bin_len]
+    return gltf, binary
+
+
+class _Doc:
+    """Checked access to a glTF document: every missing, mistyped or out-of-range field is a
+    GltfError naming the file and the field (e.g. `accessors[3].count`)."""
+
+    def __init__(self, gltf: dict, binary: bytes, path: str):
+        self.gltf, self.binary, self.path = gltf, binary, path
+
+    def fail(self, where: str, problem: str):
+        return GltfError(f"{self.path}: {where} {problem}")
+
+    def items(self, key: str) -> list:
+        value = self.gltf.get(key, [])
+        if not isinstance(value, list):
+            raise self.fail(key, "must be a list")
+        return value
+
+    def item(self, key: str, index, where: str) -> dict:
+        items = self.items(key)
+        if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(items):
+            raise self.fail(where, f"refers to {key}[{index!r}], which does not exist ({len(items)} in the file)")
+        if not isinstance(items[index], dict):
+            raise self.fail(f"{key}[{index}]", "must be an object")
+        return items[index]
+
+    def field(self, obj: dict, key: str, where: str, kind, default=None, minimum=None):
+        value = obj.get(key, default)
+        ok = isinstance(value, kind) and not isinstance(value, bool)
+        if not ok or (minimum is not None and value < minimum):
+            want = {int: "an integer", str: "a string", list: "a list", dict: "an object"}.get(kind, str(kind))
+            raise self.fail(f"{where}.{key}", f"must be {want}{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
+        return value
+
+    def accessor(self, index) -> np.ndarray:
+        """(count, width) float64 values of an accessor, bounds-checked against its view and the binary chunk."""
+        where = f"accessors[{index}]"
+        acc = self.item("accessors", index, where)
+        view_index = self.field(acc, "bufferView", where, int, minimum=0)
+        view = self.item("bufferViews", view_index, f"{where}.bufferView")
+        kind = self.field(acc, "type", where, str)
+        component = self.field(acc, "componentType", where, int)
+        if kind not in _WIDTH or component not in _COMPONENTS:
+            raise self.fail(where, f"has type {kind!r} / componentType {component}; PoseGen reads "
+                                   f"{', '.join(_WIDTH)} of {', '.join(map(str, _COMPONENTS))}")
+        width, dtype = _WIDTH[kind], np.dtype(_COMPONENTS[component])
+        count = self.field(acc, "count", where, int, minimum=1)
+        view_where = f"bufferViews[{view_index}]"
+        view_start = self.field(view, "byteOffset", view_where, int, default=0, minimum=0)
+        view_length = self.field(view, "byteLength", view_where, int, minimum=1)
+        stride = self.field(view, "byteStride", view_where, int, default=width * dtype.itemsize, minimum=width * dtype.itemsize)
+        offset = self.field(acc, "byteOffset", where, int, default=0, minimum=0)
+        extent = offset + (count - 1) * stride + width * dtype.itemsize
+        if extent > view_length or view_start + view_length > len(self.binary):
+            raise self.fail(where, "runs past the end of its bufferView or of the binary chunk")
+        rows: np.ndarray = np.ndarray((count, width), dtype, buffer=self.binary, offset=view_start + offset,
+                                      strides=(stride, dtype.itemsize))
+        with np.errstate(invalid="ignore", over="ignore"):  # a NaN bit pattern warns in the cast; refused below
+            values = rows.astype(np.float64)
+        if not np.isfinite(values).all():
+            raise self.fail(where, "holds non-finite values")
+        return values
+
+
+def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
+    """The motions of a .glb, one per animation that drives its skeleton, sampled at its key
+    times. A skeleton holding the 24 SMPL joints in PoseGen's names (SMPL or Mixamo), each
+    with its SMPL children, reads as it stands; any other (or any, given `options`: a joint
+    map, scale, up axis, as for BVH) is retarget.to_smpl24's, from its joints' world
+    transforms: Y-up metres, facing +Z at frame 0."""
+    try:
+        with open(path, "rb") as f:
+            doc = _Doc(*_parse_glb(f.read(), path), path)
+    except IsADirectoryError:
+        raise GltfError(f"{path}: is a folder, not a .glb file") from None
+    nodes = doc.items("nodes")
+    parents = _node_parents(doc, nodes)
+    names = [n.get("name", "") if isinstance(n, dict) else "" for n in nodes]
+    skeleton = _skeleton(doc, len(nodes))
+    ours = None if options not in (None, RetargetOptions()) else _our_joints(doc, names)
+    joints = ours if ours is not None else skeleton
+    # The joints and every node above them, parents before children.
+    needed: set[int] = set()
+    for j in joints:
+        while j >= 0 and j not in needed:
+            needed.add(j)
+            j = parents[j]
+    order = _parents_first(sorted(needed), parents)
+    rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
+    sub_parents = [order.index(parents[i]) if parents[i] >= 0 else -1 for i in order]
+    rows = [order.index(j) for j in joints]
+    motions = []
+    for a, anim in enumerate(doc.items("animations")):
+        where = f"animations[{a}]"
+        if not isinstance(anim, dict):
+            raise doc.fail(where, "must be an object")
+        tracks = _animation_tracks(doc, anim, where, order)
+        if not any(tracks.values()):
+            continue
+        key_times = max([tv for kind in tracks.values() for tv in kind.values()], key=lambda tv: len(tv[0]))[0]
+        fps = _frame_rate(doc, anim, where, key_times)
+        local = _local_matrices(doc, nodes, order, rest, tracks, key_times)
+        world = local_to_world_matrices(sub_parents, local)[:, rows]
+        meta = {"source": path, "animation": str(anim.get("name", f"animation {a}"))}
+        if ours is not None:
+            motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
+        else:
+            skeleton_rest = local_to_world_matrices(sub_parents, rest)[rows]
+            motions.append((options or RetargetOptions()).apply(
+                _posed_clip(path, [names[j] or f"node {j}" for j in joints], _skeleton_parents(joints, parents),
+                            world, skeleton_rest, fps), metadata=meta))
+    if not motions:
+        raise GltfError(f"{path}: no animation drives the skeleton")
+    return motions
+
+
+def _node_parents(doc: _Doc, nodes: list) -> list[int]:
+    """(N,) each node's parent, -1 for roots; a node with two parents or a cycle is an error."""
+    parents = [-1] * len(nodes)
+    for i, node in enumerate(nodes):
+        if not isinstance(node, dict):
+            raise doc.fail(f"nodes[{i}]", "must be an object")
+        for c in doc.field(node, "children", f"nodes[{i}]", list, default=[]):
+            if not isinstance(c, int) or isinstance(c, bool) or not 0 <= c < len(nodes) or c == i:
+                raise doc.fail(f"nodes[{i}].children", f"refers to node {c!r}, which is not another node of the file")
+            if parents[c] >= 0:
+                raise doc.fail(f"nodes[{c}]", f"has two parents (nodes {parents[c]} and {i})")
+            parents[c] = i
+    for i in range(len(nodes)):  # walking up from every node must end at a root
+        seen, j = set(), i
+        while j >= 0:
+            if j in seen:
+                raise doc.fail(f"nodes[{i}]", "is its own ancestor (a cycle of children)")
+            seen.add(j)
+            j = parents[j]
+    return parents
+
+
+def _parents_first(nodes: list[int], parents: list[int]) -> list[int]:
+    depth = {}
+    for i in nodes:
+        d, j = 0, parents[i]
+        while j >= 0:
+            d, j = d + 1, parents[j]
+        depth[i] = d
+    return sorted(nodes, key=lambda i: (depth[i], i))
+
+
+def _skeleton(doc: _Doc, count: int) -> list[int]:
+    """The skeleton's nodes: every skin's joints (in order, once each), or every node where the
+    file has no skin."""
+    joints: list[int] = []
+    for s, skin in enumerate(doc.items("skins")):
+        if not isinstance(skin, dict):
+            raise doc.fail(f"skins[{s}]", "must be an object")
+        for j in doc.field(skin, "joints", f"skins[{s}]", list):
+            if not isinstance(j, int) or isinstance(j, bool) or not 0 <= j < count:
+                raise doc.fail(f"skins[{s}].joints", f"refers to node {j!r}, which does not exist ({count} in the file)")
+            if j not in joints:
+                joints.append(j)
+    return joints or list(range(count))
+
+
+def _our_joints(doc: _Doc, names: list[str]) -> list[int] | None:
+    """The nodes of the 24 SMPL joints in SMPL order, where the file names them as PoseGen does
+    and each holds its SMPL children; else None."""
+    for naming in ("smpl", "mixamo"):
+        wanted = joint_names(naming)
+        if all(n in names for n in wanted):
+            index = [names.index(n) for n in wanted]
+            nodes = doc.items("nodes")
+            if all({index[c] for c in CHILDREN[j]} <= set(nodes[i].get("children", [])) for j, i in enumerate(index)):
+                return index
+    return None
+
+
+def _skeleton_parents(joints: list[int], parents: list[int]) -> list[int]:
+    """Each joint's nearest ancestor among the joints (its index there), -1 for none."""
+    out = []
+    for j in joints:
+        p = parents[j]
+        while p >= 0 and p not in joints:
+            p = parents[p]
+        out.append(joints.index(p) if p >= 0 else -1)
+    return out
+
+
+def _trs_matrix(translation: np.ndarray, rotation_xyzw: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(..., 3), (..., 4), (..., 3) -> (..., 4, 4) T · R · S, as glTF composes a node."""
+    out = np.zeros(translation.shape[:-1] + (4, 4))
+    out[..., :3, :3] = quat_xyzw_to_matrix(rotation_xyzw) * scale[..., None, :]
+    out[..., :3, 3] = translation
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _rest_trs(doc: _Doc, node: dict, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rotation = _vector(doc, node, "rotation", 4, [0.0, 0.0, 0.0, 1.0], i)
+    return (_vector(doc, node, "translation", 3, [0.0, 0.0, 0.0], i), _unit_quat(doc, rotation, f"nodes[{i}].rotation"),
+            _vector(doc, node, "scale", 3, [1.0, 1.0, 1.0], i))
+
+
+def _rest_matrix(doc: _Doc, nodes: list, i: int) -> np.ndarray:
+    """(4, 4) a node's own transform: its matrix (column-major) or its TRS."""
+    node = nodes[i]
+    if "matrix" in node:
+        m = _vector(doc, node, "matrix", 16, [], i).reshape(4, 4).T
+        if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0]):
+            raise doc.fail(f"nodes[{i}].matrix", "is not an affine transform (its last row is not 0 0 0 1)")
+        return m
+    return _trs_matrix(*_rest_trs(doc, node, i))
+
+
+def _unit_quat(doc: _Doc, q: np.ndarray, where: str) -> np.ndarray:
+    norms = np.linalg.norm(q, axis=-1, keepdims=True)
+    if (norms < 1e-6).any():
+        raise doc.fail(where, "has a zero rotation quaternion")
+    return q / norms
+
+
+def _local_matrices(doc: _Doc, nodes: list, order: list[int], rest: np.ndarray, tracks: dict, key_times: np.ndarray) -> np.ndarray:
+    """(T, n, 4, 4) the nodes' own transforms at the key times: animated properties
+    interpolated (linearly; rotations renormalised), the rest from the node."""
+    local = np.broadcast_to(rest, (len(key_times),) + rest.shape).copy()
+    for k, i in enumerate(order):
+        if not any(k in tracks[kind] for kind in _PATHS):
+            continue
+        if "matrix" in nodes[i]:
+            raise doc.fail(f"nodes[{i}]", "has a matrix and is animated (glTF allows only TRS on animated nodes)")
+        trs = list(_rest_trs(doc, nodes[i], i))
+        for n, kind in enumerate(_PATHS):
+            if k in tracks[kind]:
+                t, v = tracks[kind][k]
+                trs[n] = np.stack([np.interp(key_times, t, v[:, c]) for c in range(v.shape[1])], axis=1)
+        trs = [np.broadcast_to(x, (len(key_times), x.shape[-1])) for x in trs]
+        local[:, k] = _trs_matrix(trs[0], _unit_quat(doc, trs[1], f"the rotation of nodes[{i}]"), trs[2])
+    return local
+
+
+def _our_motion(world: np.ndarray, local: np.ndarray, rest: np.ndarray, tracks: dict, rows: list[int], fps: float,
+                meta: dict) -> Motion:
+    """A Motion of PoseGen's 24 joints from their world and own transforms (T, 24, 4, 4) and
+    own rest transforms (24, 4, 4) (rows: their places in `tracks`). PoseGen's own files (no
+    rest rotation or scale, only the pelvis translated, nothing above it that moves it) keep
+    their rotations; any other is read from the joints' positions."""
+    plain = (np.allclose(rest[:, :3, :3], np.eye(3), atol=1e-7) and np.allclose(world[:, 0], local[:, 0])
+             and set(tracks["translation"]) & set(rows) <= {rows[0]} and not set(tracks["scale"]) & set(rows))
+    if plain:
+        quats = quat_wxyz_sign_continuous(matrix_to_quat_wxyz(local[..., :3, :3]))
+        return Motion.from_rotations(local[:, 0, :3, 3], quats, rest[:, :3, 3], fps, metadata=meta)
+    return Motion.from_joints(world[..., :3, 3], fps, metadata=meta)
+
+
+def _posed_clip(path: str, names: list[str], parents: list[int], world: np.ndarray, rest: np.ndarray, fps: float) -> PosedClip:
+    """The skeleton's animation as retargeting reads it, from its joints' world transforms
+    (T, J, 4, 4) and rest world transforms (J, 4, 4)."""
+    def unscaled(m: np.ndarray) -> np.ndarray:
+        r = m[..., :3, :3]
+        return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+    rest_r, rest_p = unscaled(rest), rest[:, :3, 3]
+    from_parent = np.array([rest_p[j] - (rest_p[p] if p >= 0 else 0.0) for j, p in enumerate(parents)])
+    bones = np.einsum("jba,jb->ja", rest_r, from_parent)  # in each joint's own rest axes
+    return PosedClip(path, tuple(names), world[..., :3, 3], unscaled(world), bones, fps)
+
+
+def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -> np.ndarray:
+    value = node.get(key, default)
+    if not (isinstance(value, list) and len(value) == size and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                                    for v in value)):
+        raise doc.fail(f"nodes[{i}].{key}", f"must be {size} numbers, got {value!r}")
+    out = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(out).all():
+        raise doc.fail(f"nodes[{i}].{key}", "holds non-finite values")
+    return out
+
+
+def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> dict[str, dict]:
+    """{"translation": {k: (times, values)}, "rotation": {...}, "scale": {...}} of the channels
+    that animate the nodes `index` (k: the node's place there)."""
+    tracks: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {kind: {} for kind in _PATHS}
+    samplers = doc.field(anim, "samplers", where, list)
+    for c, ch in enumerate(doc.field(anim, "channels", where, list)):
+        ch_where = f"{where}.channels[{c}]"
+        if not isinstance(ch, dict):
+            raise doc.fail(ch_where, "must be an object")
+        target = doc.field(ch, "target", ch_where, dict)
+        node, kind = target.get("node"), target.get("path")
+        if node not in index or kind not in _PATHS:
+            continue  # another node's, or morph target weights: nothing of the skeleton
+        s = doc.field(ch, "sampler", ch_where, int, minimum=0)
+        if s >= len(samplers) or not isinstance(samplers[s], dict):
+            raise doc.fail(f"{ch_where}.sampler", f"refers to sampler {s}, which does not exist")
+        sampler, s_where = samplers[s], f"{where}.samplers[{s}]"
+        times = doc.accessor(doc.field(sampler, "input", s_where, int, minimum=0))
+        values = doc.accessor(doc.field(sampler, "output", s_where, int, minimum=0))
+        if times.shape[1] != 1 or (len(times) > 1 and not (np.diff(times[:, 0]) > 0).all()):
+            raise doc.fail(f"{s_where}.input", "must be scalar key times that increase")
+        if values.shape != (len(times), _PATHS[kind]):
+            raise doc.fail(f"{s_where}.output", f"holds {values.shape[0]} x {values.shape[1]} values for {len(times)} "
+                                                f"{kind} keys")
+        tracks[kind][index.index(node)] = (times[:, 0], values)
+    return tracks
+
+
+def _frame_rate(doc: _Doc, anim: dict, where: str, key_times: np.ndarray) -> float:
+    """The animation's frame rate: PoseGen's own files record it (extras.fps); otherwise from
+    the key spacing (30 for a single key)."""
+    extras = anim.get("extras")
+    if isinstance(extras, dict) and "fps" in extras:
+        fps = extras["fps"]
+        if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not (np.isfinite(fps) and fps > 0):
+            raise doc.fail(f"{where}.extras.fps", f"must be a positive number, got {fps!r}")
+        return float(fps)
+    if len(key_times) < 2:
+        return 30.0
+    return round(1.0 / float(np.median(np.diff(key_times))), 3)
