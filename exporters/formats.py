@@ -16,7 +16,8 @@ from .openpose import GuideOptions
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
 # of pose guides per motion (keypoint JSON, DWPose images, optionally a video and body maps).
 FORMATS = ("npz", "bvh", "glb", "openpose")
-FILE_EXTENSIONS = (".npz", ".bvh", ".glb")
+FILE_EXTENSIONS = (".npz", ".bvh", ".glb")  # what convert writes
+READ_EXTENSIONS = FILE_EXTENSIONS + (".vrm", ".vrma")  # and reads: VRM avatars and animations are glb files
 
 
 class FormatError(PoseGenError):
@@ -176,17 +177,17 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
         return [*paths, write_manifest(out_dir, stem, paths)]
 
 
-def _extension(path: str) -> str:
+def _extension(path: str, valid: tuple[str, ...] = FILE_EXTENSIONS) -> str:
     ext = os.path.splitext(path)[1].lower()
-    if ext not in FILE_EXTENSIONS:
-        raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; valid: {', '.join(FILE_EXTENSIONS)}")
+    if ext not in valid:
+        raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; valid: {', '.join(valid)}")
     return ext
 
 
 def read_motions(path: str, options: RetargetOptions | None = None) -> list[Motion]:
-    """The motions in a .npz, .bvh or .glb file (a .bvh or .glb of any skeleton the retargeting
-    knows; `options` for it)."""
-    ext = _extension(path)
+    """The motions in a .npz, .bvh or .glb (.vrm, .vrma) file (a .bvh or .glb of any skeleton
+    the retargeting knows; `options` for it)."""
+    ext = _extension(path, READ_EXTENSIONS)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path}")
     if ext == ".npz":

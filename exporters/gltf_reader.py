@@ -1,6 +1,7 @@
-"""Reading binary glTF 2.0 (.glb): PoseGen's own files, other tools' re-exports of them, and
-characters from other tools (a Mixamo character through Blender, Unreal, Rigify, ...), whose
-skeletons are retargeted onto the 24 SMPL joints as BVH files from the wild are.
+"""Reading binary glTF 2.0 (.glb, and VRM's .vrm and .vrma): PoseGen's own files, other tools'
+re-exports of them, and characters from other tools (a Mixamo character through Blender,
+Unreal, Rigify, VRM avatars and VRM animations by their humanoid map, ...), whose skeletons are
+retargeted onto the 24 SMPL joints as BVH files from the wild are.
 
 Every node's transform counts, the nodes above the skeleton included (an FBX import's
 armature, turned 90 degrees and scaled 0.01, is one), scale and all. Every malformed or
@@ -8,6 +9,7 @@ unsupported part is a GltfError naming the file and the field.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 
@@ -16,7 +18,14 @@ import numpy as np
 from posegen_core.kinematics import local_to_world_matrices
 from posegen_core.motion import Motion
 from posegen_core.retarget import PosedClip, RetargetOptions
-from posegen_core.rotations import matrix_to_quat_wxyz, quat_wxyz_sign_continuous, quat_xyzw_to_matrix
+from posegen_core.rotations import (
+    matrix_to_quat_wxyz,
+    quat_wxyz_sign_continuous,
+    quat_wxyz_slerp,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_matrix,
+    quat_xyzw_to_wxyz,
+)
 from posegen_core.skeleton import CHILDREN
 
 from .bvh import joint_names
@@ -26,6 +35,15 @@ _COMPONENTS = {FLOAT: np.float32, UINT8: np.uint8, UINT16: np.uint16, UINT32: np
 _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
 _PATHS = {"translation": 3, "rotation": 4, "scale": 3}  # the animated node properties, and their widths
+_INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+_DENSE_FPS = 10.0  # keys at least this often are a baked clip's frames; sparser ones are sampled at 30 fps
+# VRM's humanoid bones (the VRM 0.x and 1.0 avatars' and VRM animations' own map of their nodes)
+# at the SMPL joints; VRM has no bone at SMPL's hand joint, the middle finger's base stands in.
+VRM_BONES = {"pelvis": "hips", "spine1": "spine", "spine2": "chest", "spine3": "upperChest", "neck": "neck", "head": "head"}
+for _side in ("left", "right"):
+    VRM_BONES.update({f"{_side}_{smpl}": f"{_side}{vrm}" for smpl, vrm in (
+        ("hip", "UpperLeg"), ("knee", "LowerLeg"), ("ankle", "Foot"), ("foot", "Toes"), ("collar", "Shoulder"),
+        ("shoulder", "UpperArm"), ("elbow", "LowerArm"), ("wrist", "Hand"), ("hand", "MiddleProximal"))})
 
 
 def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:
@@ -134,7 +152,15 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     parents = _node_parents(doc, nodes)
     names = [n.get("name", "") if isinstance(n, dict) else "" for n in nodes]
     skeleton = _skeleton(doc, len(nodes))
+    vrm = _vrm_nodes(doc, len(nodes))
+    if vrm and (options is None or options.joint_map is None):
+        # The file says which node is which bone: that map, whatever the nodes are called.
+        names = _unique(names)
+        skeleton = sorted(set(skeleton) | set(vrm.values()))
+        options = dataclasses.replace(options or RetargetOptions(), joint_map={j: names[i] for j, i in vrm.items()})
     ours = None if options not in (None, RetargetOptions()) else _our_joints(doc, names)
+    # A glTF animation is an authored clip: its first frame is never a capture's reference pose.
+    retarget = dataclasses.replace(options or RetargetOptions(), keep_first_frame=True)
     joints = ours if ours is not None else skeleton
     # The joints and every node above them, parents before children.
     needed: set[int] = set()
@@ -154,8 +180,8 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         tracks = _animation_tracks(doc, anim, where, order)
         if not any(tracks.values()):
             continue
-        key_times = max([tv for kind in tracks.values() for tv in kind.values()], key=lambda tv: len(tv[0]))[0]
-        fps = _frame_rate(doc, anim, where, key_times)
+        fps = _frame_rate(doc, anim, where, tracks)
+        key_times = _sample_times(tracks, fps)
         local = _local_matrices(doc, nodes, order, rest, tracks, key_times)
         world = local_to_world_matrices(sub_parents, local)[:, rows]
         meta = {"source": path, "animation": str(anim.get("name", f"animation {a}"))}
@@ -163,12 +189,50 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
         else:
             skeleton_rest = local_to_world_matrices(sub_parents, rest)[rows]
-            motions.append((options or RetargetOptions()).apply(
+            motions.append(retarget.apply(
                 _posed_clip(path, [names[j] or f"node {j}" for j in joints], _skeleton_parents(joints, parents),
                             world, skeleton_rest, fps), metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
+
+
+def _vrm_nodes(doc: _Doc, count: int) -> dict[str, int]:
+    """{SMPL joint: node} from a VRM file's humanoid map (VRMC_vrm_animation, VRMC_vrm or VRM
+    0.x's VRM extension), {} where the file has none."""
+    extensions = doc.gltf.get("extensions")
+    if not isinstance(extensions, dict):
+        return {}
+    bones: dict = {}
+    for key in ("VRMC_vrm_animation", "VRMC_vrm"):  # VRM 1.0: {"hips": {"node": 3}, ...}
+        human = extensions.get(key, {}).get("humanoid", {}).get("humanBones") if isinstance(extensions.get(key), dict) else None
+        if isinstance(human, dict):
+            bones = {b: v.get("node") if isinstance(v, dict) else None for b, v in human.items()}
+            where = f"extensions.{key}.humanoid.humanBones"
+            break
+    else:  # VRM 0.x: [{"bone": "hips", "node": 3}, ...]
+        vrm0 = extensions.get("VRM")
+        human = vrm0.get("humanoid", {}).get("humanBones") if isinstance(vrm0, dict) and isinstance(vrm0.get("humanoid"), dict) else None
+        if not isinstance(human, list):
+            return {}
+        bones = {b.get("bone"): b.get("node") for b in human if isinstance(b, dict)}
+        where = "extensions.VRM.humanoid.humanBones"
+    out = {}
+    for smpl, bone in VRM_BONES.items():
+        if bone in bones:
+            node = bones[bone]
+            if not isinstance(node, int) or isinstance(node, bool) or not 0 <= node < count:
+                raise doc.fail(f"{where}.{bone}", f"refers to node {node!r}, which does not exist ({count} in the file)")
+            out[smpl] = node
+    return out
+
+
+def _unique(names: list[str]) -> list[str]:
+    """The node names, unnamed and repeated ones told apart by their index."""
+    seen: dict[str, int] = {}
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+    return [n if n and seen[n] == 1 else f"{n or 'node'} {i}" for i, n in enumerate(names)]
 
 
 def _node_parents(doc: _Doc, nodes: list) -> list[int]:
@@ -276,8 +340,8 @@ def _unit_quat(doc: _Doc, q: np.ndarray, where: str) -> np.ndarray:
 
 
 def _local_matrices(doc: _Doc, nodes: list, order: list[int], rest: np.ndarray, tracks: dict, key_times: np.ndarray) -> np.ndarray:
-    """(T, n, 4, 4) the nodes' own transforms at the key times: animated properties
-    interpolated (linearly; rotations renormalised), the rest from the node."""
+    """(T, n, 4, 4) the nodes' own transforms at the sample times: animated properties as
+    their samplers interpolate them (rotations renormalised), the rest from the node."""
     local = np.broadcast_to(rest, (len(key_times),) + rest.shape).copy()
     for k, i in enumerate(order):
         if not any(k in tracks[kind] for kind in _PATHS):
@@ -287,8 +351,7 @@ def _local_matrices(doc: _Doc, nodes: list, order: list[int], rest: np.ndarray, 
         trs = list(_rest_trs(doc, nodes[i], i))
         for n, kind in enumerate(_PATHS):
             if k in tracks[kind]:
-                t, v = tracks[kind][k]
-                trs[n] = np.stack([np.interp(key_times, t, v[:, c]) for c in range(v.shape[1])], axis=1)
+                trs[n] = _sample(tracks[kind][k], key_times, rotation=kind == "rotation")
         trs = [np.broadcast_to(x, (len(key_times), x.shape[-1])) for x in trs]
         local[:, k] = _trs_matrix(trs[0], _unit_quat(doc, trs[1], f"the rotation of nodes[{i}]"), trs[2])
     return local
@@ -333,9 +396,10 @@ def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -
 
 
 def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> dict[str, dict]:
-    """{"translation": {k: (times, values)}, "rotation": {...}, "scale": {...}} of the channels
-    that animate the nodes `index` (k: the node's place there)."""
-    tracks: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {kind: {} for kind in _PATHS}
+    """{"translation": {k: (times, values, interpolation)}, "rotation": {...}, "scale": {...}} of
+    the channels that animate the nodes `index` (k: the node's place there); values (K, 1, W),
+    or (K, 3, W) for CUBICSPLINE (in-tangent, value, out-tangent)."""
+    tracks: dict[str, dict[int, tuple[np.ndarray, np.ndarray, str]]] = {kind: {} for kind in _PATHS}
     samplers = doc.field(anim, "samplers", where, list)
     for c, ch in enumerate(doc.field(anim, "channels", where, list)):
         ch_where = f"{where}.channels[{c}]"
@@ -353,22 +417,69 @@ def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> di
         values = doc.accessor(doc.field(sampler, "output", s_where, int, minimum=0))
         if times.shape[1] != 1 or (len(times) > 1 and not (np.diff(times[:, 0]) > 0).all()):
             raise doc.fail(f"{s_where}.input", "must be scalar key times that increase")
-        if values.shape != (len(times), _PATHS[kind]):
+        interpolation = sampler.get("interpolation", "LINEAR")
+        if interpolation not in _INTERPOLATIONS:
+            raise doc.fail(f"{s_where}.interpolation", f"is {interpolation!r}; valid: {', '.join(_INTERPOLATIONS)}")
+        per_key = 3 if interpolation == "CUBICSPLINE" else 1  # in-tangent, value, out-tangent per key
+        if values.shape != (per_key * len(times), _PATHS[kind]):
             raise doc.fail(f"{s_where}.output", f"holds {values.shape[0]} x {values.shape[1]} values for {len(times)} "
-                                                f"{kind} keys")
-        tracks[kind][index.index(node)] = (times[:, 0], values)
+                                                f"{interpolation} {kind} keys")
+        values = values.reshape(len(times), per_key, -1)
+        if kind == "rotation":
+            norms = np.linalg.norm(values[:, per_key // 2], axis=-1)
+            if (norms < 1e-6).any():
+                raise doc.fail(f"{s_where}.output", "holds a zero rotation quaternion")
+            values[:, per_key // 2] /= norms[:, None]
+        tracks[kind][index.index(node)] = (times[:, 0], values, interpolation)
     return tracks
 
 
-def _frame_rate(doc: _Doc, anim: dict, where: str, key_times: np.ndarray) -> float:
+def _sample(track: tuple[np.ndarray, np.ndarray, str], at: np.ndarray, rotation: bool = False) -> np.ndarray:
+    """A channel's (K,) key times and (K, 1 or 3, W) key values sampled at `at` (S,) -> (S, W),
+    as its interpolation says (held at either end); LINEAR rotations (xyzw) by slerp."""
+    times, values, interpolation = track
+    if interpolation == "CUBICSPLINE":
+        points = values[:, 1]
+    else:
+        points = values[:, 0]
+    if len(times) == 1:
+        return np.repeat(points, len(at), axis=0)
+    k = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 2)
+    span = times[k + 1] - times[k]
+    s = np.clip((at - times[k]) / span, 0.0, 1.0)[:, None]
+    if interpolation == "STEP":
+        return np.where(at[:, None] >= times[k + 1][:, None], points[k + 1], points[k])
+    if interpolation == "LINEAR" and rotation:
+        a, b = quat_xyzw_to_wxyz(points[k]), quat_xyzw_to_wxyz(points[k + 1])
+        return quat_wxyz_to_xyzw(quat_wxyz_slerp(a, b, s[:, 0]))
+    if interpolation == "LINEAR":
+        return (1 - s) * points[k] + s * points[k + 1]
+    # Hermite between the keys, tangents scaled by the span (glTF's CUBICSPLINE).
+    out_tangent, in_tangent = values[k, 2] * span[:, None], values[k + 1, 0] * span[:, None]
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * points[k] + (s3 - 2 * s2 + s) * out_tangent
+            + (-2 * s3 + 3 * s2) * points[k + 1] + (s3 - s2) * in_tangent)
+
+
+def _frame_rate(doc: _Doc, anim: dict, where: str, tracks: dict) -> float:
     """The animation's frame rate: PoseGen's own files record it (extras.fps); otherwise from
-    the key spacing (30 for a single key)."""
+    the densest channel's key spacing, or 30 where keys are sparser than _DENSE_FPS (an
+    authored clip, sampled between its keys)."""
     extras = anim.get("extras")
     if isinstance(extras, dict) and "fps" in extras:
         fps = extras["fps"]
         if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not (np.isfinite(fps) and fps > 0):
             raise doc.fail(f"{where}.extras.fps", f"must be a positive number, got {fps!r}")
         return float(fps)
-    if len(key_times) < 2:
+    spacings = [float(np.median(np.diff(t))) for kind in tracks.values() for t, _, _ in kind.values() if len(t) > 1]
+    if not spacings or 1.0 / min(spacings) < _DENSE_FPS:
         return 30.0
-    return round(1.0 / float(np.median(np.diff(key_times))), 3)
+    return round(1.0 / min(spacings), 3)
+
+
+def _sample_times(tracks: dict, fps: float) -> np.ndarray:
+    """(T,) times at `fps` from the first key of any channel to the last."""
+    firsts = [t[0] for kind in tracks.values() for t, _, _ in kind.values()]
+    lasts = [t[-1] for kind in tracks.values() for t, _, _ in kind.values()]
+    start, end = float(min(firsts)), float(max(lasts))
+    return start + np.arange(int(round((end - start) * fps)) + 1) / fps

@@ -62,11 +62,11 @@ def _cmd_convert(args) -> int:
 
 
 def _cmd_preview(args) -> int:
-    from posegen.exporters.formats import read_motions
+    from posegen.exporters.formats import READ_EXTENSIONS, read_motions
     from posegen.exporters.preview import write_strip
     from posegen_core import datasets
 
-    if args.input.lower().endswith((".bvh", ".npz", ".glb")):
+    if args.input.lower().endswith(READ_EXTENSIONS):
         motions = read_motions(args.input, _retarget_options(args))
     else:
         clips = datasets.open_dataset(args.input)
@@ -250,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_guide_arguments(g)
     g.set_defaults(func=_cmd_generate)
 
-    c = sub.add_parser("convert", help="convert a motion file: .bvh (any known skeleton), .glb or .npz to .bvh, .glb or .npz")
+    c = sub.add_parser("convert", help="convert a motion file: .bvh or .glb (any known skeleton; .vrm, .vrma), or .npz to .bvh, .glb or .npz")
     c.add_argument("input")
     c.add_argument("output")
     _add_file_options(c)

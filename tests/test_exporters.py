@@ -162,6 +162,33 @@ def test_glb_node_trees_that_are_not_trees_are_refused(tmp_path, problem):
         read_glb(str(path))
 
 
+def test_glb_samplers_interpolate_as_gltf_says():
+    """LINEAR rotations by slerp (a quarter of the way through a 90-degree turn is 22.5
+    degrees, where component-wise blending gives 20.7), STEP holds the key before, CUBICSPLINE
+    is glTF's Hermite spline (it reproduces t^3 from its keys and tangents)."""
+    from posegen.exporters.gltf_reader import _sample
+
+    times = np.array([0.0, 1.0, 2.0])
+    turn = np.array([[[0.0, 0.0, 0.0, 1.0]], [[0.0, np.sin(np.pi / 4), 0.0, np.cos(np.pi / 4)]], [[0.0, 1.0, 0.0, 0.0]]])
+    q = _sample((times, turn, "LINEAR"), np.array([0.25]), rotation=True)[0]
+    assert np.degrees(2 * np.arctan2(q[1], q[3])) == pytest.approx(22.5, abs=1e-9)
+    steps = np.array([[[1.0]], [[2.0]], [[3.0]]])
+    assert _sample((times, steps, "STEP"), np.array([-1.0, 0.0, 0.99, 1.0, 1.5, 5.0]))[:, 0].tolist() == [1, 1, 1, 2, 2, 3]
+    cubic = np.stack([3 * times**2, times**3, 3 * times**2], axis=1)[..., None]  # in-tangent, value, out-tangent
+    at = np.linspace(-0.5, 2.5, 31)
+    assert np.allclose(_sample((times, cubic, "CUBICSPLINE"), at)[:, 0], np.clip(at, 0, 2) ** 3)
+
+
+def test_glb_sampler_with_an_unknown_interpolation_is_refused(tmp_path):
+    data = motions_to_glb(some_motion(), body=False)
+    gltf = glb_json(data)
+    gltf["animations"][0]["samplers"][3]["interpolation"] = "BEZIER"
+    path = tmp_path / "bad.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    with pytest.raises(GltfError, match="samplers\\[3\\].interpolation is 'BEZIER'; valid: LINEAR, STEP, CUBICSPLINE"):
+        read_glb(str(path))
+
+
 def test_unwritable_folder(tmp_path):
     """A read-only folder (root may write anywhere, except into sysfs)."""
     folder = "/sys" if os.geteuid() == 0 else str(tmp_path)

@@ -20,6 +20,7 @@ POSER = os.path.join(WILD, "threejs_pirouette_excerpt.bvh")
 ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
 FAIR_JUMP = os.path.join(WILD, "fair_jumping_excerpt.bvh")
 CMU_ASF = os.path.join(WILD, "cmu_asf_jumping_jacks_excerpt.bvh")
+VRMA = os.path.join(WILD, "threevrm_test.vrma")
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 
@@ -203,3 +204,33 @@ def test_cmu_capture_in_asf_names_maps_shoulder_to_the_upper_arm():
     assert above.all(axis=1).any() and not above.any(axis=1).all()  # hands up and down again
     assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()
     assert fk_error(m) < 1e-4
+
+
+def test_vrm_animation_reads_by_its_humanoid_map():
+    """three-vrm's test.vrma (a VRM animation, the VRM add-on for Blender's and by hand): the
+    nodes are placed by the file's VRMC_vrm_animation humanoid map, its 7 keys in 3 s sampled
+    at 30 fps (the rotations by slerp), its first frame kept: a T-pose 1.56 m tall on the
+    floor whose right arm swings down by 0.57 m at 0.5 s and back up by 1 s; the left arm stays
+    out. It round-trips through every format."""
+    (m,) = read_motions(VRMA)
+    decided = m.metadata["retarget"]
+    assert decided["joint_map"]["left_knee"] == "leftLowerLeg" and decided["joint_map"]["right_hand"] == "rightMiddleProximal"
+    assert decided["dropped_first_frame"] is False and decided["up"] == "y"
+    assert m.fps == 30.0 and m.num_frames == 91
+    j = m.joints
+    assert j[0, J["head"], 1] == pytest.approx(1.56, abs=0.01) and abs(j[..., 1].min()) < 1e-3
+    drop = j[:, J["right_wrist"], 1] - j[:, J["right_shoulder"], 1]
+    assert abs(drop[0]) < 1e-3 and drop[15] == pytest.approx(-0.574, abs=0.005) and np.abs(drop[30:]).max() < 1e-3
+    assert np.all(np.diff(drop[:16]) < 0)  # down steadily, between the keys too
+    assert np.abs(j[:, J["left_wrist"], 1] - j[:, J["left_shoulder"], 1]).max() < 1e-3
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all() and fk_error(m) < 1e-4
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
+def test_vrm_animation_round_trips_through_every_format(ext, tmp_path):
+    (original,) = read_motions(VRMA)
+    out = str(tmp_path / f"converted{ext}")
+    assert main(["convert", VRMA, out]) == 0
+    (back,) = read_motions(out)
+    assert back.num_frames == original.num_frames and np.abs(back.joints - original.joints).max() < 1e-4
+
