@@ -250,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_guide_arguments(g)
     g.set_defaults(func=_cmd_generate)
 
-    c = sub.add_parser("convert", help="convert a motion file: .bvh or .glb (any known skeleton; .vrm, .vrma), or .npz to .bvh, .glb or .npz")
+    c = sub.add_parser("convert", help="convert a motion file: .bvh, .glb (any known skeleton; .vrm, .vrma) or .npz to .bvh, .glb or .npz")
     c.add_argument("input")
     c.add_argument("output")
     _add_file_options(c)
