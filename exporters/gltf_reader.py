@@ -138,8 +138,8 @@ class _Doc:
 
 
 def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
-    """The motions of a .glb, one per animation that drives its skeleton, sampled at its key
-    times. A skeleton holding the 24 SMPL joints in PoseGen's names (SMPL or Mixamo), each
+    """The motions of a .glb, one per animation that drives its skeleton, sampled at its frame
+    rate (_frame_rate). A skeleton holding the 24 SMPL joints in PoseGen's names (SMPL or Mixamo), each
     with its SMPL children, reads as it stands; any other (or any, given `options`: a joint
     map, scale, up axis, as for BVH) is retarget.to_smpl24's, from its joints' world
     transforms: Y-up metres, facing +Z at frame 0."""
@@ -172,6 +172,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
     sub_parents = [order.index(parents[i]) if parents[i] >= 0 else -1 for i in order]
     rows = [order.index(j) for j in joints]
+    joints_rest = local_to_world_matrices(sub_parents, rest)[rows]
     motions = []
     for a, anim in enumerate(doc.items("animations")):
         where = f"animations[{a}]"
@@ -188,10 +189,9 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         if ours is not None:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
         else:
-            skeleton_rest = local_to_world_matrices(sub_parents, rest)[rows]
             motions.append(retarget.apply(
                 _posed_clip(path, [names[j] or f"node {j}" for j in joints], _skeleton_parents(joints, parents),
-                            world, skeleton_rest, fps), metadata=meta))
+                            world, joints_rest, fps), metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
