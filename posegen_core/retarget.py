@@ -90,10 +90,16 @@ POSER_MAP = _sided(  # Poser / DAZ figures (three.js's pirouette.bvh): no head j
      "collar": "{S}collar", "shoulder": "{S}shldr", "elbow": "{S}forearm", "wrist": "{S}hand", "hand": "{S}hand End Site"},
     "l", "r",
 )
+DAZ_GENESIS_MAP = _sided(  # DAZ's Genesis 3 and 8 figures (Diffeomorphic's import into Blender keeps the names)
+    {"pelvis": "hip", "spine1": "abdomenLower", "spine2": "abdomenUpper", "spine3": "chestUpper", "neck": "neckLower",
+     "head": "head", "hip": "{S}ThighBend", "knee": "{S}Shin", "ankle": "{S}Foot", "foot": "{S}Toe",
+     "collar": "{S}Collar", "shoulder": "{S}ShldrBend", "elbow": "{S}ForearmBend", "wrist": "{S}Hand", "hand": "{S}Mid1"},
+    "l", "r",
+)
 SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
 KNOWN_MAPS: dict[str, dict[str, str]] = {
     "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "cmu-asf": CMU_ASF_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
-    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "smpl": SMPL_MAP,
+    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "daz-genesis": DAZ_GENESIS_MAP, "smpl": SMPL_MAP,
 }
 END_SITE = " End Site"  # a map value "JOINT End Site" names the End Site below JOINT
 

@@ -89,7 +89,7 @@ def test_up_axis_is_detected_from_the_pose(up, tmp_path):
     np.testing.assert_allclose(back, m.joints, atol=1e-4)
 
 
-@pytest.mark.parametrize("naming", ["unreal", "rigify", "lafan1", "rigify-generated", "mixamo-no-namespace"])
+@pytest.mark.parametrize("naming", ["unreal", "rigify", "lafan1", "rigify-generated", "mixamo-no-namespace", "daz-genesis"])
 def test_other_naming_schemes_are_recognised(naming, tmp_path):
     """A PoseGen BVH renamed to another tool's joint names maps back to the same joints."""
     from posegen.exporters.bvh import motion_to_bvh_text
@@ -98,7 +98,8 @@ def test_other_naming_schemes_are_recognised(naming, tmp_path):
     text = motion_to_bvh_text(motion)
     source = {"unreal": retarget.UNREAL_MAP, "rigify": retarget.RIGIFY_MAP, "lafan1": retarget.LAFAN1_MAP,
               "rigify-generated": {k: "DEF-" + v for k, v in retarget.RIGIFY_MAP.items()},
-              "mixamo-no-namespace": {k: "mixamorig_" + v for k, v in retarget.MIXAMO_MAP.items()}}[naming]
+              "mixamo-no-namespace": {k: "mixamorig_" + v for k, v in retarget.MIXAMO_MAP.items()},
+              "daz-genesis": retarget.DAZ_GENESIS_MAP}[naming]
     for smpl in sorted(JOINT_NAMES, key=len, reverse=True):
         target = source.get(smpl, f"extra_{smpl}")
         text = text.replace(f"JOINT {smpl}\n", f"JOINT {target}\n").replace(f"ROOT {smpl}\n", f"ROOT {target}\n")
