@@ -32,7 +32,7 @@ bl_info = {
 
 import bpy  # noqa: E402
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
-from bpy_extras.io_utils import ExportHelper  # noqa: E402
+from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
 
 from . import operations  # noqa: E402
 
@@ -225,6 +225,35 @@ class POSEGEN_OT_generate_on_character(_SteppedOperator):
                                                       self.seed, _fps(s), foot_lock=self.foot_lock)
 
 
+class POSEGEN_OT_motion_file_on_character(bpy.types.Operator, ImportHelper):
+    """Key a motion file (BVH or glTF of any skeleton PoseGen recognises, a VRM animation, a PoseGen
+    .npz) on the selected character's armature through its bone map, as Generate on character
+    keys a generated motion; the earlier action is kept"""
+    bl_idname = "posegen.motion_file_on_character"
+    bl_label = "Motion file on character"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: StringProperty(default="*.bvh;*.glb;*.vrm;*.vrma;*.npz", options={"HIDDEN"})
+    foot_lock: BoolProperty(name="Foot lock", default=False)
+
+    @classmethod
+    def poll(cls, context):
+        return context.active_object is not None and context.active_object.type == "ARMATURE"
+
+    def execute(self, context):
+        s = _settings(context)
+        fps = None if s.fps_mode != "CUSTOM" else s.fps
+        try:
+            steps = operations.motion_file_on_character_steps(context, context.active_object, self.filepath, fps,
+                                                              own_rate=s.fps_mode == "MODEL", foot_lock=self.foot_lock)
+            message = operations.run_steps(steps)
+        except operations.USER_ERRORS as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+
 class POSEGEN_OT_interpolate(_SteppedOperator):
     """Latent interpolation from one action to another, one rig per step"""
     bl_idname = "posegen.interpolate"
@@ -357,6 +386,10 @@ class POSEGEN_OT_export_guides(_ExportOperator):
         return operations.export_guides(context, context.active_object, path, options, scene_camera=self.camera == "SCENE")
 
 
+def _import_menu(self, context):
+    self.layout.operator(POSEGEN_OT_motion_file_on_character.bl_idname, text="PoseGen: motion file onto character")
+
+
 def _export_menu(self, context):
     self.layout.operator(POSEGEN_OT_export_bvh.bl_idname, text="PoseGen motion (.bvh)")
     self.layout.operator(POSEGEN_OT_export_glb.bl_idname, text="PoseGen motion (.glb)")
@@ -401,6 +434,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
             if len(obj.posegen_bones):
                 box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
             box.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
+            box.operator(POSEGEN_OT_motion_file_on_character.bl_idname, icon="FILE_MOVIE")
         box = self.layout.box()
         box.label(text="Interpolate")
         box.prop(s, "to_action")
@@ -423,7 +457,8 @@ class POSEGEN_PT_panel(bpy.types.Panel):
 
 
 CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate,
-           POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
+           POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_OT_motion_file_on_character,
+           POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
            POSEGEN_OT_export_glb, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
 
@@ -435,9 +470,11 @@ def register():
     bpy.types.Object.posegen_bones = CollectionProperty(type=POSEGEN_PG_bone_pair)
     bpy.types.Object.posegen_bone_index = IntProperty()
     bpy.types.TOPBAR_MT_file_export.append(_export_menu)
+    bpy.types.TOPBAR_MT_file_import.append(_import_menu)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(_import_menu)
     bpy.types.TOPBAR_MT_file_export.remove(_export_menu)
     del bpy.types.Object.posegen_bone_index
     del bpy.types.Object.posegen_bones

@@ -190,15 +190,38 @@ def generate_on_character_steps(context, obj, action: str, style: str | None, fr
     from . import character
 
     character.check_target(obj)
-    bone_map = character.bone_map_of(obj)
     motion = generator(model).generate(action, n=1, frames=frames, seed=seed, style=style)[0]
+    return (yield from _key_on_character(context, obj, motion, f"{action} (PoseGen)", fps, foot_lock))
+
+
+def motion_file_on_character_steps(context, obj, path: str, fps: float | None = None, own_rate: bool = False,
+                                   foot_lock: bool = False) -> Steps:
+    """Key the first motion of a file (BVH or glTF of any skeleton the retargeting knows, VRM
+    animations, PoseGen's .npz) on the user's armature as generate_on_character_steps keys a
+    generated one: motion capture onto a character. own_rate: the scene takes the file's rate."""
+    import os
+
+    from posegen.exporters.formats import read_motions
+
+    from . import character
+
+    character.check_target(obj)
+    motion = read_motions(path)[0]
+    name = motion.metadata.get("animation") or os.path.splitext(os.path.basename(path))[0]
+    return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", motion.fps if own_rate else fps, foot_lock))
+
+
+def _key_on_character(context, obj, motion: Motion, name: str, fps: float | None, foot_lock: bool) -> Steps:
+    from . import character
+
+    bone_map = character.bone_map_of(obj)
     with _undo_on_error(context):
         (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
-        yield from character.key_on_character(obj, motion, bone_map, context.scene.frame_start, f"{action} (PoseGen)")
+        yield from character.key_on_character(obj, motion, bone_map, context.scene.frame_start, name)
         if not obj.posegen_bones:
             character.keep_bone_map(obj, bone_map)
         _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
-    return f"{action} on {obj.name} ({len(bone_map)} bones mapped)"
+    return f"{name.removesuffix(' (PoseGen)')} on {obj.name} ({len(bone_map)} bones mapped)"
 
 
 def output_path(path: str) -> str:

@@ -321,6 +321,23 @@ def character_run(built, tmp_path_factory, request):
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
+def _worst_bone_direction_error(motion, heads, tails, names, bone_map) -> float:
+    """Degrees: the largest angle between a mapped bone (head to tail, Blender's world) and its
+    SMPL joint's bone in the motion (to its child; the pelvis to spine1, spine3 to the neck)."""
+    worst = 0.0
+    for j, bone in bone_map.items():
+        child = {"pelvis": "spine1", "spine3": "neck"}.get(j) or next(
+            (c for c in JOINT_NAMES if PARENTS[JOINT_NAMES.index(c)] == JOINT_NAMES.index(j)), None)
+        if child is None or (j == "spine3" and "spine3" not in bone_map):
+            continue
+        source = (motion.joints[:, JOINT_NAMES.index(child)] - motion.joints[:, JOINT_NAMES.index(j)]) @ Y_UP_TO_Z_UP.T
+        b = names.index(bone)
+        target = tails[:, b] - heads[:, b]
+        cos = np.sum(source * target, -1) / np.linalg.norm(source, axis=-1) / np.linalg.norm(target, axis=-1)
+        worst = max(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
+    return worst
+
+
 @pytest.mark.parametrize("which", ["rigify", "mixamo"])
 def test_generated_walk_retargets_onto_characters(character_run, which):
     """On the 159-bone metarig and the Mixamo-named armature (A-pose, random rolls, cm bones in
@@ -337,18 +354,7 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     names, heads, tails = rep["pose_bones"], np.asarray(rep["heads"]), np.asarray(rep["tails"])
     bone_map = rep["bone_map"]
     assert len(bone_map) >= 22 and bone_map["left_knee"] in names
-    worst = 0.0
-    for j, bone in bone_map.items():
-        child = {"pelvis": "spine1", "spine3": "neck"}.get(j) or next(
-            (c for c in JOINT_NAMES if PARENTS[JOINT_NAMES.index(c)] == JOINT_NAMES.index(j)), None)
-        if child is None or (j == "spine3" and "spine3" not in bone_map):
-            continue
-        source = (motion.joints[:, JOINT_NAMES.index(child)] - motion.joints[:, JOINT_NAMES.index(j)]) @ Y_UP_TO_Z_UP.T
-        b = names.index(bone)
-        target = tails[:, b] - heads[:, b]
-        cos = np.sum(source * target, -1) / np.linalg.norm(source, axis=-1) / np.linalg.norm(target, axis=-1)
-        worst = max(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max()))
-    assert worst < 0.01, worst
+    assert _worst_bone_direction_error(motion, heads, tails, names, bone_map) < 0.01
     sk = rep["skeleton"]
     skeleton = Skeleton(tuple(sk["names"]), np.asarray(sk["parents"]), np.asarray(sk["heads"]), np.asarray(sk["tails"]),
                         np.asarray(sk["rest"]))
@@ -363,6 +369,26 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     travel = np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1)
     assert (travel > 1.0).all(), travel  # both feet travel over a metre in 2 s
     assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2
+
+
+def test_a_motion_file_keys_onto_a_character(character_run):
+    """Motion file on character: CMU's walk (BVH from the wild, 120 fps) keyed on the
+    Mixamo-named character through the same retargeting (every mapped bone within 0.01
+    degrees of the file's, read as `posegen convert` reads it), the scene at the file's rate;
+    a file that is not a motion is refused by name and changes nothing."""
+    from posegen.exporters.formats import read_motions
+
+    rep = character_run[0]
+    assert rep["file_on_character"] == [True, ""]
+    run = rep["file_character"]
+    (motion,) = read_motions(os.path.join(ROOT, "tests", "data", "wild", "cmu_07_01_walk_excerpt.bvh"))
+    assert motion.fps == pytest.approx(120.0, abs=0.01) and run["fps"] == pytest.approx(motion.fps, rel=1e-6)
+    assert motion.num_frames == 25 and run["action"].startswith("cmu_07_01_walk_excerpt")
+    worst = _worst_bone_direction_error(motion, np.asarray(run["heads"]), np.asarray(run["tails"]), run["pose_bones"],
+                                        run["bone_map"])
+    assert worst < 0.01, worst
+    ok, message = rep["bad_file_on_character"]
+    assert not ok and "SOURCE.md: unknown file type '.md'" in message and rep["bad_file_unchanged"]
 
 
 def test_mixamo_joints_land_on_the_generated_walk(character_run):

@@ -169,4 +169,23 @@ bpy.ops.wm.open_mainfile(filepath=saved)
 report["map_after_reload"] = {p.joint: p.bone for p in bpy.data.objects[metarig_name].posegen_bones if p.bone}
 report["fps"] = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
 report["frame_start"] = bpy.context.scene.frame_start
+
+# Motion capture from a file onto the character: CMU's walk (a BVH from the wild, 120 fps, which
+# the scene takes on), then a file that is not a motion (refused, nothing changed).
+scene = bpy.context.scene
+character = bpy.data.objects["Mixamo character"]
+select(character)
+scene.posegen.fps_mode = "MODEL"
+bpy.ops.posegen.detect_bone_map()  # the map edited wrong above, detected again
+wild = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data", "wild")
+report["file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character,
+                                     filepath=os.path.join(wild, "cmu_07_01_walk_excerpt.bvh"))
+heads, tails = posed(character, range(scene.frame_start, scene.frame_start + 25))
+report["file_character"] = {"heads": heads, "tails": tails, "pose_bones": [b.name for b in character.pose.bones],
+                            "bone_map": {p.joint: p.bone for p in character.posegen_bones if p.bone},
+                            "fps": scene.render.fps / scene.render.fps_base, "action": character.animation_data.action.name}
+actions_before = len(bpy.data.actions)
+report["bad_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character, filepath=os.path.join(wild, "SOURCE.md"))
+report["bad_file_unchanged"] = (len(bpy.data.actions) == actions_before
+                                and character.animation_data.action.name == report["file_character"]["action"])
 print("REPORT" + json.dumps(report))
