@@ -15,9 +15,10 @@ import struct
 
 import numpy as np
 
+from posegen_core.bvh import MAX_ABS_VALUE
 from posegen_core.kinematics import local_to_world_matrices
 from posegen_core.motion import Motion
-from posegen_core.retarget import PosedClip, RetargetOptions
+from posegen_core.retarget import PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
 from posegen_core.rotations import (
     matrix_to_quat_wxyz,
     quat_wxyz_sign_continuous,
@@ -36,6 +37,7 @@ _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
 _PATHS = {"translation": 3, "rotation": 4, "scale": 3}  # the animated node properties, and their widths
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+_MIN_VOLUME = 1e-18  # |det| of a joint's world 3x3: a scale of 1e-6 on every axis, far below any real rig
 _DENSE_FPS = 10.0  # keys at least this often are a baked clip's frames; sparser ones are sampled at 30 fps
 # VRM's humanoid bones (the VRM 0.x and 1.0 avatars' and VRM animations' own map of their nodes)
 # at the SMPL joints; VRM has no bone at SMPL's hand joint, the middle finger's base stands in.
@@ -173,6 +175,15 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     sub_parents = [order.index(parents[i]) if parents[i] >= 0 else -1 for i in order]
     rows = [order.index(j) for j in joints]
     joints_rest = local_to_world_matrices(sub_parents, rest)[rows]
+    joint_names = [names[j] or f"node {j}" for j in joints]
+    if ours is None:  # only the joints the map takes must be well placed; the map is found once
+        wanted = retarget.joint_map or detect_joint_map(joint_names, path)
+        found = resolve_joint_map(wanted, joint_names)
+        retarget = dataclasses.replace(retarget, joint_map={**wanted, **found})  # a name not found: retargeting says so
+        used = sorted({joint_names.index(n) for n in found.values()})
+    else:
+        used = list(range(len(joints)))
+    _check_world(doc, joints_rest[None, used], [joints[u] for u in used], names, "the rest pose")
     motions = []
     for a, anim in enumerate(doc.items("animations")):
         where = f"animations[{a}]"
@@ -185,16 +196,30 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         key_times = _sample_times(tracks, fps)
         local = _local_matrices(doc, nodes, order, rest, tracks, key_times)
         world = local_to_world_matrices(sub_parents, local)[:, rows]
+        _check_world(doc, world[:, used], [joints[u] for u in used], names, where)
         meta = {"source": path, "animation": str(anim.get("name", f"animation {a}"))}
         if ours is not None:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
         else:
             motions.append(retarget.apply(
-                _posed_clip(path, [names[j] or f"node {j}" for j in joints], _skeleton_parents(joints, parents),
-                            world, joints_rest, fps), metadata=meta))
+                _posed_clip(path, joint_names, _skeleton_parents(joints, parents), world, joints_rest, fps), metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
+
+
+def _check_world(doc: _Doc, world: np.ndarray, joints: list[int], names: list[str], where: str) -> None:
+    """The joints' world transforms (T, J, 4, 4) place them within MAX_ABS_VALUE of the origin
+    and keep them apart: a zero scale (or one beyond the values' precision) collapses a joint's
+    bones to a point."""
+    reach = np.abs(world[..., :3, 3]).max(axis=(0, 2))
+    volume = np.abs(np.linalg.det(world[..., :3, :3])).min(axis=0)
+    for k, j in enumerate(joints):
+        label = f"nodes[{j}] ({names[j] or 'unnamed'})"
+        if not reach[k] <= MAX_ABS_VALUE:
+            raise doc.fail(label, f"lies {reach[k]:.3g} from the origin in {where}; PoseGen reads scenes within {MAX_ABS_VALUE:g}")
+        if not volume[k] > _MIN_VOLUME:
+            raise doc.fail(label, f"is scaled to nothing in {where} (a zero scale on it or above it)")
 
 
 def _vrm_nodes(doc: _Doc, count: int) -> dict[str, int]:
@@ -376,7 +401,8 @@ def _posed_clip(path: str, names: list[str], parents: list[int], world: np.ndarr
     (T, J, 4, 4) and rest world transforms (J, 4, 4)."""
     def unscaled(m: np.ndarray) -> np.ndarray:
         r = m[..., :3, :3]
-        return r / np.linalg.norm(r, axis=-2, keepdims=True)
+        norms = np.linalg.norm(r, axis=-2, keepdims=True)
+        return r / np.where(norms > 0, norms, 1.0)  # a joint no map takes may be scaled to nothing
 
     rest_r, rest_p = unscaled(rest), rest[:, :3, 3]
     from_parent = np.array([rest_p[j] - (rest_p[p] if p >= 0 else 0.0) for j, p in enumerate(parents)])

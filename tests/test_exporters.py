@@ -189,6 +189,33 @@ def test_glb_sampler_with_an_unknown_interpolation_is_refused(tmp_path):
         read_glb(str(path))
 
 
+@pytest.mark.parametrize("case", ["hidden helper", "mapped joint", "far away"])
+def test_glb_joints_scaled_to_nothing_or_far_away(tmp_path, case):
+    """A helper bone scaled to nothing (as riggers hide bones) is no obstacle; a mapped joint
+    scaled to nothing, or a skeleton 1e30 from the origin, is refused naming the node."""
+    data = motions_to_glb(_walk(), body=False)
+    gltf = glb_json(data)
+    for node in gltf["nodes"]:
+        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    if case == "hidden helper":
+        gltf["nodes"][JOINT_NAMES.index("left_hand")]["scale"] = [0.0, 0.0, 0.0]  # helper_left_hand: no map takes it
+    elif case == "mapped joint":
+        gltf["nodes"][JOINT_NAMES.index("left_knee")]["scale"] = [0.0, 0.0, 0.0]
+    else:
+        gltf["nodes"][0]["translation"] = [1e30, 0.0, 0.0]
+    path = tmp_path / "odd.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    if case == "hidden helper":
+        (motion,) = read_glb(str(path))
+        assert np.isfinite(motion.joints).all() and motion.num_frames == 30
+    elif case == "mapped joint":
+        with pytest.raises(GltfError, match="nodes\\[4\\] \\(calf_l\\) is scaled to nothing"):
+            read_glb(str(path))
+    else:
+        with pytest.raises(GltfError, match="nodes\\[0\\] \\(pelvis\\) lies 1e\\+30 from the origin"):
+            read_glb(str(path))
+
+
 def test_unwritable_folder(tmp_path):
     """A read-only folder (root may write anywhere, except into sysfs)."""
     folder = "/sys" if os.geteuid() == 0 else str(tmp_path)
