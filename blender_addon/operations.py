@@ -4,6 +4,7 @@ scene is as it was."""
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Generator as StepGenerator
 from collections.abc import Iterator
 from typing import TypeVar
@@ -199,8 +200,6 @@ def motion_file_on_character_steps(context, obj, path: str, fps: float | None = 
     """Key the first motion of a file (BVH or glTF of any skeleton the retargeting knows, VRM
     animations, PoseGen's .npz) on the user's armature as generate_on_character_steps keys a
     generated one: motion capture onto a character. own_rate: the scene takes the file's rate."""
-    import os
-
     from posegen.exporters.formats import read_motions
 
     from . import character
