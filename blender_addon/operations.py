@@ -226,8 +226,6 @@ def _key_on_character(context, obj, motion: Motion, name: str, fps: float | None
 def output_path(path: str) -> str:
     """An export path as the user typed it: `//` is the .blend file's folder (refused while the
     file is unsaved, as it has no folder yet), `~` the home folder."""
-    import os
-
     if path.startswith("//") and not bpy.data.filepath:
         raise FormatError(f"{path!r} is relative to the .blend file, which is not saved yet; save it or give a full path")
     return os.path.expanduser(bpy.path.abspath(path))
