@@ -31,17 +31,34 @@ def _cmd_generate(args) -> int:
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
     bvh_options, guide_options = _bvh_options(args), _guide_options(args)
     gen = Generator.load(args.model)
-    motions = gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style)
-    if args.foot_lock:
-        from posegen_core.footlock import foot_lock
-
-        motions = [foot_lock(m) for m in motions]
+    motions = _foot_locked(gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style),
+                           args.foot_lock)
     os.makedirs(args.out, exist_ok=True)
     stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
     title = None if args.no_preview else f"{args.action} ({gen.variant}, seed {args.seed})"
     written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body,
                             guides=guide_options, preview_title=title)
     for p in written:
+        print(p)
+    return 0
+
+
+def _foot_locked(motions: list, lock: bool) -> list:
+    if not lock:
+        return motions
+    from posegen_core.footlock import foot_lock
+
+    return [foot_lock(m) for m in motions]
+
+
+def _cmd_guides(args) -> int:
+    from posegen.exporters.formats import read_motions, write_motions
+
+    guides = _guide_options(args)  # before any work, so a bad flag writes nothing
+    motions = _foot_locked(read_motions(args.input, _retarget_options(args)), args.foot_lock)
+    os.makedirs(args.out, exist_ok=True)
+    stem = os.path.splitext(os.path.basename(args.input))[0]
+    for p in write_motions(motions, args.out, stem, ["openpose"], guides=guides):
         print(p)
     return 0
 
@@ -256,6 +273,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_file_options(c)
     _add_retarget_options(c)
     c.set_defaults(func=_cmd_convert)
+
+    gd = sub.add_parser("guides", help="pose guides for video models (OpenPose JSON, DWPose images, ...) of a motion file: "
+                                       ".bvh, .glb (any known skeleton; .vrm, .vrma) or .npz")
+    gd.add_argument("input")
+    gd.add_argument("--out", default="out")
+    gd.add_argument("--foot-lock", action="store_true", help="pin planted feet first")
+    add_guide_arguments(gd)
+    _add_retarget_options(gd)
+    gd.set_defaults(func=_cmd_guides)
 
     v = sub.add_parser("preview", help="stick-figure strip of a .bvh, .glb or .npz motion file, or a dataset clip")
     v.add_argument("input")

@@ -212,3 +212,32 @@ def test_cli_writes_champs_folders_and_the_video(tmp_path):
     assert camera["mode"] == "orbit" and len(camera["cameras"]) == 20 and camera["reference"]["box"] == [60, 40, 200, 360]
     assert main(["generate", "--action", "walk", "--format", "openpose", "--out", str(tmp_path / "x"),
                  "--guide-box", "1,2,3"]) == 2
+
+
+def test_cli_guides_of_a_motion_file_from_another_tool(tmp_path, capsys):
+    """`posegen guides`: three-vrm's VRM animation as DWPose guides, the person's right wrist
+    (DWPose keypoint 4) swinging down and back up as the file's right arm does; bad flags and
+    missing files write nothing."""
+    from posegen.cli import main
+
+    vrma = os.path.join(os.path.dirname(__file__), "data", "wild", "threevrm_test.vrma")
+    out = tmp_path / "out"
+    assert main(["guides", vrma, "--out", str(out), "--guide-size", "384x512", "--guide-camera", "follow"]) == 0
+    folder = out / "threevrm_test_000_openpose"
+    assert len(os.listdir(folder / "dwpose")) == len(os.listdir(folder / "coco18")) == 91
+    assert "threevrm_test_000_openpose/coco18/frame_000000_keypoints.json" in json.load(open(out / "threevrm_test.manifest.json"))["files"]
+
+    def right_wrist_and_shoulder_y(frame: int) -> tuple[float, float]:
+        person = json.load(open(folder / "coco18" / f"frame_{frame:06d}_keypoints.json"))["people"][0]["pose_keypoints_2d"]
+        return person[4 * 3 + 1], person[2 * 3 + 1]
+
+    wrist, shoulder = right_wrist_and_shoulder_y(0)
+    assert abs(wrist - shoulder) < 2  # arms out (image y grows downwards)
+    wrist, shoulder = right_wrist_and_shoulder_y(15)
+    assert wrist - shoulder > 100  # the right hand down at 0.5 s
+    wrist, shoulder = right_wrist_and_shoulder_y(45)
+    assert abs(wrist - shoulder) < 2
+    assert main(["guides", vrma, "--out", str(tmp_path / "bad"), "--guide-size", "12"]) == 2
+    assert main(["guides", str(tmp_path / "missing.bvh"), "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+    assert "--guide-size must look like" in capsys.readouterr().err
