@@ -38,6 +38,7 @@ _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
 _PATHS = {"translation": 3, "rotation": 4, "scale": 3}  # the animated node properties, and their widths
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 _MIN_VOLUME = 1e-18  # |det| of a joint's world 3x3: a scale of 1e-6 on every axis, far below any real rig
+MAX_FRAMES = 200_000  # frames sampled from one animation: 1.9 hours at 30 fps, 28 minutes at 120
 _DENSE_FPS = 10.0  # keys at least this often are a baked clip's frames; sparser ones are sampled at 30 fps
 # VRM's humanoid bones (the VRM 0.x and 1.0 avatars' and VRM animations' own map of their nodes)
 # at the SMPL joints; VRM has no bone at SMPL's hand joint, the middle finger's base stands in.
@@ -151,7 +152,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     except IsADirectoryError:
         raise GltfError(f"{path}: is a folder, not a .glb file") from None
     nodes = doc.items("nodes")
-    parents = _node_parents(doc, nodes)
+    parents, depth = _node_tree(doc, nodes)
     names = [n.get("name", "") if isinstance(n, dict) else "" for n in nodes]
     skeleton = _skeleton(doc, len(nodes))
     vrm = _vrm_nodes(doc, len(nodes))
@@ -163,40 +164,42 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     ours = None if options not in (None, RetargetOptions()) else _our_joints(doc, names)
     # A glTF animation is an authored clip: its first frame is never a capture's reference pose.
     retarget = dataclasses.replace(options or RetargetOptions(), keep_first_frame=True)
-    joints = ours if ours is not None else skeleton
+    if ours is not None:
+        joints = ours
+    else:  # only the nodes the map takes are sampled (a skin may hold hundreds); the map is found once
+        skeleton_names = [names[j] or f"node {j}" for j in skeleton]
+        wanted = retarget.joint_map or detect_joint_map(skeleton_names, path)
+        found = resolve_joint_map(wanted, skeleton_names)
+        retarget = dataclasses.replace(retarget, joint_map={**wanted, **found})  # a name not found: retargeting says so
+        taken = set(found.values())
+        joints = [j for j, name in zip(skeleton, skeleton_names) if name in taken]
+    joint_names = [names[j] or f"node {j}" for j in joints]
     # The joints and every node above them, parents before children.
     needed: set[int] = set()
     for j in joints:
         while j >= 0 and j not in needed:
             needed.add(j)
             j = parents[j]
-    order = _parents_first(sorted(needed), parents)
+    order = sorted(needed, key=lambda i: (depth[i], i))
+    place = {i: k for k, i in enumerate(order)}
     rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
-    sub_parents = [order.index(parents[i]) if parents[i] >= 0 else -1 for i in order]
-    rows = [order.index(j) for j in joints]
+    sub_parents = [place[parents[i]] if parents[i] >= 0 else -1 for i in order]
+    rows = [place[j] for j in joints]
     joints_rest = local_to_world_matrices(sub_parents, rest)[rows]
-    joint_names = [names[j] or f"node {j}" for j in joints]
-    if ours is None:  # only the joints the map takes must be well placed; the map is found once
-        wanted = retarget.joint_map or detect_joint_map(joint_names, path)
-        found = resolve_joint_map(wanted, joint_names)
-        retarget = dataclasses.replace(retarget, joint_map={**wanted, **found})  # a name not found: retargeting says so
-        used = sorted({joint_names.index(n) for n in found.values()})
-    else:
-        used = list(range(len(joints)))
-    _check_world(doc, joints_rest[None, used], [joints[u] for u in used], names, "the rest pose")
+    _check_world(doc, joints_rest[None], joints, names, "the rest pose")
     motions = []
     for a, anim in enumerate(doc.items("animations")):
         where = f"animations[{a}]"
         if not isinstance(anim, dict):
             raise doc.fail(where, "must be an object")
-        tracks = _animation_tracks(doc, anim, where, order)
+        tracks = _animation_tracks(doc, anim, where, place)
         if not any(tracks.values()):
             continue
         fps = _frame_rate(doc, anim, where, tracks)
-        key_times = _sample_times(tracks, fps)
+        key_times = _sample_times(tracks, fps, f"{doc.path}: {where}")
         local = _local_matrices(doc, nodes, order, rest, tracks, key_times)
         world = local_to_world_matrices(sub_parents, local)[:, rows]
-        _check_world(doc, world[:, used], [joints[u] for u in used], names, where)
+        _check_world(doc, world, joints, names, where)
         meta = {"source": path, "animation": str(anim.get("name", f"animation {a}"))}
         if ours is not None:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
@@ -260,8 +263,9 @@ def _unique(names: list[str]) -> list[str]:
     return [n if n and seen[n] == 1 else f"{n or 'node'} {i}" for i, n in enumerate(names)]
 
 
-def _node_parents(doc: _Doc, nodes: list) -> list[int]:
-    """(N,) each node's parent, -1 for roots; a node with two parents or a cycle is an error."""
+def _node_tree(doc: _Doc, nodes: list) -> tuple[list[int], list[int]]:
+    """(N,) each node's parent (-1 for roots) and depth below its root; a node with two
+    parents, or in a cycle of children, is an error."""
     parents = [-1] * len(nodes)
     for i, node in enumerate(nodes):
         if not isinstance(node, dict):
@@ -272,37 +276,30 @@ def _node_parents(doc: _Doc, nodes: list) -> list[int]:
             if parents[c] >= 0:
                 raise doc.fail(f"nodes[{c}]", f"has two parents (nodes {parents[c]} and {i})")
             parents[c] = i
-    for i in range(len(nodes)):  # walking up from every node must end at a root
-        seen, j = set(), i
-        while j >= 0:
-            if j in seen:
-                raise doc.fail(f"nodes[{i}]", "is its own ancestor (a cycle of children)")
-            seen.add(j)
-            j = parents[j]
-    return parents
-
-
-def _parents_first(nodes: list[int], parents: list[int]) -> list[int]:
-    depth = {}
-    for i in nodes:
-        d, j = 0, parents[i]
-        while j >= 0:
-            d, j = d + 1, parents[j]
-        depth[i] = d
-    return sorted(nodes, key=lambda i: (depth[i], i))
+    depth = [0 if p < 0 else -1 for p in parents]
+    level = [i for i, p in enumerate(parents) if p < 0]
+    while level:  # down from the roots; a node never reached hangs in a cycle
+        level = [c for i in level for c in nodes[i].get("children", []) if depth[c] < 0]
+        for c in level:
+            depth[c] = depth[parents[c]] + 1
+    if -1 in depth:
+        raise doc.fail(f"nodes[{depth.index(-1)}]", "is its own ancestor (a cycle of children)")
+    return parents, depth
 
 
 def _skeleton(doc: _Doc, count: int) -> list[int]:
     """The skeleton's nodes: every skin's joints (in order, once each), or every node where the
     file has no skin."""
     joints: list[int] = []
+    seen: set[int] = set()
     for s, skin in enumerate(doc.items("skins")):
         if not isinstance(skin, dict):
             raise doc.fail(f"skins[{s}]", "must be an object")
         for j in doc.field(skin, "joints", f"skins[{s}]", list):
             if not isinstance(j, int) or isinstance(j, bool) or not 0 <= j < count:
                 raise doc.fail(f"skins[{s}].joints", f"refers to node {j!r}, which does not exist ({count} in the file)")
-            if j not in joints:
+            if j not in seen:
+                seen.add(j)
                 joints.append(j)
     return joints or list(range(count))
 
@@ -322,12 +319,13 @@ def _our_joints(doc: _Doc, names: list[str]) -> list[int] | None:
 
 def _skeleton_parents(joints: list[int], parents: list[int]) -> list[int]:
     """Each joint's nearest ancestor among the joints (its index there), -1 for none."""
+    place = {j: k for k, j in enumerate(joints)}
     out = []
     for j in joints:
         p = parents[j]
-        while p >= 0 and p not in joints:
+        while p >= 0 and p not in place:
             p = parents[p]
-        out.append(joints.index(p) if p >= 0 else -1)
+        out.append(place[p] if p >= 0 else -1)
     return out
 
 
@@ -401,8 +399,7 @@ def _posed_clip(path: str, names: list[str], parents: list[int], world: np.ndarr
     (T, J, 4, 4) and rest world transforms (J, 4, 4)."""
     def unscaled(m: np.ndarray) -> np.ndarray:
         r = m[..., :3, :3]
-        norms = np.linalg.norm(r, axis=-2, keepdims=True)
-        return r / np.where(norms > 0, norms, 1.0)  # a joint no map takes may be scaled to nothing
+        return r / np.linalg.norm(r, axis=-2, keepdims=True)  # never zero: _check_world
 
     rest_r, rest_p = unscaled(rest), rest[:, :3, 3]
     from_parent = np.array([rest_p[j] - (rest_p[p] if p >= 0 else 0.0) for j, p in enumerate(parents)])
@@ -421,9 +418,9 @@ def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -
     return out
 
 
-def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> dict[str, dict]:
+def _animation_tracks(doc: _Doc, anim: dict, where: str, place: dict[int, int]) -> dict[str, dict]:
     """{"translation": {k: (times, values, interpolation)}, "rotation": {...}, "scale": {...}} of
-    the channels that animate the nodes `index` (k: the node's place there); values (K, 1, W),
+    the channels that animate the nodes of `place` (k: place[node]); values (K, 1, W),
     or (K, 3, W) for CUBICSPLINE (in-tangent, value, out-tangent)."""
     tracks: dict[str, dict[int, tuple[np.ndarray, np.ndarray, str]]] = {kind: {} for kind in _PATHS}
     samplers = doc.field(anim, "samplers", where, list)
@@ -433,7 +430,7 @@ def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> di
             raise doc.fail(ch_where, "must be an object")
         target = doc.field(ch, "target", ch_where, dict)
         node, kind = target.get("node"), target.get("path")
-        if node not in index or kind not in _PATHS:
+        if not isinstance(node, int) or node not in place or kind not in _PATHS:
             continue  # another node's, or morph target weights: nothing of the skeleton
         s = doc.field(ch, "sampler", ch_where, int, minimum=0)
         if s >= len(samplers) or not isinstance(samplers[s], dict):
@@ -456,7 +453,7 @@ def _animation_tracks(doc: _Doc, anim: dict, where: str, index: list[int]) -> di
             if (norms < 1e-6).any():
                 raise doc.fail(f"{s_where}.output", "holds a zero rotation quaternion")
             values[:, per_key // 2] /= norms[:, None]
-        tracks[kind][index.index(node)] = (times[:, 0], values, interpolation)
+        tracks[kind][place[node]] = (times[:, 0], values, interpolation)
     return tracks
 
 
@@ -503,9 +500,13 @@ def _frame_rate(doc: _Doc, anim: dict, where: str, tracks: dict) -> float:
     return round(1.0 / min(spacings), 3)
 
 
-def _sample_times(tracks: dict, fps: float) -> np.ndarray:
+def _sample_times(tracks: dict, fps: float, where: str) -> np.ndarray:
     """(T,) times at `fps` from the first key of any channel to the last."""
     firsts = [t[0] for kind in tracks.values() for t, _, _ in kind.values()]
     lasts = [t[-1] for kind in tracks.values() for t, _, _ in kind.values()]
     start, end = float(min(firsts)), float(max(lasts))
-    return start + np.arange(int(round((end - start) * fps)) + 1) / fps
+    count = int(round((end - start) * fps)) + 1
+    if count > MAX_FRAMES:
+        raise GltfError(f"{where} lasts {end - start:.6g} s: {count} frames at {fps:g} fps, beyond the {MAX_FRAMES} "
+                        "PoseGen reads from one animation")
+    return start + np.arange(count) / fps

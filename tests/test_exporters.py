@@ -216,6 +216,43 @@ def test_glb_joints_scaled_to_nothing_or_far_away(tmp_path, case):
             read_glb(str(path))
 
 
+def test_glb_with_a_deep_tree_of_helpers_and_an_endless_animation(tmp_path):
+    """20,000 helper nodes chained below a hand (in the skin, as a hostile or careless file may
+    have them) read as the walk they hang from; an animation whose keys span 1e7 s is refused
+    before anything the size of its frames is made."""
+    motion = _walk()
+    data = motions_to_glb(motion, body=False)
+    gltf = glb_json(data)
+    for node in gltf["nodes"]:
+        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    first = len(gltf["nodes"])
+    chain = [{"name": f"chain_{k}", "translation": [0.0, 0.001, 0.0], "children": [first + k + 1]} for k in range(20_000)]
+    chain[-1].pop("children")
+    gltf["nodes"] += chain
+    gltf["nodes"][JOINT_NAMES.index("left_wrist")].setdefault("children", []).append(first)
+    gltf["skins"] = [{"joints": list(range(len(gltf["nodes"])))}]
+    path = tmp_path / "deep.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    (back,) = read_glb(str(path))
+    assert np.abs(back.joints[:, :22] - retarget.canonical_facing(motion.joints)[:, :22]).max() < 1e-4
+
+    gltf = glb_json(data)
+    gltf["animations"][0].pop("extras")  # no recorded rate: it comes from the keys
+    times = gltf["accessors"][gltf["animations"][0]["samplers"][0]["input"]]
+    binary = bytearray(data[20 + struct.unpack_from("<I", data, 12)[0] + 8:])
+    view = gltf["bufferViews"][times["bufferView"]]
+    last = view.get("byteOffset", 0) + times.get("byteOffset", 0) + 4 * (times["count"] - 1)
+    struct.pack_into("<f", binary, last, 1e7)
+    times["max"] = [1e7]
+    chunk = struct.pack("<I4s", len(binary), b"BIN\0") + bytes(binary)
+    text = json.dumps(gltf).encode()
+    text += b" " * ((-len(text)) % 4)
+    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 20 + len(text) + len(chunk)) + struct.pack("<I4s", len(text), b"JSON")
+                     + text + chunk)
+    with pytest.raises(GltfError, match="animations\\[0\\] lasts 1e\\+07 s: .* beyond the 200000"):
+        read_glb(str(path))
+
+
 def test_unwritable_folder(tmp_path):
     """A read-only folder (root may write anywhere, except into sysfs)."""
     folder = "/sys" if os.geteuid() == 0 else str(tmp_path)
