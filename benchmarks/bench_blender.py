@@ -1,7 +1,8 @@
 """Blender (bpy 5.0.1 module): bulk keyframing of 24 bones x 1000 frames against
 keyframe_insert on the same data, Generate of one 60-frame sample from click to keyed rig, and
 a retarget of the 1000 frames onto Rigify's human metarig (math and keys), and 100 frames onto
-the rig Rigify generates (solved on its controls) against the same frames on the metarig.
+the rig Rigify generates (solved on its controls) against the same frames on the metarig, and
+with a skinned body on that rig against the bare rig.
 The measurements run in one bpy process (benchmarks/blender_keyframes.py)."""
 from __future__ import annotations
 
@@ -31,4 +32,7 @@ def run(frames: int = 1000) -> list[dict]:
                       "keyed on its controls", "value": res["generated_s"], "unit": "s",
          "baseline": "the same frames keyed on the metarig", "baseline_value": res["metarig_short_s"],
          "ratio": res["generated_s"] / res["metarig_short_s"], "goal": "-"},
+        {"benchmark": "the same, the rig deforming a subdivided 130k-vertex body", "value": res["generated_body_s"],
+         "unit": "s", "baseline": "the bare rig", "baseline_value": res["generated_s"],
+         "ratio": res["generated_body_s"] / res["generated_s"], "goal": "<= 1.5x"},
     ]

@@ -1,6 +1,7 @@
 """Inside bpy: bulk keyframing against keyframe_insert on the same data, Generate from click
 to keyed rig, a retarget of the same motion onto Rigify's 159-bone human metarig, and 100
-frames keyed on the rig Rigify generates from it (on its controls) against the metarig. Prints
+frames keyed on the rig Rigify generates from it (on its controls) against the metarig, bare and
+deforming a skinned body. Prints
 RESULT <json>. Run by bench_blender.py."""
 import json
 import os
@@ -78,8 +79,17 @@ generated_s = time.perf_counter() - started
 started = time.perf_counter()
 operations.run_steps(character.key_on_character(metarig, first, bone_map, 1, "walk (PoseGen)"))
 metarig_short_s = time.perf_counter() - started
+# The same with a body the rig deforms: a subdivided sphere (130k vertices) on an armature modifier.
+bpy.ops.mesh.primitive_uv_sphere_add(segments=256, ring_count=128, radius=0.3, location=(0.0, 0.0, 1.0))
+body = bpy.context.active_object
+body.modifiers.new("Subdivision", "SUBSURF").levels = 1
+body.modifiers.new("Armature", "ARMATURE").object = generated
+body.vertex_groups.new(name="DEF-spine.001").add(list(range(len(body.data.vertices))), 1.0, "REPLACE")
+started = time.perf_counter()
+operations.run_steps(character.key_on_character(generated, first, generated_map, 1, "walk (PoseGen)"))
+generated_body_s = time.perf_counter() - started
 print("RESULT" + json.dumps({"frames": frames, "bulk_s": bulk, "keyframe_insert_s": insert,
                              "first_click_s": first_click, "click_s": min(clicks), "retarget_s": min(retargets),
                              "metarig_bones": len(metarig.data.bones), "rig_frames": rig_frames,
                              "generated_bones": len(generated.data.bones), "generated_s": generated_s,
-                             "metarig_short_s": metarig_short_s}))
+                             "metarig_short_s": metarig_short_s, "generated_body_s": generated_body_s}))

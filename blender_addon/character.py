@@ -5,7 +5,8 @@ armature's animation back as a Motion for PoseGen's writers. The math is in
 posegen_core/character.py."""
 from __future__ import annotations
 
-from collections.abc import Generator
+import contextlib
+from collections.abc import Generator, Iterator
 
 import bpy
 import numpy as np
@@ -96,6 +97,23 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
     return action
 
 
+@contextlib.contextmanager
+def _deformed_meshes_paused(obj) -> Iterator[None]:
+    """While Blender evaluates the rig over and over (a control rig's solve, reading an
+    animation back), the meshes it deforms are left out: their armature modifiers on the rig
+    are off in the viewport and back on after, so each evaluation poses the bones alone (a
+    skinned, subdivided body made the solve 16 times slower)."""
+    paused = [m for o in bpy.data.objects if o.type == "MESH" for m in o.modifiers
+              if m.type == "ARMATURE" and m.object == obj and m.show_viewport]
+    for m in paused:
+        m.show_viewport = False
+    try:
+        yield
+    finally:
+        for m in paused:
+            m.show_viewport = True
+
+
 def _bone_channels(skeleton: Skeleton, bone_map: dict[str, str], quats: np.ndarray, location: np.ndarray,
                    frames: np.ndarray) -> list:
     """Keys of the retargeted pose itself: every bone's rotation, the pelvis bone's location."""
@@ -148,19 +166,20 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
         view_layer = bpy.context.view_layer
         rotations = np.zeros((len(frames), len(keyed), 4))
         locations = np.zeros((len(frames), len(keyed), 3))
-        for t in range(len(frames)):
-            for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
-                pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-            for level in sorted(levels):
-                view_layer.update()
-                for b, driven, control, head in levels[level]:
-                    new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head,
-                                         np.array(driven.bone.matrix_local), np.array(control.bone.matrix_local))
-                    control.matrix = Matrix(new.tolist())
-            for i, pb in enumerate(keyed):
-                rotations[t, i] = list(pb.rotation_quaternion)
-                locations[t, i] = list(pb.location)
-            yield t + 1, len(frames)
+        with _deformed_meshes_paused(obj):
+            for t in range(len(frames)):
+                for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
+                    pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+                for level in sorted(levels):
+                    view_layer.update()
+                    for b, driven, control, head in levels[level]:
+                        new = control_matrix(targets[t, b], np.array(driven.matrix), np.array(control.matrix), head,
+                                             np.array(driven.bone.matrix_local), np.array(control.bone.matrix_local))
+                        control.matrix = Matrix(new.tolist())
+                for i, pb in enumerate(keyed):
+                    rotations[t, i] = list(pb.rotation_quaternion)
+                    locations[t, i] = list(pb.location)
+                yield t + 1, len(frames)
     except BaseException:
         for pb, mode, quat, loc in before[0]:
             pb.rotation_mode, pb.rotation_quaternion, pb.location = mode, quat, loc
@@ -205,9 +224,10 @@ def motion_of_character(context, obj) -> Motion:
     posed = np.tile(np.eye(4), (last - first + 1, len(skeleton.names), 1, 1))
     current = scene.frame_current
     try:
-        for i, frame in enumerate(range(first, last + 1)):
-            scene.frame_set(frame)
-            posed[i, mapped] = [np.array(pb.matrix) for pb in bones]
+        with _deformed_meshes_paused(obj):
+            for i, frame in enumerate(range(first, last + 1)):
+                scene.frame_set(frame)
+                posed[i, mapped] = [np.array(pb.matrix) for pb in bones]
     finally:
         scene.frame_set(current)
     to_world = np.eye(4)

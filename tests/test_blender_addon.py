@@ -468,7 +468,8 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
     1e-3), the spine and neck, which Rigify bends between its tweaks, to 0.1 (measured: 0.03;
     19 at the neck before the chest's FK controls carried it); every mapped joint within 1 mm of
     where the metarig keyed with the same walk puts it (it was 14 cm at the head); the feet
-    travel and step."""
+    travel and step. A body the rig deforms is left out of the solve's evaluations and deforms
+    again after it (and after a cancel)."""
     from posegen_core import metrics
 
     rep = character_run[0]
@@ -476,9 +477,10 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
     # Cancelled part-way first: it had stepped frame by frame, and left the rig as it was.
     assert rep["rigify_cancel_progress"] == [[i, 40] for i in range(1, 6)]
     assert rep["rigify_cancelled"] == {"actions_added": 0, "action": None, "ik_fk": 0.0, "shoulder_mode": "YXZ",
-                                       "thigh_rotation": [1.0, 0.0, 0.0, 0.0]}
+                                       "thigh_rotation": [1.0, 0.0, 0.0, 0.0], "body_deformed": True}
     run = rep["rigify_generated"]
     assert run["switches"] == {"thigh_parent.L": 1.0, "upper_arm_parent.R": 1.0}
+    assert run["body_deformed"]  # the body the rig deforms, left out of the solve, deforms again
     bone_map, names = run["bone_map"], run["pose_bones"]
     assert bone_map["left_knee"] == "ORG-shin.L" and len(names) > 700
     motion = Generator.load().generate("walk", frames=40, seed=3)[0]

@@ -92,6 +92,11 @@ metarig_name = metarig.name
 bpy.ops.object.armature_human_metarig_add()
 bpy.ops.pose.rigify_generate()
 generated = bpy.context.active_object
+# A body the rig deforms (an armature modifier): left out of the solve's evaluations, then back.
+bpy.ops.mesh.primitive_uv_sphere_add(radius=0.3, location=(0.0, 0.0, 1.0))
+body = bpy.context.active_object
+body.modifiers.new("Armature", "ARMATURE").object = generated
+body.vertex_groups.new(name="DEF-spine.001").add(list(range(len(body.data.vertices))), 1.0, "REPLACE")
 select(generated)
 report["rigify_generated_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
 # Cancelled after 5 of 40 frames (as Esc closes the modal operator's steps): nothing changed.
@@ -104,12 +109,14 @@ report["rigify_cancelled"] = {"actions_added": len(bpy.data.actions) - actions_b
                               "action": animation.action.name if animation and animation.action else None,
                               "ik_fk": generated.pose.bones["thigh_parent.L"]["IK_FK"],
                               "shoulder_mode": generated.pose.bones["shoulder.L"].rotation_mode,
-                              "thigh_rotation": list(generated.pose.bones["thigh_fk.L"].rotation_quaternion)}
+                              "thigh_rotation": list(generated.pose.bones["thigh_fk.L"].rotation_quaternion),
+                              "body_deformed": body.modifiers["Armature"].show_viewport}
 started = time.perf_counter()
 report["rigify_generated_generate"] = try_op(bpy.ops.posegen.generate_on_character)
 report["rigify_generated_seconds"] = time.perf_counter() - started
 report["rigify_generated"] = character_report(generated)
 report["rigify_generated"]["switches"] = {n: generated.pose.bones[n]["IK_FK"] for n in ("thigh_parent.L", "upper_arm_parent.R")}
+report["rigify_generated"]["body_deformed"] = body.modifiers["Armature"].show_viewport
 
 # A Mixamo-named character as an FBX import leaves it.
 # The generator's own proportions (so the walk can land joint on joint), in centimetres, Y-up.
