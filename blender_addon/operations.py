@@ -206,7 +206,9 @@ def motion_file_on_character_steps(context, obj, path: str, fps: float | None = 
 
     character.check_target(obj)
     motion = read_motions(path)[0]
-    name = motion.metadata.get("animation") or os.path.splitext(os.path.basename(path))[0]
+    name = os.path.splitext(os.path.basename(path))[0]
+    if motion.metadata.get("animation"):  # a glTF file's animation: its name too
+        name += f": {motion.metadata['animation']}"
     return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", motion.fps if own_rate else fps, foot_lock))
 
 
