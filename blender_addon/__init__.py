@@ -88,6 +88,8 @@ class POSEGEN_PG_settings(bpy.types.PropertyGroup):
     body: BoolProperty(name="Body mesh", default=False, description="Add the skinned capsule body to new rigs")
     foot_lock: BoolProperty(name="Foot lock", default=True,
                             description="Pin planted feet (contacts from toe height and speed, two-bone leg IK)")
+    motion_file: StringProperty(name="Motion file", subtype="FILE_PATH",
+                                description="A .bvh, .glb, .vrma or .npz to key on the selected character")
     to_action: EnumProperty(name="To", items=_action_items)
     steps: IntProperty(name="Steps", default=5, min=2, max=32)
     segments: CollectionProperty(type=POSEGEN_PG_segment)
@@ -127,12 +129,12 @@ class _PoseGenOperator(bpy.types.Operator):
 class _SteppedOperator(_PoseGenOperator):
     """An operator that builds rigs one at a time (operations.*_steps). Clicked in the UI it
     runs modal, a rig per timer tick, with progress on the cursor; Esc cancels and leaves the
-    scene as it was. The redo panel (F9) and scripts run it through in execute. Properties in
-    seed, foot_lock and those in EXTRA_PROPS are the redo panel's; left unset they come from
-    the sidebar's settings."""
+    scene as it was. The redo panel (F9) and scripts run it through in execute. Its properties
+    are the redo panel's; those in SHARED and EXTRA_PROPS, left unset, come from the sidebar's
+    settings."""
+    SHARED: tuple[str, ...] = ("foot_lock",)
     EXTRA_PROPS: tuple[str, ...] = ()
 
-    seed: IntProperty(name="Seed", default=0, min=0)
     foot_lock: BoolProperty(name="Foot lock", default=True)
 
     def make_steps(self, context, s):
@@ -140,7 +142,7 @@ class _SteppedOperator(_PoseGenOperator):
 
     def _steps(self, context):
         s = _settings(context)
-        for name in ("seed", "foot_lock") + self.EXTRA_PROPS:
+        for name in self.SHARED + self.EXTRA_PROPS:
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(s, name))
         return self.make_steps(context, s)
@@ -186,7 +188,14 @@ class _SteppedOperator(_PoseGenOperator):
         return {"RUNNING_MODAL"}
 
 
-class POSEGEN_OT_generate(_SteppedOperator):
+class _SampledOperator(_SteppedOperator):
+    """A stepped operator that samples the model: the seed too comes from the settings."""
+    SHARED = ("seed", "foot_lock")
+
+    seed: IntProperty(name="Seed", default=0, min=0)
+
+
+class POSEGEN_OT_generate(_SampledOperator):
     """Generate motions of the chosen action: new rigs side by side, or a new action on the selected rig"""
     bl_idname = "posegen.generate"
     bl_label = "Generate"
@@ -211,7 +220,7 @@ class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
         return operations.detect_bone_map(context.active_object)
 
 
-class POSEGEN_OT_generate_on_character(_SteppedOperator):
+class POSEGEN_OT_generate_on_character(_SampledOperator):
     """Generate a motion and key it on the selected character's armature through its bone map
     (world-space rotations; the root scaled by leg length); the earlier action is kept"""
     bl_idname = "posegen.generate_on_character"
@@ -225,36 +234,42 @@ class POSEGEN_OT_generate_on_character(_SteppedOperator):
                                                       self.seed, _fps(s), foot_lock=self.foot_lock)
 
 
-class POSEGEN_OT_motion_file_on_character(bpy.types.Operator, ImportHelper):
+class POSEGEN_OT_motion_file_on_character(_SteppedOperator):
     """Key a motion file (BVH or glTF of any skeleton PoseGen recognises, a VRM animation, a PoseGen
     .npz) on the selected character's armature through its bone map, as Generate on character
     keys a generated motion; the earlier action is kept"""
     bl_idname = "posegen.motion_file_on_character"
     bl_label = "Motion file on character"
-    bl_options = {"REGISTER", "UNDO"}
+    SHARED = ()  # a capture's feet are pinned only when asked
+    EXTRA_PROPS = ("motion_file",)
+
+    motion_file: StringProperty(name="Motion file", subtype="FILE_PATH")
+    foot_lock: BoolProperty(name="Foot lock", default=False)
+
+    def make_steps(self, context, s):
+        fps = s.fps if s.fps_mode == "CUSTOM" else None
+        return operations.motion_file_on_character_steps(context, context.active_object, bpy.path.abspath(self.motion_file),
+                                                         fps, own_rate=s.fps_mode == "MODEL", foot_lock=self.foot_lock)
+
+
+class POSEGEN_OT_import_motion_file(bpy.types.Operator, ImportHelper):
+    """Key a motion file on the selected character (Motion file on character, from a file browser)"""
+    bl_idname = "posegen.import_motion_file"
+    bl_label = "Motion file onto character"
 
     filter_glob: StringProperty(default="*.bvh;*.glb;*.vrm;*.vrma;*.npz", options={"HIDDEN"})
-    foot_lock: BoolProperty(name="Foot lock", default=False)
 
     @classmethod
     def poll(cls, context):
         return context.active_object is not None and context.active_object.type == "ARMATURE"
 
     def execute(self, context):
-        s = _settings(context)
-        fps = None if s.fps_mode != "CUSTOM" else s.fps
-        try:
-            steps = operations.motion_file_on_character_steps(context, context.active_object, self.filepath, fps,
-                                                              own_rate=s.fps_mode == "MODEL", foot_lock=self.foot_lock)
-            message = operations.run_steps(steps)
-        except operations.USER_ERRORS as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
-        self.report({"INFO"}, message)
+        _settings(context).motion_file = self.filepath
+        bpy.ops.posegen.motion_file_on_character("INVOKE_DEFAULT")  # modal where there is a window
         return {"FINISHED"}
 
 
-class POSEGEN_OT_interpolate(_SteppedOperator):
+class POSEGEN_OT_interpolate(_SampledOperator):
     """Latent interpolation from one action to another, one rig per step"""
     bl_idname = "posegen.interpolate"
     bl_label = "Interpolate"
@@ -268,7 +283,7 @@ class POSEGEN_OT_interpolate(_SteppedOperator):
                                             _fps(s), s.body, foot_lock=self.foot_lock)
 
 
-class POSEGEN_OT_timeline(_SteppedOperator):
+class POSEGEN_OT_timeline(_SampledOperator):
     """One motion that plays the listed actions in turn"""
     bl_idname = "posegen.timeline"
     bl_label = "Generate timeline"
@@ -387,7 +402,7 @@ class POSEGEN_OT_export_guides(_ExportOperator):
 
 
 def _import_menu(self, context):
-    self.layout.operator(POSEGEN_OT_motion_file_on_character.bl_idname, text="PoseGen: motion file onto character")
+    self.layout.operator(POSEGEN_OT_import_motion_file.bl_idname, text="PoseGen: motion file onto character")
 
 
 def _export_menu(self, context):
@@ -434,6 +449,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
             if len(obj.posegen_bones):
                 box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
             box.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
+            box.prop(s, "motion_file")
             box.operator(POSEGEN_OT_motion_file_on_character.bl_idname, icon="FILE_MOVIE")
         box = self.layout.box()
         box.label(text="Interpolate")
@@ -458,6 +474,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
 
 CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate,
            POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_OT_motion_file_on_character,
+           POSEGEN_OT_import_motion_file,
            POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
            POSEGEN_OT_export_glb, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)

@@ -205,6 +205,8 @@ def motion_file_on_character_steps(context, obj, path: str, fps: float | None = 
     from . import character
 
     character.check_target(obj)
+    if not path:
+        raise FormatError("choose a motion file first (.bvh, .glb, .vrma or .npz)")
     motion = read_motions(path)[0]
     name = os.path.splitext(os.path.basename(path))[0]
     if motion.metadata.get("animation"):  # a glTF file's animation: its name too

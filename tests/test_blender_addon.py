@@ -57,7 +57,8 @@ def test_generate_clicked_in_the_gui_shows_progress_and_esc_cancels_cleanly(lega
     """Debian's Blender 3.4.1 with its GUI (Xvfb, simulated events): Generate of 6 bodied rigs
     of 200 frames runs modal, a rig per tick; Esc after two rigs removes them and puts the
     scene's rate and range back; run again it finishes and the redo panel (F9) holds the
-    settings it ran with."""
+    settings it ran with. Motion file on character onto Rigify's generated rig runs modal the
+    same way: Esc once it solves adds nothing, run again it keys the file's 61 frames."""
     blender, xvfb = shutil.which("blender"), shutil.which("xvfb-run")
     if blender is None or xvfb is None:
         pytest.fail("Debian's blender or xvfb-run is missing: run `make install` (apt-get install blender xvfb xauth)")
@@ -76,6 +77,12 @@ def test_generate_clicked_in_the_gui_shows_progress_and_esc_cancels_cleanly(lega
     assert rep["after_cancel"] == {"rigs": 0, "objects": 0, "actions": 0, "fps": 24.0, "frame_end": 100}
     assert rep["finished"] == {"rigs": 6, "fps": 20.0, "frame_end": 200,
                                "redo": {"seed": 1, "frames": 200, "count": 6, "foot_lock": True}}
+    # Motion file on character onto Rigify's generated rig (the FAIR jump, 61 frames): modal,
+    # cancelled once it solves, then to the end.
+    assert rep["file_invoke"] == rep["file_invoke_again"] == ["RUNNING_MODAL"]
+    assert rep["file_after_cancel"] == {"actions_added": 0, "action": None, "thigh_rotation": [1.0, 0.0, 0.0, 0.0]}
+    assert rep["file_finished"]["action"] == "fair_jumping_excerpt (PoseGen)" and rep["file_finished"]["frame_range"][1] - \
+        rep["file_finished"]["frame_range"][0] == 60
 
 
 def _run_check(script: str, zip_path: str, tmp, debian_blender: bool = False) -> tuple[dict, object]:
@@ -372,7 +379,7 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
 
 
 def test_a_motion_file_keys_onto_a_character(character_run):
-    """Motion file on character: CMU's walk (BVH from the wild, 120 fps) keyed on the
+    """Motion file on character (from File > Import's operator): CMU's walk (BVH from the wild, 120 fps) keyed on the
     Mixamo-named character through the same retargeting (every mapped bone within 0.01
     degrees of the file's, read as `posegen convert` reads it), the scene at the file's rate;
     a file that is not a motion is refused by name and changes nothing."""
@@ -389,6 +396,8 @@ def test_a_motion_file_keys_onto_a_character(character_run):
     assert worst < 0.01, worst
     ok, message = rep["bad_file_on_character"]
     assert not ok and "SOURCE.md: unknown file type '.md'" in message and rep["bad_file_unchanged"]
+    ok, message = rep["no_file_on_character"]
+    assert not ok and "choose a motion file first" in message
 
 
 def test_mixamo_joints_land_on_the_generated_walk(character_run):

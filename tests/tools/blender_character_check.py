@@ -185,14 +185,16 @@ select(character)
 scene.posegen.fps_mode = "MODEL"
 bpy.ops.posegen.detect_bone_map()  # the map edited wrong above, detected again
 wild = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "data", "wild")
-report["file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character,
+# Through File > Import's operator, which hands the file to Motion file on character.
+report["file_on_character"] = try_op(bpy.ops.posegen.import_motion_file,
                                      filepath=os.path.join(wild, "cmu_07_01_walk_excerpt.bvh"))
 heads, tails = posed(character, range(scene.frame_start, scene.frame_start + 25))
 report["file_character"] = {"heads": heads, "tails": tails, "pose_bones": [b.name for b in character.pose.bones],
                             "bone_map": {p.joint: p.bone for p in character.posegen_bones if p.bone},
                             "fps": scene.render.fps / scene.render.fps_base, "action": character.animation_data.action.name}
 actions_before = len(bpy.data.actions)
-report["bad_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character, filepath=os.path.join(wild, "SOURCE.md"))
+report["bad_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character, motion_file=os.path.join(wild, "SOURCE.md"))
+report["no_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character, motion_file="")
 report["bad_file_unchanged"] = (len(bpy.data.actions) == actions_before
                                 and character.animation_data.action.name == report["file_character"]["action"])
 print("REPORT" + json.dumps(report))
