@@ -153,7 +153,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         raise GltfError(f"{path}: is a folder, not a .glb file") from None
     nodes = doc.items("nodes")
     parents, depth = _node_tree(doc, nodes)
-    names = [n.get("name", "") if isinstance(n, dict) else "" for n in nodes]
+    names = [n["name"] if isinstance(n.get("name"), str) else "" for n in nodes]  # nodes are objects: _node_tree
     skeleton = _skeleton(doc, len(nodes))
     vrm = _vrm_nodes(doc, len(nodes))
     if vrm and (options is None or options.joint_map is None):
@@ -243,7 +243,7 @@ def _vrm_nodes(doc: _Doc, count: int) -> dict[str, int]:
         human = vrm0.get("humanoid", {}).get("humanBones") if isinstance(vrm0, dict) and isinstance(vrm0.get("humanoid"), dict) else None
         if not isinstance(human, list):
             return {}
-        bones = {b.get("bone"): b.get("node") for b in human if isinstance(b, dict)}
+        bones = {b["bone"]: b.get("node") for b in human if isinstance(b, dict) and isinstance(b.get("bone"), str)}
         where = "extensions.VRM.humanoid.humanBones"
     out = {}
     for smpl, bone in VRM_BONES.items():
@@ -412,7 +412,10 @@ def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -
     if not (isinstance(value, list) and len(value) == size and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                                     for v in value)):
         raise doc.fail(f"nodes[{i}].{key}", f"must be {size} numbers, got {value!r}")
-    out = np.asarray(value, dtype=np.float64)
+    try:
+        out = np.asarray(value, dtype=np.float64)
+    except OverflowError:  # an integer beyond any float
+        out = np.array([np.inf])
     if not np.isfinite(out).all():
         raise doc.fail(f"nodes[{i}].{key}", "holds non-finite values")
     return out
@@ -430,7 +433,7 @@ def _animation_tracks(doc: _Doc, anim: dict, where: str, place: dict[int, int]) 
             raise doc.fail(ch_where, "must be an object")
         target = doc.field(ch, "target", ch_where, dict)
         node, kind = target.get("node"), target.get("path")
-        if not isinstance(node, int) or node not in place or kind not in _PATHS:
+        if not isinstance(node, int) or node not in place or not isinstance(kind, str) or kind not in _PATHS:
             continue  # another node's, or morph target weights: nothing of the skeleton
         s = doc.field(ch, "sampler", ch_where, int, minimum=0)
         if s >= len(samplers) or not isinstance(samplers[s], dict):
@@ -491,8 +494,8 @@ def _frame_rate(doc: _Doc, anim: dict, where: str, tracks: dict) -> float:
     extras = anim.get("extras")
     if isinstance(extras, dict) and "fps" in extras:
         fps = extras["fps"]
-        if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not (np.isfinite(fps) and fps > 0):
-            raise doc.fail(f"{where}.extras.fps", f"must be a positive number, got {fps!r}")
+        if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not 0 < fps <= MAX_FRAMES:
+            raise doc.fail(f"{where}.extras.fps", f"must be a number of frames per second in (0, {MAX_FRAMES}], got {fps!r}")
         return float(fps)
     spacings = [float(np.median(np.diff(t))) for kind in tracks.values() for t, _, _ in kind.values() if len(t) > 1]
     if not spacings or 1.0 / min(spacings) < _DENSE_FPS:

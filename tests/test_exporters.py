@@ -253,6 +253,30 @@ def test_glb_with_a_deep_tree_of_helpers_and_an_endless_animation(tmp_path):
         read_glb(str(path))
 
 
+@pytest.mark.parametrize("edit, message", [
+    (lambda g: g["nodes"][22].update(name=7), None),  # a name that is not a string (an unmapped helper): unnamed
+    (lambda g: g["animations"][0]["channels"][0]["target"].update(path=["rotation"]), None),  # not a path: ignored
+    (lambda g: g["animations"][0]["extras"].update(fps=10**30), "extras.fps must be a number of frames per second"),
+    (lambda g: g["nodes"][0].update(translation=[10**400, 0, 0]), "nodes\\[0\\].translation holds non-finite values"),
+], ids=["name", "path", "fps", "huge-int"])
+def test_glb_json_values_of_the_wrong_kind(tmp_path, edit, message):
+    """Values a careless or hostile writer puts in the JSON read or fail with a message, never a
+    traceback (found by mutating an Unreal-named glb: 36 tracebacks in 800 files before)."""
+    data = motions_to_glb(_walk(), body=False)
+    gltf = glb_json(data)
+    for node in gltf["nodes"]:
+        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    edit(gltf)
+    path = tmp_path / "odd.glb"
+    path.write_bytes(glb_with_json(data, gltf))
+    if message is None:
+        (motion,) = read_glb(str(path))
+        assert np.isfinite(motion.joints).all()
+    else:
+        with pytest.raises(GltfError, match=message):
+            read_glb(str(path))
+
+
 def test_unwritable_folder(tmp_path):
     """A read-only folder (root may write anywhere, except into sysfs)."""
     folder = "/sys" if os.geteuid() == 0 else str(tmp_path)
