@@ -371,6 +371,19 @@ class POSEGEN_OT_export_glb(_ExportOperator):
         return operations.export_glb(context, context.active_object, path, self.body, self.naming)
 
 
+class POSEGEN_OT_export_vrma(_ExportOperator):
+    """Export the selected rig's motion as a VRM animation for VRM avatars (a PoseGen rig, or a character
+    through its bone map; fitted onto the T-pose VRM expects)"""
+    bl_idname = "posegen.export_vrma"
+    bl_label = "Export PoseGen VRM animation"
+
+    filename_ext = ".vrma"
+    filter_glob: StringProperty(default="*.vrma", options={"HIDDEN"})
+
+    def write(self, context, path):
+        return operations.export_vrma(context, context.active_object, path, self.naming)
+
+
 class POSEGEN_OT_export_guides(_ExportOperator):
     """Export the selected rig's motion (a PoseGen rig, or a character through its bone map) as pose
     guides for video models (OpenPose JSON, DWPose images, optional video and body maps) seen by
@@ -408,6 +421,7 @@ def _import_menu(self, context):
 def _export_menu(self, context):
     self.layout.operator(POSEGEN_OT_export_bvh.bl_idname, text="PoseGen motion (.bvh)")
     self.layout.operator(POSEGEN_OT_export_glb.bl_idname, text="PoseGen motion (.glb)")
+    self.layout.operator(POSEGEN_OT_export_vrma.bl_idname, text="PoseGen VRM animation (.vrma)")
     self.layout.operator(POSEGEN_OT_export_guides.bl_idname, text="PoseGen pose guides (folder)")
 
 
@@ -469,6 +483,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         row = box.row()
         row.operator(POSEGEN_OT_export_bvh.bl_idname, text="BVH")
         row.operator(POSEGEN_OT_export_glb.bl_idname, text="GLB")
+        row.operator(POSEGEN_OT_export_vrma.bl_idname, text="VRMA")
         row.operator(POSEGEN_OT_export_guides.bl_idname, text="Guides")
 
 
@@ -477,7 +492,7 @@ CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGE
            POSEGEN_OT_import_motion_file,
            POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
-           POSEGEN_OT_export_glb, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
+           POSEGEN_OT_export_glb, POSEGEN_OT_export_vrma, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
 
 
 def register():

@@ -264,6 +264,14 @@ def export_glb(context, obj, path: str, body: bool = True, naming: str = "smpl")
     return write_glb(motion, bpy.path.ensure_ext(path, ".glb"), body=body, naming=naming)
 
 
+def export_vrma(context, obj, path: str, naming: str = "smpl") -> str:
+    """Write the armature's current action as a VRM animation (.vrma)."""
+    from posegen.exporters.gltf import write_vrma
+
+    motion, _ = motion_of(context, obj)
+    return write_vrma(motion, bpy.path.ensure_ext(path, ".vrma"), naming=naming)
+
+
 def scene_cameras(context, frames: int, width: int, height: int) -> list:
     """The scene's active camera at each of `frames` frames from the scene's start, as
     PinholeCameras (Y-up metres) with the camera's lens, sensor fit and shift."""

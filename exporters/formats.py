@@ -15,9 +15,9 @@ from .openpose import GuideOptions
 
 # npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
 # of pose guides per motion (keypoint JSON, DWPose images, optionally a video and body maps).
-FORMATS = ("npz", "bvh", "glb", "openpose")
-FILE_EXTENSIONS = (".npz", ".bvh", ".glb")  # what convert writes
-READ_EXTENSIONS = FILE_EXTENSIONS + (".vrm", ".vrma")  # and reads: VRM avatars and animations are glb files
+FORMATS = ("npz", "bvh", "glb", "vrma", "openpose")
+FILE_EXTENSIONS = (".npz", ".bvh", ".glb", ".vrma")  # what convert writes
+READ_EXTENSIONS = FILE_EXTENSIONS + (".vrm",)  # and reads: VRM avatars and animations are glb files
 
 
 class FormatError(PoseGenError):
@@ -47,7 +47,7 @@ def output_paths(out_dir: str, stem: str, formats: Sequence[str], count: int, pr
         if fmt == "glb":
             paths.append(os.path.join(out_dir, f"{stem}.glb"))
         else:
-            suffix = {"npz": ".npz", "bvh": ".bvh", "openpose": "_openpose"}[fmt]
+            suffix = {"npz": ".npz", "bvh": ".bvh", "vrma": ".vrma", "openpose": "_openpose"}[fmt]
             paths += [os.path.join(out_dir, f"{stem}_{i:03d}{suffix}") for i in range(count)]
     if preview:
         paths.append(os.path.join(out_dir, f"{stem}_preview.png"))
@@ -148,7 +148,7 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
     stick-figure strip {stem}_preview.png; then {stem}.manifest.json. Every path is checked
     before the first is written; returns the paths (manifest last)."""
     from .bvh import check_bvh_options, write_bvh
-    from .gltf import write_glb
+    from .gltf import write_glb, write_vrma
     from .openpose import write_pose_guides
 
     paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
@@ -168,6 +168,8 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
                     m.save_npz(path)
                 elif fmt == "bvh":
                     write_bvh(m, path, order=bvh.order, units=bvh.units, naming=bvh.naming)
+                elif fmt == "vrma":
+                    write_vrma(m, path, naming=bvh.naming)
                 elif fmt == "openpose":
                     write_pose_guides(m, path, guides or GuideOptions())
         if preview_title is not None:
@@ -203,8 +205,9 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
 
 def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True,
             options: RetargetOptions | None = None, foot_lock: bool = False) -> list[str]:
-    """Convert between .npz, .bvh and .glb (with `foot_lock`, planted feet pinned on the way).
-    A .glb holds every motion of `src`; into .npz or .bvh several motions go to DST_000.ext,
+    """Convert between .npz, .bvh and .glb, or into a VRM animation (.vrma) (with `foot_lock`,
+    planted feet pinned on the way). A .glb holds every motion of `src`; into .npz, .bvh or
+    .vrma several motions go to DST_000.ext,
     DST_001.ext, ... with DST.manifest.json."""
     ext = _extension(dst)
     motions = read_motions(src, options)
@@ -225,4 +228,8 @@ def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = Tru
     if ext == ".npz":
         motions[0].save_npz(dst)
         return [dst]
+    if ext == ".vrma":
+        from .gltf import write_vrma
+
+        return [write_vrma(motions[0], dst, naming=bvh.naming)]
     return [write_bvh(motions[0], dst, order=bvh.order, units=bvh.units, naming=bvh.naming)]

@@ -17,8 +17,9 @@ from posegen_core._io import atomic_write
 from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rest_joint_positions
 from posegen_core.motion import Motion
+from posegen_core.retarget import VRM_BONES
 from posegen_core.rotations import quat_wxyz_to_xyzw
-from posegen_core.skeleton import CHILDREN, NUM_JOINTS
+from posegen_core.skeleton import CHILDREN, DEFAULT_REST_OFFSETS, JOINT_NAMES, NUM_JOINTS, PARENTS
 
 from .body import body_mesh
 from .bvh import joint_names
@@ -102,9 +103,14 @@ def animation_names(motions: Sequence[Motion]) -> list[str]:
     return [f"{b}_{i:03d}" for i, b in enumerate(base)] if len(motions) > 1 else base
 
 
-def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming: str = "smpl") -> bytes:
-    """The .glb bytes of one or several motions that share a rest skeleton."""
+def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming: str = "smpl",
+                   vrm_animation: bool = False) -> bytes:
+    """The .glb bytes of one or several motions that share a rest skeleton. vrm_animation: a
+    VRM animation (.vrma) of one motion, without a body: the skeleton's humanoid bones named
+    in the VRMC_vrm_animation extension (PoseGen's rest is the T-pose VRM expects)."""
     motions = [motions] if isinstance(motions, Motion) else list(motions)
+    if vrm_animation and (len(motions) != 1 or body):
+        raise GltfError("a VRM animation holds one motion and no body")
     rest = _check(motions)
     names = joint_names(naming)
     buf = _Buffer()
@@ -168,6 +174,11 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
             channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "rotation"}})
         animations.append({"name": name, "samplers": samplers, "channels": channels, "extras": {"fps": float(m.fps)}})
     gltf["animations"] = animations
+    if vrm_animation:
+        # SMPL's hand joint is a point on the hand, no VRM bone: it stays a plain node.
+        bones = {VRM_BONES[j]: {"node": i} for i, j in enumerate(JOINT_NAMES) if not j.endswith("_hand")}
+        gltf["extensionsUsed"] = ["VRMC_vrm_animation"]
+        gltf["extensions"] = {"VRMC_vrm_animation": {"specVersion": "1.0", "humanoid": {"humanBones": bones}}}
     gltf["accessors"] = buf.accessors
     gltf["bufferViews"] = buf.views
     binary = buf.blob()
@@ -186,6 +197,32 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
 def write_glb(motions: Motion | Sequence[Motion], path: str, body: bool = True, naming: str = "smpl") -> str:
     """Write motions as one .glb atomically; returns the path."""
     data = motions_to_glb(motions, body=body, naming=naming)
+    with atomic_write(path) as f:
+        f.write(data)
+    return path
+
+
+# The bones whose rest direction makes a pose: those of a chain (a parent with one child). The
+# offsets from the pelvis and the upper chest to their children place joints, whatever the pose.
+_CHAIN_BONES = [j for j in range(1, NUM_JOINTS) if len(CHILDREN[PARENTS[j]]) == 1]
+
+
+def is_t_pose(rest_offsets: np.ndarray, tolerance_deg: float = 0.1) -> bool:
+    """Whether (24, 3) rest offsets hold limbs and spine as SMPL's T-pose does (the rest of
+    Motion.from_joints), every chain bone within tolerance_deg."""
+    ours, smpl = rest_offsets[_CHAIN_BONES], DEFAULT_REST_OFFSETS[_CHAIN_BONES]
+    cos = np.sum(ours * smpl, axis=-1) / np.maximum(np.linalg.norm(ours, axis=-1) * np.linalg.norm(smpl, axis=-1), 1e-12)
+    return bool((cos >= np.cos(np.radians(tolerance_deg))).all())
+
+
+def write_vrma(motion: Motion, path: str, naming: str = "smpl") -> str:
+    """Write one motion as a VRM animation (.vrma) atomically: VRM avatars play it (three-vrm,
+    the VRM add-on for Blender); returns the path. VRM reads rotations against a T-pose rest: a
+    motion with another rest (a character's A-pose) is fitted onto SMPL's T-pose first."""
+    if not is_t_pose(motion.rest_offsets):
+        motion = Motion.from_joints(motion.joints, motion.fps, action=motion.action, style=motion.style,
+                                    metadata=motion.metadata)
+    data = motions_to_glb(motion, body=False, naming=naming, vrm_animation=True)
     with atomic_write(path) as f:
         f.write(data)
     return path

@@ -18,7 +18,7 @@ import numpy as np
 from posegen_core.bvh import MAX_ABS_VALUE
 from posegen_core.kinematics import local_to_world_matrices
 from posegen_core.motion import Motion
-from posegen_core.retarget import PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
+from posegen_core.retarget import VRM_BONES, PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
 from posegen_core.rotations import (
     matrix_to_quat_wxyz,
     quat_wxyz_sign_continuous,
@@ -40,13 +40,6 @@ _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 _MIN_VOLUME = 1e-18  # |det| of a joint's world 3x3: a scale of 1e-6 on every axis, far below any real rig
 MAX_FRAMES = 200_000  # frames sampled from one animation: 1.9 hours at 30 fps, 28 minutes at 120
 _DENSE_FPS = 10.0  # keys at least this often are a baked clip's frames; sparser ones are sampled at 30 fps
-# VRM's humanoid bones (the VRM 0.x and 1.0 avatars' and VRM animations' own map of their nodes)
-# at the SMPL joints; VRM has no bone at SMPL's hand joint, the middle finger's base stands in.
-VRM_BONES = {"pelvis": "hips", "spine1": "spine", "spine2": "chest", "spine3": "upperChest", "neck": "neck", "head": "head"}
-for _side in ("left", "right"):
-    VRM_BONES.update({f"{_side}_{smpl}": f"{_side}{vrm}" for smpl, vrm in (
-        ("hip", "UpperLeg"), ("knee", "LowerLeg"), ("ankle", "Foot"), ("foot", "Toes"), ("collar", "Shoulder"),
-        ("shoulder", "UpperArm"), ("elbow", "LowerArm"), ("wrist", "Hand"), ("hand", "MiddleProximal"))})
 
 
 def _parse_glb(data: bytes, path: str) -> tuple[dict, bytes]:

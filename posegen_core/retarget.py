@@ -97,9 +97,18 @@ DAZ_GENESIS_MAP = _sided(  # DAZ's Genesis 3 and 8 figures (Diffeomorphic's impo
     "l", "r",
 )
 SMPL_MAP = {name: name for name in JOINT_NAMES}  # files PoseGen writes with SMPL names
+# VRM's humanoid bones at the SMPL joints (VRM 0.x and 1.0 avatars and VRM animations name their
+# nodes' roles with them). VRM has no bone at SMPL's hand joint: the middle finger's base is near.
+VRM_BONES = _sided(
+    {"pelvis": "hips", "spine1": "spine", "spine2": "chest", "spine3": "upperChest", "neck": "neck", "head": "head",
+     "hip": "{S}UpperLeg", "knee": "{S}LowerLeg", "ankle": "{S}Foot", "foot": "{S}Toes", "collar": "{S}Shoulder",
+     "shoulder": "{S}UpperArm", "elbow": "{S}LowerArm", "wrist": "{S}Hand", "hand": "{S}MiddleProximal"},
+    "left", "right",
+)
 KNOWN_MAPS: dict[str, dict[str, str]] = {
     "bandai-namco": BANDAI_NAMCO_MAP, "cmu": CMU_MAP, "cmu-asf": CMU_ASF_MAP, "mixamo": MIXAMO_MAP, "lafan1": LAFAN1_MAP,
-    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "daz-genesis": DAZ_GENESIS_MAP, "smpl": SMPL_MAP,
+    "unreal": UNREAL_MAP, "rigify": RIGIFY_MAP, "poser": POSER_MAP, "daz-genesis": DAZ_GENESIS_MAP, "vrm": VRM_BONES,
+    "smpl": SMPL_MAP,
 }
 END_SITE = " End Site"  # a map value "JOINT End Site" names the End Site below JOINT
 

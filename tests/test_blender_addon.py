@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from posegen.exporters.gltf_reader import read_glb
 
-from posegen_core import Generator, bvh
+from posegen_core import Generator, bvh, retarget
 from posegen_core.skeleton import JOINT_NAMES, PARENTS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -428,7 +428,7 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     """The Mixamo character's action (cm bones in a 0.01-scaled, turned object) through the
     export operators: the BVH's joints are the character's evaluated bone heads in metres,
     Y-up (its A-pose kept as the rest); the GLB reads back as the same motion; the guides hold
-    one pose per frame."""
+    one pose per frame; the VRM animation, in the T-pose, holds the same joints."""
     from posegen.exporters.gltf_reader import read_glb
 
     from posegen_core import bvh
@@ -446,6 +446,10 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     (motion,) = read_glb(str(out / "mixamo.glb"))
     assert np.abs(motion.joints - want).max() < 1e-4
     assert len(os.listdir(out / "mixamo_guides" / "coco18")) == 40
+    # The VRM animation: fitted onto the T-pose from the A-pose, the same joints (facing +Z).
+    assert rep["mixamo_export_vrma"] == [True, ""]
+    (vrma,) = read_glb(str(out / "mixamo.vrma"))
+    assert np.abs(vrma.joints[:, :22] - retarget.canonical_facing(want)[:, :22]).max() < 1e-3
 
 
 def test_blenders_own_glb_exports_of_characters_read_as_they_stand(character_run):

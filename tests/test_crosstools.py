@@ -132,3 +132,31 @@ def test_glb_reads_the_same_in_blender_threejs_and_our_reader(tmp_path, generate
         (got,) = node_tool("three_positions.mjs", path, str(m.fps), str(k))
         assert got["animations"] == ["walk_000", "walk_001"]
         assert np.abs(in_smpl_order(got["names"], got["frames"]) - m.joints).max() < 1e-4, "three.js GLTFLoader"
+
+
+def test_vrma_plays_in_three_vrm_as_the_motion(tmp_path, generated):
+    """A generated walk as a VRM animation: the Khronos validator finds no error or warning, and
+    three-vrm's VRMAnimationLoaderPlugin reads 22 humanoid bones (all but SMPL's hand points)
+    whose normalized rotations are the Motion's own (the file's rest is PoseGen's T-pose), the
+    hips' translation its root, over the motion's duration; PoseGen reads it back by its map."""
+    from posegen.exporters.gltf import write_vrma
+
+    from posegen_core.kinematics import rest_joint_positions
+
+    motion = generated[0]
+    path = write_vrma(motion, str(tmp_path / "walk.vrma"))
+    (report,) = node_tool("validate_gltf.mjs", path)
+    assert report["errors"] == report["warnings"] == 0, report["messages"]
+    (got,) = node_tool("three_vrm_animation.mjs", path)
+    mapped = {j: b for j, b in retarget.VRM_BONES.items() if not j.endswith("_hand")}
+    assert sorted(got["rotation"]) == sorted(mapped.values()) and list(got["translation"]) == ["hips"]
+    assert got["duration"] == pytest.approx((motion.num_frames - 1) / motion.fps, abs=1e-6)
+    ours_xyzw = motion.local_quat_wxyz[..., [1, 2, 3, 0]]
+    for joint, bone in mapped.items():
+        theirs = np.asarray(got["rotation"][bone]["values"])
+        dot = np.abs(np.sum(theirs * ours_xyzw[:, JOINT_NAMES.index(joint)], axis=-1))
+        assert (dot > 1 - 1e-6).all(), bone
+    assert np.abs(np.asarray(got["translation"]["hips"]["values"]) - motion.root_translation).max() < 1e-6
+    assert np.allclose(got["restHipsPosition"], rest_joint_positions(motion.rest_offsets)[0], atol=1e-6)
+    (back,) = read_glb(path)
+    assert np.abs(back.joints[:, :22] - retarget.canonical_facing(motion.joints)[:, :22]).max() < 1e-4

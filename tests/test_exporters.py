@@ -277,6 +277,30 @@ def test_glb_json_values_of_the_wrong_kind(tmp_path, edit, message):
             read_glb(str(path))
 
 
+def test_vrma_of_a_motion_at_rest_in_an_a_pose_is_written_in_the_t_pose(tmp_path):
+    """VRM reads a VRM animation's rotations against a T-pose rest: a motion whose rest holds
+    the arms 45 degrees down (a character's A-pose) is fitted onto SMPL's T-pose, its joints
+    kept (to the fit's 1e-4 m)."""
+    from posegen.exporters.gltf import is_t_pose, write_vrma
+
+    from posegen_core.rotations import axis_angle_to_matrix
+
+    walk = _walk()
+    a_pose = walk.rest_offsets.copy()
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        down = axis_angle_to_matrix(np.array([0.0, 0.0, sign * np.pi / 4]))
+        for part in ("elbow", "wrist", "hand"):
+            a_pose[JOINT_NAMES.index(f"{side}_{part}")] = down @ a_pose[JOINT_NAMES.index(f"{side}_{part}")]
+    motion = Motion.from_joints(walk.joints, walk.fps, rest_offsets=a_pose)
+    assert is_t_pose(walk.rest_offsets) and not is_t_pose(motion.rest_offsets)
+    path = write_vrma(motion, str(tmp_path / "a.vrma"))
+    nodes = glb_json(open(path, "rb").read())["nodes"]
+    elbow = np.asarray(nodes[JOINT_NAMES.index("left_elbow")]["translation"])
+    assert np.allclose(elbow / np.linalg.norm(elbow), [1.0, 0.0, 0.0], atol=1e-6)  # the arm out, as VRM expects
+    (back,) = read_glb(path)
+    assert np.abs(back.joints[:, :22] - retarget.canonical_facing(motion.joints)[:, :22]).max() < 1e-4
+
+
 def test_unwritable_folder(tmp_path):
     """A read-only folder (root may write anywhere, except into sysfs)."""
     folder = "/sys" if os.geteuid() == 0 else str(tmp_path)
@@ -360,7 +384,7 @@ def test_pose_guide_folder(tmp_path, monkeypatch):
 
 def test_formats_and_convert_round_trip(tmp_path, sample_dir):
     assert parse_formats("bvh, GLB,bvh") == ["bvh", "glb"]
-    with pytest.raises(FormatError, match="valid: npz, bvh, glb, openpose"):
+    with pytest.raises(FormatError, match="valid: npz, bvh, glb, vrma, openpose"):
         parse_formats("bvh,fbx")
     src = os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")  # Bandai-Namco skeleton
     (glb,) = convert(src, str(tmp_path / "walk.glb"))
@@ -372,12 +396,21 @@ def test_formats_and_convert_round_trip(tmp_path, sample_dir):
         assert m.num_frames == original.num_frames and np.abs(m.joints - original.joints).max() < 1e-4, path
     with pytest.raises(FormatError, match="unknown file type '.fbx'"):
         convert(src, str(tmp_path / "walk.fbx"))
+    # A VRM animation holds one motion: several go to DST_000.vrma, DST_001.vrma and a manifest.
+    from posegen_core.generator import Generator
+
+    two = write_glb(Generator.load().generate("run", n=2, frames=12, seed=0), str(tmp_path / "two.glb"), body=False)
+    written = convert(two, str(tmp_path / "runs.vrma"))
+    assert [os.path.basename(p) for p in written] == ["runs_000.vrma", "runs_001.vrma", "runs.manifest.json"]
+    for path, m in zip(written, read_motions(two)):
+        (back,) = read_motions(path)
+        assert np.abs(back.joints[:, :22] - retarget.canonical_facing(m.joints)[:, :22]).max() < 1e-4
 
 
 def test_cli_generate_every_format_and_errors(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["generate", "--action", "wave-right-hand", "--count", "2", "--frames", "12",
-                 "--format", "npz,bvh,glb,openpose", "--out", str(out), "--naming", "mixamo", "--units", "cm",
+                 "--format", "npz,bvh,glb,vrma,openpose", "--out", str(out), "--naming", "mixamo", "--units", "cm",
                  "--guide-size", "320x240"]) == 0
     listed = capsys.readouterr().out.split()
     assert sorted(os.listdir(out)) == sorted(os.path.basename(p) for p in listed)
@@ -385,6 +418,6 @@ def test_cli_generate_every_format_and_errors(tmp_path, capsys):
     assert bvh.read(str(out / "wave-right-hand_001.bvh")).names[0] == "mixamorig:Hips"
     assert Image.open(out / "wave-right-hand_000_openpose" / "dwpose" / "frame_000011.png").size == (320, 240)
     assert main(["generate", "--action", "walk", "--format", "bvh,gif", "--out", str(tmp_path / "none")]) == 2
-    assert "valid: npz, bvh, glb, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    assert "valid: npz, bvh, glb, vrma, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
     assert main(["convert", str(tmp_path / "missing.bvh"), str(tmp_path / "x.glb")]) == 2
     assert "no such file" in capsys.readouterr().err

@@ -162,6 +162,7 @@ bpy.ops.export_scene.gltf(filepath=os.path.join(out, "mixamo_blender.glb"), expo
 report["mixamo_export_bvh"] = try_op(bpy.ops.posegen.export_bvh, filepath=os.path.join(out, "mixamo.bvh"), units="cm",
                                      naming="mixamo")
 report["mixamo_export_glb"] = try_op(bpy.ops.posegen.export_glb, filepath=os.path.join(out, "mixamo.glb"), body=False)
+report["mixamo_export_vrma"] = try_op(bpy.ops.posegen.export_vrma, filepath=os.path.join(out, "mixamo.vrma"))
 report["mixamo_export_guides"] = try_op(bpy.ops.posegen.export_guides, filepath=os.path.join(out, "mixamo_guides"),
                                         camera="fixed", width=128, height=192)
 
