@@ -216,8 +216,8 @@ def is_t_pose(rest_offsets: np.ndarray, tolerance_deg: float = 0.1) -> bool:
 
 
 def write_vrma(motion: Motion, path: str, naming: str = "smpl") -> str:
-    """Write one motion as a VRM animation (.vrma) atomically: VRM avatars play it (three-vrm,
-    the VRM add-on for Blender); returns the path. VRM reads rotations against a T-pose rest: a
+    """Write one motion as a VRM animation (.vrma) atomically, for VRM avatars (three-vrm reads
+    it); returns the path. VRM reads rotations against a T-pose rest: a
     motion with another rest (a character's A-pose) is fitted onto SMPL's T-pose first."""
     if not is_t_pose(motion.rest_offsets):
         motion = Motion.from_joints(motion.joints, motion.fps, action=motion.action, style=motion.style,
