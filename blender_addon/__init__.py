@@ -484,7 +484,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         row.operator(POSEGEN_OT_export_bvh.bl_idname, text="BVH")
         row.operator(POSEGEN_OT_export_glb.bl_idname, text="GLB")
         row.operator(POSEGEN_OT_export_vrma.bl_idname, text="VRMA")
-        row.operator(POSEGEN_OT_export_guides.bl_idname, text="Guides")
+        box.operator(POSEGEN_OT_export_guides.bl_idname, text="Pose guides")
 
 
 CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate,
