@@ -196,7 +196,10 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
 
 def write_glb(motions: Motion | Sequence[Motion], path: str, body: bool = True, naming: str = "smpl") -> str:
     """Write motions as one .glb atomically; returns the path."""
-    data = motions_to_glb(motions, body=body, naming=naming)
+    return _write(motions_to_glb(motions, body=body, naming=naming), path)
+
+
+def _write(data: bytes, path: str) -> str:
     with atomic_write(path) as f:
         f.write(data)
     return path
@@ -222,7 +225,4 @@ def write_vrma(motion: Motion, path: str, naming: str = "smpl") -> str:
     if not is_t_pose(motion.rest_offsets):
         motion = Motion.from_joints(motion.joints, motion.fps, action=motion.action, style=motion.style,
                                     metadata=motion.metadata)
-    data = motions_to_glb(motion, body=False, naming=naming, vrm_animation=True)
-    with atomic_write(path) as f:
-        f.write(data)
-    return path
+    return _write(motions_to_glb(motion, body=False, naming=naming, vrm_animation=True), path)

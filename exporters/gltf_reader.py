@@ -180,6 +180,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     rows = [place[j] for j in joints]
     joints_rest = local_to_world_matrices(sub_parents, rest)[rows]
     _check_world(doc, joints_rest[None], joints, names, "the rest pose")
+    rest_bones = _rest_bones(joints_rest, _skeleton_parents(joints, parents))  # what the retargeting reads
     motions = []
     for a, anim in enumerate(doc.items("animations")):
         where = f"animations[{a}]"
@@ -189,7 +190,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         if not any(tracks.values()):
             continue
         fps = _frame_rate(doc, anim, where, tracks)
-        key_times = _sample_times(tracks, fps, f"{doc.path}: {where}")
+        key_times = _sample_times(doc, tracks, fps, where)
         local = _local_matrices(doc, nodes, order, rest, tracks, key_times)
         world = local_to_world_matrices(sub_parents, local)[:, rows]
         _check_world(doc, world, joints, names, where)
@@ -197,8 +198,8 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         if ours is not None:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
         else:
-            motions.append(retarget.apply(
-                _posed_clip(path, joint_names, _skeleton_parents(joints, parents), world, joints_rest, fps), metadata=meta))
+            clip = PosedClip(path, tuple(joint_names), world[..., :3, 3], _unscaled(world), rest_bones, fps)
+            motions.append(retarget.apply(clip, metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
@@ -387,17 +388,18 @@ def _our_motion(world: np.ndarray, local: np.ndarray, rest: np.ndarray, tracks: 
     return Motion.from_joints(world[..., :3, 3], fps, metadata=meta)
 
 
-def _posed_clip(path: str, names: list[str], parents: list[int], world: np.ndarray, rest: np.ndarray, fps: float) -> PosedClip:
-    """The skeleton's animation as retargeting reads it, from its joints' world transforms
-    (T, J, 4, 4) and rest world transforms (J, 4, 4)."""
-    def unscaled(m: np.ndarray) -> np.ndarray:
-        r = m[..., :3, :3]
-        return r / np.linalg.norm(r, axis=-2, keepdims=True)  # never zero: _check_world
+def _unscaled(m: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) affine transforms -> (..., 3, 3) their rotations (never scaled to nothing: _check_world)."""
+    r = m[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
 
-    rest_r, rest_p = unscaled(rest), rest[:, :3, 3]
+
+def _rest_bones(rest: np.ndarray, parents: list[int]) -> np.ndarray:
+    """PosedClip.rest_bones from the joints' rest world transforms (J, 4, 4) and their parents
+    among them: each joint's offset from its parent in its own rest axes."""
+    rest_p = rest[:, :3, 3]
     from_parent = np.array([rest_p[j] - (rest_p[p] if p >= 0 else 0.0) for j, p in enumerate(parents)])
-    bones = np.einsum("jba,jb->ja", rest_r, from_parent)  # in each joint's own rest axes
-    return PosedClip(path, tuple(names), world[..., :3, 3], unscaled(world), bones, fps)
+    return np.einsum("jba,jb->ja", _unscaled(rest), from_parent)
 
 
 def _vector(doc: _Doc, node: dict, key: str, size: int, default: list, i: int) -> np.ndarray:
@@ -496,13 +498,13 @@ def _frame_rate(doc: _Doc, anim: dict, where: str, tracks: dict) -> float:
     return round(1.0 / min(spacings), 3)
 
 
-def _sample_times(tracks: dict, fps: float, where: str) -> np.ndarray:
+def _sample_times(doc: _Doc, tracks: dict, fps: float, where: str) -> np.ndarray:
     """(T,) times at `fps` from the first key of any channel to the last."""
     firsts = [t[0] for kind in tracks.values() for t, _, _ in kind.values()]
     lasts = [t[-1] for kind in tracks.values() for t, _, _ in kind.values()]
     start, end = float(min(firsts)), float(max(lasts))
     count = int(round((end - start) * fps)) + 1
     if count > MAX_FRAMES:
-        raise GltfError(f"{where} lasts {end - start:.6g} s: {count} frames at {fps:g} fps, beyond the {MAX_FRAMES} "
-                        "PoseGen reads from one animation")
+        raise doc.fail(where, f"lasts {end - start:.6g} s: {count} frames at {fps:g} fps, beyond the {MAX_FRAMES} "
+                              "PoseGen reads from one animation")
     return start + np.arange(count) / fps

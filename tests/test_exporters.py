@@ -85,6 +85,12 @@ def glb_with_json(data: bytes, gltf: dict) -> bytes:
                      struct.pack("<I4s", len(text), b"JSON"), text, binary])
 
 
+def unreal_named(gltf: dict) -> None:
+    """Rename a PoseGen glb's nodes as the Unreal mannequin's bones (helper_ for the joints it lacks)."""
+    for node in gltf["nodes"]:
+        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+
+
 def _walk():
     from posegen_core.generator import Generator
 
@@ -195,8 +201,7 @@ def test_glb_joints_scaled_to_nothing_or_far_away(tmp_path, case):
     scaled to nothing, or a skeleton 1e30 from the origin, is refused naming the node."""
     data = motions_to_glb(_walk(), body=False)
     gltf = glb_json(data)
-    for node in gltf["nodes"]:
-        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    unreal_named(gltf)
     if case == "hidden helper":
         gltf["nodes"][JOINT_NAMES.index("left_hand")]["scale"] = [0.0, 0.0, 0.0]  # helper_left_hand: no map takes it
     elif case == "mapped joint":
@@ -223,8 +228,7 @@ def test_glb_with_a_deep_tree_of_helpers_and_an_endless_animation(tmp_path):
     motion = _walk()
     data = motions_to_glb(motion, body=False)
     gltf = glb_json(data)
-    for node in gltf["nodes"]:
-        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    unreal_named(gltf)
     first = len(gltf["nodes"])
     chain = [{"name": f"chain_{k}", "translation": [0.0, 0.001, 0.0], "children": [first + k + 1]} for k in range(20_000)]
     chain[-1].pop("children")
@@ -264,8 +268,7 @@ def test_glb_json_values_of_the_wrong_kind(tmp_path, edit, message):
     traceback (found by mutating an Unreal-named glb: 36 tracebacks in 800 files before)."""
     data = motions_to_glb(_walk(), body=False)
     gltf = glb_json(data)
-    for node in gltf["nodes"]:
-        node["name"] = retarget.UNREAL_MAP.get(node["name"], "helper_" + node["name"])
+    unreal_named(gltf)
     edit(gltf)
     path = tmp_path / "odd.glb"
     path.write_bytes(glb_with_json(data, gltf))
