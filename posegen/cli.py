@@ -132,7 +132,7 @@ def _cmd_train(args) -> int:
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
-                      monitor_classifier=args.monitor_classifier)
+                      monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
     train(cfg, args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from posegen.train.export import export_run
@@ -144,7 +144,8 @@ def _cmd_train(args) -> int:
 def _cmd_train_classifier(args) -> int:
     from posegen.train.classifier import export_classifier, train_classifier
 
-    model, card = train_classifier(args.data, iterations=args.iterations, seed=args.seed, threads=args.threads)
+    model, card = train_classifier(args.data, iterations=args.iterations, seed=args.seed, threads=args.threads,
+                                   min_clips=args.min_clips)
     card["command"] = args.invocation
     print(export_classifier(model, args.out, card))
     print(f"test accuracy: {card['test_accuracy_windows']:.3f} (windows), {card['test_accuracy_clips']:.3f} (clips)")
@@ -294,12 +295,12 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("data", help="dataset tools")
     dsub = d.add_subparsers(dest="data_command", required=True)
     s = dsub.add_parser("stats", help="clips and frames per action and style")
-    s.add_argument("dataset", help="bandai2, bandai1 or a path")
+    s.add_argument("dataset", help="bandai (both), bandai2, bandai1 or a path")
     _add_retarget_options(s)
     s.set_defaults(func=_cmd_data_stats)
 
     t = sub.add_parser("train", help="train a model (needs the train extra: torch)")
-    t.add_argument("--data", default="bandai2")
+    t.add_argument("--data", default="bandai2", help="bandai (datasets 1 and 2), bandai2, bandai1 or a path")
     t.add_argument("--variant", default="full", choices=VARIANTS)
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
@@ -329,13 +330,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an exported classifier (e.g. models/classifier-bandai2): the monitor also takes Table 1's FID, "
                         "foot skating and jitter on 300 samples per action and counts them as half the score that "
                         "picks the exported weights")
+    t.add_argument("--min-clips", type=int, default=1,
+                   help="train only the actions with at least this many training clips (the others are named)")
+    t.add_argument("--balance", type=float, default=0.0,
+                   help="draw windows with probability ~ (windows of their action)^-B: 0 as they come, 1 every action "
+                        "equally often")
     t.add_argument("--no-styles", action="store_true")
     t.add_argument("--no-export", action="store_true")
     t.add_argument("--out", required=True)
     t.set_defaults(func=_cmd_train)
 
     tc = sub.add_parser("train-classifier", help="train the evaluation classifier (Action2Motion's architecture)")
-    tc.add_argument("--data", default="bandai2")
+    tc.add_argument("--data", default="bandai2", help="bandai (datasets 1 and 2), bandai2, bandai1 or a path")
+    tc.add_argument("--min-clips", type=int, default=1,
+                    help="only the actions with at least this many training clips (as the models are trained)")
     tc.add_argument("--iterations", type=int, default=2000)
     tc.add_argument("--seed", type=int, default=0)
     tc.add_argument("--threads", type=int, default=1)

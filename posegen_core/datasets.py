@@ -9,6 +9,7 @@ Readers:
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import re
 import tarfile
@@ -26,7 +27,8 @@ HUMANACT12_ACTIONS = (
     "warm_up", "walk", "run", "jump", "drink", "lift_dumbbell", "sit", "eat",
     "turn_steering_wheel", "phone", "boxing", "throw",
 )
-BANDAI_NAMCO_NAME = re.compile(r"dataset-(?P<set>[12])_(?P<action>.+)_(?P<style>[a-z]+)_(?P<take>\d+)\.bvh$")
+# Contents and styles may hold hyphens (walk-back, not-confident); neither holds an underscore.
+BANDAI_NAMCO_NAME = re.compile(r"dataset-(?P<set>[12])_(?P<action>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
 
 
 class DatasetError(PoseGenError):
@@ -64,6 +66,17 @@ def _bandai_namco_clip(name: str, text: str) -> Clip:
     return Clip(os.path.basename(name), joints, clip.fps, m["action"], m["style"])
 
 
+def _is_bandai_namco_bvh(name: str, source: str) -> bool:
+    """Whether `name` is one of the dataset's clips. A .bvh file whose name does not say its
+    content and style is refused by name rather than skipped: a reader must not drop a clip."""
+    if BANDAI_NAMCO_NAME.search(name):
+        return True
+    if name.lower().endswith(".bvh"):
+        raise DatasetError(f"{source}: {name} is not named as a Bandai-Namco clip (dataset-N_content_style_take.bvh); "
+                           "its labels cannot be read")
+    return False
+
+
 def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
     """Clips of a Bandai-Namco archive (.tar.xz) or of a folder holding its .bvh files."""
     path = os.fspath(path)
@@ -71,7 +84,7 @@ def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
         found = False
         with tarfile.open(path, "r:*") as tar:
             for member in tar:
-                if member.isfile() and BANDAI_NAMCO_NAME.search(member.name):
+                if member.isfile() and _is_bandai_namco_bvh(member.name, path):
                     found = True
                     stream = tar.extractfile(member)
                     assert stream is not None  # a regular file member
@@ -84,7 +97,7 @@ def iter_bandai_namco(path: str | os.PathLike) -> Iterator[Clip]:
         raise DatasetError(f"{path}: no such archive or folder")
     files = sorted(
         os.path.join(root, f) for root, _, names in os.walk(path) for f in names
-        if BANDAI_NAMCO_NAME.search(f) and not is_hidden(f)
+        if not is_hidden(f) and _is_bandai_namco_bvh(os.path.join(root, f), path)
     )
     if not files:
         raise DatasetError(f"{path}: folder holds no Bandai-Namco clips (dataset-N_content_style_take.bvh)")
@@ -224,22 +237,26 @@ def crop_or_pad(joints: np.ndarray, length: int, start: int) -> np.ndarray:
     return window
 
 
-DATASETS = ("bandai2", "bandai1", "humanact12", "bvh")
+DATASETS = ("bandai", "bandai2", "bandai1", "humanact12", "bvh")
+BANDAI_NAMCO_PARTS = (2, 1)  # "bandai": both datasets, one vocabulary (a content or style of the same name is one label)
 
 
 def open_dataset(spec: str, shared: str | None = None, options: retarget.RetargetOptions | None = None) -> Iterator[Clip]:
     """Clips of a dataset named on the command line.
 
-    spec: 'bandai2' / 'bandai1' (from ../shared, or the POSEGEN_SHARED folder), or a path:
+    spec: 'bandai' (datasets 2 and 1 together), 'bandai2' / 'bandai1' (from ../shared, or the
+    POSEGEN_SHARED folder), or a path:
     a Bandai-Namco archive or folder, a HumanAct12 folder or .pkl, or a folder of BVH files
     (retargeted with `options`).
     """
     from .paths import bandai_namco_source
 
+    if spec == "bandai":
+        return itertools.chain(*(iter_bandai_namco(bandai_namco_source(n, shared)) for n in BANDAI_NAMCO_PARTS))
     if spec in ("bandai2", "bandai1"):
         return iter_bandai_namco(bandai_namco_source(int(spec[-1]), shared))
     if not os.path.exists(spec):
-        raise DatasetError(f"unknown dataset {spec!r}: not one of {', '.join(DATASETS[:2])} and no such path")
+        raise DatasetError(f"unknown dataset {spec!r}: not one of {', '.join(DATASETS[:3])} and no such path")
     if spec.endswith(".pkl"):
         return iter_humanact12_pkl(spec)
     if os.path.isdir(spec):

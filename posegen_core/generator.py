@@ -274,24 +274,30 @@ class Generator:
                 "rest": f32(weight[:, FEATURE_DIM + c:].T) if weight.shape[1] > FEATURE_DIM + c else None,
                 "bias": (f32(bias - self.feature_mean @ pose) + b_ih).astype(np.float32)}
 
-    def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None) -> np.ndarray:
+    def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None,
+                        first_pose: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32.
         eps_init None: the initial pose generator starts from its latent's mean (zeros).
+        first_pose (B, 72) or (72,): features of a given pose that the motion starts from, in
+        place of the initial pose generator's (or, for a2m, of the model's "no pose" start).
 
         Large batches run as one part per core in threads, with BLAS held to one thread
         meanwhile: the per-frame products are too small for BLAS to spread well, and numpy's
         element-wise work is single-threaded (benchmarks/bench_sampler.py measures the gain).
         Needs threadpoolctl.
         """
+        first = None if first_pose is None else np.broadcast_to(np.asarray(first_pose, np.float32), (cond.shape[0], FEATURE_DIM))
         workers = min(os.cpu_count() or 1, cond.shape[0] // SPLIT_ROWS)
         if threadpool_limits is None or workers < 2:
-            return self._sample_part(cond, eps, eps_init)
+            return self._sample_part(cond, eps, eps_init, first)
         parts = np.array_split(np.arange(cond.shape[0]), workers)
-        init = (lambda p: None) if eps_init is None else (lambda p: eps_init[p])
+        part = (lambda x, p: None if x is None else x[p])
         with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
-            return np.concatenate(list(pool.map(lambda p: self._sample_part(cond[p], eps[p], init(p)), parts)))
+            return np.concatenate(list(pool.map(
+                lambda p: self._sample_part(cond[p], eps[p], part(eps_init, p), part(first, p)), parts)))
 
-    def _sample_part(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None) -> np.ndarray:
+    def _sample_part(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None,
+                     first_pose: np.ndarray | None = None) -> np.ndarray:
         """sample_features of one part of a batch, in this thread."""
         w = self.w
         bsz, frames, _ = cond.shape
@@ -316,6 +322,9 @@ class Generator:
                 z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
+            if t == 0 and first_pose is not None:
+                prev = np.array(first_pose, np.float32)
+                prev[:, self.fixed_features] = self.feature_mean[self.fixed_features]
             from_pose = prev @ self._pose_gates
             if not from_ipg:
                 h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
@@ -347,21 +356,25 @@ class Generator:
         return Motion.many_from_lie(root, lie, self.rest_offsets, self.fps, labels)
 
     # ------------------------------------------------------------ public API
-    def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None) -> list[Motion]:
-        """n Motions of `frames` frames for an action (and style; None: any)."""
+    def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None,
+                 first_pose: np.ndarray | None = None) -> list[Motion]:
+        """n Motions of `frames` frames for an action (and style; None: any). first_pose (72,):
+        the features of a pose to start from (posegen_core.directing.pose_features; the
+        directed generation in directing.generate_directed uses it)."""
         frames = self._check_frames(frames)
-        if not isinstance(n, (int, np.integer)) or n < 1:
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise GenerationError(f"n must be a positive integer, got {n!r}")
         labels = self.label_vector(action, style)[None].repeat(n, 0)
         eps_init, eps = self.noise(n, frames, seed)
-        feats = self.sample_features(self.condition(labels, frames), eps, eps_init)
+        feats = self.sample_features(self.condition(labels, frames), eps, eps_init, first_pose)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
         return self.features_to_motions(
             feats, [{"action": action, "style": style, "metadata": {**meta, "sample": i}} for i in range(n)]
         )
 
     def timeline(
-        self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10
+        self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10,
+        first_pose: np.ndarray | None = None,
     ) -> Motion:
         """One Motion that plays the actions in turn: [(action, frames), ...].
 
@@ -390,7 +403,7 @@ class Generator:
             raise GenerationError(f"timeline has {total} frames, the limit is {MAX_FRAMES}")
         cond = np.concatenate([labels, np.concatenate(time_rows)[None, :, None]], axis=2).astype(np.float32)
         eps_init, eps = self.noise(1, total, seed)
-        feats = self.sample_features(cond, eps, eps_init)
+        feats = self.sample_features(cond, eps, eps_init, first_pose)
         meta = {"segments": [[a, int(f)] for a, f in segments], "seed": int(seed)}
         return self.features_to_motions(feats, [{"action": "+".join(a for a, _ in segments), "style": style, "metadata": meta}])[0]
 

@@ -94,11 +94,12 @@ def predict(model: MotionClassifier, joints: np.ndarray, batch: int = 2000) -> t
 
 
 def train_classifier(data: str = "bandai2", iterations: int = 2000, batch_size: int = 128, lr: float = 1e-3,
-                     seed: int = 0, threads: int = 1, log=print) -> tuple[MotionClassifier, dict]:
-    """Train on the training windows; returns the model and its card (test accuracy by window
-    and by clip, majority vote over a clip's windows)."""
+                     seed: int = 0, threads: int = 1, log=print, min_clips: int = 1) -> tuple[MotionClassifier, dict]:
+    """Train on the training windows (of the actions with at least `min_clips` training clips,
+    as the models are trained); returns the model and its card (test accuracy by window and by
+    clip, majority vote over a clip's windows)."""
     torch.set_num_threads(threads)
-    windows = data_mod.load_or_build(data, log=log)
+    windows = data_mod.load_or_build(data, log=log, min_clips=min_clips)
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
     torch.manual_seed(seed)
     model = MotionClassifier(len(windows.actions))
@@ -124,12 +125,12 @@ def train_classifier(data: str = "bandai2", iterations: int = 2000, batch_size: 
     card = {
         "labels": list(windows.actions),
         "architecture": "Action2Motion: GRU(72 -> 128, 2 layers, zero start) -> Linear(128 -> 30) -> tanh -> Linear(30 -> C)",
-        "data": data, "train_windows": int(len(train_idx)), "test_windows": int(len(test_idx)),
+        "data": data, "min_clips": min_clips, "train_windows": int(len(train_idx)), "test_windows": int(len(test_idx)),
         "test_clips": int(len(clip_correct)),
         "test_accuracy_windows": float(np.mean(pred == truth)),
         "test_accuracy_clips": float(np.mean(clip_correct)),
         "training": {"iterations": iterations, "batch_size": batch_size, "lr": lr, "seed": seed},
-        "command": f"posegen train-classifier --data {data} --iterations {iterations} --seed {seed}",
+        "command": f"posegen train-classifier --data {data} --iterations {iterations} --seed {seed} --min-clips {min_clips}",
     }
     return model, card
 

@@ -146,7 +146,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     folders = with_bundled(find_models(models_dir))
     classifier, clf_np = load_exported(classifier_dir)
-    windows = data_mod.load_or_build(data, log=log)
+    windows = data_mod.load_or_build(data, log=log, min_clips=int(clf_np.card.get("min_clips", 1)))
     if list(clf_np.labels) != list(windows.actions):
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")

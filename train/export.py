@@ -21,6 +21,11 @@ from .trainer import BEST_NAME, TrainingError, load_checkpoint
 _SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_")
 
 DATA_CARDS = {
+    "bandai": {
+        "name": "Bandai-Namco-Research-Motiondataset-1 and -2",
+        "licence": "CC BY-NC 4.0 (attribution required, no commercial use); weights trained on it inherit this",
+        "attribution": "Bandai Namco Research Inc., Bandai-Namco-Research-Motiondataset",
+    },
     "bandai2": {
         "name": "Bandai-Namco-Research-Motiondataset-2",
         "licence": "CC BY-NC 4.0 (attribution required, no commercial use); weights trained on it inherit this",
@@ -82,7 +87,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     returns the folder."""
     model, state, row = load_run(run_dir, last)
     tcfg, mcfg = state["train_config"], state["model_config"]
-    windows = data_mod.load_or_build(tcfg["data"], log=None)
+    windows = data_mod.load_or_build(tcfg["data"], log=None, min_clips=tcfg.get("min_clips", 1))
     history = np.asarray(state["history"])
     tail = history[-100:] if len(history) else np.zeros((1, 5))
     card = {

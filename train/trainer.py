@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -62,6 +63,9 @@ class TrainConfig:
                                    # and jitter and counts them in the score
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights with this decay;
                                    # the monitor measures, and export takes, the averaged weights (0: off)
+    min_clips: int = 1             # train only the actions with at least this many training clips
+    balance: float = 0.0           # draw windows with probability ~ (windows of their action)^-balance:
+                                   # 0 as they come, 1 every action equally often
 
 
 def learning_rate(cfg: TrainConfig, iteration: int) -> float:
@@ -126,10 +130,27 @@ def batch_generators(seed: int, iteration: int) -> tuple[np.random.Generator, to
     return np.random.default_rng([seed, iteration]), g
 
 
+@functools.lru_cache(maxsize=4)
+def _action_weights(actions: bytes, balance: float) -> np.ndarray:
+    action = np.frombuffer(actions, np.int64)
+    counts = np.bincount(action)
+    w = counts[action].astype(np.float64) ** -balance
+    return w / w.sum()
+
+
+def window_weights(windows: data_mod.WindowSet, train_idx: np.ndarray, balance: float) -> np.ndarray:
+    """(len(train_idx),) probabilities of drawing each training window: the actions with few
+    windows (dataset-1's, 14-15 takes each) drawn more often than their share."""
+    return _action_weights(windows.action[train_idx].astype(np.int64).tobytes(), balance)
+
+
 def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainConfig, mcfg: ModelConfig, iteration: int):
     """Tensors of one training batch: features, cond, target joints, bone lengths, eps, mask."""
     rng, g = batch_generators(cfg.seed, iteration)
-    idx = rng.choice(train_idx, size=cfg.batch_size, replace=len(train_idx) < cfg.batch_size)
+    if cfg.balance:
+        idx = rng.choice(train_idx, size=cfg.batch_size, p=window_weights(windows, train_idx, cfg.balance))
+    else:
+        idx = rng.choice(train_idx, size=cfg.batch_size, replace=len(train_idx) < cfg.batch_size)
     feats = torch.from_numpy(windows.features[idx])
     frames = feats.shape[1]
     style = windows.style[idx].copy()
@@ -213,7 +234,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     if cfg.batch_size % world:
         raise TrainingError(f"batch size {cfg.batch_size} does not split over {world} processes")
     os.makedirs(out_dir, exist_ok=True)
-    windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None)
+    windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None, min_clips=cfg.min_clips)
     train_idx = windows.subset("train")
     model, mcfg = build_model(windows, cfg)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), weight_decay=cfg.weight_decay)
