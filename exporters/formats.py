@@ -179,7 +179,8 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
         return [*paths, write_manifest(out_dir, stem, paths)]
 
 
-def _extension(path: str, valid: tuple[str, ...] = FILE_EXTENSIONS) -> str:
+def check_extension(path: str, valid: tuple[str, ...] = FILE_EXTENSIONS) -> str:
+    """The lower-case extension of path if it is one of `valid`; FormatError naming them otherwise."""
     ext = os.path.splitext(path)[1].lower()
     if ext not in valid:
         raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; valid: {', '.join(valid)}")
@@ -189,7 +190,7 @@ def _extension(path: str, valid: tuple[str, ...] = FILE_EXTENSIONS) -> str:
 def read_motions(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     """The motions in a .npz, .bvh or .glb (.vrm, .vrma) file (a .bvh or .glb of any skeleton
     the retargeting knows; `options` for it)."""
-    ext = _extension(path, READ_EXTENSIONS)
+    ext = check_extension(path, READ_EXTENSIONS)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path}")
     if ext == ".npz":
@@ -203,18 +204,11 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
     return read_glb(path, options)
 
 
-def convert(src: str, dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True,
-            options: RetargetOptions | None = None, foot_lock: bool = False) -> list[str]:
-    """Convert between .npz, .bvh and .glb, or into a VRM animation (.vrma) (with `foot_lock`,
-    planted feet pinned on the way). A .glb holds every motion of `src`; into .npz, .bvh or
-    .vrma several motions go to DST_000.ext,
-    DST_001.ext, ... with DST.manifest.json."""
-    ext = _extension(dst)
-    motions = read_motions(src, options)
-    if foot_lock:
-        from posegen_core.footlock import foot_lock as lock
-
-        motions = [lock(m) for m in motions]
+def write_file(motions: Sequence[Motion], dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True) -> list[str]:
+    """Write motions into one file by its extension (.npz, .bvh, .glb, .vrma): a .glb holds
+    every motion; into .npz, .bvh or .vrma several motions go to DST_000.ext, DST_001.ext, ...
+    with DST.manifest.json. Returns the paths written."""
+    ext = check_extension(dst)
     folder = os.path.dirname(os.path.abspath(dst))
     stem = os.path.splitext(os.path.basename(dst))[0]
     if ext == ".glb":

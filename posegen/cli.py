@@ -25,17 +25,19 @@ def _guide_options(args):
 
 
 def _cmd_generate(args) -> int:
+    from posegen import options, pipeline
     from posegen.exporters.formats import parse_formats, write_motions
-    from posegen_core.generator import Generator
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
     bvh_options, guide_options = _bvh_options(args), _guide_options(args)
-    gen = Generator.load(args.model)
-    motions = _foot_locked(gen.generate(args.action, n=args.count, frames=args.frames, seed=args.seed, style=args.style),
-                           args.foot_lock)
+    segments = _segments(args.segment) if args.subcommand == "timeline" else ()
+    declared = options.TIMELINE if segments else options.GENERATE
+    request = pipeline.Request.make(model=args.model, segments=segments, **options.values_of(args, declared))
+    motions = pipeline.generate(request)
     os.makedirs(args.out, exist_ok=True)
-    stem = f"{args.action}" + (f"_{args.style}" if args.style else "")
-    title = None if args.no_preview else f"{args.action} ({gen.variant}, seed {args.seed})"
+    name = "+".join(a for a, _ in segments) if segments else args.action
+    stem = name + (f"_{args.style}" if args.style else "")
+    title = None if args.no_preview else f"{name} ({pipeline.generator(args.model).variant}, seed {args.seed})"
     written = write_motions(motions, args.out, stem, formats, bvh=bvh_options, body=not args.no_body,
                             guides=guide_options, preview_title=title)
     for p in written:
@@ -43,19 +45,25 @@ def _cmd_generate(args) -> int:
     return 0
 
 
-def _foot_locked(motions: list, lock: bool) -> list:
-    if not lock:
-        return motions
-    from posegen_core.footlock import foot_lock
-
-    return [foot_lock(m) for m in motions]
+def _segments(specs: list[str] | None) -> tuple[tuple[str, int], ...]:
+    """--segment ACTION:FRAMES (repeated) -> ((action, frames), ...)."""
+    out = []
+    for spec in specs or []:
+        action, _, frames = spec.rpartition(":")
+        if not action or not frames.lstrip("-").isdigit():
+            raise PoseGenError(f"--segment must look like walk:60 (an action and its frames), got {spec!r}")
+        out.append((action, int(frames)))
+    if not out:
+        raise PoseGenError("a timeline needs at least one --segment ACTION:FRAMES")
+    return tuple(out)
 
 
 def _cmd_guides(args) -> int:
-    from posegen.exporters.formats import read_motions, write_motions
+    from posegen import pipeline
+    from posegen.exporters.formats import write_motions
 
     guides = _guide_options(args)  # before any work, so a bad flag writes nothing
-    motions = _foot_locked(read_motions(args.input, _retarget_options(args)), args.foot_lock)
+    motions = pipeline.read(args.input, _retarget_options(args), args.foot_lock)
     os.makedirs(args.out, exist_ok=True)
     stem = os.path.splitext(os.path.basename(args.input))[0]
     for p in write_motions(motions, args.out, stem, ["openpose"], guides=guides):
@@ -70,10 +78,10 @@ def _retarget_options(args):
 
 
 def _cmd_convert(args) -> int:
-    from posegen.exporters.formats import convert
+    from posegen import pipeline
 
-    for p in convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
-                     options=_retarget_options(args), foot_lock=args.foot_lock):
+    for p in pipeline.convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
+                              retarget=_retarget_options(args), foot_lock=args.foot_lock):
         print(p)
     return 0
 
@@ -223,7 +231,22 @@ def _cmd_export(args) -> int:
     return 0
 
 
-def _add_file_options(parser: argparse.ArgumentParser) -> None:
+def _model_labels() -> str:
+    """The bundled model's actions and styles, for --help (read from its card, no weights)."""
+    import json
+
+    from posegen_core.generator import CARD_NAME, DEFAULT_MODEL_DIR
+
+    try:
+        with open(os.path.join(DEFAULT_MODEL_DIR, CARD_NAME), encoding="utf-8") as f:
+            card = json.load(f)
+        return (f"actions of the bundled model: {', '.join(card['actions'])}\n"
+                f"styles: {', '.join(card['styles']) or 'none'}")
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+
+
+def _add_file_options(parser: argparse.ArgumentParser, foot_lock: bool = True) -> None:
     from posegen.exporters.bvh import NAMINGS, UNITS
     from posegen_core.rotations import EULER_ORDERS
 
@@ -231,8 +254,9 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--euler", default="ZXY", choices=EULER_ORDERS, help="BVH rotation channel order")
     parser.add_argument("--naming", default="smpl", choices=NAMINGS, help="joint names in BVH and glTF")
     parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
-    parser.add_argument("--foot-lock", action="store_true",
-                        help="pin planted feet (contacts from toe height and speed, two-bone leg IK)")
+    if foot_lock:  # a file from another tool is kept as it is unless asked
+        parser.add_argument("--foot-lock", action="store_true",
+                            help="pin planted feet (contacts from toe height and speed, two-bone leg IK)")
 
 
 def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
@@ -246,6 +270,7 @@ def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from posegen import options
     from posegen.exporters.formats import FORMATS
     from posegen.exporters.guide_args import add_guide_arguments
     from posegen_core.generator import VARIANTS
@@ -254,19 +279,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
     sub = p.add_subparsers(dest="subcommand", required=True)
 
-    g = sub.add_parser("generate", help="sample motions with a trained model (default: the bundled one)")
-    g.add_argument("--action", required=True)
-    g.add_argument("--style", default=None)
-    g.add_argument("--count", type=int, default=1)
-    g.add_argument("--frames", type=int, default=60)
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--model", default=None, help="model folder (default: bundled model)")
-    g.add_argument("--format", default="npz,bvh,glb", help=f"comma-separated output formats ({', '.join(FORMATS)})")
-    g.add_argument("--out", default="out")
-    g.add_argument("--no-preview", action="store_true")
-    _add_file_options(g)
-    add_guide_arguments(g)
-    g.set_defaults(func=_cmd_generate)
+    labels = _model_labels()
+    for name, declared, help_text in (
+            ("generate", options.GENERATE, "sample motions with a trained model (default: the bundled one), directed "
+                                           "along a path, for a length, as a loop, from and to given poses"),
+            ("timeline", options.TIMELINE, "one motion through several actions in turn (--segment walk:60 --segment "
+                                           "run:40 ...), directed as generate's")):
+        g = sub.add_parser(name, help=help_text, epilog=labels, formatter_class=argparse.RawDescriptionHelpFormatter)
+        if name == "timeline":
+            g.add_argument("--segment", action="append", metavar="ACTION:FRAMES",
+                           help="an action and its frames, in order (repeat the flag)")
+        options.add_arguments(g, declared)
+        g.add_argument("--model", default=None, help="model folder (default: bundled model)")
+        g.add_argument("--format", default="npz,bvh,glb", help=f"comma-separated output formats ({', '.join(FORMATS)})")
+        g.add_argument("--out", default="out")
+        g.add_argument("--no-preview", action="store_true")
+        _add_file_options(g, foot_lock=False)
+        add_guide_arguments(g)
+        g.set_defaults(func=_cmd_generate)
 
     c = sub.add_parser("convert", help="convert a motion file: .bvh, .glb (any known skeleton; .vrm, .vrma) or .npz to .bvh, .glb or .npz")
     c.add_argument("input")

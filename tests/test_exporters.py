@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from PIL import Image
 from posegen.exporters import openpose, pose_drawing
-from posegen.exporters.formats import FormatError, convert, parse_formats, read_motions
+from posegen.exporters.formats import FormatError, parse_formats, read_motions
 from posegen.exporters.gltf import GltfError, motions_to_glb, write_glb
 from posegen.exporters.gltf_reader import read_glb
 
 from posegen.cli import main
+from posegen.pipeline import convert
 from posegen_core import Motion, bvh, retarget
 from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 from tests.test_bvh_writer import some_motion
