@@ -34,7 +34,9 @@ import bpy  # noqa: E402
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
 from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
 
-from . import operations  # noqa: E402
+from posegen import options  # noqa: E402
+
+from . import operations, props  # noqa: E402
 
 # Blender keeps only references to dynamic enum strings: hold the lists here.
 _ITEMS: dict[str, list] = {}
@@ -71,29 +73,44 @@ class POSEGEN_PG_bone_pair(bpy.types.PropertyGroup):
 
 class POSEGEN_PG_segment(bpy.types.PropertyGroup):
     action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
+    frames: IntProperty(name="Frames", default=60, min=1, max=options.MAX_FRAMES)
+
+
+def _is_curve(self, obj) -> bool:
+    return obj.type == "CURVE"
+
+
+# The generation options the panel and the operators take from posegen.options (one declaration
+# for the command line, the batch script and Blender); action and style are the model's enums
+# below, the path a curve object in the scene.
+PANEL_OPTIONS = tuple(o for o in options.GENERATE + options.TIMELINE if o.name not in ("action", "style", "path"))
+PANEL_OPTIONS = tuple({o.name: o for o in PANEL_OPTIONS}.values())
 
 
 class POSEGEN_PG_settings(bpy.types.PropertyGroup):
     action: EnumProperty(name="Action", items=_action_items, default=_walk_index())
     style: EnumProperty(name="Style", items=_style_items)
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000, description="Frames at the model's rate")
     fps_mode: EnumProperty(name="FPS", items=FPS_MODES, default="SCENE")
     fps: FloatProperty(name="Custom FPS", default=30.0, min=1.0, max=240.0, description="The scene rate to set")
-    count: IntProperty(name="Count", default=1, min=1, max=64)
-    seed: IntProperty(name="Seed", default=0, min=0)
     on_selected: BoolProperty(name="On selected rig", default=False,
                               description="Add the motion as a new action on the selected PoseGen rig (the current "
                                           "action is kept on a muted NLA track)")
     body: BoolProperty(name="Body mesh", default=False, description="Add the skinned capsule body to new rigs")
-    foot_lock: BoolProperty(name="Foot lock", default=True,
-                            description="Pin planted feet (contacts from toe height and speed, two-bone leg IK)")
+    path_curve: PointerProperty(name="Path", type=bpy.types.Object, poll=_is_curve,
+                                description="A curve in the scene to walk along (from its first point; the rigs are "
+                                            "placed at the origin so that the curve's coordinates hold)")
+    from_current: BoolProperty(name="Start from current pose", default=False,
+                               description="Start in the selected rig's or character's pose at the current frame, where "
+                                           "it stands")
     motion_file: StringProperty(name="Motion file", subtype="FILE_PATH",
                                 description="A .bvh, .glb, .vrma or .npz to key on the selected character")
     to_action: EnumProperty(name="To", items=_action_items)
     steps: IntProperty(name="Steps", default=5, min=2, max=32)
     segments: CollectionProperty(type=POSEGEN_PG_segment)
     segment_index: IntProperty()
+
+
+props.declare(POSEGEN_PG_settings, PANEL_OPTIONS)
 
 
 def _settings(context):
@@ -130,19 +147,15 @@ class _SteppedOperator(_PoseGenOperator):
     """An operator that builds rigs one at a time (operations.*_steps). Clicked in the UI it
     runs modal, a rig per timer tick, with progress on the cursor; Esc cancels and leaves the
     scene as it was. The redo panel (F9) and scripts run it through in execute. Its properties
-    are the redo panel's; those in SHARED and EXTRA_PROPS, left unset, come from the sidebar's
-    settings."""
-    SHARED: tuple[str, ...] = ("foot_lock",)
-    EXTRA_PROPS: tuple[str, ...] = ()
-
-    foot_lock: BoolProperty(name="Foot lock", default=True)
+    are the redo panel's; those in SHARED, left unset, come from the sidebar's settings."""
+    SHARED: tuple[str, ...] = ()
 
     def make_steps(self, context, s):
         raise NotImplementedError
 
     def _steps(self, context):
         s = _settings(context)
-        for name in self.SHARED + self.EXTRA_PROPS:
+        for name in self.SHARED:
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(s, name))
         return self.make_steps(context, s)
@@ -189,25 +202,47 @@ class _SteppedOperator(_PoseGenOperator):
 
 
 class _SampledOperator(_SteppedOperator):
-    """A stepped operator that samples the model: the seed too comes from the settings."""
-    SHARED = ("seed", "foot_lock")
+    """A stepped operator that samples the model: its options are the declared ones (posegen.options),
+    the sidebar's unless set in the redo panel."""
+    OPTIONS: tuple[options.Option, ...] = options.GENERATE
 
-    seed: IntProperty(name="Seed", default=0, min=0)
+    def request(self, context, s, segments=()) -> operations.pipeline.Request:
+        """The pipeline's request from this operator's options, the sidebar's action, style and
+        path curve, and (Start from current pose) the selected armature's pose at the current frame."""
+        wanted = {o.name for o in (options.TIMELINE if segments else options.GENERATE)}
+        values = {k: v for k, v in props.values_of(self, self.OPTIONS, skip=("action", "style", "path")).items() if k in wanted}
+        for name in ("from_pose", "to_pose"):
+            if values.get(name):
+                values[name] = bpy.path.abspath(values[name])
+        values["style"] = _style(s)
+        if not segments:
+            values["action"] = s.action
+        if s.path_curve is not None:
+            values["path"] = operations.curve_waypoints(context, s.path_curve)
+        if s.from_current:
+            values["from_pose"] = operations.current_pose(context, context.active_object)
+        return operations.pipeline.Request.make(segments=segments, **values)
+
+
+def _sampled(cls, declared: tuple[options.Option, ...]):
+    """Give a sampling operator the declared options as its properties, shared with the sidebar."""
+    cls.OPTIONS = declared
+    props.declare(cls, declared, skip=("action", "style", "path"))
+    cls.SHARED = tuple(o.name for o in declared if o.name not in ("action", "style", "path"))
+    return cls
 
 
 class POSEGEN_OT_generate(_SampledOperator):
     """Generate motions of the chosen action: new rigs side by side, or a new action on the selected rig"""
     bl_idname = "posegen.generate"
     bl_label = "Generate"
-    EXTRA_PROPS = ("frames", "count")
-
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
-    count: IntProperty(name="Count", default=1, min=1, max=64)
 
     def make_steps(self, context, s):
-        return operations.generate_steps(context, s.action, _style(s), self.frames, self.count, self.seed, _fps(s),
-                                         on_rig=context.active_object if s.on_selected else None, body=s.body,
-                                         foot_lock=self.foot_lock)
+        return operations.generate_steps(context, self.request(context, s), _fps(s),
+                                         on_rig=context.active_object if s.on_selected else None, body=s.body)
+
+
+_sampled(POSEGEN_OT_generate, options.GENERATE)
 
 
 class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
@@ -225,13 +260,16 @@ class POSEGEN_OT_generate_on_character(_SampledOperator):
     (world-space rotations; the root scaled by leg length); the earlier action is kept"""
     bl_idname = "posegen.generate_on_character"
     bl_label = "Generate on character"
-    EXTRA_PROPS = ("frames",)
 
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
+    timeline: BoolProperty(name="Timeline", default=False, description="The timeline's actions in turn")
 
     def make_steps(self, context, s):
-        return operations.generate_on_character_steps(context, context.active_object, s.action, _style(s), self.frames,
-                                                      self.seed, _fps(s), foot_lock=self.foot_lock)
+        segments = _timeline_segments(s) if self.timeline else ()
+        return operations.generate_on_character_steps(context, context.active_object, self.request(context, s, segments),
+                                                      _fps(s))
+
+
+_sampled(POSEGEN_OT_generate_on_character, PANEL_OPTIONS)
 
 
 class POSEGEN_OT_motion_file_on_character(_SteppedOperator):
@@ -240,8 +278,7 @@ class POSEGEN_OT_motion_file_on_character(_SteppedOperator):
     keys a generated motion; the earlier action is kept"""
     bl_idname = "posegen.motion_file_on_character"
     bl_label = "Motion file on character"
-    SHARED = ()  # a capture's feet are pinned only when asked
-    EXTRA_PROPS = ("motion_file",)
+    SHARED = ("motion_file",)  # a capture's feet are pinned only when asked: not the sidebar's foot lock
 
     motion_file: StringProperty(name="Motion file", subtype="FILE_PATH")
     foot_lock: BoolProperty(name="Foot lock", default=False)
@@ -269,18 +306,24 @@ class POSEGEN_OT_import_motion_file(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class POSEGEN_OT_interpolate(_SampledOperator):
+class POSEGEN_OT_interpolate(_SteppedOperator):
     """Latent interpolation from one action to another, one rig per step"""
     bl_idname = "posegen.interpolate"
     bl_label = "Interpolate"
-    EXTRA_PROPS = ("frames", "steps")
+    SHARED = ("frames", "steps", "seed", "foot_lock")
 
-    frames: IntProperty(name="Frames", default=60, min=1, max=10_000)
     steps: IntProperty(name="Steps", default=5, min=2, max=32)
 
     def make_steps(self, context, s):
         return operations.interpolate_steps(context, s.action, s.to_action, self.steps, self.frames, self.seed, _style(s),
                                             _fps(s), s.body, foot_lock=self.foot_lock)
+
+
+props.declare(POSEGEN_OT_interpolate, [options.option(n) for n in ("frames", "seed", "foot_lock")])
+
+
+def _timeline_segments(s) -> tuple[tuple[str, int], ...]:
+    return tuple((seg.action, seg.frames) for seg in s.segments)
 
 
 class POSEGEN_OT_timeline(_SampledOperator):
@@ -289,8 +332,10 @@ class POSEGEN_OT_timeline(_SampledOperator):
     bl_label = "Generate timeline"
 
     def make_steps(self, context, s):
-        segments = [(seg.action, seg.frames) for seg in s.segments]
-        return operations.timeline_steps(context, segments, self.seed, _style(s), _fps(s), s.body, foot_lock=self.foot_lock)
+        return operations.timeline_steps(context, self.request(context, s, _timeline_segments(s)), _fps(s), s.body)
+
+
+_sampled(POSEGEN_OT_timeline, options.TIMELINE)
 
 
 class POSEGEN_OT_segment_add(bpy.types.Operator):
@@ -448,12 +493,24 @@ class POSEGEN_PT_panel(bpy.types.Panel):
     def draw(self, context):
         s = _settings(context)
         col = self.layout.column()
-        for name in ("action", "style", "frames", "fps_mode"):
+        for name in ("action", "style", "frames", "seconds", "fps_mode"):
             col.prop(s, name)
         if s.fps_mode == "CUSTOM":
             col.prop(s, "fps")
         for name in ("count", "seed", "on_selected", "body", "foot_lock"):
             col.prop(s, name)
+        box = col.box()
+        box.label(text="Direct the motion")
+        box.prop(s, "path_curve")
+        if s.path_curve is not None:
+            box.prop(s, "speed")
+        row = box.row()
+        row.prop(s, "loop")
+        row.prop(s, "in_place")
+        box.prop(s, "from_current")
+        if not s.from_current:
+            box.prop(s, "from_pose")
+        box.prop(s, "to_pose")
         col.operator(POSEGEN_OT_generate.bl_idname, icon="ARMATURE_DATA")
         obj = context.active_object
         if obj is not None and obj.type == "ARMATURE" and "posegen_rig" not in obj.keys():
@@ -462,7 +519,9 @@ class POSEGEN_PT_panel(bpy.types.Panel):
             box.operator(POSEGEN_OT_detect_bone_map.bl_idname, icon="BONE_DATA")
             if len(obj.posegen_bones):
                 box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
-            box.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
+            row = box.row()
+            row.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
+            row.operator(POSEGEN_OT_generate_on_character.bl_idname, text="Timeline").timeline = True
             box.prop(s, "motion_file")
             box.operator(POSEGEN_OT_motion_file_on_character.bl_idname, icon="FILE_MOVIE")
         box = self.layout.box()
@@ -477,6 +536,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         side = row.column(align=True)
         side.operator(POSEGEN_OT_segment_add.bl_idname, text="", icon="ADD")
         side.operator(POSEGEN_OT_segment_remove.bl_idname, text="", icon="REMOVE")
+        box.prop(s, "blend_frames")
         box.operator(POSEGEN_OT_timeline.bl_idname)
         box = self.layout.box()
         box.label(text="Export selected rig")

@@ -3,6 +3,9 @@
     blender -b -P blender_addon/batch.py -- --action walk --count 10 --format glb,bvh,blend --out DIR
     python blender_addon/batch.py --action walk --count 10 --format glb,bvh,blend --out DIR   (bpy module)
 
+The generation flags are posegen generate's (posegen.options: --seconds, --path, --loop,
+--in-place, --from-pose, --to-pose, --foot-lock/--no-foot-lock, ...), with the same defaults.
+
 Builds one keyed PoseGen rig per sample (as the panel's Generate does), then writes each
 rig's motion as BVH (PoseGen's writer), all of them as one GLB, pose guides (openpose, with
 the command line's --guide-* flags) and the scene as a .blend.
@@ -31,27 +34,20 @@ def _import_addon():
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
+    _import_addon()  # puts the packages the add-on carries on sys.path
+    from posegen.exporters.guide_args import add_guide_arguments
+
+    from posegen import options
+
     p = argparse.ArgumentParser(prog="blender -b -P blender_addon/batch.py --", description=__doc__.split("\n\n")[0])
-    p.add_argument("--action", required=True)
-    p.add_argument("--style", default=None)
-    p.add_argument("--count", type=int, default=1)
-    p.add_argument("--frames", type=int, default=60)
-    p.add_argument("--seed", type=int, default=0)
+    options.add_arguments(p, options.GENERATE)  # the generation options, as posegen generate declares them
     p.add_argument("--fps", type=float, default=0, help="scene frame rate (0: the model's)")
-    p.add_argument("--foot-lock", action="store_true", help="pin planted feet (two-bone leg IK)")
     p.add_argument("--model", default=None, help="model folder (default: the bundled model)")
     p.add_argument("--body", action="store_true", help="add the skinned body mesh to each rig and to the GLB")
     p.add_argument("--format", default="glb,bvh,blend", help=f"comma-separated: {', '.join(FORMATS)}")
     p.add_argument("--out", required=True)
-    _guide_arguments(p)
+    add_guide_arguments(p)
     return p.parse_args(argv)
-
-
-def _guide_arguments(parser: argparse.ArgumentParser) -> None:
-    _import_addon()  # puts the packages the add-on carries on sys.path
-    from posegen.exporters.guide_args import add_guide_arguments
-
-    add_guide_arguments(parser)
 
 
 def main(argv: list[str]) -> int:
@@ -68,6 +64,8 @@ def main(argv: list[str]) -> int:
     from posegen.exporters.formats import write_motions
     from posegen.exporters.guide_args import guide_options
 
+    from posegen import options, pipeline
+
     started = time.perf_counter()
     try:
         os.makedirs(args.out, exist_ok=True)
@@ -76,10 +74,10 @@ def main(argv: list[str]) -> int:
         guides = guide_options(args)
         bpy.ops.wm.read_factory_settings(use_empty=True)
         context = bpy.context
-        print(f"[posegen] Blender {bpy.app.version_string}: generating {args.count} x {args.action} ({args.frames} frames)", flush=True)
-        operations.generate(context, args.action, args.style, args.frames, args.count, args.seed,
-                            args.fps or operations.generator(args.model).fps, body=args.body, model=args.model,
-                            foot_lock=args.foot_lock)
+        request = pipeline.Request.make(model=args.model, **options.values_of(args, options.GENERATE))
+        length = f"{args.seconds} s" if args.seconds else f"{args.frames} frames"
+        print(f"[posegen] Blender {bpy.app.version_string}: generating {args.count} x {args.action} ({length})", flush=True)
+        operations.generate(context, request, args.fps or operations.generator(args.model).fps, body=args.body)
         rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
         motions = [rig.motion_from_rig(o) for o in rigs]
         stem = args.action + (f"_{args.style}" if args.style else "")

@@ -14,6 +14,7 @@ import numpy as np
 from mathutils import Matrix
 from posegen.exporters.formats import FormatError
 
+from posegen import pipeline
 from posegen_core.errors import PoseGenError
 from posegen_core.generator import Generator
 from posegen_core.motion import Motion
@@ -24,14 +25,9 @@ from . import rig as rig_mod
 USER_ERRORS = (PoseGenError, OSError)
 SPACING = 1.0  # metres between rigs placed side by side
 
-_generators: dict[str | None, Generator] = {}
-
-
 def generator(model: str | None = None) -> Generator:
     """The Generator for a model folder (None: the bundled default), loaded once."""
-    if model not in _generators:
-        _generators[model] = Generator.load(model)
-    return _generators[model]
+    return pipeline.generator(model)
 
 
 @contextlib.contextmanager
@@ -64,14 +60,10 @@ def _scene_rate(context, fps: float | None) -> float:
     return render.fps / render.fps_base
 
 
-def _prepare(motions: list[Motion], rate: float, foot_lock: bool) -> list[Motion]:
-    """The motions as they will be keyed: feet pinned if asked, at the scene's rate (so every
-    key lands on a whole frame)."""
-    if foot_lock:
-        from posegen_core.footlock import foot_lock as lock
-
-        motions = [lock(m) for m in motions]
-    return [m.resampled(rate) for m in motions]
+def _at_scene_rate(context, motions: list[Motion], fps: float | None) -> list[Motion]:
+    """The motions (feet already locked by the pipeline if asked) at the scene's rate, which
+    is set to fps first if given: every key lands on a whole frame."""
+    return pipeline.at_rate(motions, _scene_rate(context, fps))
 
 
 def _extend_frame_range(context, last_frame: int) -> None:
@@ -94,19 +86,20 @@ def run_steps(steps: StepGenerator[tuple[int, int], None, Result]) -> Result:
 
 
 def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, name: str,
-              foot_lock: bool = False) -> Iterator[tuple[int, int]]:
-    """New rigs keyed with the motions, side by side from the 3D cursor, in the active
-    collection; keys from the scene's start frame, whose range grows to hold them. Yields
-    (rigs done, rigs) after each rig."""
-    rate = _scene_rate(context, fps)
+              at_origin: bool = False) -> Iterator[tuple[int, int]]:
+    """New rigs keyed with the motions, side by side from the 3D cursor (at_origin: where the
+    motions stand, as on a path laid out in the scene), in the active collection; keys from
+    the scene's start frame, whose range grows to hold them. Yields (rigs done, rigs) after
+    each rig."""
     start = context.scene.frame_start
-    cursor = np.array(context.scene.cursor.location)
+    cursor = np.zeros(3) if at_origin else np.array(context.scene.cursor.location)
+    spacing = 0.0 if at_origin else SPACING
     rigs = []
-    for i, motion in enumerate(_prepare(motions, rate, foot_lock)):
+    for i, motion in enumerate(_at_scene_rate(context, motions, fps)):
         obj = rig_mod.build_rig(motion, name=f"{name} {i:03d}" if len(motions) > 1 else name,
                                 collection=context.collection)
         rig_mod.key_motion(obj, motion, start_frame=start)
-        obj.matrix_world = Matrix.Translation((cursor + np.array([SPACING * i, 0.0, 0.0])).tolist())
+        obj.matrix_world = Matrix.Translation((cursor + np.array([spacing * i, 0.0, 0.0])).tolist())
         if body:
             rig_mod.add_body(obj)
         rigs.append(obj)
@@ -123,28 +116,38 @@ def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, nam
 # from a modal timer (progress shown, Esc cancels); closing a step generator part-way rolls
 # back everything it made (_undo_on_error sees the GeneratorExit). run_steps runs one through.
 
-def generate_steps(context, action: str, style: str | None, frames: int, count: int, seed: int,
-                   fps: float | None = None, on_rig=None, body: bool = False, model: str | None = None,
-                   foot_lock: bool = False) -> Steps:
-    """Generate `count` motions as new rigs, or one as a new action on the PoseGen rig `on_rig`
-    (whose earlier action is kept on a muted NLA track). fps: set the scene to this rate
-    (None: keep the scene's); the motions are resampled to the scene's rate."""
-    gen = generator(model)
+def generate_steps(context, request: pipeline.Request, fps: float | None = None, on_rig=None, body: bool = False) -> Steps:
+    """Generate the request's motions (posegen.pipeline: directed, feet locked if asked) as new
+    rigs, or one as a new action on the PoseGen rig `on_rig` (whose earlier action is kept on
+    a muted NLA track). fps: set the scene to this rate (None: keep the scene's); the motions
+    are resampled to the scene's rate."""
     if on_rig is not None and not rig_mod.is_posegen_rig(on_rig):
         raise rig_mod.RigError(f"{on_rig.name!r} is not a PoseGen rig; select one made by PoseGen or clear 'On selected rig'")
-    motions = gen.generate(action, n=1 if on_rig is not None else count, frames=frames, seed=seed, style=style)
+    if on_rig is not None:
+        request = pipeline.Request({**request.values, "count": 1}, request.model)
+    motions = pipeline.generate(request)
+    action, style = request.values["action"], request.values["style"]
     with _undo_on_error(context):
         if on_rig is not None:
             rest = rig_mod.rest_offsets_of(on_rig)
-            motion = Motion.from_rotations(motions[0].root_translation, motions[0].local_quat_wxyz, rest,
-                                           motions[0].fps, action=action, style=style)
-            (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
+            root = motions[0].root_translation
+            if _placed(request):  # placed in the world: in the rig's own frame, less the object's place
+                root = root - rig_mod.Y_UP_TO_Z_UP.T @ np.array(on_rig.matrix_world)[:3, 3]
+            motion = Motion.from_rotations(root, motions[0].local_quat_wxyz, rest, motions[0].fps, action=action, style=style)
+            (motion,) = _at_scene_rate(context, [motion], fps)
             rig_mod.keep_current_action(on_rig)
             rig_mod.key_motion(on_rig, motion, start_frame=context.scene.frame_start)
             _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
             return f"new action {action} on {on_rig.name}"
-        yield from _add_rigs(context, motions, fps, body, f"PoseGen {action}", foot_lock)
-    return f"{len(motions)} {action} rig(s), {frames} frames"
+        yield from _add_rigs(context, motions, fps, body, f"PoseGen {action}", at_origin=_placed(request))
+    return f"{len(motions)} {action} rig(s), {motions[0].num_frames} frames"
+
+
+def _placed(request: pipeline.Request) -> bool:
+    """Whether the request's motions stand where they must in the scene (on a path, from or to
+    a given pose): their rigs go at the origin, not at the cursor."""
+    v = request.values
+    return any(v.get(k) is not None for k in ("path", "from_pose", "to_pose"))
 
 
 def generate(context, *args, **kwargs) -> str:
@@ -156,19 +159,19 @@ def interpolate_steps(context, a: str, b: str, steps: int, frames: int, seed: in
                       fps: float | None = None, body: bool = False, model: str | None = None,
                       foot_lock: bool = False) -> Steps:
     """Latent interpolation from action a to b, one new rig per step."""
-    motions = generator(model).interpolate(a, b, steps=steps, frames=frames, seed=seed, style=style)
+    motions = pipeline.foot_locked(generator(model).interpolate(a, b, steps=steps, frames=frames, seed=seed, style=style),
+                                   foot_lock)
     with _undo_on_error(context):
-        yield from _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}", foot_lock)
+        yield from _add_rigs(context, motions, fps, body, f"PoseGen {a} to {b}")
     return f"{steps} rigs from {a} to {b}"
 
 
-def timeline_steps(context, segments: list[tuple[str, int]], seed: int, style: str | None, fps: float | None = None,
-                   body: bool = False, model: str | None = None, foot_lock: bool = False) -> Steps:
-    """One new rig whose motion plays the segments' actions in turn."""
-    motion = generator(model).timeline(segments, seed=seed, style=style)
+def timeline_steps(context, request: pipeline.Request, fps: float | None = None, body: bool = False) -> Steps:
+    """One new rig whose motion plays the request's segments in turn (directed as a whole)."""
+    (motion,) = pipeline.generate(request)
     with _undo_on_error(context):
-        yield from _add_rigs(context, [motion], fps, body, "PoseGen timeline", foot_lock)
-    return f"timeline of {len(segments)} segment(s), {motion.num_frames} frames"
+        yield from _add_rigs(context, [motion], fps, body, "PoseGen timeline", at_origin=_placed(request))
+    return f"timeline of {len(request.segments)} segment(s), {motion.num_frames} frames"
 
 
 def detect_bone_map(obj) -> str:
@@ -183,16 +186,17 @@ def detect_bone_map(obj) -> str:
     return f"{len(bone_map)} of 24 SMPL joints mapped to bones of {obj.name}"
 
 
-def generate_on_character_steps(context, obj, action: str, style: str | None, frames: int, seed: int,
-                                fps: float | None = None, model: str | None = None, foot_lock: bool = False) -> Steps:
-    """Generate one motion and key it on the user's armature through its bone map (kept on
-    the armature, or detected), as a new action; the earlier action stays on a muted NLA
-    track. On a control rig it steps frame by frame."""
+def generate_on_character_steps(context, obj, request: pipeline.Request, fps: float | None = None) -> Steps:
+    """Generate the request's motion (one; directed, feet locked if asked) and key it on the
+    user's armature through its bone map (kept on the armature, or detected), as a new
+    action; the earlier action stays on a muted NLA track. On a control rig it steps frame by
+    frame."""
     from . import character
 
     character.check_target(obj)
-    motion = generator(model).generate(action, n=1, frames=frames, seed=seed, style=style)[0]
-    return (yield from _key_on_character(context, obj, motion, f"{action} (PoseGen)", fps, foot_lock))
+    (motion,) = pipeline.generate(pipeline.Request({**request.values, "count": 1}, request.model, request.segments))
+    name = "+".join(a for a, _ in request.segments) if request.segments else request.values["action"]
+    return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", fps))
 
 
 def motion_file_on_character_steps(context, obj, path: str, fps: float | None = None, own_rate: bool = False,
@@ -200,26 +204,25 @@ def motion_file_on_character_steps(context, obj, path: str, fps: float | None = 
     """Key the first motion of a file (BVH or glTF of any skeleton the retargeting knows, VRM
     animations, PoseGen's .npz) on the user's armature as generate_on_character_steps keys a
     generated one: motion capture onto a character. own_rate: the scene takes the file's rate."""
-    from posegen.exporters.formats import read_motions
-
     from . import character
 
     character.check_target(obj)
     if not path:
         raise FormatError("choose a motion file first (.bvh, .glb, .vrma or .npz)")
-    motion = read_motions(path)[0]
+    motion = pipeline.read(path, foot_lock=foot_lock)[0]
     name = os.path.splitext(os.path.basename(path))[0]
     if motion.metadata.get("animation"):  # a glTF file's animation: its name too
         name += f": {motion.metadata['animation']}"
-    return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", motion.fps if own_rate else fps, foot_lock))
+    return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", motion.fps if own_rate else fps))
 
 
-def _key_on_character(context, obj, motion: Motion, name: str, fps: float | None, foot_lock: bool) -> Steps:
+def _key_on_character(context, obj, motion: Motion, name: str, fps: float | None) -> Steps:
+    """Key the motion (feet already locked if asked) on the character at the scene's rate."""
     from . import character
 
     bone_map = character.bone_map_of(obj)
     with _undo_on_error(context):
-        (motion,) = _prepare([motion], _scene_rate(context, fps), foot_lock)
+        (motion,) = _at_scene_rate(context, [motion], fps)
         yield from character.key_on_character(obj, motion, bone_map, context.scene.frame_start, name)
         if not obj.posegen_bones:
             character.keep_bone_map(obj, bone_map)
@@ -317,3 +320,60 @@ def export_guides(context, obj, folder: str, options, scene_camera: bool = False
         cameras = scene_cameras(context, motion.num_frames, *options.canvas)
         return write_pose_guides(motion, folder, options, cameras=cameras)
     return write_pose_guides(motion, folder, options)
+
+
+def curve_waypoints(context, curve) -> np.ndarray:
+    """(K, 2) ground waypoints (x, z, Y-up metres) of a curve object as Blender evaluates it
+    (Bezier handles, modifiers and the object's transform included): its first spline's points
+    in order, the curve's height ignored."""
+    evaluated = curve.evaluated_get(context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    try:
+        points = np.array([list(v.co) for v in mesh.vertices], dtype=np.float64).reshape(-1, 3)
+        edges = np.array([list(e.vertices) for e in mesh.edges], dtype=np.int64).reshape(-1, 2)
+    finally:
+        evaluated.to_mesh_clear()
+    if len(points) < 2:
+        raise FormatError(f"curve {curve.name!r} has no length to walk along; draw a path with at least two points")
+    order = _polyline_order(len(points), edges)
+    world = points[order] @ np.array(curve.matrix_world)[:3, :3].T + np.array(curve.matrix_world)[:3, 3]
+    y_up = world @ rig_mod.Y_UP_TO_Z_UP  # Z-up (x, y, z) -> Y-up (x, z, -y)
+    return y_up[:, [0, 2]]
+
+
+def _polyline_order(count: int, edges: np.ndarray) -> list[int]:
+    """The vertices of the first chain of edges, from one end to the other (a closed curve:
+    round once, back to its first vertex)."""
+    if len(edges) == 0:
+        return list(range(count))
+    neighbours: dict[int, list[int]] = {}
+    for a, b in edges.tolist():
+        neighbours.setdefault(a, []).append(b)
+        neighbours.setdefault(b, []).append(a)
+    ends = [v for v, n in neighbours.items() if len(n) == 1]
+    start = min(ends) if ends else int(edges[0, 0])
+    order, previous = [start], None
+    while True:
+        nxt = [v for v in neighbours[order[-1]] if v != previous and (v not in order or (v == start and len(order) > 2))]
+        if not nxt:
+            break
+        previous = order[-1]
+        order.append(nxt[0])
+        if nxt[0] == start:
+            break
+    return order
+
+
+def current_pose(context, obj) -> Motion:
+    """The selected armature's pose at the scene's current frame, where it stands in the
+    world (Y-up), as a one-frame Motion: a PoseGen rig's keys or a character's evaluated bones."""
+    from posegen_core import directing
+
+    motion, placed = motion_of(context, obj)
+    frame = min(max(context.scene.frame_current - context.scene.frame_start, 0), motion.num_frames - 1)
+    pose = directing.pose_of(motion, frame, source=obj.name)
+    if not placed:  # a PoseGen rig's keys are in the rig's own frame: add the object's place
+        offset = rig_mod.Y_UP_TO_Z_UP.T @ np.array(obj.matrix_world)[:3, 3]
+        pose = Motion.from_rotations(pose.root_translation + offset, pose.local_quat_wxyz, pose.rest_offsets, pose.fps,
+                                     action=pose.action, metadata=pose.metadata)
+    return pose

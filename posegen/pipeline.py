@@ -67,10 +67,21 @@ def read_pose(spec: str, default_frame: int, retarget=None) -> Motion:
     return directing.pose_of(motion, frame, source=f"pose file {path}")
 
 
+def _pose(value, default_frame: int, retarget) -> Motion | None:
+    """A pose option's value: None, 'FILE[:FRAME]', or a Motion (its first frame; a front end
+    that has the pose at hand, as Blender's current pose)."""
+    if value is None:
+        return None
+    if isinstance(value, Motion):
+        return directing.pose_of(value, 0, source="the given pose")
+    return read_pose(value, default_frame, retarget)
+
+
 @dataclasses.dataclass(frozen=True)
 class Request:
     """What to generate: the options of posegen.options by name (GENERATE, or TIMELINE with
-    `segments`), plus the model folder (None: the bundled one)."""
+    `segments`), plus the model folder (None: the bundled one). path may be a file or the
+    waypoints themselves, from_pose / to_pose a file spec or a Motion."""
 
     values: dict[str, Any]
     model: str | None = None
@@ -97,13 +108,14 @@ class Request:
         seconds = v.get("seconds")
         if seconds is not None and not (np.isfinite(seconds) and seconds > 0):
             raise RequestError(f"--seconds must be above 0, got {seconds!r}")
-        path = read_waypoints(v["path"]) if v.get("path") else None
+        path = v.get("path")
+        if isinstance(path, str):
+            path = read_waypoints(path)
         frames = None if self.segments or seconds is not None or path is not None else v.get("frames")
         return directing.Direction(
             frames=frames, seconds=seconds, path=path, speed=v.get("speed"), loop=bool(v.get("loop")),
-            in_place=bool(v.get("in_place")),
-            from_pose=read_pose(v["from_pose"], -1, retarget) if v.get("from_pose") else None,
-            to_pose=read_pose(v["to_pose"], 0, retarget) if v.get("to_pose") else None)
+            in_place=bool(v.get("in_place")), from_pose=_pose(v.get("from_pose"), -1, retarget),
+            to_pose=_pose(v.get("to_pose"), 0, retarget))
 
 
 _generators: dict[str | None, Any] = {}

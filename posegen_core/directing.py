@@ -91,7 +91,7 @@ def _rebuilt(motion: Motion, root: np.ndarray, quats: np.ndarray, **metadata) ->
                                  style=motion.style, metadata={**motion.metadata, **metadata})
 
 
-def turned_and_moved(motion: Motion, yaw: np.ndarray, pivot_xz: np.ndarray, target_xz: np.ndarray) -> Motion:
+def turned_and_moved(motion: Motion, yaw: np.ndarray | float, pivot_xz: np.ndarray, target_xz: np.ndarray) -> Motion:
     """Each frame t turned by yaw[t] about the vertical through pivot_xz[t], which is moved to
     target_xz[t]. yaw (T,) or scalar, pivot_xz and target_xz (T, 2) or (2,)."""
     frames = motion.num_frames
@@ -530,8 +530,8 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
     motions = gen.generate(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)
-    if draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose it must end in
-        to_pose = direction.to_pose
+    to_pose = direction.to_pose
+    if to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
         motions = [min(motions[i * draws:(i + 1) * draws], key=lambda m: pose_distance(m, -1, to_pose, 0))
                    for i in range(n)]
     path = make_path(direction.path) if direction.path is not None else None

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from posegen.exporters.gltf_reader import read_glb
 
+from posegen import pipeline
 from posegen_core import Generator, bvh, retarget
 from posegen_core.skeleton import JOINT_NAMES, PARENTS
 
@@ -245,7 +246,8 @@ def test_interpolation_and_timeline(addon_run):
 def _check_batch_output(out, count, frames):
     names = sorted(os.listdir(out))
     assert names == ["walk.blend", "walk.glb", "walk.manifest.json"] + [f"walk_{i:03d}.bvh" for i in range(count)]
-    expected = Generator.load().generate("walk", n=count, frames=frames, seed=2)
+    # The batch generates through the pipeline with the declared defaults (foot lock on).
+    expected = pipeline.generate(pipeline.Request.make(action="walk", count=count, frames=frames, seed=2))
     motions = read_glb(os.path.join(out, "walk.glb"))
     assert [m.metadata["animation"] for m in motions] == [f"walk_{i:03d}" for i in range(count)]  # as the CLI names them
     for m, e in zip(motions, expected):
@@ -366,8 +368,7 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     skeleton = Skeleton(tuple(sk["names"]), np.asarray(sk["parents"]), np.asarray(sk["heads"]), np.asarray(sk["tails"]),
                         np.asarray(sk["rest"]))
     world = np.asarray(rep["matrix_world"])
-    rotation = world[:3, :3] / np.linalg.norm(world[:3, :3], axis=0)
-    quats, location = retarget_motion(motion, skeleton, bone_map, np.linalg.inv(rotation) @ Y_UP_TO_Z_UP)
+    quats, location = retarget_motion(motion, skeleton, bone_map)  # on the character's own axes, whatever its object
     predicted = posed_heads(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
     in_world = predicted @ world[:3, :3].T + world[:3, 3]
     order = [skeleton.names.index(n) for n in names]
@@ -402,13 +403,18 @@ def test_a_motion_file_keys_onto_a_character(character_run):
 
 def test_mixamo_joints_land_on_the_generated_walk(character_run):
     """The Mixamo-named character has the generator's proportions in an A-pose: its bone
-    heads land on the generated walk's joints (the goal: within 2 cm at the limbs' ends)."""
+    heads land on the generated walk's joints (the goal: within 2 cm at the limbs' ends), the
+    whole body only lowered frame by frame to where its feet stand: the walk's toe joints stand
+    3-4 cm above its floor (and it floats a little), this character's at its floor (0-7 cm)."""
     rep = character_run[0]["mixamo"]
     motion = Generator.load().generate("walk", frames=40, seed=3)[0]
     heads = np.asarray(rep["heads"])
     names = rep["pose_bones"]
     want = motion.joints @ Y_UP_TO_Z_UP.T  # the object's 90-degree turn makes its Y-up bones Z-up
     got = np.stack([heads[:, names.index(rep["bone_map"][j])] for j in JOINT_NAMES], 1)
+    shift = np.median(got[..., 2] - want[..., 2], axis=1)
+    assert (shift < 0.0).all() and shift.min() > -0.08, shift
+    got[..., 2] -= shift[:, None]
     ends = [JOINT_NAMES.index(f"{side}_{part}") for side in ("left", "right") for part in ("wrist", "hand", "ankle", "foot")]
     error = np.linalg.norm(got - want, axis=-1)
     assert error[:, ends].max() < 0.02 and error.max() < 1e-3, error.max(0)
@@ -520,3 +526,126 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
     ankles = np.stack([heads[:, names.index(f"DEF-foot.{side}")] for side in ("L", "R")], 1)
     assert (np.linalg.norm(ankles[-1, :, :2] - ankles[0, :, :2], axis=-1) > 1.0).all()
     assert metrics.count_swings(np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=-1)[None], 0.05)[0] >= 2
+
+
+def _rest_world(rep, bone, end="heads"):
+    """A bone's head (or tail) at rest in Blender's world, from a character report."""
+    world, sk = np.asarray(rep["matrix_world"]), rep["skeleton"]
+    return world[:3, :3] @ np.asarray(sk[end][sk["names"].index(bone)]) + world[:3, 3]
+
+
+def _feet_above_rest(rep):
+    """(T,) how high a character's feet are above where they stand at rest (world metres): the
+    least height of their points (heads and tails of the ankle and foot bones) each above its
+    own rest height; and those points (T, 8, 3) in the world, with their rest heights (8,)."""
+    names, heads, tails = rep["pose_bones"], np.asarray(rep["heads"]), np.asarray(rep["tails"])
+    points, rest = [], []
+    for joint in ("left_ankle", "left_foot", "right_ankle", "right_foot"):
+        bone = rep["bone_map"][joint]
+        for posed, end in ((heads, "heads"), (tails, "tails")):
+            points.append(posed[:, names.index(bone)])
+            rest.append(_rest_world(rep, bone, end)[2])
+    points, rest = np.stack(points, 1), np.array(rest)
+    return (points[..., 2] - rest).min(axis=1), points, rest
+
+
+def _implied_hips(rep, motion):
+    """(T,) the pelvis height (world) that the motion's leg pose implies on this character:
+    its thighs and shins (their rest lengths) along the motion's, from its hip joints down,
+    the feet below the ankles as Blender posed them, the lowest foot point (each against its
+    rest height) as high above its rest as the motion's feet are above where they stand
+    (foot_clearance), scaled by the legs' lengths."""
+    from posegen_core.character import foot_clearance
+    from posegen_core.kinematics import rest_joint_positions
+
+    names, heads, bone_map = rep["pose_bones"], np.asarray(rep["heads"]), rep["bone_map"]
+    _, points, rest = _feet_above_rest(rep)
+    joints, bind = motion.joints @ Y_UP_TO_Z_UP.T, rest_joint_positions(motion.rest_offsets)
+    pelvis = heads[:, names.index(bone_map["pelvis"])]
+
+    def length(a, b):
+        return np.linalg.norm(_rest_world(rep, bone_map[b]) - _rest_world(rep, bone_map[a]))
+
+    chains = [(f"{side}_hip", f"{side}_knee", f"{side}_ankle") for side in ("left", "right")]
+    legs = sum(length(a, b) for chain in chains for a, b in zip(chain, chain[1:]))
+    source = sum(np.linalg.norm(bind[JOINT_NAMES.index(b)] - bind[JOINT_NAMES.index(a)]) for chain in chains
+                 for a, b in zip(chain, chain[1:]))
+    best = np.full(len(pelvis), -np.inf)
+    for k, chain in enumerate(chains):
+        hip = heads[:, names.index(bone_map[chain[0]])]
+        drop = pelvis[:, 2] - hip[:, 2]  # the pelvis above the hip joint, rigid
+        for a, b in zip(chain, chain[1:]):
+            step = joints[:, JOINT_NAMES.index(b)] - joints[:, JOINT_NAMES.index(a)]
+            drop -= length(a, b) * step[:, 2] / np.linalg.norm(step, axis=-1)
+        ankle = heads[:, names.index(bone_map[chain[2]])]
+        for p in range(4 * k, 4 * k + 4):  # this side's foot points, below its ankle as posed
+            best = np.maximum(best, rest[p] + drop + ankle[:, 2] - points[:, p, 2])
+    return best + foot_clearance(motion) * legs / source, pelvis[:, 2]
+
+
+@pytest.mark.parametrize("which", ["rigify", "rigify_generated", "mixamo"])
+def test_characters_stand_on_the_floor_they_stand_on_at_rest(character_run, which):
+    """On the metarig, Rigify's generated rig and the Mixamo-named armature: in a standing
+    action (wave-right-hand) the lowest foot point (each against its rest height) within 1 cm
+    of its rest height in 95% of the frames (measured: 100%; it was 0%, 6.4 cm up at the median
+    on the metarig), in a walk the standing foot within 2 cm in 95% of the frames (it was 7.6
+    cm up at the median); the hips within 2% of the height the motion's leg pose implies on the
+    character's own legs (it was 9.6% above)."""
+    run = character_run[0]
+    for action, rep in (("wave-right-hand", run[f"{which}_standing"]), ("walk", run[which])):
+        if action == "wave-right-hand":
+            assert run[f"{which}_standing_generate"] == [True, ""]
+        motion = Generator.load().generate(action, frames=40, seed=3)[0]
+        above, _, _ = _feet_above_rest(rep)
+        if action == "wave-right-hand":
+            assert np.mean(np.abs(above) <= 0.01) >= 0.95, above
+        else:
+            assert np.mean(np.abs(above) <= 0.02) >= 0.95, above
+        implied, pelvis = _implied_hips(rep, motion)
+        assert (np.abs(pelvis - implied) / implied).max() < 0.02, (action, pelvis, implied)
+
+
+def _bone_directions(rep):
+    directions = np.asarray(rep["tails"]) - np.asarray(rep["heads"])
+    return directions / np.linalg.norm(directions, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("which", ["mixamo_z", "mixamo_x", "mixamo_y", "mixamo_parented", "rigify_z"])
+def test_a_turned_character_gets_the_same_animation_turned(character_run, which):
+    """The same walk on the same character with its object turned 90 degrees about Z (it was
+    the hips one behind the other), X or Y, or parented under a turned, scaled empty: every
+    bone's world direction within 0.1 degrees of the unturned character's, turned (measured:
+    under 0.001; it was 90)."""
+    run = character_run[0]
+    ok, rep, turn = run["turned"][which]
+    assert ok == [True, ""]
+    base = run["turned_base_" + which.split("_")[0]]
+    assert base[0] == [True, ""] and base[1]["pose_bones"] == rep["pose_bones"]
+    turn = np.asarray(turn)[:3, :3]
+    turn = turn / np.linalg.norm(turn, axis=0)
+    cos = np.sum(_bone_directions(rep) * (_bone_directions(base[1]) @ turn.T), -1)
+    worst = float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
+    assert worst < 0.1, worst
+
+
+def test_an_animators_euler_keyed_action_survives_generate_on_character(character_run):
+    """A Mixamo-named armature whose bones are in every rotation mode (the six Euler orders,
+    axis-angle, quaternion), its own action keyed in them on every bone: Generate on character
+    keeps every bone's mode and keys the walk in it (every mapped bone within 0.01 degrees of
+    the walk's), and the earlier action, unmuted on its NLA track, plays as before: every bone
+    within 1e-4 m (it was 0.84 m off when every bone was switched to quaternions). Rigify's
+    generated rig keeps its controls' modes too (the shoulder's YXZ)."""
+    run = character_run[0]
+    assert run["animator_generate"] == [True, ""] and run["animator_modes_kept"]
+    assert len(run["animator_modes"]) == 8
+    rep = run["animator"]
+    motion = Generator.load().generate("walk", frames=40, seed=3)[0]
+    worst = _worst_bone_direction_error(motion, np.asarray(rep["heads"]), np.asarray(rep["tails"]), rep["pose_bones"],
+                                        rep["bone_map"])
+    assert worst < 0.01, worst
+    own = run["animator_own_action"]
+    assert own["track"].startswith("PoseGen: ")
+    for before, after in zip(own["before"], own["after"]):  # heads, then tails
+        assert np.abs(np.asarray(after) - np.asarray(before)).max() < 1e-4
+    assert np.ptp(np.asarray(own["before"][0]), axis=0).max() > 0.1  # the action moves the bones
+    assert run["rigify_generated_modes"] == {"shoulder.L": "YXZ", "thigh_fk.L": "QUATERNION", "torso": "QUATERNION"}

@@ -1,8 +1,11 @@
 """The import contract: each layer imports only the layers below it and its allowed
 third-party packages, and no module imports itself back through others (no cycles).
 
-    posegen (the CLI)  ->  train (torch), exporters (file formats)  ->  posegen_core (numpy)
-    blender_addon      ->  exporters, posegen_core
+    posegen (the CLI)  ->  train (torch), pipeline  ->  exporters (file formats)  ->  posegen_core (numpy)
+    blender_addon      ->  pipeline, exporters, posegen_core
+
+pipeline is the application layer every front end calls, posegen.pipeline and
+posegen.options (no argparse at import, no bpy): the add-on carries it.
 
 train/ and exporters/ are imported as posegen.train and posegen.exporters; here they go by
 their folder names.
@@ -19,9 +22,18 @@ ALLOWED = {
     "posegen_core": {"posegen_core", "numpy", "threadpoolctl"},
     "exporters": {"exporters", "posegen_core", "numpy", "PIL", "trimesh", "av"},
     "train": {"train", "posegen_core", "numpy", "torch", "matplotlib"},
-    "blender_addon": {"blender_addon", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
-    "posegen": {"posegen", "train", "exporters", "posegen_core", "numpy"},
+    "pipeline": {"pipeline", "exporters", "posegen_core", "numpy"},
+    "blender_addon": {"blender_addon", "pipeline", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
+    "posegen": {"posegen", "pipeline", "train", "exporters", "posegen_core", "numpy"},
 }
+PIPELINE = ("posegen.pipeline", "posegen.options")
+
+
+def layer_of(module: str) -> str:
+    """The layer of a (folder-based) module name."""
+    if any(module == m or module.startswith(m + ".") for m in PIPELINE):
+        return "pipeline"
+    return module.split(".")[0]
 
 
 def modules():
@@ -74,13 +86,13 @@ GRAPH = {name: imports_of(name, path) for name, path in modules().items()}
 def test_each_layer_imports_only_what_it_may(layer):
     bad = []
     for name, imported in GRAPH.items():
-        if name.split(".")[0] != layer:
+        if layer_of(name) != layer:
             continue
         for target in imported:
             top = target.split(".")[0]
             if top in sys.stdlib_module_names or top == "__future__":
                 continue
-            if top not in ALLOWED[layer]:
+            if layer_of(target) not in ALLOWED[layer]:
                 bad.append(f"{name} imports {target}")
     assert not bad, "\n".join(sorted(bad))
 

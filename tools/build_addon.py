@@ -16,6 +16,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
+PIPELINE_MODULES = ("options.py", "pipeline.py")
 
 
 def blender_ext() -> str:
@@ -40,8 +41,10 @@ def stage(folder: str) -> str:
     shutil.copytree(os.path.join(ROOT, "posegen_core"), os.path.join(lib, "posegen_core"), ignore=IGNORE)
     # The exporters go under the project's namespace, as installed (posegen.exporters), without the CLI.
     shutil.copytree(os.path.join(ROOT, "exporters"), os.path.join(lib, "posegen", "exporters"), ignore=IGNORE)
+    for module in PIPELINE_MODULES:  # the application layer every front end calls
+        shutil.copy2(os.path.join(ROOT, "posegen", module), os.path.join(lib, "posegen", module))
     with open(os.path.join(lib, "posegen", "__init__.py"), "w", encoding="utf-8") as f:
-        f.write('"""PoseGen\'s namespace as the Blender add-on carries it: posegen.exporters only."""\n')
+        f.write('"""PoseGen\'s namespace as the Blender add-on carries it: the pipeline and the exporters."""\n')
     # trimesh is pure Python on numpy: its package folder is all the body mesh needs.
     shutil.copytree(os.path.dirname(trimesh.__file__), os.path.join(lib, "trimesh"), ignore=IGNORE)
     return target
