@@ -22,9 +22,9 @@ from posegen_core.character import (
     detect_bone_map,
     joint_targets,
     retarget_motion,
+    rotation_mode_values,
 )
 from posegen_core.motion import Motion
-from posegen_core.rotations import quat_wxyz_sign_continuous
 from posegen_core.skeleton import JOINT_NAMES, PARENTS
 
 from . import rig as rig_mod
@@ -75,13 +75,13 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
                      name: str) -> Generator[tuple[int, int], None, object]:
     """Retarget the motion onto the armature and key it as a new action (the earlier one
     kept on a muted NLA track): every bone's rotation and the pelvis bone's location, or on a
-    control rig (Rigify's generated rig) the controls that move the mapped bones. A generator:
-    yields (frames done, frames) while it solves a control rig, returns the action."""
+    control rig (Rigify's generated rig) the controls that move the mapped bones. The motion
+    is laid on the character's own axes (the armature object's turn, scale and parent play no
+    part), and every bone is keyed in its own rotation mode (Euler keys for an Euler bone), so
+    an earlier action keyed in those modes still plays. A generator: yields (frames done,
+    frames) while it solves a control rig, returns the action."""
     skeleton = skeleton_of(obj)
-    # PoseGen's Y-up world -> Blender's Z-up world -> the armature's space (its rotation).
-    world = np.array(obj.matrix_world)[:3, :3]
-    to_object = np.linalg.inv(world / np.linalg.norm(world, axis=0))
-    quats, location = retarget_motion(motion, skeleton, bone_map, to_object @ rig_mod.Y_UP_TO_Z_UP)
+    quats, location = retarget_motion(motion, skeleton, bone_map)
     frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
     controls = controls_of(skeleton.names, bone_map)
     rig_mod.keep_current_action(obj)
@@ -89,9 +89,8 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
         targets = joint_targets(skeleton, bone_map, quats, location)
         channels = yield from _control_channels(obj, skeleton, bone_map, controls, targets, frames)
     else:
-        for bone in skeleton.names:
-            obj.pose.bones[bone].rotation_mode = "QUATERNION"
-        channels = _bone_channels(skeleton, bone_map, quats, location, frames)
+        modes = [obj.pose.bones[bone].rotation_mode for bone in skeleton.names]
+        channels = _bone_channels(skeleton, bone_map, quats, location, frames, modes)
     action = rig_mod.key_channels(obj, name, channels)
     action["posegen_fps"] = float(motion.fps)
     return action
@@ -114,18 +113,27 @@ def _deformed_meshes_paused(obj) -> Iterator[None]:
             m.show_viewport = True
 
 
+_ROTATION_PATHS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+
+
+def _rotation_channels(bone: str, mode: str, quats: np.ndarray, frames: np.ndarray) -> list:
+    """Keys of one bone's rotations (T, 4) WXYZ in its rotation mode (rotation_mode_values)."""
+    values = rotation_mode_values(quats, mode)
+    path = f'pose.bones["{bone}"].{_ROTATION_PATHS.get(mode, "rotation_euler")}'
+    return [(path, i, bone, np.stack([frames, values[:, i]], 1)) for i in range(values.shape[1])]
+
+
 def _bone_channels(skeleton: Skeleton, bone_map: dict[str, str], quats: np.ndarray, location: np.ndarray,
-                   frames: np.ndarray) -> list:
-    """Keys of the retargeted pose itself: every bone's rotation, the pelvis bone's location."""
+                   frames: np.ndarray, modes: list[str]) -> list:
+    """Keys of the retargeted pose itself: every bone's rotation (in its rotation mode), the
+    pelvis bone's location."""
     pelvis = bone_map["pelvis"]
     mapped = set(bone_map.values())
     channels = []
     for b, bone in enumerate(skeleton.names):
         # Bones that only follow their parent hold their rest: a key at each end is enough.
         keyed = slice(None) if bone in mapped else [0, -1]
-        for i in range(4):
-            channels.append((f'pose.bones["{bone}"].rotation_quaternion', i, bone,
-                             np.stack([frames[keyed], quats[keyed, b, i]], 1)))
+        channels += _rotation_channels(bone, modes[b], quats[keyed, b], frames[keyed])
     for i in range(3):
         channels.append((f'pose.bones["{pelvis}"].location', i, pelvis, np.stack([frames, location[:, i]], 1)))
     return channels
@@ -136,7 +144,8 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
     """Keys of the controls (controls_of) that bring each mapped bone to its target (T, B, 4,
     4), found by letting Blender evaluate the rig: frame by frame, joint depth by joint depth
     (a control's constraints and parents may hang on the ones above), each control turned by
-    the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK.
+    the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK. The
+    controls are solved in quaternions and keyed in their own rotation modes, which they keep.
     Yields after each frame; returns the channels."""
     depth = [0] * len(JOINT_NAMES)
     for j in range(1, len(JOINT_NAMES)):
@@ -154,7 +163,8 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
     ad = obj.animation_data
     switches = [(bone, prop, value) for bone, (prop, value) in RIGIFY_FK_SWITCHES.items() if bone in obj.pose.bones]
     # What is changed by hand below, put back if the solve fails or is cancelled part-way.
-    before = ([(pb, pb.rotation_mode, tuple(pb.rotation_quaternion), tuple(pb.location)) for pb in keyed],
+    before = ([(pb, pb.rotation_mode, tuple(pb.rotation_quaternion), tuple(pb.rotation_euler),
+                tuple(pb.rotation_axis_angle), tuple(pb.location)) for pb in keyed],
               [(bone, prop, obj.pose.bones[bone].get(prop)) for bone, prop, _ in switches])
     try:
         if ad is not None:
@@ -181,19 +191,20 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
                     locations[t, i] = list(pb.location)
                 yield t + 1, len(frames)
     except BaseException:
-        for pb, mode, quat, loc in before[0]:
+        for pb, mode, quat, euler, axis_angle, loc in before[0]:
             pb.rotation_mode, pb.rotation_quaternion, pb.location = mode, quat, loc
+            pb.rotation_euler, pb.rotation_axis_angle = euler, axis_angle
         for bone, prop, value in before[1]:
             if value is None:
                 del obj.pose.bones[bone][prop]
             else:
                 obj.pose.bones[bone][prop] = value
         raise
-    for pb in keyed:  # back to rest: the keys hold the motion
+    modes = [mode for _, mode, *_ in before[0]]
+    for pb, mode in zip(keyed, modes):  # back to rest, in the control's own mode: the keys hold the motion
         pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    rotations = quat_wxyz_sign_continuous(rotations)
-    channels = [(f'pose.bones["{pb.name}"].rotation_quaternion', i, pb.name, np.stack([frames, rotations[:, k, i]], 1))
-                for k, pb in enumerate(keyed) for i in range(4)]
+        pb.rotation_mode = mode
+    channels = [c for k, (pb, mode) in enumerate(zip(keyed, modes)) for c in _rotation_channels(pb.name, mode, rotations[:, k], frames)]
     located = {control for _, control, head in controls if head not in ("kept", "rest")}
     channels += [(f'pose.bones["{pb.name}"].location', i, pb.name, np.stack([frames, locations[:, k, i]], 1))
                  for k, pb in enumerate(keyed) if pb.name in located for i in range(3)]

@@ -12,7 +12,16 @@ The transfer is by world-space rotations, so that differences of rest pose (A-po
 rig's T-pose) and bone rolls do not matter: each mapped bone turns, in the armature's space,
 as its SMPL joint turns in the Motion, after a fixed rotation that lays the bone's rest
 direction onto the joint's (towards its child joint). Bones between mapped ones follow their
-parent. The pelvis travels as the Motion's root, scaled by the ratio of the legs' lengths.
+parent.
+
+The Motion (Y-up, facing +Z, its left at +X) is laid into the skeleton's space by the
+character's own axes (character_frame: its left from the right hip to the left, its up along
+the spine), never by the armature object's transform, so an object turned, scaled or parented
+any way carries the same animation turned with it. The pelvis travels over the floor as the
+Motion's root, scaled by the ratio of the legs' lengths; its height comes from the character's
+own legs: it is placed, frame by frame, so that the character's feet are as high above where
+they stand at rest as the Motion's feet are above where they stand (foot_clearance), so the
+feet reach the floor whatever the legs' and feet's proportions.
 """
 from __future__ import annotations
 
@@ -139,6 +148,67 @@ def check_bone_map(skeleton: Skeleton, bone_map: dict[str, str]) -> dict[str, in
     return {j: skeleton.index(b) for j, b in bone_map.items() if b}
 
 
+FOOT_JOINTS = ("left_ankle", "left_foot", "right_ankle", "right_foot")
+_SNAP_DEGREES = 30.0
+
+
+def character_frame(skeleton: Skeleton, bone_map: dict[str, str]) -> np.ndarray:
+    """The rotation (3, 3) from PoseGen's world (Y-up, facing +Z, left at +X) into the
+    skeleton's space, from the character's own rest: its columns are the character's left (from
+    the right hip's head to the left's), up (from between the hips to the neck, made square to
+    the left) and front (left x up). Each of left and up within 30 degrees of an axis of the
+    skeleton's space is taken as that axis (a leaning spine or uneven hips do not tilt the
+    motion), so Z-up armatures get Blender's axes and an FBX import's Y-up bones theirs."""
+    index = check_bone_map(skeleton, bone_map)
+    heads = skeleton.heads
+    hips = heads[index["left_hip"]], heads[index["right_hip"]]
+    left = hips[0] - hips[1]
+    up = heads[index["neck"]] - 0.5 * (hips[0] + hips[1])
+    if np.linalg.norm(left) < 1e-9 or np.linalg.norm(np.cross(left, up)) < 1e-9 * np.linalg.norm(up):
+        raise CharacterError("the character's hips coincide or lie along its spine; map left_hip, right_hip and "
+                             "neck to the bones at those joints")
+
+    def unit(v: np.ndarray) -> np.ndarray:
+        return v / np.linalg.norm(v)
+
+    def snapped(v: np.ndarray, taken: int = -1) -> tuple[np.ndarray, int]:
+        axis = int(np.argmax(np.abs(v)))
+        if axis != taken and abs(v[axis]) >= np.cos(np.radians(_SNAP_DEGREES)):
+            return np.sign(v[axis]) * np.eye(3)[axis], axis
+        return v, -1
+
+    left = unit(left)
+    up = unit(up - (up @ left) * left)
+    left, taken = snapped(left)
+    up = unit(up - (up @ left) * left)
+    up, _ = snapped(up, taken)
+    left = unit(left - (left @ up) * up)
+    return np.stack([left, up, np.cross(left, up)], 1)
+
+
+def foot_clearance(motion: Motion, blend_seconds: float = 0.1) -> np.ndarray:
+    """(T,) how high the Motion's feet are above where they stand: 0 while a foot stands (its
+    toe planted in that frame: footlock.toe_contacts, near the clip's floor and slow),
+    elsewhere the least height of its ankles and toes, each above its own lowest over the clip
+    (where it stands on the floor), faded in over blend_seconds beside the contacts (no jump
+    where a foot lifts). The flight of a jump or a run; the sway of a standing clip's feet is
+    left out."""
+    from .footlock import FootLockOptions, toe_contacts
+
+    heights = motion.joints[:, [_J[j] for j in FOOT_JOINTS], 1]
+    clearance = (heights - heights.min(axis=0)).min(axis=1)
+    # A single frame counts (it sets the body's height, it pins nothing).
+    standing = toe_contacts(motion.joints, motion.fps, FootLockOptions(min_contact_frames=1)).any(axis=1)
+    if not standing.any():
+        return clearance
+    frame = np.arange(len(clearance), dtype=np.float64)
+    before = np.maximum.accumulate(np.where(standing, frame, -np.inf))  # the last contact so far
+    after = np.minimum.accumulate(np.where(standing, frame, np.inf)[::-1])[::-1]  # the next one
+    distance = np.minimum(frame - before, after - frame)  # frames to the nearest contact
+    fade = np.clip(distance / (max(1.0, round(blend_seconds * motion.fps)) + 1.0), 0.0, 1.0)
+    return clearance * fade * fade * (3.0 - 2.0 * fade)
+
+
 def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str],
                     to_skeleton: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The motion on the skeleton: pose rotations (T, B, 4) WXYZ of every bone (identity for
@@ -146,10 +216,13 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     skeleton units (its ancestors stay at rest).
 
     to_skeleton (3, 3): the rotation from PoseGen's Y-up world into the skeleton's space
-    (default: the identity); scale is taken from the legs.
+    (default: character_frame, the character's own axes); scale is taken from the legs. Over
+    the floor the pelvis travels as the motion's root, scaled; its height puts the lowest of the
+    character's foot points (heads and tails of the ankle and foot bones), each against its rest
+    height, as high as foot_clearance puts the motion's, scaled.
     """
     index = check_bone_map(skeleton, bone_map)
-    to_sk = np.eye(3) if to_skeleton is None else np.asarray(to_skeleton, np.float64)
+    to_sk = character_frame(skeleton, bone_map) if to_skeleton is None else np.asarray(to_skeleton, np.float64)
     frames, bones = motion.num_frames, len(skeleton.names)
     # The motion's joints turn, in the skeleton's space: C W_j C^-1.
     source_world = to_sk @ rig_world_matrices(motion.local_quat_wxyz) @ to_sk.T  # (T, 24, 3, 3)
@@ -183,15 +256,80 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     quats = np.zeros((frames, bones, 4))
     quats[..., 0] = 1.0
     quats[:, mapped] = rot.quat_wxyz_sign_continuous(rot.matrix_to_quat_wxyz(pose))
-    # The pelvis: the motion's root travel, scaled by the legs and turned into the skeleton's space.
+    # The pelvis: over the floor, the motion's root travel scaled by the legs and turned into the
+    # skeleton's space; up, as high as puts the character's feet where the motion's are.
     pelvis = index["pelvis"]
     legs = np.zeros((1, len(JOINT_NAMES), 3))
     for joint in {j for chain in LEG_CHAINS for j in chain}:
         legs[0, _J[joint]] = skeleton.heads[index[joint]]
     scale = sum(chain_length(legs, c) for c in LEG_CHAINS) / sum(chain_length(bind[None], c) for c in LEG_CHAINS)
-    travel = (motion.root_translation - bind[0]) @ to_sk.T * scale  # (T, 3) armature space
-    location = travel @ rest[pelvis]  # into the pelvis bone's rest axes (rest^T · v, row-wise)
+    travel = motion.root_translation - bind[0]
+    travel[:, 1] = 0.0
+    up = to_sk[:, 1] / np.linalg.norm(to_sk[:, 1])
+    # The feet's points (heads and tails of the ankle and foot bones) with the pelvis at rest:
+    # down each leg, a bone's head hangs from its SMPL parent's bone and turns with it.
+    lowest = np.full(frames, np.inf)
+    for side in ("left", "right"):
+        chain = [index[j] for j in ("pelvis", f"{side}_hip", f"{side}_knee", f"{side}_ankle", f"{side}_foot")]
+        head = np.broadcast_to(skeleton.heads[chain[0]], (frames, 3))
+        for a, b in zip(chain, chain[1:]):
+            head = head + np.einsum("tij,j->ti", world[:, slot[a]], skeleton.heads[b] - skeleton.heads[a])
+            if b in chain[3:]:
+                tail = head + np.einsum("tij,j->ti", world[:, slot[b]], skeleton.tails[b] - skeleton.heads[b])
+                lowest = np.minimum(lowest, np.minimum((head - skeleton.heads[b]) @ up, (tail - skeleton.tails[b]) @ up))
+    lift = scale * foot_clearance(motion) - lowest  # (T,) the pelvis up from its rest
+    location = (travel @ to_sk.T * scale + lift[:, None] * up) @ rest[pelvis]  # into the pelvis bone's rest axes
     return quats, location
+
+
+BLENDER_ROTATION_MODES = ("QUATERNION", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE")
+
+
+def _euler_continuous(angles: np.ndarray) -> np.ndarray:
+    """Euler angles (T, 3) of R_i(a) R_j(b) R_k(c), each frame swapped for the equivalent set
+    nearest the frame before's: a, b, c each shifted by whole turns, or (a + pi, pi - b, c + pi)."""
+    out = np.array(angles, np.float64)
+    for t in range(1, len(out)):
+        best, distance = out[t], np.inf
+        for candidate in (out[t], out[t] + np.array([np.pi, np.pi - 2.0 * out[t, 1], np.pi])):
+            candidate = candidate + 2.0 * np.pi * np.round((out[t - 1] - candidate) / (2.0 * np.pi))
+            if np.abs(candidate - out[t - 1]).sum() < distance:
+                best, distance = candidate, np.abs(candidate - out[t - 1]).sum()
+        out[t] = best
+    return out
+
+
+def rotation_mode_values(quat_wxyz: np.ndarray, mode: str) -> np.ndarray:
+    """A bone's pose rotations (T, 4) WXYZ as Blender keys them in the bone's rotation mode,
+    continuous from frame to frame (keys that interpolate without flips):
+    "QUATERNION": (T, 4) WXYZ, signs continuous; an Euler order ("XYZ" ... "ZYX", Blender's:
+    "XYZ" turns about X first, R = Rz Ry Rx): (T, 3) angles about X, Y, Z, each frame the
+    equivalent set nearest the frame before's; "AXIS_ANGLE": (T, 4) angle and unit axis, the
+    axis kept on one side and the angle unwrapped."""
+    q = rot.quat_wxyz_sign_continuous(np.asarray(quat_wxyz, np.float64).reshape(-1, 4))
+    if mode == "QUATERNION":
+        return q
+    if mode == "AXIS_ANGLE":
+        norm = np.linalg.norm(q[:, 1:], axis=-1)
+        angle = 2.0 * np.arctan2(norm, q[:, 0])
+        axis = np.zeros((len(q), 3))
+        previous = np.array([0.0, 1.0, 0.0])  # Blender's axis at rest
+        for t in range(len(q)):
+            if norm[t] > 1e-9:
+                axis[t] = q[t, 1:] / norm[t]
+                if axis[t] @ previous < 0.0:  # the same turn the other way about the other side
+                    axis[t], angle[t] = -axis[t], -angle[t]
+            else:
+                axis[t] = previous
+            previous = axis[t]
+        return np.concatenate([np.unwrap(angle)[:, None], axis], 1)
+    if mode not in BLENDER_ROTATION_MODES:
+        raise CharacterError(f"unknown rotation mode {mode!r}; valid: {', '.join(BLENDER_ROTATION_MODES)}")
+    order = mode[::-1]  # Blender's XYZ is R = Rz Ry Rx: rotations' order ZYX
+    angles = _euler_continuous(rot.matrix_to_euler(rot.quat_wxyz_to_matrix(q), order))
+    out = np.zeros((len(q), 3))
+    out[:, ["XYZ".index(a) for a in order]] = angles
+    return out
 
 
 def posed_matrices(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.ndarray | None = None,

@@ -79,11 +79,14 @@ def test_bones_point_as_the_motions_bones_whatever_the_rest_pose_and_rolls(walk)
         source /= np.linalg.norm(source, axis=-1, keepdims=True)
         target = bone_directions(skeleton, quats, [skeleton.index(bone_map[JOINT_NAMES[j]])])[:, 0]
         assert np.degrees(np.arccos(np.clip(np.sum(source * target, -1), -1, 1))).max() < 1e-4, JOINT_NAMES[j]
-    # Same proportions (scaled): every joint lands on the motion's, scaled, in the character's units.
+    # Same proportions (scaled): every joint lands on the motion's, scaled, in the character's
+    # units, over the floor; up, the whole body stands where the character's feet put it.
     heads = posed_heads(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
     bind = rest_joint_positions(walk.rest_offsets)
     want = (walk.joints - bind[0]) @ Z_UP.T * 120.0 + skeleton.heads[0]
-    assert np.abs(heads - want).max() < 1e-6
+    assert np.abs(heads - want)[..., :2].max() < 1e-6
+    shift = heads[..., 2] - want[..., 2]
+    assert np.abs(shift - shift[:, :1]).max() < 1e-6
 
 
 def test_bones_between_mapped_ones_follow_their_parent(walk):
@@ -117,7 +120,10 @@ def test_a_characters_animation_reads_back_as_the_motion_it_was_given(walk):
     posed = posed_matrices(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
     back = character_to_motion(skeleton, bone_map, posed, _z_up_units_to_world(skeleton, walk), walk.fps, action="walk")
     assert back.action == "walk" and back.num_frames == walk.num_frames
-    assert np.abs(back.joints - walk.joints).max() < 1e-6
+    # The motion it was given, up to the height its feet put the pelvis at, frame by frame.
+    assert np.abs(back.joints - walk.joints)[..., [0, 2]].max() < 1e-6
+    shift = back.joints[..., 1] - walk.joints[..., 1]
+    assert np.abs(shift - shift[:, :1]).max() < 1e-6
     # Its rest is the character's: the A-pose's arms hang 40 degrees below the T-pose's.
     arm = back.rest_offsets[JOINT_NAMES.index("left_elbow")]
     t_arm = walk.rest_offsets[JOINT_NAMES.index("left_elbow")]
@@ -238,3 +244,155 @@ def test_joint_targets_hang_heads_from_the_body_not_from_mechanism_bones(walk):
     for joint in ("left_knee", "left_ankle", "right_knee"):
         b, b2 = skeleton.index(bone_map[joint]), rigged.index(bone_map[joint])
         assert np.allclose(targets[:, b2], plain[:, b], atol=1e-9), joint
+
+
+def _turned(skeleton, turn):
+    """The skeleton with its armature space turned (heads, tails and rest orientations)."""
+    return Skeleton(skeleton.names, skeleton.parents, skeleton.heads @ turn.T, skeleton.tails @ turn.T, turn @ skeleton.rest)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_the_motion_is_laid_on_the_characters_own_axes(walk, axis):
+    """character_frame reads the character's left and up from its hips and spine (a Z-up
+    armature: Blender's axes), so the retargeted pose (bone-local rotations and the pelvis's
+    location in its own axes) is the same whichever way the skeleton's space is turned."""
+    from posegen_core.character import character_frame
+
+    skeleton = character(walk)
+    bone_map = detect_bone_map(skeleton)
+    assert np.allclose(character_frame(skeleton, bone_map), Z_UP)
+    turn = np.round(rot.axis_angle_to_matrix(np.eye(3)[axis] * np.pi / 2))
+    turned = _turned(skeleton, turn)
+    assert np.allclose(character_frame(turned, bone_map), turn @ Z_UP)
+    quats, location = retarget_motion(walk, skeleton, bone_map)
+    quats2, location2 = retarget_motion(walk, turned, bone_map)
+    assert np.abs(quats2 - quats).max() < 1e-9 and np.abs(location2 - location).max() < 1e-9
+    # A leaning spine and uneven hips (10 degrees off) do not tilt the motion.
+    lean = rot.axis_angle_to_matrix(np.array([0.17, 0.0, 0.1]))
+    heads = skeleton.heads.copy()
+    spine = [skeleton.index(bone_map[j]) for j in ("spine1", "spine2", "spine3", "neck", "head")]
+    heads[spine] = (heads[spine] - heads[0]) @ lean.T + heads[0]
+    leaning = Skeleton(skeleton.names, skeleton.parents, heads, skeleton.tails, skeleton.rest)
+    assert np.allclose(character_frame(leaning, bone_map), Z_UP)
+
+
+def _long_legged(walk):
+    """The Mixamo-named character with other legs than the motion's: thighs 0.8 times, shins
+    1.4 times as long, in a 100-units-per-metre Z-up space."""
+    skeleton = character(walk, scale=100.0)
+    heads, tails = skeleton.heads.copy(), skeleton.tails.copy()
+    for side in ("Left", "Right"):
+        index = {part: skeleton.index(f"mixamorig:{side}{part}") for part in ("UpLeg", "Leg", "Foot", "ToeBase")}
+        below = [index["Leg"], index["Foot"], index["ToeBase"]]
+        thigh = heads[index["Leg"]] - heads[index["UpLeg"]]
+        heads[below] -= 0.2 * thigh
+        tails[index["UpLeg"]] -= 0.2 * thigh
+        tails[below[1:]] -= 0.2 * thigh
+        shin = heads[index["Foot"]] - heads[index["Leg"]]
+        heads[below[1:]] += 0.4 * shin
+        tails[below] += 0.4 * shin
+    floor = heads[:, 2].min()
+    heads[:, 2] -= floor
+    tails[:, 2] -= floor
+    return Skeleton(skeleton.names, skeleton.parents, heads, tails, skeleton.rest)
+
+
+def _foot_heights(skeleton, bone_map, quats, location):
+    """(T,) how high the feet are above where they stand at rest: the least height of their
+    points (heads and tails of the ankle and foot bones) each above its rest height, in the
+    skeleton's units (Z-up); and the pelvis bone's head height (T,)."""
+    posed = posed_matrices(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
+    rest = posed_matrices(skeleton, np.tile([1.0, 0.0, 0.0, 0.0], (1, len(skeleton.names), 1)))
+    points, at_rest = [], []
+    for joint in ("left_ankle", "left_foot", "right_ankle", "right_foot"):
+        b = skeleton.index(bone_map[joint])
+        for m, out in ((posed, points), (rest, at_rest)):
+            turn = m[:, b, :3, :3] @ skeleton.rest[b].T
+            out += [m[:, b, 2, 3], m[:, b, 2, 3] + (turn @ (skeleton.tails[b] - skeleton.heads[b]))[:, 2]]
+    return (np.array(points) - np.array(at_rest)).min(0), posed[:, skeleton.index(bone_map["pelvis"]), 2, 3]
+
+
+@pytest.mark.parametrize("action", ["wave-right-hand", "walk", "run"])
+def test_feet_stand_where_they_stand_at_rest_on_other_legs(action):
+    """On legs of other proportions than the motion's (thighs 0.8, shins 1.4 times): standing,
+    the lowest foot point stays within 1 cm of its rest height in every frame (3-6 cm up with
+    the root's height scaled as its travel); in a walk the standing foot within
+    2 cm of the floor in 95% of the frames; a run's flight lifts it as the motion's does."""
+    from posegen_core.character import foot_clearance
+
+    motion = Generator.load().generate(action, frames=60, seed=3)[0]
+    skeleton = _long_legged(motion)
+    bone_map = detect_bone_map(skeleton)
+    quats, location = retarget_motion(motion, skeleton, bone_map)
+    low, pelvis = _foot_heights(skeleton, bone_map, quats, location)
+    low /= 100.0  # metres
+    clearance = foot_clearance(motion)
+    legs = float(np.sum([np.linalg.norm(skeleton.heads[skeleton.index(f"mixamorig:{s}{b}")]
+                                        - skeleton.heads[skeleton.index(f"mixamorig:{s}{a}")])
+                         for s in ("Left", "Right") for a, b in (("UpLeg", "Leg"), ("Leg", "Foot"))]))
+    bind = rest_joint_positions(motion.rest_offsets)
+    source = sum(np.linalg.norm(bind[JOINT_NAMES.index(f"{s}_{b}")] - bind[JOINT_NAMES.index(f"{s}_{a}")])
+                 for s in ("left", "right") for a, b in (("hip", "knee"), ("knee", "ankle")))
+    assert np.abs(low - clearance * legs / source / 100.0).max() < 1e-6  # the feet as high as the motion's, scaled
+    if action == "wave-right-hand":
+        assert np.abs(low).max() < 0.01
+    elif action == "walk":
+        assert np.mean(np.abs(low) < 0.02) >= 0.95 and np.median(np.abs(low)) < 0.005
+    else:
+        assert low.max() > 0.05  # the flight
+    # The old placement (the root's height scaled as its travel) floated the feet: 3-6 cm up.
+    travel_only = (motion.root_translation[:, 1] - bind[0, 1]) * legs / source + skeleton.heads[0, 2]
+    if action == "wave-right-hand":
+        assert (travel_only - pelvis).min() > 2.5  # centimetres
+
+
+def test_foot_clearance_is_nought_while_a_foot_stands_and_fades_in():
+    from posegen_core.character import foot_clearance
+    from posegen_core.footlock import toe_contacts
+
+    motion = Generator.load().generate("run", frames=60, seed=3)[0]
+    clearance = foot_clearance(motion)
+    contacts = toe_contacts(motion.joints, motion.fps).any(axis=1)
+    assert contacts.any() and (clearance[contacts] == 0).all() and clearance.max() > 0.05
+    feet = motion.joints[:, [JOINT_NAMES.index(j) for j in ("left_ankle", "left_foot", "right_ankle", "right_foot")], 1]
+    raw = (feet - feet.min(0)).min(1)
+    assert (clearance <= raw + 1e-12).all()
+    assert np.abs(np.diff(clearance)).max() < 1.5 * np.abs(np.diff(raw)).max()  # no jump where a foot lifts
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE", "QUATERNION"])
+def test_rotation_mode_values_key_the_same_turns_without_jumps(mode):
+    """Keys in a bone's own rotation mode (Blender's: Euler "XYZ" turns about X first, R = Rz Ry
+    Rx): the same rotations, and from frame to frame no jump (one and a half turns about the
+    outer axis go on past pi instead of wrapping to -pi; the axis of an axis-angle stays on its side)."""
+    from posegen_core.character import rotation_mode_values
+
+    t = np.linspace(0.0, 1.0, 120)[:, None]
+    outer = "XYZ".index(mode[2]) if mode[0] in "XYZ" else 2
+    wobble = np.concatenate([0.3 * np.sin(4 * t), 0.4 * np.cos(3 * t), 0.2 * np.sin(5 * t)], 1)
+    wobble[:, outer] = 0.0
+    spin = np.zeros((len(t), 3))
+    spin[:, outer] = 3.0 * np.pi * t[:, 0]
+    quats = rot.quat_wxyz_multiply(rot.axis_angle_to_quat_wxyz(spin), rot.axis_angle_to_quat_wxyz(wobble))
+    quats[::7] *= -1  # either sign of a quaternion is the same turn
+    values = rotation_mode_values(quats, mode)
+    want = rot.quat_wxyz_to_matrix(quats)
+
+    def about(axis, angle):
+        return rot.axis_angle_to_matrix(np.eye(3)[axis] * angle[:, None])
+
+    steps = np.abs(np.diff(values, axis=0))
+    if mode == "QUATERNION":
+        got = rot.quat_wxyz_to_matrix(values)
+    elif mode == "AXIS_ANGLE":
+        assert np.allclose(np.linalg.norm(values[:, 1:], axis=-1), 1.0)
+        got = rot.axis_angle_to_matrix(values[:, 1:] * values[:, :1])
+        steps = steps[np.abs(np.sin(values[1:, 0] / 2)) > 0.3]  # the axis of a near-rest turn may swing
+    else:
+        axes = ["XYZ".index(a) for a in mode]
+        got = about(axes[2], values[:, axes[2]]) @ about(axes[1], values[:, axes[1]]) @ about(axes[0], values[:, axes[0]])
+        assert np.ptp(values[:, outer]) > 2.5 * np.pi
+    assert np.abs(got - want).max() < 1e-9
+    assert steps.max() < 0.15, steps.max()
+    with pytest.raises(CharacterError, match="unknown rotation mode 'QUAT'"):
+        rotation_mode_values(quats, "QUAT")

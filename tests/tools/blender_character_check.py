@@ -1,7 +1,9 @@
 """Retarget generated motion onto characters in bpy 5.0.1 through the installed add-on: Rigify's
 human metarig, and a Mixamo-named armature as an FBX import leaves it (centimetre bones, the
-object scaled 0.01 and turned 90 degrees about X, an A-pose, bone rolls all over). Reports
-JSON (tests/test_blender_addon.py asserts on it).
+object scaled 0.01 and turned 90 degrees about X, an A-pose, bone rolls all over). Then a
+standing action on each (the feet on the floor), the Mixamo-named one turned about each axis
+and under a turned empty, and one whose bones are in every rotation mode with its own action
+keyed in them (kept playable). Reports JSON (tests/test_blender_addon.py asserts on it).
 
 python blender_character_check.py ZIP OUT_DIR   (bpy 5.0.1; BLENDER_USER_RESOURCES should point at a temp folder)
 blender -b --factory-startup -P blender_character_check.py -- LEGACY_ZIP OUT_DIR   (Debian's Blender 3.4.1;
@@ -92,6 +94,7 @@ metarig_name = metarig.name
 bpy.ops.object.armature_human_metarig_add()
 bpy.ops.pose.rigify_generate()
 generated = bpy.context.active_object
+generated_name = generated.name
 # A body the rig deforms (an armature modifier): left out of the solve's evaluations, then back.
 bpy.ops.mesh.primitive_uv_sphere_add(radius=0.3, location=(0.0, 0.0, 1.0))
 body = bpy.context.active_object
@@ -100,7 +103,8 @@ body.vertex_groups.new(name="DEF-spine.001").add(list(range(len(body.data.vertic
 select(generated)
 report["rigify_generated_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
 # Cancelled after 5 of 40 frames (as Esc closes the modal operator's steps): nothing changed.
-steps = addon.operations.generate_on_character_steps(bpy.context, generated, "walk", None, 40, 3)
+steps = addon.operations.generate_on_character_steps(bpy.context, generated, addon.operations.pipeline.Request.make(
+    action="walk", frames=40, seed=3, foot_lock=False))
 actions_before = len(bpy.data.actions)
 report["rigify_cancel_progress"] = [next(steps) for _ in range(5)]
 steps.close()
@@ -133,26 +137,35 @@ for side, sign in (("left", 1.0), ("right", -1.0)):  # arms 45 degrees down: an 
         j = JOINT_NAMES.index(f"{side}_{part}")
         d = bind[j] - shoulder
         bind[j] = shoulder + np.array([c * d[0] + sign * s_ * d[1], -sign * s_ * d[0] + c * d[1], d[2]])
-arm_data = bpy.data.armatures.new("Mixamo character")
-character = bpy.data.objects.new("Mixamo character", arm_data)
-scene.collection.objects.link(character)
-select(character)
-bpy.ops.object.mode_set(mode="EDIT")
-edit = {}
-rng = np.random.default_rng(7)
-for j, name in enumerate(JOINT_NAMES):
-    b = arm_data.edit_bones.new(f"mixamorig:{mixamo[name]}")
-    children = [c for c in range(24) if PARENTS[c] == j]
-    main = {0: 3, 9: 12}.get(j, children[0] if children else None)
-    head = bind[j]
-    tail = bind[main] if main is not None else head + 0.5 * (head - bind[PARENTS[j]])
-    b.head, b.tail = (float(head[0]), float(head[1]), float(head[2])), (float(tail[0]), float(tail[1]), float(tail[2]))
-    b.roll = float(rng.uniform(-math.pi, math.pi))
-    if j:
-        b.parent = edit[PARENTS[j]]
-    edit[j] = b
-bpy.ops.object.mode_set(mode="OBJECT")
-character.matrix_world = Matrix.Rotation(math.radians(90), 4, "X") @ Matrix.Scale(0.01, 4)
+FBX_TURN = Matrix.Rotation(math.radians(90), 4, "X") @ Matrix.Scale(0.01, 4)
+
+
+def mixamo_character(name, matrix_world=FBX_TURN):
+    """The Mixamo-named armature (the same bones and rolls each time), its object placed by matrix_world."""
+    arm_data = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, arm_data)
+    scene.collection.objects.link(obj)
+    select(obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    edit = {}
+    rng = np.random.default_rng(7)
+    for j, joint in enumerate(JOINT_NAMES):
+        b = arm_data.edit_bones.new(f"mixamorig:{mixamo[joint]}")
+        children = [c for c in range(24) if PARENTS[c] == j]
+        main = {0: 3, 9: 12}.get(j, children[0] if children else None)
+        head = bind[j]
+        tail = bind[main] if main is not None else head + 0.5 * (head - bind[PARENTS[j]])
+        b.head, b.tail = (float(head[0]), float(head[1]), float(head[2])), (float(tail[0]), float(tail[1]), float(tail[2]))
+        b.roll = float(rng.uniform(-math.pi, math.pi))
+        if j:
+            b.parent = edit[PARENTS[j]]
+        edit[j] = b
+    bpy.ops.object.mode_set(mode="OBJECT")
+    obj.matrix_world = matrix_world
+    return obj
+
+
+character = mixamo_character("Mixamo character")
 report["mixamo_generate"] = try_op(bpy.ops.posegen.generate_on_character)  # no Detect first: detected on the way
 report["mixamo"] = character_report(character)
 # As a Mixamo character usually reaches a glTF: through Blender's exporter, the object's turn
@@ -198,4 +211,81 @@ report["bad_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_characte
 report["no_file_on_character"] = try_op(bpy.ops.posegen.motion_file_on_character, motion_file="")
 report["bad_file_unchanged"] = (len(bpy.data.actions) == actions_before
                                 and character.animation_data.action.name == report["file_character"]["action"])
+# On the floor, turned any way, the animator's own keys intact (issue 24). A standing action on
+# each character: its feet stay where they stand at rest.
+s = scene.posegen
+s.fps_mode, s.foot_lock, s.seed, s.frames = "MODEL", False, 3, 40
+s.action = "wave-right-hand"
+bpy.ops.object.armature_human_metarig_add()
+standing = {"rigify": bpy.context.active_object, "rigify_generated": bpy.data.objects[generated_name],
+            "mixamo": mixamo_character("Mixamo standing")}
+for which, obj in standing.items():
+    select(obj)
+    report[f"{which}_standing_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+    report[f"{which}_standing"] = character_report(obj)
+    if which == "rigify_generated":
+        report["rigify_generated_modes"] = {n: obj.pose.bones[n].rotation_mode for n in ("shoulder.L", "thigh_fk.L", "torso")}
+# The same walk on the same characters with their objects turned about Z, X and Y, and under a
+# turned, scaled empty: the bones point as the unturned character's, turned.
+s.action = "walk"
+turns = {"z": Matrix.Rotation(math.radians(90), 4, "Z"), "x": Matrix.Rotation(math.radians(90), 4, "X"),
+         "y": Matrix.Rotation(math.radians(90), 4, "Y")}
+report["turned"] = {}
+for which, turn in turns.items():
+    obj = mixamo_character(f"Mixamo turned {which}", turn @ FBX_TURN)
+    report["turned"][f"mixamo_{which}"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj),
+                                           [list(r) for r in turn]]
+empty = bpy.data.objects.new("Turned parent", None)
+scene.collection.objects.link(empty)
+empty.matrix_world = Matrix.Translation((1.0, 2.0, 0.5)) @ Matrix.Rotation(1.2, 4, (0.3, -0.5, 0.8)) @ Matrix.Scale(2.0, 4)
+obj = mixamo_character("Mixamo parented", FBX_TURN)
+obj.parent = empty  # matrix_parent_inverse stays the identity: the world matrix is the empty's times FBX_TURN
+bpy.context.view_layer.update()
+report["turned"]["mixamo_parented"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj),
+                                       [list(r) for r in empty.matrix_world]]
+obj = mixamo_character("Mixamo unturned")
+report["turned_base_mixamo"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj)]
+bpy.ops.object.armature_human_metarig_add()
+obj = bpy.context.active_object
+report["turned_base_rigify"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj)]
+bpy.ops.object.armature_human_metarig_add()
+obj = bpy.context.active_object
+obj.matrix_world = turns["z"]
+report["turned"]["rigify_z"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj),
+                                [list(r) for r in turns["z"]]]
+
+# An animator's own action, keyed in Euler (and axis-angle, and quaternion on one bone) on
+# every bone, then Generate on character: the bones keep their rotation modes, the walk is
+# keyed in them, and the earlier action, unmuted on its NLA track, plays as it did.
+MODES = ("XYZ", "ZXY", "YXZ", "XZY", "AXIS_ANGLE", "YZX", "QUATERNION", "ZYX")
+animator = mixamo_character("Mixamo animator")
+for i, pb in enumerate(animator.pose.bones):
+    pb.rotation_mode = MODES[i % len(MODES)]
+first = scene.frame_start
+for k, frame in enumerate((first, first + 13, first + 27, first + 39)):
+    for i, pb in enumerate(animator.pose.bones):
+        angles = [0.0, 0.0, 0.0] if k in (0, 3) and i % 3 else [0.4 * math.sin(i + k), 0.9 * math.cos(2 * i + k), 0.6 * k - 0.8]
+        if pb.rotation_mode == "QUATERNION":
+            pb.rotation_quaternion = Matrix.Rotation(angles[1], 3, "Y").to_quaternion()
+        elif pb.rotation_mode == "AXIS_ANGLE":
+            pb.rotation_axis_angle = (angles[2], 0.6, 0.0, 0.8)
+        else:
+            pb.rotation_euler = angles
+        pb.keyframe_insert({"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(
+            pb.rotation_mode, "rotation_euler"), frame=frame)
+    animator.pose.bones["mixamorig:Hips"].location = (0.0, 5.0 * k, -3.0 * k)
+    animator.pose.bones["mixamorig:Hips"].keyframe_insert("location", frame=frame)
+modes_before = {pb.name: pb.rotation_mode for pb in animator.pose.bones}
+own_before = posed(animator, range(first, first + 40))
+select(animator)
+report["animator_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+report["animator"] = character_report(animator)
+report["animator_modes_kept"] = modes_before == {pb.name: pb.rotation_mode for pb in animator.pose.bones}
+report["animator_modes"] = sorted(set(modes_before.values()))
+ad = animator.animation_data
+ad.action = None
+(track,) = ad.nla_tracks
+track.mute = False
+own_after = posed(animator, range(first, first + 40))
+report["animator_own_action"] = {"track": track.name, "before": own_before, "after": own_after}
 print("REPORT" + json.dumps(report))
