@@ -4,9 +4,18 @@ from __future__ import annotations
 import sys
 
 import posegen_core  # noqa: F401  first: it picks OpenBLAS's kernel before numpy loads (see posegen_core/_blas.py)
-from benchmarks import bench_blender, bench_bvh_read, bench_eval, bench_export, bench_guides, bench_sampler, bench_train_step
+from benchmarks import (
+    bench_blender,
+    bench_bvh_read,
+    bench_directed,
+    bench_eval,
+    bench_export,
+    bench_guides,
+    bench_sampler,
+    bench_train_step,
+)
 
-BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "eval": bench_eval, "export": bench_export,
+BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "directed": bench_directed, "eval": bench_eval, "export": bench_export,
               "guides": bench_guides, "sampler": bench_sampler, "train_step": bench_train_step}
 
 

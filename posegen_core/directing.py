@@ -267,46 +267,65 @@ def loop_cut(motion: Motion, frames: int, search: float = 0.25) -> tuple[int, in
     own frame) at start and start + length as alike as the motion allows."""
     pose = _body_frame_pose(motion)
     vel = np.diff(pose, axis=0)
+    change = np.linalg.norm(np.diff(vel, axis=0), axis=-1).mean(axis=1)  # (T - 2,) how much each frame's velocity changes
     lo, hi = max(2, int(frames * (1 - search))), int(np.ceil(frames * (1 + search)))
     best, best_cost = (0, frames), np.inf
     for length in range(lo, hi + 1):
-        starts = np.arange(0, motion.num_frames - 1 - length)
+        starts = np.arange(1, motion.num_frames - 2 - length)
         if len(starts) == 0:
             continue
         d_pose = np.linalg.norm(pose[starts] - pose[starts + length], axis=-1).mean(axis=1)
         d_vel = np.linalg.norm(vel[starts] - vel[starts + length], axis=-1).mean(axis=1) * 3.0
-        cost = d_pose + d_vel + 1e-3 * np.abs(length - frames) / frames
+        # The seam keeps what the closing cannot smooth, the motion's own change of velocity
+        # there: best where it changes little (a wrist at the end of its swing is a bad seam).
+        d_change = (change[starts - 1] + change[starts + length - 1]) * 10.0
+        cost = d_pose + d_vel + d_change + 1e-3 * np.abs(length - frames) / frames
         i = int(np.argmin(cost))
         if cost[i] < best_cost:
             best, best_cost = (int(starts[i]), length), float(cost[i])
     return best
 
 
+def closing_curve(mismatch: np.ndarray, velocity_mismatch: np.ndarray, length: int) -> np.ndarray:
+    """The correction that closes a loop of `length` frames: c (length, ...) with c = 0 and
+    flat at the first frame, and at the frame after the last (the first again) c = -mismatch
+    with slope -velocity_mismatch per frame, so that both the value and its velocity flow
+    through the seam (a cubic Hermite in t / length). mismatch, velocity_mismatch (...)."""
+    s = (np.arange(length) / length).reshape((length,) + (1,) * np.ndim(mismatch))
+    d, e = np.asarray(mismatch, dtype=np.float64), np.asarray(velocity_mismatch, dtype=np.float64) * length
+    return (e - 3 * d) * s ** 2 + (2 * d - e) * s ** 3
+
+
 def make_loop(motion: Motion, frames: int) -> Motion:
     """A seamless cycle of about `frames` frames cut from `motion` (which should be longer:
     loop_cut searches it): the frame after the last would be the first again. What is left of
-    the difference between the cut's end and its start (each joint's rotation, the pelvis
-    height, the heading) is spread evenly over the cycle, so nothing jumps at the seam. The
-    pelvis travels the same straight distance each cycle (metadata loop_travel_m: the (x, z)
-    a game engine adds per cycle)."""
+    the difference between the cut's end and its start, in each joint's rotation, the pelvis
+    height and its step over the ground, and in their velocities, is closed over the cycle
+    (closing_curve), so neither the pose nor its velocity jumps at the seam; the heading's
+    remainder goes with the pelvis's rotation, which turns the steps with it. The pelvis
+    travels the same straight distance each cycle (metadata loop_travel_m: the (x, z) a game
+    engine adds per cycle)."""
     start, length = loop_cut(motion, frames)
     end = start + length  # the frame the loop returns to its start at
     q = motion.local_quat_wxyz
-    ramp = (np.arange(length) / length)[:, None]
-    # The remainder of each joint's rotation, q_end q_start^-1, undone progressively.
-    rest_of = rot.quat_wxyz_multiply(q[end], rot.quat_wxyz_conjugate(q[start]))
-    identity = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (length, NUM_JOINTS, 4))
-    undo = rot.quat_wxyz_slerp(identity, np.broadcast_to(rot.quat_wxyz_conjugate(rest_of), (length, NUM_JOINTS, 4)),
-                               np.broadcast_to(ramp, (length, NUM_JOINTS)))
-    quats = rot.quat_wxyz_multiply(undo, q[start:end])
+    log_delta = lambda a, b: rot.quat_wxyz_to_axis_angle(rot.quat_wxyz_multiply(a, rot.quat_wxyz_conjugate(b)))
+    mismatch = log_delta(q[end], q[start])  # (24, 3)
+    velocity_mismatch = log_delta(q[end], q[end - 1]) - log_delta(q[start + 1], q[start])
+    correction = rot.axis_angle_to_quat_wxyz(closing_curve(mismatch, velocity_mismatch, length))
+    quats = rot.quat_wxyz_multiply(correction, q[start:end])
     heading_before = facing(motion)[start:end]
-    root = motion.root_translation[start:end].copy()
-    root[:, 1] -= ramp[:, 0] * (motion.root_translation[end, 1] - motion.root_translation[start, 1])
+    root = motion.root_translation[start:end + 1].copy()
+    height = root[:, 1]
+    root = root[:length]
+    root[:, 1] += closing_curve(height[-1] - height[0], (height[-1] - height[-2]) - (height[1] - height[0]), length)
     looped = _rebuilt(motion, root, quats)
-    # The pelvis's steps turn with the heading the correction took away.
+    # The pelvis's steps turn with the heading the correction took away, and the last step
+    # flows into the first.
     turn = facing(looped) - heading_before
     steps = np.diff(motion.root_translation[start:end + 1, [0, 2]], axis=0)
     steps = rotate_xz(steps, np.concatenate([turn, turn[-1:]])[:length])
+    slope = closing_curve(np.zeros(2), steps[-1] - steps[0], length + 1)
+    steps = steps + np.diff(slope, axis=0)
     xz = motion.root_translation[start, [0, 2]] + np.concatenate([[[0.0, 0.0]], np.cumsum(steps[:-1], axis=0)])
     root[:, [0, 2]] = xz
     return _rebuilt(motion, root, quats, loop=True, loop_travel_m=steps.sum(axis=0).tolist(), loop_cut=[start, length])
@@ -526,7 +545,7 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     given poses (in that order). Feet are not locked here: the pipeline does that after."""
     direction.check()
     frames = planned_frames(gen, action, direction, style, seed)
-    sampled = frames + (max(frames // 2, int(2 * gen.fps)) if direction.loop else 0)
+    sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
     motions = gen.generate(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)

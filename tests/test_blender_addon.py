@@ -243,6 +243,37 @@ def test_interpolation_and_timeline(addon_run):
     assert rep["generate_with_properties"] == [True, ""] and rep["generated_with_properties"] == [2, 12]
 
 
+def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
+    """Each generation option is declared once (posegen.options): the CLI's flags, the batch
+    script's flags, the panel's settings and the sampling operators' properties all hold it,
+    with the one default (Blender shows an unset number as 0, an unset file as "")."""
+    from posegen import options
+    from posegen.cli import build_parser
+
+    rep = addon_run[0]["option_defaults"]
+    sys.path.insert(0, os.path.join(ROOT, "blender_addon"))
+    try:
+        import batch
+    finally:
+        sys.path.pop(0)
+    batch_args = batch.parse_args(["--out", "x"])
+    cli = build_parser()
+    for command, declared, operators in (("generate", options.GENERATE, ("generate",)),
+                                         ("timeline", options.TIMELINE, ("timeline", "generate_on_character"))):
+        extra = ["--segment", "walk:10"] if command == "timeline" else []
+        cli_args = cli.parse_args([command, *extra])
+        for o in declared:
+            assert getattr(cli_args, o.name) == o.default, (command, o.name)
+            if command == "generate":
+                assert getattr(batch_args, o.name) == o.default, o.name
+            if o.name in ("action", "style", "path"):  # the model's enums and a curve object in Blender
+                continue
+            for holder in ("settings",) + operators:
+                got = rep[holder][o.name]
+                assert got == pytest.approx(o.blender_default) if o.kind == "float" else got == o.blender_default, (holder, o.name)
+    assert options.option("foot_lock").default is True and rep["settings"]["foot_lock"] is True
+
+
 def _check_batch_output(out, count, frames):
     names = sorted(os.listdir(out))
     assert names == ["walk.blend", "walk.glb", "walk.manifest.json"] + [f"walk_{i:03d}.bvh" for i in range(count)]

@@ -25,6 +25,11 @@ Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 scene = bpy.context.scene
 s = scene.posegen
 report["default_action"] = s.action
+# The declared options as the panel's settings and each sampling operator hold them (their defaults).
+report["option_defaults"] = {
+    "settings": {p.identifier: getattr(p, "default", None) for p in s.bl_rna.properties if p.identifier != "rna_type"},
+    **{op: {p.identifier: getattr(p, "default", None) for p in getattr(bpy.ops.posegen, op).get_rna_type().properties
+            if p.identifier != "rna_type"} for op in ("generate", "timeline", "generate_on_character")}}
 
 
 def world_joints(obj, frame):

@@ -1,0 +1,189 @@
+"""Directed motion (posegen_core.directing through posegen.pipeline and the CLI): paths, long
+motions, loops, in place, given poses, and bad input. The goals' full measurement, over more
+seeds and the data's own measures, is benchmarks/bench_directed.py."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from posegen import pipeline
+from posegen_core import directing, metrics
+from posegen_core.directing import DirectionError
+
+WILD = os.path.join(os.path.dirname(__file__), "data", "wild")
+CMU_WALK = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
+
+
+def generate(**values):
+    return pipeline.generate(pipeline.Request.make(**values))
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "posegen.cli", *args], capture_output=True, text=True)
+
+
+# ---------------------------------------------------------------- paths
+
+def test_a_path_is_smoothed_with_its_ends_held_and_a_closed_path_stays_closed():
+    corner = directing.make_path([[0, 0], [0, 4], [4, 4]])
+    assert np.allclose(corner.points[0], [0, 0]) and np.allclose(corner.points[-1], [4, 4])
+    assert 7.8 < corner.length < 8.0  # the corner rounded: a little under the polyline's 8 m
+    apex = np.linalg.norm(corner.points - [0, 4], axis=1).min()
+    assert 0.02 < apex < 0.15  # cut, but by centimetres
+    circle = directing.make_path([[1.5 * np.sin(a), 1.5 - 1.5 * np.cos(a)] for a in np.linspace(0, 2 * np.pi, 33)])
+    radius = np.linalg.norm(circle.points - [0, 1.5], axis=1)
+    assert np.abs(radius - 1.5).max() < 0.05 and np.allclose(circle.points[0], circle.points[-1])
+    headings = np.degrees(circle.tangent_heading)
+    assert abs(headings[-1] - headings[0] + 360) < 5 and (np.diff(headings) <= 1e-6).all()  # once round, always right
+
+
+@pytest.mark.parametrize("waypoints, message", [
+    ([[0, 0]], "at least two waypoints, got 1"),
+    ([[0, 0], [np.nan, 1]], "waypoint 1 is not a finite number"),
+    ([[0, 0], [20000, 0]], "waypoint 1 lies beyond 10 km"),
+    ([[0, 0, 0], [1, 1, 1]], "pairs"),
+    ([[1, 1], [1, 1]], "all waypoints are the same point"),
+])
+def test_bad_waypoints_are_refused_by_name(waypoints, message):
+    with pytest.raises(DirectionError, match=message):
+        directing.make_path(waypoints)
+
+
+@pytest.mark.parametrize("waypoints", [[[0, 0], [0, 6]], [[0, 0], [0, 3], [3, 3]], [[0, 0], [1, 2], [-1, 4], [0, 6]]])
+def test_a_walk_follows_its_path_facing_along_it_and_keeps_stepping(waypoints):
+    path = directing.make_path(waypoints)
+    for seed in range(3):
+        (m,) = generate(action="walk", path=np.array(waypoints, float), seed=seed)
+        distance = path.distance_to(m.root_translation[:, [0, 2]])
+        assert distance.mean() < 0.05 and distance.max() < 0.15, (seed, distance.mean(), distance.max())
+        assert np.linalg.norm(m.root_translation[-1, [0, 2]] - path.points[-1]) < 0.1
+        _, tangent = path.at(directing.travel(m)[1] * path.length / directing.travel(m)[1][-1])
+        off = np.degrees(np.abs(np.angle(np.exp(1j * (directing.facing(m) - tangent)))))
+        assert off.mean() < 15, off.mean()
+        assert metrics.leg_swing(m.joints[None]) > 0.1 and metrics.steps_per_window(m.joints[None, :60]) >= 4
+        assert m.metadata["foot_lock"]  # the pipeline's default
+
+
+def test_the_length_follows_from_the_path_and_the_speed():
+    (own,) = generate(action="walk", path=np.array([[0.0, 0.0], [0.0, 6.0]]), foot_lock=False)
+    assert 0.9 < 6.0 / own.duration < 1.6  # the walk's own speed, about 1.2 m/s
+    (fast,) = generate(action="walk", path=np.array([[0.0, 0.0], [0.0, 6.0]]), speed=2.0, foot_lock=False)
+    assert abs(fast.duration - 3.0) < 0.1
+    (timed,) = generate(action="walk", path=np.array([[0.0, 0.0], [0.0, 6.0]]), seconds=10.0, foot_lock=False)
+    assert timed.num_frames == 200 and np.linalg.norm(timed.root_translation[-1, [0, 2]] - [0, 6]) < 0.1
+
+
+def test_a_path_needs_an_action_that_travels():
+    with pytest.raises(DirectionError, match="wave-right-hand does not travel"):
+        generate(action="wave-right-hand", path=np.array([[0.0, 0.0], [0.0, 4.0]]))
+
+
+# ---------------------------------------------------------------- length, loops, in place
+
+def test_seconds_give_the_length_and_a_minute_of_walking_still_walks():
+    (m,) = generate(action="walk", seconds=60.0, foot_lock=False)
+    assert m.num_frames == 1200
+    last = m.joints[None, -60:]
+    assert 0.1 < metrics.leg_swing(last) < 0.25 and metrics.steps_per_window(last) >= 4
+    assert 0.8 < last[0, :, 0, 1].mean() < 1.0  # upright, not drifting into a crouch
+
+
+@pytest.mark.parametrize("action", ["walk", "run", "wave-right-hand"])
+def test_a_loop_flows_from_its_last_frame_into_its_first(action):
+    for m in generate(action=action, loop=True, count=4, foot_lock=False):
+        assert 45 <= m.num_frames <= 75  # near the 60 asked, at a whole cycle
+        seam = directing.seam_jumps(m)
+        assert seam["position"] < 1.5 and seam["velocity"] < 1.5, seam
+    # Cut anywhere else, the same motion jumps: the measure can fail.
+    (raw,) = generate(action="walk", frames=47, foot_lock=False)
+    assert directing.seam_jumps(raw)["position"] > 3
+
+
+def test_in_place_keeps_the_sway_but_goes_nowhere():
+    (walk,) = generate(action="walk", frames=120, in_place=True, foot_lock=False)
+    assert np.abs(walk.root_translation[:, [0, 2]]).max() < 0.15
+    assert metrics.leg_swing(walk.joints[None]) > 0.1  # still stepping
+    (loop,) = generate(action="walk", loop=True, in_place=True, foot_lock=False)
+    assert loop.metadata["loop_travel_m"] == [0.0, 0.0] and directing.seam_jumps(loop)["position"] < 1.5
+
+
+def test_options_that_cannot_go_together_are_refused():
+    with pytest.raises(DirectionError, match="a path cannot go with loop or in place"):
+        generate(action="walk", path=np.array([[0.0, 0.0], [0.0, 4.0]]), loop=True)
+    with pytest.raises(DirectionError, match="a loop has no first or last pose"):
+        generate(action="walk", loop=True, from_pose=CMU_WALK)
+    with pytest.raises(DirectionError, match="speed applies to a path"):
+        generate(action="walk", speed=1.0)
+
+
+# ---------------------------------------------------------------- given poses
+
+def test_from_and_to_given_poses_is_in_betweening_without_a_pop():
+    clip = pipeline.read(CMU_WALK)[0]
+    for action in ("walk", "wave-right-hand"):
+        (m,) = generate(action=action, from_pose=f"{CMU_WALK}:-1", to_pose=f"{CMU_WALK}:0", foot_lock=False)
+        assert np.abs(m.joints[0] - clip.joints[-1]).max() < 1e-6  # where it stands, facing where it faces
+        assert np.abs(m.joints[-1] - clip.joints[0]).max() < 1e-6
+        assert np.allclose(m.rest_offsets, clip.rest_offsets)  # on the pose's own skeleton
+        speed = np.linalg.norm(np.diff(m.joints, axis=0), axis=-1).max(axis=1) * m.fps
+        assert speed[:10].max() < 5.0 and speed[-10:].max() < 5.0  # the data's 99th percentile is 4.2-4.7 m/s
+
+
+def test_a_pose_alone_places_the_motion():
+    clip = pipeline.read(CMU_WALK)[0]
+    (start,) = generate(action="walk", from_pose=CMU_WALK, foot_lock=False)  # its last frame by default
+    assert np.abs(start.joints[0] - clip.joints[-1]).max() < 1e-6
+    (end,) = generate(action="walk", to_pose=CMU_WALK, foot_lock=False)  # its first frame by default
+    assert np.abs(end.joints[-1] - clip.joints[0]).max() < 1e-6
+    assert np.linalg.norm(end.root_translation[0, [0, 2]] - end.root_translation[-1, [0, 2]]) > 1.0  # it walked there
+
+
+def test_a_timeline_takes_the_same_direction():
+    request = pipeline.Request.make(segments=[("walk", 40), ("run", 40)], path=np.array([[0.0, 0.0], [0.0, 8.0]]),
+                                    from_pose=CMU_WALK, foot_lock=False)
+    (m,) = pipeline.generate(request)
+    assert m.num_frames == 80 and np.linalg.norm(m.root_translation[-1, [0, 2]] - [0, 8]) < 0.1
+    clip = pipeline.read(CMU_WALK)[0]
+    assert directing.pose_distance(m, 0, clip, -1) < 1e-6  # its pose, taken to the path's start and turned along it
+
+
+# ---------------------------------------------------------------- the command line
+
+def test_cli_generate_walks_a_path_file(tmp_path):
+    path = tmp_path / "path.json"
+    path.write_text(json.dumps({"waypoints": [[0, 0], [0, 3], [3, 3]]}))
+    r = run_cli("generate", "--action", "walk", "--path", str(path), "--format", "npz", "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    m = pipeline.read(str(tmp_path / "o" / "walk_000.npz"))[0]
+    assert np.linalg.norm(m.root_translation[-1, [0, 2]] - [3, 3]) < 0.1
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--path", "{path}/one.json"], "at least two waypoints, got 1"),
+    (["--path", "{path}/nan.json"], "not readable JSON"),
+    (["--path", "{path}/far.json"], "lies beyond 10 km"),
+    (["--path", "{path}/missing.json"], "no such file"),
+    (["--from-pose", "{path}/missing.bvh"], "no such file"),
+    (["--to-pose", CMU_WALK + ":99999"], "no frame 99999; it holds frames 0 to"),
+    (["--seconds", "0"], "--seconds must be above 0"),
+    (["--path", "{path}/ok.json", "--action", "wave-right-hand"], "wave-right-hand does not travel"),
+    (["--frames", "0"], "frames must be a whole number of at least 1"),
+    (["--count", "0"], "count must be a whole number of at least 1"),
+])
+def test_cli_refuses_bad_direction_in_one_line_and_writes_nothing(tmp_path, flags, message):
+    (tmp_path / "one.json").write_text("[[0, 0]]")
+    (tmp_path / "nan.json").write_text("[[0, 0], [NaN, 1")
+    (tmp_path / "far.json").write_text("[[0, 0], [0, 1e5]]")
+    (tmp_path / "ok.json").write_text("[[0, 0], [0, 4]]")
+    out = tmp_path / "out"
+    args = [f.format(path=tmp_path) for f in flags]
+    if "--action" not in args:
+        args = ["--action", "walk", *args]
+    r = run_cli("generate", *args, "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.stderr
+    assert not out.exists() or not os.listdir(out)
