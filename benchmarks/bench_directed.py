@@ -174,10 +174,11 @@ def _timing_rows(gen) -> list[dict]:
     wild = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "data", "wild")
     # The pose as a front end holds it once read (Blender's current pose, a file read once).
     pose = pipeline.read_pose(os.path.join(wild, "cmu_07_01_walk_excerpt.bvh"), -1)
-    base = dict(action="walk", frames=60, foot_lock=False)
+    base: dict[str, object] = {"action": "walk", "frames": 60, "foot_lock": False}
     plain = best_of(lambda: gen.generate("walk", n=1, frames=60), repeats=10)
-    cases = {"path (4 m straight, 60 frames)": dict(path=np.array([[0.0, 0.0], [0.0, 4.0]]), seconds=3.0),
-             "loop (about 60 frames)": dict(loop=True), "from and to a given pose": dict(from_pose=pose, to_pose=pose)}
+    cases: dict[str, dict[str, object]] = {
+        "path (4 m straight, 60 frames)": {"path": np.array([[0.0, 0.0], [0.0, 4.0]]), "seconds": 3.0},
+        "loop (about 60 frames)": {"loop": True}, "from and to a given pose": {"from_pose": pose, "to_pose": pose}}
     rows = [_row("generate() one 60-frame Motion", plain * 1000, "ms", goal="<= 20 ms")]
     for name, extra in cases.items():
         values = {**base, **extra}
