@@ -274,3 +274,35 @@ def test_init_from_a_best_pt_takes_the_monitors_weights_with_fresh_adam(tmp_path
     r = subprocess.run(train_cmd(sample_dir, tmp_path / "third", iterations=2) + ["--init-from", str(lone / "best.pt")],
                        env=env, capture_output=True, text=True)
     assert r.returncode != 0 and f"no {lone / 'checkpoint.pt'} beside them" in r.stderr
+
+
+@pytest.mark.slow
+def test_training_on_a_folder_of_your_own_bvh_files_monitors_and_exports(tmp_path, sample_dir, env):
+    """`posegen train --data FOLDER` on BVH files named <action>_<n>.bvh, from other tools
+    (CMU's walk, jumping jacks in CMU's ASF names, FAIR's Z-up jump): actions none of which the
+    monitor knows by name; it says what it read, monitors them and exports a model that samples."""
+    import shutil
+
+    wild = os.path.join(os.path.dirname(__file__), "data", "wild")
+    folder = tmp_path / "mocap"
+    folder.mkdir()
+    for action, name in (("stroll", "cmu_07_01_walk_excerpt.bvh"), ("jacks", "cmu_asf_jumping_jacks_excerpt.bvh"),
+                         ("hop", "fair_jumping_excerpt.bvh")):
+        for n in (1, 2):
+            shutil.copy(os.path.join(wild, name), folder / f"{action}_{n}.bvh")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "posegen.cli", "train", "--data", str(folder), "--variant", "ipg",
+                        "--iterations", "4", "--batch-size", "4", "--monitor-every", "2", "--out", str(out)],
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "read 6 clips from" in r.stdout and "hop 2, jacks 2, stroll 2" in r.stdout
+    import json
+
+    card = json.loads((out / "model" / "card.json").read_text())
+    assert card["actions"] == ["hop", "jacks", "stroll"]
+    monitor = json.loads((out / "monitor.json").read_text())
+    assert set(monitor["rows"][-1]["actions"]) == set(monitor["data"]) == {"hop", "jacks", "stroll"}
+    from posegen_core.generator import Generator
+
+    (m,) = Generator.load(str(out / "model")).generate("jacks", frames=20)
+    assert m.num_frames == 20 and np.isfinite(m.joints).all()

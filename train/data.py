@@ -151,6 +151,10 @@ def build(clips, source: str, fps: float = 20.0, length: int = 60, stride: int =
     if not feats:
         raise datasets.DatasetError(f"{source}: no clips")
     clip_is_test = held_out_clips(names, clip_actions)
+    if log:
+        counts = np.bincount(clip_actions, minlength=len(action_names))
+        log(f"read {len(names)} clips from {source}: " + ", ".join(f"{a} {counts[i]}" for a, i in sorted(action_names.items()))
+            + f"; {int(clip_is_test.sum())} held out")
     rests = [r for r, t in zip(rests, clip_is_test) if not t]
     features = np.stack(feats)
     is_test_a = clip_is_test[np.array(clip_ids)]

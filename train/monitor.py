@@ -40,8 +40,15 @@ FID_SAMPLES_PER_ACTION = 300  # as many as `posegen eval` takes (3000 over 10 ac
 TABLE1_MEASURES = ("fid", "foot_skating", "jitter")  # Table 1's measures that have a data value to match
 
 
+MAX_OTHER_ACTIONS = 6  # a dataset with none of the named actions (your own mocap): its first few
+
+
 def monitored_actions(actions: list[str]) -> list[str]:
-    return [a for a in LOCOMOTION + WAVES if a in actions]
+    """The actions the monitor samples: the locomotion and waves the data has, or, in data that
+    has none of them, its first MAX_OTHER_ACTIONS actions (scored on the shared measures and
+    the wrists')."""
+    named = [a for a in LOCOMOTION + WAVES if a in actions]
+    return named or list(actions[:MAX_OTHER_ACTIONS])
 
 
 def window_measures(windows, idx: np.ndarray, actions, per_action: int = 300, seed: int = 0) -> dict[str, dict[str, float]]:
@@ -138,7 +145,7 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
     cfg = model.cfg
     g = torch.Generator().manual_seed(seed)
     monitored = monitored_actions(actions)
-    labels = torch.tensor([actions.index(a) for a in monitored for _ in range(SAMPLES)])
+    labels = torch.tensor([actions.index(a) for a in monitored for _ in range(SAMPLES)], dtype=torch.long)
     cond = make_condition(labels, torch.full_like(labels, -1), frames, cfg)
     eps = torch.randn(len(labels), frames, cfg.dim_z, generator=g)
     eps_init = torch.randn(len(labels), cfg.dim_z, generator=g)
