@@ -132,7 +132,7 @@ def test_split_is_fixed_per_clip():
 
 
 def test_unknown_dataset_lists_choices():
-    with pytest.raises(datasets.DatasetError, match="bandai2, bandai1"):
+    with pytest.raises(datasets.DatasetError, match="bandai, bandai2, bandai1"):
         datasets.open_dataset("no-such-thing")
 
 
@@ -153,3 +153,33 @@ def test_humanact12_clips_come_out_upright_and_the_classifier_input_stays_in_cam
     assert clip.joints[0, JOINT_NAMES.index("left_hip"), 0] > clip.joints[0, JOINT_NAMES.index("right_hip"), 0]
     upright, _ = humanact12_windows(str(tmp_path))
     np.testing.assert_allclose(datasets.humanact12_camera_to_y_up(upright[0]), camera[:60], atol=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_every_clip_of_both_bandai_namco_datasets_is_read():
+    """174 clips in dataset-1 (the 11 of the style not-confident, whose hyphen the reader once
+    skipped, among them) and 2902 in dataset-2, each with its content and style."""
+    from collections import Counter
+
+    from posegen_core import paths
+    from tests.conftest import require_shared
+
+    require_shared("data", "bandai-namco", "bandai-namco-motiondataset-1.tar.xz")
+    counts = {}
+    for which in (1, 2):
+        clips = [(c.action, c.style) for c in datasets.iter_bandai_namco(paths.unpack_bandai_namco(which))]
+        counts[which] = Counter(style for _, style in clips), Counter(action for action, _ in clips), len(clips)
+    assert counts[1][2] == 174 and counts[2][2] == 2902
+    assert counts[1][0]["not-confident"] == 11 and len(counts[1][0]) == 15 and len(counts[1][1]) == 16
+    assert len(counts[2][0]) == 7 and len(counts[2][1]) == 10
+    merged = datasets.open_dataset("bandai")
+    assert sum(1 for _ in merged) == 174 + 2902
+
+
+def test_a_misnamed_clip_in_a_bandai_namco_folder_is_refused_by_name(tmp_path, sample_dir):
+    name = "dataset-2_walk_normal_001.bvh"
+    os.symlink(os.path.join(sample_dir, name), tmp_path / name)
+    os.symlink(os.path.join(sample_dir, name), tmp_path / "walk take 2.bvh")
+    with pytest.raises(datasets.DatasetError, match="walk take 2.bvh is not named as a Bandai-Namco clip"):
+        list(datasets.iter_bandai_namco(tmp_path))
