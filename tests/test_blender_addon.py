@@ -243,6 +243,22 @@ def test_interpolation_and_timeline(addon_run):
     assert rep["generate_with_properties"] == [True, ""] and rep["generated_with_properties"] == [2, 12]
 
 
+def test_a_curve_in_the_scene_is_the_path_and_the_next_motion_starts_from_the_current_pose(addon_run):
+    """Generate with a curve object as the path: the pelvis follows the curve as Blender places it
+    (object moved 1 m along X) from its first point to its last; then, the walker selected at
+    frame 20, Start from current pose begins a run in exactly that pose, where it stands."""
+    rep = addon_run[0]
+    assert rep["generate_on_path"] == [True, ""]
+    pelvis = np.asarray(rep["path_pelvis"])  # Y-up world: the curve's (x, y) are (x, -z) here
+    corner = np.array([[1.0, 0.0], [1.0, -3.0], [4.0, -3.0]])
+    dense = np.concatenate([np.linspace(corner[i], corner[i + 1], 300) for i in range(2)])
+    distance = np.linalg.norm(pelvis[:, None, [0, 2]] - dense[None], axis=-1).min(axis=1)
+    assert distance.mean() < 0.05 and distance.max() < 0.15, (distance.mean(), distance.max())
+    assert np.linalg.norm(pelvis[0, [0, 2]] - corner[0]) < 0.1 and np.linalg.norm(pelvis[-1, [0, 2]] - corner[-1]) < 0.1
+    assert rep["generate_from_current"] == [True, ""]
+    assert np.abs(np.asarray(rep["from_current_first"]) - np.asarray(rep["pose_at_20"])).max() < 1e-4
+
+
 def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
     """Each generation option is declared once (posegen.options): the CLI's flags, the batch
     script's flags, the panel's settings and the sampling operators' properties all hold it,

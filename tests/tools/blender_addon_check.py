@@ -183,6 +183,34 @@ report["generate_with_properties"] = try_op(bpy.ops.posegen.generate, frames=12,
 added = [o for o in rigs_now() if o.name not in before]
 report["generated_with_properties"] = [len(added), len(addon.rig.rig_fcurves(added[0])[1][0].keyframe_points)]
 
+# Direct the motion: a Bezier curve in the scene as the path (an L, 3 m then 3 m to the right),
+# then the next motion started from the walker's pose at frame 20.
+curve_data = bpy.data.curves.new("Path", "CURVE")
+curve_data.dimensions = "3D"
+spline = curve_data.splines.new("POLY")
+spline.points.add(2)
+for point, co in zip(spline.points, [(0.0, 0.0, 0.0), (0.0, 3.0, 0.0), (3.0, 3.0, 0.0)]):
+    point.co = (*co, 1.0)
+path_curve = bpy.data.objects.new("Path", curve_data)
+scene.collection.objects.link(path_curve)
+path_curve.location = (1.0, 0.0, 0.0)  # the object's transform counts
+s.count, s.seed, s.fps_mode, s.foot_lock, s.path_curve, s.seconds = 1, 0, "MODEL", False, path_curve, 0.0
+before = {o.name for o in rigs_now()}
+report["generate_on_path"] = try_op(bpy.ops.posegen.generate)
+walker = next(o for o in rigs_now() if o.name not in before)
+keys = len(addon.rig.rig_fcurves(walker)[1][0].keyframe_points)
+report["path_pelvis"] = [world_joints(walker, scene.frame_start + f)[0][0] for f in range(keys)]
+s.path_curve = None
+scene.frame_set(scene.frame_start + 20)
+report["pose_at_20"] = world_joints(walker, scene.frame_start + 20)[0]
+bpy.context.view_layer.objects.active = walker
+s.from_current, s.action = True, "run"
+before = {o.name for o in rigs_now()}
+report["generate_from_current"] = try_op(bpy.ops.posegen.generate)
+runner = next(o for o in rigs_now() if o.name not in before)
+report["from_current_first"] = world_joints(runner, scene.frame_start)[0]
+s.from_current, s.action = False, "walk"
+
 # Re-import Blender's own exports into an empty scene.
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_anim.bvh(filepath=os.path.join(out, "blender.bvh"), axis_forward="Y", axis_up="Z", use_fps_scale=False)
