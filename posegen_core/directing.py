@@ -398,20 +398,22 @@ def on_skeleton(motion: Motion, rest_offsets: np.ndarray) -> Motion:
                               metadata=dict(motion.metadata))
 
 
-def _blend_weights(frames: int, fps: float, at_start: bool) -> np.ndarray:
-    """(T,) 0 at the given pose's frame rising to 1 over BLEND_S (at most a third of the motion)."""
-    k = max(2, min(int(round(BLEND_S * fps)), frames // 3 if frames >= 6 else frames - 1))
+def _blend_weights(frames: int, fps: float, at_start: bool, blend_frames: int | None = None) -> np.ndarray:
+    """(T,) 0 at the given pose's frame rising to 1 over BLEND_S or blend_frames (at most a
+    third of the motion)."""
+    want = int(round(BLEND_S * fps)) if blend_frames is None else blend_frames
+    k = max(2, min(want, frames // 3 if frames >= 6 else frames - 1))
     w = smoothstep(np.arange(frames) / k)
     return w if at_start else w[::-1]
 
 
-def _blended_into(motion: Motion, pose: Motion, at_start: bool) -> Motion:
+def _blended_into(motion: Motion, pose: Motion, at_start: bool, blend_frames: int | None = None) -> Motion:
     """The motion cross-faded with the held pose at its first (or last) frame: there every
     joint's rotation and the pelvis are the pose's exactly; the motion takes over over
     BLEND_S (each rotation slerped from the pose's to the motion's, the pelvis shifted by the
     difference fading out, so a travelling motion keeps its speed)."""
     i = 0 if at_start else -1
-    w = _blend_weights(motion.num_frames, motion.fps, at_start)
+    w = _blend_weights(motion.num_frames, motion.fps, at_start, blend_frames)
     q = motion.local_quat_wxyz
     held = np.broadcast_to(pose.local_quat_wxyz[0], q.shape)
     quats = rot.quat_wxyz_slerp(held, q, np.repeat(w[:, None], NUM_JOINTS, 1))
@@ -464,6 +466,24 @@ def end_in(motion: Motion, pose: Motion, keep_start: bool, place: bool = True) -
         placed = turned_and_moved(motion, turn, motion.root_translation[-1, [0, 2]], pose.root_translation[0, [0, 2]])
     out = _blended_into(placed, pose, at_start=False)
     return dataclasses.replace(out, metadata={**out.metadata, "to_pose": pose.metadata})
+
+
+def appended(first: Motion, then: Motion, blend_frames: int) -> Motion:
+    """`first` followed by `then`, a motion that starts in first's last pose (sampled from its
+    features): `then` moved and turned to where first ends, its first frame made that pose
+    exactly and blended into over blend_frames, then joined (first's last frame is then's
+    first: the result has first + then - 1 frames)."""
+    end = pose_of(first, -1)
+    placed = _blended_into(_moved_to_pose(then, end), end, at_start=True, blend_frames=max(blend_frames, 2))
+    root = np.concatenate([first.root_translation, placed.root_translation[1:]])
+    quats = np.concatenate([first.local_quat_wxyz, placed.local_quat_wxyz[1:]])
+    return _rebuilt(first, root, quats)
+
+
+def _moved_to_pose(motion: Motion, pose: Motion) -> Motion:
+    """The motion moved and turned so that its first frame stands and faces where the pose does."""
+    return turned_and_moved(motion, facing(pose)[0] - facing(motion)[0], motion.root_translation[0, [0, 2]],
+                            pose.root_translation[0, [0, 2]])
 
 
 def pose_distance(a: Motion, frame_a: int, b: Motion, frame_b: int) -> float:

@@ -7,6 +7,7 @@ and the rest skeleton). `Generator.load()` with no path loads the bundled defaul
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -378,34 +379,28 @@ class Generator:
     ) -> Motion:
         """One Motion that plays the actions in turn: [(action, frames), ...].
 
-        The recurrent state runs on through the seams and the action label cross-fades over
-        `blend_frames`, so the pose does not jump; each segment's time counter runs 0 to 1.
+        Each segment is sampled on its own, from the pose the one before ends in (its features
+        as the sampler's first pose; the seed + k for segment k), placed where that one ends
+        and blended in over `blend_frames`: every action keeps its own speed and rhythm after a
+        seam (one recurrent run through all of them let a run after a wave shuffle at a third
+        of its speed). first_pose (72,): the features of the pose the first segment starts from.
         """
+        from . import directing
+
         if not segments:
             raise GenerationError("timeline needs at least one (action, frames) segment")
-        style_v = self._style_vector(style)
-        label_rows, time_rows = [], []
-        prev_v = None
-        for action, frames in segments:
-            frames = self._check_frames(frames)
-            v = np.concatenate([self._action_vector(action), style_v])
-            rows = np.repeat(v[None], frames, 0)
-            if prev_v is not None and blend_frames > 0:
-                k = min(blend_frames, frames)
-                a = (np.arange(1, k + 1) / (k + 1))[:, None]
-                rows[:k] = (1 - a) * prev_v + a * v
-            label_rows.append(rows)
-            time_rows.append(self.relative_time(frames))
-            prev_v = v
-        labels = np.concatenate(label_rows)[None]
-        total = labels.shape[1]
-        if total > MAX_FRAMES:
-            raise GenerationError(f"timeline has {total} frames, the limit is {MAX_FRAMES}")
-        cond = np.concatenate([labels, np.concatenate(time_rows)[None, :, None]], axis=2).astype(np.float32)
-        eps_init, eps = self.noise(1, total, seed)
-        feats = self.sample_features(cond, eps, eps_init, first_pose)
-        meta = {"segments": [[a, int(f)] for a, f in segments], "seed": int(seed)}
-        return self.features_to_motions(feats, [{"action": "+".join(a for a, _ in segments), "style": style, "metadata": meta}])[0]
+        checked = [(action, self._check_frames(frames)) for action, frames in segments]
+        if sum(f for _, f in checked) > MAX_FRAMES:
+            raise GenerationError(f"timeline has {sum(f for _, f in checked)} frames, the limit is {MAX_FRAMES}")
+        motion: Motion | None = None
+        for k, (action, frames) in enumerate(checked):
+            start = first_pose if motion is None else directing.pose_features(directing.pose_of(motion, -1))
+            extra = 0 if motion is None else 1  # its first frame is the last of the motion so far
+            (piece,) = self.generate(action, n=1, frames=frames + extra, seed=seed + k, style=style, first_pose=start)
+            motion = piece if motion is None else directing.appended(motion, piece, blend_frames)
+        assert motion is not None
+        meta = {"segments": [[a, int(f)] for a, f in checked], "seed": int(seed), "blend_frames": int(blend_frames)}
+        return dataclasses.replace(motion, action="+".join(a for a, _ in checked), style=style, metadata=meta)
 
     def interpolate(
         self, a: str, b: str, steps: int = 5, frames: int = 60, seed: int = 0, style: str | None = None

@@ -187,3 +187,26 @@ def test_cli_refuses_bad_direction_in_one_line_and_writes_nothing(tmp_path, flag
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], r.stderr
     assert not out.exists() or not os.listdir(out)
+
+
+def test_every_action_of_a_timeline_keeps_its_own_character_after_the_seams():
+    """walk 60 -> wave-right-hand 60 -> run 60: each segment moves as the action does alone
+    (speed over the ground, steps, waves: 0.7-1.3x over 12 seeds); one recurrent run through
+    the three made the run shuffle at 0.66-1.07 m/s against 1.8-2.75 alone."""
+    from posegen_core.generator import Generator
+
+    gen = Generator.load()
+    speed = lambda j: float(np.linalg.norm(np.diff(j[:, :, 0, [0, 2]], axis=1), axis=-1).mean() * gen.fps)
+    segments, alone = [], {a: [] for a in ("walk", "wave-right-hand", "run")}
+    for seed in range(12):
+        m = gen.timeline([("walk", 60), ("wave-right-hand", 60), ("run", 60)], seed=seed)
+        segments.append(m.joints.reshape(3, 60, 24, 3))
+        for action in alone:
+            alone[action].append(gen.generate(action, frames=60, seed=seed)[0].joints)
+    parts = {a: np.stack([s[i] for s in segments])[:, 10:] for i, a in enumerate(alone)}  # past each seam's blend
+    solo = {a: np.stack(alone[a])[:, 10:] for a in alone}
+    for action in ("walk", "run"):
+        assert 0.7 < speed(parts[action]) / speed(solo[action]) < 1.3, action
+        assert 0.7 < metrics.steps_per_window(parts[action]) / metrics.steps_per_window(solo[action]) < 1.3, action
+    waves = metrics.waves_per_window(parts["wave-right-hand"]) / metrics.waves_per_window(solo["wave-right-hand"])
+    assert 0.7 < waves < 1.3

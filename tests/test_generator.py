@@ -152,7 +152,7 @@ def test_a_batch_split_over_threads_samples_what_one_part_does(monkeypatch):
     gen = Generator.load()
     parts = []
     one_part = gen._sample_part
-    monkeypatch.setattr(gen, "_sample_part", lambda c, e, i: parts.append(len(c)) or one_part(c, e, i))
+    monkeypatch.setattr(gen, "_sample_part", lambda c, e, i, f: parts.append(len(c)) or one_part(c, e, i, f))
     n = 2 * generator.SPLIT_ROWS
     labels = np.zeros((n, len(gen.actions) + len(gen.styles)), np.float32)
     labels[np.arange(n), np.arange(n) % len(gen.actions)] = 1
