@@ -133,7 +133,8 @@ def generate_steps(context, request: pipeline.Request, fps: float | None = None,
             root = motions[0].root_translation
             if _placed(request):  # placed in the world: in the rig's own frame, less the object's place
                 root = root - rig_mod.Y_UP_TO_Z_UP.T @ np.array(on_rig.matrix_world)[:3, 3]
-            motion = Motion.from_rotations(root, motions[0].local_quat_wxyz, rest, motions[0].fps, action=action, style=style)
+            motion = Motion.from_rotations(root, motions[0].local_quat_wxyz, rest, motions[0].fps, action=action, style=style,
+                                           metadata=motions[0].metadata)
             (motion,) = _at_scene_rate(context, [motion], fps)
             rig_mod.keep_current_action(on_rig)
             rig_mod.key_motion(on_rig, motion, start_frame=context.scene.frame_start)

@@ -15,9 +15,11 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import bone_tails, bone_to_local_quat_wxyz, local_to_bone_quat_wxyz, rest_joint_positions
 from posegen_core.motion import Motion
+from posegen_core.rotations import quat_wxyz_multiply, quat_wxyz_to_matrix
 from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
@@ -36,9 +38,14 @@ def layered_actions() -> bool:
     return bpy.app.version >= (4, 4, 0)
 
 
+ROOT_TAG = "posegen_root_motion"  # custom property: the rig has a root bone above the pelvis
+ROOT_TAIL = (0.0, -0.25, 0.0)  # the root bone points forward on the floor (Blender's -Y, PoseGen's +Z)
+
+
 def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
     """A new armature object for the motion's rest skeleton (no animation yet), in
-    `collection` (default: the active one)."""
+    `collection` (default: the active one); a motion with root motion gets a root bone on the
+    floor that the pelvis hangs from (directing.root_motion_track)."""
     collection = collection or bpy.context.collection
     arm = bpy.data.armatures.new(name)
     obj = bpy.data.objects.new(name, arm)
@@ -50,9 +57,16 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
     view_layer = bpy.context.view_layer
     previous = view_layer.objects.active
     view_layer.objects.active = obj
+    rooted = has_root_motion(motion)
+    if rooted:
+        obj[ROOT_TAG] = 1
     bpy.ops.object.mode_set(mode="EDIT")
     try:
         bones: list = []
+        root = None
+        if rooted:
+            root = arm.edit_bones.new(ROOT_BONE)
+            root.head, root.tail, root.roll = (0.0, 0.0, 0.0), ROOT_TAIL, 0.0
         for j in range(NUM_JOINTS):
             b = arm.edit_bones.new(JOINT_NAMES[j])
             b.head = bind[j]
@@ -60,6 +74,8 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
             b.roll = 0.0
             if j:
                 b.parent = bones[PARENTS[j]]  # not connected: the rig's joints may translate apart
+            elif root is not None:
+                b.parent = root
             bones.append(b)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
@@ -71,11 +87,15 @@ def build_rig(motion: Motion, name: str = "PoseGen rig", collection=None):
     return obj
 
 
-def bone_rest_of(obj) -> np.ndarray:
-    """(24, 3, 3) each bone's rest orientation in posegen_core's Y-up axes (columns: the bone's
-    x, y, z), from Blender's rest matrices."""
-    z_up = np.array([[list(r) for r in obj.data.bones[n].matrix_local.to_3x3()] for n in JOINT_NAMES])
+def bone_rest_of(obj, names=JOINT_NAMES) -> np.ndarray:
+    """(len(names), 3, 3) each bone's rest orientation in posegen_core's Y-up axes (columns:
+    the bone's x, y, z), from Blender's rest matrices."""
+    z_up = np.array([[list(r) for r in obj.data.bones[n].matrix_local.to_3x3()] for n in names])
     return Y_UP_TO_Z_UP.T @ z_up
+
+
+def has_root_bone(obj) -> bool:
+    return ROOT_TAG in obj.keys() and ROOT_BONE in obj.pose.bones
 
 
 def rest_offsets_of(obj) -> np.ndarray:
@@ -88,14 +108,28 @@ def is_posegen_rig(obj) -> bool:
         all(n in obj.pose.bones for n in JOINT_NAMES)
 
 
-def _channels(motion: Motion, start_frame: float, bone_rest: np.ndarray) -> list[tuple[str, int, str, np.ndarray]]:
+def _channels(motion: Motion, start_frame: float, bone_rest: np.ndarray,
+              root_rest: np.ndarray | None = None) -> list[tuple[str, int, str, np.ndarray]]:
     """(data path, index, bone, keys (T, 2) of frame and value) for every animated channel:
-    one key per frame of the motion, from start_frame; bone_rest (24, 3, 3) as bone_rest_of."""
+    one key per frame of the motion, from start_frame; bone_rest (24, 3, 3) as bone_rest_of;
+    root_rest (3, 3): the root bone's, on a rig with one (the pelvis then keyed relative to it)."""
     frames = start_frame + np.arange(motion.num_frames, dtype=np.float64)
     bind = rest_joint_positions(motion.rest_offsets)
-    location = (motion.root_translation - bind[0]) @ bone_rest[0]  # B^-1 v for each row v
-    quats = local_to_bone_quat_wxyz(motion.local_quat_wxyz, bone_rest)
+    pelvis, local = motion.root_translation, motion.local_quat_wxyz
     out = []
+    if root_rest is not None:
+        root_position, root_quat = root_motion_track(motion)
+        pelvis, pelvis_quat = pelvis_under_root(motion, root_position, root_quat)
+        local = local.copy()
+        local[:, 0] = pelvis_quat
+        root_location = root_position @ root_rest
+        root_rotation = local_to_bone_quat_wxyz(root_quat, root_rest)
+        out += [(f'pose.bones["{ROOT_BONE}"].location', i, ROOT_BONE, np.stack([frames, root_location[:, i]], 1))
+                for i in range(3)]
+        out += [(f'pose.bones["{ROOT_BONE}"].rotation_quaternion', i, ROOT_BONE, np.stack([frames, root_rotation[:, i]], 1))
+                for i in range(4)]
+    location = (pelvis - bind[0]) @ bone_rest[0]  # B^-1 v for each row v
+    quats = local_to_bone_quat_wxyz(local, bone_rest)
     for i in range(3):
         out.append(('pose.bones["pelvis"].location', i, "pelvis", np.stack([frames, location[:, i]], 1)))
     for j, name in enumerate(JOINT_NAMES):
@@ -150,7 +184,11 @@ def key_motion(obj, motion: Motion, start_frame: float = 0.0, name: str | None =
     scene frame start_frame + i (resample the motion to the scene's rate first); returns the
     action. The action records the motion's labels and rate, so that reading it back gives
     the same animation names as the command line."""
-    action = key_channels(obj, name or (motion.action or "PoseGen"), _channels(motion, start_frame, bone_rest_of(obj)))
+    if has_root_motion(motion) != has_root_bone(obj):
+        raise RigError(f"{obj.name} {'has' if has_root_bone(obj) else 'has no'} root bone; generate root motion "
+                       f"{'on it' if has_root_bone(obj) else 'as a new rig'} to match")
+    root_rest = bone_rest_of(obj, [ROOT_BONE])[0] if has_root_bone(obj) else None
+    action = key_channels(obj, name or (motion.action or "PoseGen"), _channels(motion, start_frame, bone_rest_of(obj), root_rest))
     action["posegen_fps"] = float(motion.fps)
     action["posegen_action"] = motion.action or ""
     action["posegen_style"] = motion.style or ""
@@ -239,6 +277,15 @@ def motion_from_rig(obj) -> Motion:
                            for n in JOINT_NAMES], 1)
     quats = bone_to_local_quat_wxyz(bone_quats, bone_rest)
     root = location + rest_joint_positions(rest)[0]
+    metadata = {}
+    if has_root_bone(obj):  # the pelvis hangs from the root bone: back to the world
+        root_rest = bone_rest_of(obj, [ROOT_BONE])[0]
+        root_position = np.stack([values(f'pose.bones["{ROOT_BONE}"].location', i) for i in range(3)], 1) @ root_rest.T
+        root_quat = bone_to_local_quat_wxyz(
+            np.stack([values(f'pose.bones["{ROOT_BONE}"].rotation_quaternion', i) for i in range(4)], 1), root_rest)
+        root = root_position + np.einsum("tij,tj->ti", quat_wxyz_to_matrix(root_quat), root)
+        quats[:, 0] = quat_wxyz_multiply(root_quat, quats[:, 0])
+        metadata["root_motion"] = True
     fps = float(action.get("posegen_fps", bpy.context.scene.render.fps / bpy.context.scene.render.fps_base))
     return Motion.from_rotations(root, quats, rest, fps, action=action.get("posegen_action") or action.name,
-                                 style=action.get("posegen_style") or None)
+                                 style=action.get("posegen_style") or None, metadata=metadata)

@@ -1,11 +1,14 @@
 """Motion -> BVH, in the form every importer agrees on: root OFFSET 0 with 6 channels, three
-rotation channels on every other joint, OFFSETs from the Motion's rest skeleton."""
+rotation channels on every other joint, OFFSETs from the Motion's rest skeleton. A motion
+with root motion (directing.with_root_motion) gets a root joint on the floor above the
+pelvis, both with 6 channels."""
 from __future__ import annotations
 
 import numpy as np
 
 from posegen_core import rotations as rot
 from posegen_core._io import atomic_write
+from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
 from posegen_core.motion import Motion
 from posegen_core.retarget import MIXAMO_MAP
@@ -24,16 +27,21 @@ def joint_names(naming: str) -> list[str]:
     raise PoseGenError(f"unknown joint naming {naming!r}; valid: {', '.join(NAMINGS)}")
 
 
-def _hierarchy(names: list[str], offsets: np.ndarray, order: str) -> tuple[list[str], list[int]]:
-    """HIERARCHY lines, and the joints in file order (depth first), which MOTION rows follow."""
+def _hierarchy(names: list[str], offsets: np.ndarray, order: str, root_bone: bool = False) -> tuple[list[str], list[int]]:
+    """HIERARCHY lines, and the joints in file order (depth first), which MOTION rows follow.
+    root_bone: a root joint on the floor above the pelvis (6 channels each, the pelvis's
+    position then relative to it)."""
     rot_channels = " ".join(f"{axis}rotation" for axis in order)
     lines = ["HIERARCHY"]
     file_order: list[int] = []
+    if root_bone:
+        lines += [f"ROOT {ROOT_BONE}", "{", "\tOFFSET 0.000000 0.000000 0.000000",
+                  f"\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}"]
 
     def joint(j: int, depth: int) -> None:
         file_order.append(j)
         pad = "\t" * depth
-        lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {names[j]}")
+        lines.append(f"{pad}{'ROOT' if j == 0 and not root_bone else 'JOINT'} {names[j]}")
         lines.append(f"{pad}{{")
         off = np.zeros(3) if j == 0 else offsets[j]
         lines.append(f"{pad}\tOFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
@@ -50,7 +58,9 @@ def _hierarchy(names: list[str], offsets: np.ndarray, order: str) -> tuple[list[
             lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {tip[0]:.6f} {tip[1]:.6f} {tip[2]:.6f}", f"{pad}\t}}"])
         lines.append(f"{pad}}}")
 
-    joint(0, 0)
+    joint(0, 1 if root_bone else 0)
+    if root_bone:
+        lines.append("}")
     return lines, file_order
 
 
@@ -68,10 +78,18 @@ def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", nam
     order = check_bvh_options(order, units, naming)
     scale = UNITS[units]
     names = joint_names(naming)
-    lines, file_order = _hierarchy(names, motion.rest_offsets * scale, order)
-    local = rot.quat_wxyz_to_matrix(motion.local_quat_wxyz[:, file_order])
-    angles = np.rad2deg(rot.matrix_to_euler(local, order))  # (T, 24, 3) in file order
-    data = np.concatenate([motion.root_translation * scale, angles.reshape(motion.num_frames, 3 * NUM_JOINTS)], axis=1)
+    root_bone = has_root_motion(motion)
+    lines, file_order = _hierarchy(names, motion.rest_offsets * scale, order, root_bone)
+    quats = motion.local_quat_wxyz.copy()
+    pelvis = motion.root_translation
+    leading = []
+    if root_bone:  # the root's position and turn, then the pelvis relative to it
+        root_position, root_quat = root_motion_track(motion)
+        pelvis, quats[:, 0] = pelvis_under_root(motion, root_position, root_quat)
+        leading = [root_position * scale, np.rad2deg(rot.matrix_to_euler(rot.quat_wxyz_to_matrix(root_quat), order))]
+    angles = np.rad2deg(rot.matrix_to_euler(rot.quat_wxyz_to_matrix(quats[:, file_order]), order))  # (T, 24, 3), file order
+    rows = [*leading, pelvis * scale, angles[:, 0], angles[:, 1:].reshape(motion.num_frames, 3 * (NUM_JOINTS - 1))]
+    data = np.concatenate(rows, axis=1)
     row = " ".join(["%.6f"] * data.shape[1])
     # repr-exact frame time: a fixed 8 decimals would write 1e-300 s (or any rate over 2e8 fps) as 0
     lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {1.0 / motion.fps!r}"]

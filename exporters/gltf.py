@@ -1,5 +1,6 @@
 """Motions -> one binary glTF 2.0 (.glb): a 24-joint skeleton, a skinned body mesh (optional;
-without it the file holds the bare joint nodes) and one LINEAR animation per motion.
+without it the file holds the bare joint nodes) and one LINEAR animation per motion; with
+root motion (directing.with_root_motion) a root node on the floor above the pelvis.
 
 The skeleton's nodes are the rig of `Motion`: node j has translation rest_offsets[j] and the
 animated rotation local_quat_wxyz[:, j] (stored xyzw, as glTF wants), the pelvis node also
@@ -14,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from posegen_core._io import atomic_write
+from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
 from posegen_core.kinematics import rest_joint_positions
 from posegen_core.motion import Motion
@@ -123,16 +125,24 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
         if CHILDREN[j]:
             node["children"] = [c for c in CHILDREN[j]]
         nodes.append(node)
+    # Root motion (any motion marked for it; not in a VRM animation, whose humanoid has no root
+    # bone): a root node on the floor above the pelvis, the pelvis animated relative to it.
+    rooted = not vrm_animation and any(has_root_motion(m) for m in motions)
+    if rooted:
+        nodes.append({"name": ROOT_BONE, "children": [0]})
+    top = NUM_JOINTS if rooted else 0
     gltf: dict = {"asset": {"version": "2.0", "generator": "PoseGen"}, "scene": 0, "nodes": nodes}
-    scene_nodes = [0]
+    scene_nodes = [top]
     # The skin, with or without a body: importers (Blender's) build an armature from a skin's
     # joints, and leave plain nodes as empties. Bind rotations are the identity, so each
-    # inverse bind matrix is a translation.
-    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
-    inverse_bind[:, :3, 3] = -bind
+    # inverse bind matrix is a translation (the root's, at the origin, none).
+    skin_joints = NUM_JOINTS + int(rooted)
+    inverse_bind = np.tile(np.eye(4, dtype=np.float32), (skin_joints, 1, 1))
+    inverse_bind[:NUM_JOINTS, :3, 3] = -bind
     # glTF matrices are column-major: store each transposed.
-    ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", FLOAT)
-    gltf["skins"] = [{"name": "PoseGen skeleton", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm}]
+    ibm = buf.add(inverse_bind.transpose(0, 2, 1).reshape(skin_joints, 16), "MAT4", FLOAT)
+    gltf["skins"] = [{"name": "PoseGen skeleton", "joints": list(range(skin_joints)), "skeleton": top,
+                      "inverseBindMatrices": ibm}]
     if body:
         verts, normals, faces, joint = body_mesh(rest)
         joints4 = np.zeros((len(verts), 4), dtype=np.uint8)
@@ -161,13 +171,23 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
     for name, m in zip(animation_names(motions), motions):
         times = (np.arange(m.num_frames, dtype=np.float64) / m.fps).astype(np.float32)[:, None]
         time_acc = buf.add(times, "SCALAR", FLOAT, bounds=True)
-        root_acc = buf.add(m.root_translation.astype(np.float32), "VEC3", FLOAT)
+        pelvis, quats = m.root_translation, m.local_quat_wxyz.copy()
+        root_position, root_quat = np.zeros((m.num_frames, 3)), np.tile([1.0, 0.0, 0.0, 0.0], (m.num_frames, 1))
+        if rooted and has_root_motion(m):
+            root_position, root_quat = root_motion_track(m)
+            pelvis, quats[:, 0] = pelvis_under_root(m, root_position, root_quat)
+        root_acc = buf.add(pelvis.astype(np.float32), "VEC3", FLOAT)
         # All joints' rotations in one bufferView, joint-major, one accessor per joint.
-        quat_xyzw = quat_wxyz_to_xyzw(m.local_quat_wxyz).astype(np.float32).transpose(1, 0, 2)  # (24, T, 4)
+        quat_xyzw = quat_wxyz_to_xyzw(quats).astype(np.float32).transpose(1, 0, 2)  # (24, T, 4)
         quat_xyzw /= np.linalg.norm(quat_xyzw, axis=-1, keepdims=True)
         view = buf.view(quat_xyzw)
         samplers = [{"input": time_acc, "output": root_acc, "interpolation": "LINEAR"}]
         channels = [{"sampler": 0, "target": {"node": 0, "path": "translation"}}]
+        if rooted:
+            for path, values in (("translation", root_position), ("rotation", quat_wxyz_to_xyzw(root_quat))):
+                samplers.append({"input": time_acc, "output": buf.add(values.astype(np.float32), "VEC3" if path == "translation"
+                                                                      else "VEC4", FLOAT), "interpolation": "LINEAR"})
+                channels.append({"sampler": len(samplers) - 1, "target": {"node": NUM_JOINTS, "path": path}})
         for j in range(NUM_JOINTS):
             acc = buf.accessor(view, quat_xyzw[j], "VEC4", FLOAT, offset=j * m.num_frames * 16)
             samplers.append({"input": time_acc, "output": acc, "interpolation": "LINEAR"})

@@ -74,6 +74,8 @@ DIRECTION = (
            minimum=0.0, maximum=20.0, metavar="M_PER_S"),
     Option("loop", "bool", False, "a seamless cycle: the last frame flows into the first (length near whole cycles)", "Loop"),
     Option("in_place", "bool", False, "remove the root's travel over the ground (the pelvis keeps its sway)", "In place"),
+    Option("root_motion", "bool", False, "a root bone on the floor under the pelvis carries the travel and the turns "
+           "(Unity's and Unreal's root motion), in BVH, glTF and the Blender rig", "Root motion"),
     Option("from_pose", "file", None, "start in the pose of a motion file (BVH, glb, VRM animation, .npz), where it "
            "stands and facing where it faces; FILE:FRAME picks a frame (default: its last)", "From pose",
            metavar="FILE[:FRAME]"),

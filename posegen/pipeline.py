@@ -143,6 +143,8 @@ def generate(request: Request) -> list[Motion]:
         if direction.frames is not None:
             _check_count("frames", direction.frames, 1, MAX_FRAMES)
         motions = directing.generate_directed(gen, v["action"], direction, n=count, seed=v["seed"], style=v["style"])
+    if v.get("root_motion"):
+        motions = [directing.with_root_motion(m) for m in motions]
     return foot_locked(motions, v["foot_lock"])
 
 

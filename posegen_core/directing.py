@@ -588,3 +588,38 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
             m = end_in(m, direction.to_pose, keep_start=direction.from_pose is not None, place=path is None)
         out.append(dataclasses.replace(m, metadata={**m.metadata, "sample": i}))
     return out
+
+
+# ------------------------------------------------------------------ root motion
+
+ROOT_BONE = "root"
+
+
+def root_motion_track(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """The root bone game engines read root motion from (Unity's and Unreal's convention): on
+    the floor under the pelvis, turning with the body's facing smoothed over a stride. Returns
+    its position (T, 3) (y = 0) and rotation (T, 4) wxyz. An in-place motion's root stays at
+    the origin and only turns."""
+    position = np.zeros((motion.num_frames, 3))
+    if not motion.metadata.get("in_place"):
+        position[:, [0, 2]] = motion.root_translation[:, [0, 2]]
+    return position, yaw_to_quat_wxyz(smooth(facing(motion), TRAVEL_SMOOTHING_S * motion.fps))
+
+
+def pelvis_under_root(motion: Motion, root_position: np.ndarray, root_quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pelvis relative to a root bone (root_motion_track): its translation (T, 3) and
+    rotation (T, 4) wxyz in the root's frame, so that root then pelvis give the Motion's pelvis."""
+    inverse = rot.quat_wxyz_conjugate(root_quat_wxyz)
+    matrix = rot.quat_wxyz_to_matrix(inverse)
+    translation = np.einsum("tij,tj->ti", matrix, motion.root_translation - root_position)
+    return translation, rot.quat_wxyz_multiply(inverse, motion.local_quat_wxyz[:, 0])
+
+
+def has_root_motion(motion: Motion) -> bool:
+    """Whether the motion asks its writers for a root bone (the pipeline's root_motion option)."""
+    return bool(motion.metadata.get("root_motion"))
+
+
+def with_root_motion(motion: Motion) -> Motion:
+    """The motion marked for a root bone in the files it is written to (BVH, glTF, the Blender rig)."""
+    return dataclasses.replace(motion, metadata={**motion.metadata, "root_motion": True})

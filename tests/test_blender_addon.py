@@ -259,6 +259,20 @@ def test_a_curve_in_the_scene_is_the_path_and_the_next_motion_starts_from_the_cu
     assert np.abs(np.asarray(rep["from_current_first"]) - np.asarray(rep["pose_at_20"])).max() < 1e-4
 
 
+def test_root_motion_on_the_rig_is_a_root_bone_under_the_pelvis(addon_run):
+    """Root motion in the panel: the rig gets a root bone the pelvis hangs from, on the floor
+    under the pelvis every frame; the rig's pelvis walks the same path as without it, and its
+    GLB export (read back by PoseGen) holds the root node."""
+    rep, out, _ = addon_run
+    assert rep["generate_root_motion"] == [True, ""] and rep["root_bones"] == ["root", "pelvis"]
+    pelvis, heads = np.asarray(rep["root_pelvis"]), np.asarray(rep["root_heads"]) @ Y_UP_TO_Z_UP
+    assert np.abs(pelvis - np.asarray(rep["path_pelvis"])).max() < 1e-4
+    assert np.abs(heads[:, 1]).max() < 1e-6 and np.abs(heads[:, [0, 2]] - pelvis[:, [0, 2]]).max() < 1e-4
+    assert rep["root_motion_read_back"] and rep["root_export_glb"] == [True, ""]
+    (motion,) = read_glb(os.path.join(out, "rooted.glb"))
+    assert np.abs(motion.joints[:, 0] - pelvis).max() < 1e-4
+
+
 def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
     """Each generation option is declared once (posegen.options): the CLI's flags, the batch
     script's flags, the panel's settings and the sampling operators' properties all hold it,

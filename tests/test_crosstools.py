@@ -160,3 +160,24 @@ def test_vrma_plays_in_three_vrm_as_the_motion(tmp_path, generated):
     assert np.allclose(got["restHipsPosition"], rest_joint_positions(motion.rest_offsets)[0], atol=1e-6)
     (back,) = read_glb(path)
     assert np.abs(back.joints[:, :22] - retarget.canonical_facing(motion.joints)[:, :22]).max() < 1e-4
+
+
+def test_root_motion_reads_in_blender_three_and_the_validator(tmp_path, generated):
+    """--root-motion: a root joint on the floor under the pelvis, turning with the body, the
+    pelvis animated relative to it; Blender's BVH and glTF importers and three.js find the
+    root bone and the same joints, the Khronos validator no error or warning."""
+    from posegen_core import directing
+
+    motion = directing.with_root_motion(directing.follow_path(generated[0], directing.make_path([[0, 0], [0, 2], [2, 2]])))
+    root_position, _ = directing.root_motion_track(motion)
+    for path in (write_bvh(motion, str(tmp_path / "root.bvh")), write_glb(motion, str(tmp_path / "root.glb"))):
+        got = blender_positions(path, motion.fps)
+        frames = np.asarray(next(iter(got["animations"].values())))
+        assert got["names"][0] == "root", got["names"][:3]
+        assert np.abs(in_smpl_order(got["names"], frames) - motion.joints).max() < 1e-4, path
+        assert np.abs(frames[:, 0] - root_position).max() < 1e-4  # on the floor, under the pelvis
+        assert np.abs(read_glb(path)[0].joints - motion.joints).max() < 1e-4 if path.endswith(".glb") else True
+    (report,) = node_tool("validate_gltf.mjs", str(tmp_path / "root.glb"))
+    assert report["errors"] == 0 and report["warnings"] == 0, report["messages"]
+    (got,) = node_tool("three_positions.mjs", str(tmp_path / "root.bvh"), str(motion.fps))
+    assert got["names"][0] == "root" and np.abs(in_smpl_order(got["names"], got["frames"]) - motion.joints).max() < 1e-4

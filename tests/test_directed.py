@@ -210,3 +210,20 @@ def test_every_action_of_a_timeline_keeps_its_own_character_after_the_seams():
         assert 0.7 < metrics.steps_per_window(parts[action]) / metrics.steps_per_window(solo[action]) < 1.3, action
     waves = metrics.waves_per_window(parts["wave-right-hand"]) / metrics.waves_per_window(solo["wave-right-hand"])
     assert 0.7 < waves < 1.3
+
+
+def test_cli_root_motion_writes_a_root_bone_in_bvh_and_glb(tmp_path):
+    r = run_cli("generate", "--action", "walk", "--in-place", "--loop", "--root-motion", "--format", "npz,bvh,glb",
+                "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    m = pipeline.read(str(tmp_path / "walk_000.npz"))[0]
+    assert m.metadata["root_motion"] and m.metadata["in_place"]
+    text = (tmp_path / "walk_000.bvh").read_text()
+    assert text.startswith("HIERARCHY\nROOT root\n") and "\tJOINT pelvis\n" in text
+    from posegen_core import bvh
+    from posegen_core.skeleton import JOINT_NAMES
+
+    clip = bvh.read(str(tmp_path / "walk_000.bvh"))
+    assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - m.joints).max() < 1e-4
+    assert np.abs(clip.world_positions[:, clip.index("root")]).max() < 1e-9  # in place: the root only turns
+    assert np.abs(pipeline.read(str(tmp_path / "walk.glb"))[0].joints - m.joints).max() < 1e-4  # root node and all

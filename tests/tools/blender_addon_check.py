@@ -200,6 +200,21 @@ report["generate_on_path"] = try_op(bpy.ops.posegen.generate)
 walker = next(o for o in rigs_now() if o.name not in before)
 keys = len(addon.rig.rig_fcurves(walker)[1][0].keyframe_points)
 report["path_pelvis"] = [world_joints(walker, scene.frame_start + f)[0][0] for f in range(keys)]
+# The same with root motion: a root bone on the floor carries the travel; the rig reads back the same.
+s.root_motion = True
+before = {o.name for o in rigs_now()}
+report["generate_root_motion"] = try_op(bpy.ops.posegen.generate)
+rooted = next(o for o in rigs_now() if o.name not in before)
+report["root_bones"] = [b.name for b in rooted.data.bones][:2]
+report["root_pelvis"] = [world_joints(rooted, scene.frame_start + f)[0][1] for f in range(keys)]  # bone 0: the root
+report["root_heads"] = []
+for f in range(keys):
+    scene.frame_set(scene.frame_start + f)
+    report["root_heads"].append(list(rooted.matrix_world @ rooted.pose.bones["root"].head))
+report["root_motion_read_back"] = addon.rig.motion_from_rig(rooted).metadata.get("root_motion", False)
+bpy.context.view_layer.objects.active = rooted
+report["root_export_glb"] = try_op(bpy.ops.posegen.export_glb, filepath=os.path.join(out, "rooted.glb"), body=False)
+s.root_motion = False
 s.path_curve = None
 scene.frame_set(scene.frame_start + 20)
 report["pose_at_20"] = world_joints(walker, scene.frame_start + 20)[0]
