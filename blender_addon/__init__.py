@@ -272,6 +272,20 @@ class POSEGEN_OT_generate_on_character(_SampledOperator):
 _sampled(POSEGEN_OT_generate_on_character, PANEL_OPTIONS)
 
 
+class POSEGEN_OT_fill_between_keys(_SampledOperator):
+    """Fill the gap between the selected armature's keys around the current frame with the
+    chosen action, from the pose at the key before into the pose at the key after (a PoseGen
+    rig or a character); the keys outside the gap stay as they were"""
+    bl_idname = "posegen.fill_between_keys"
+    bl_label = "Fill between keys"
+
+    def make_steps(self, context, s):
+        return operations.fill_between_keys_steps(context, context.active_object, self.request(context, s))
+
+
+_sampled(POSEGEN_OT_fill_between_keys, options.SAMPLING)
+
+
 class POSEGEN_OT_motion_file_on_character(_SteppedOperator):
     """Key a motion file (BVH or glTF of any skeleton PoseGen recognises, a VRM animation, a PoseGen
     .npz) on the selected character's armature through its bone map, as Generate on character
@@ -513,6 +527,8 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         box.prop(s, "to_pose")
         col.operator(POSEGEN_OT_generate.bl_idname, icon="ARMATURE_DATA")
         obj = context.active_object
+        if obj is not None and obj.type == "ARMATURE":
+            col.operator(POSEGEN_OT_fill_between_keys.bl_idname, icon="IPO_EASE_IN_OUT")
         if obj is not None and obj.type == "ARMATURE" and "posegen_rig" not in obj.keys():
             box = self.layout.box()
             box.label(text=f"Character: {obj.name}")
@@ -547,7 +563,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         box.operator(POSEGEN_OT_export_guides.bl_idname, text="Pose guides")
 
 
-CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate,
+CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate, POSEGEN_OT_fill_between_keys,
            POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_OT_motion_file_on_character,
            POSEGEN_OT_import_motion_file,
            POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,

@@ -219,24 +219,26 @@ def check_target(obj) -> None:
         raise CharacterError(f"{obj.name!r} is a PoseGen rig; Generate keys it directly (clear 'On selected rig' for new rigs)")
 
 
-def motion_of_character(context, obj) -> Motion:
+def motion_of_character(context, obj, frames: list[int] | None = None) -> Motion:
     """The armature's current animation as a Motion in PoseGen's world (its placement, units
-    and rest pose included): every scene frame of its action's range, as Blender evaluates the
-    bones (keys, constraints, drivers), through its bone map."""
+    and rest pose included): every scene frame of its action's range (or the given frames),
+    as Blender evaluates the bones (keys, constraints, drivers), through its bone map."""
     skeleton = skeleton_of(obj)
     bone_map = bone_map_of(obj)
     action = obj.animation_data.action if obj.animation_data else None
     if action is None:
         raise CharacterError(f"{obj.name} has no animation to export")
-    first, last = (int(round(f)) for f in action.frame_range)
+    if frames is None:
+        first, last = (int(round(f)) for f in action.frame_range)
+        frames = list(range(first, last + 1))
     mapped = sorted({skeleton.index(b) for b in bone_map.values()})
     bones = [obj.pose.bones[skeleton.names[b]] for b in mapped]
     scene = context.scene
-    posed = np.tile(np.eye(4), (last - first + 1, len(skeleton.names), 1, 1))
+    posed = np.tile(np.eye(4), (len(frames), len(skeleton.names), 1, 1))
     current = scene.frame_current
     try:
         with _deformed_meshes_paused(obj):
-            for i, frame in enumerate(range(first, last + 1)):
+            for i, frame in enumerate(frames):
                 scene.frame_set(frame)
                 posed[i, mapped] = [np.array(pb.matrix) for pb in bones]
     finally:

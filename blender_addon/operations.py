@@ -378,3 +378,53 @@ def current_pose(context, obj) -> Motion:
         pose = Motion.from_rotations(pose.root_translation + offset, pose.local_quat_wxyz, pose.rest_offsets, pose.fps,
                                      action=pose.action, metadata=pose.metadata)
     return pose
+
+
+def key_span(obj, frame: int) -> tuple[int, int]:
+    """The keyed frames of the armature's current action around `frame`: the last at or
+    before it and the first after it."""
+    keyed = rig_mod.keyed_frames(obj)
+    before, after = [f for f in keyed if f <= frame], [f for f in keyed if f > frame]
+    if not before or not after:
+        raise FormatError(f"Fill between keys needs a key at or before frame {frame} and one after it on {obj.name}; "
+                          f"its action has keys on frames {keyed[:8]}{' ...' if len(keyed) > 8 else ''}")
+    return before[-1], after[0]
+
+
+def fill_between_keys_steps(context, obj, request: pipeline.Request, span: tuple[int, int] | None = None) -> Steps:
+    """In-betweening on the user's own animation: a motion of the request's action from the
+    armature's pose at the key before the current frame into its pose at the key after it
+    (posegen.pipeline with both poses given: their place and facing kept, the ends blended),
+    keyed between the two. A PoseGen rig or a character (through its bone map); the keys
+    outside the two stay as they were, the action as it was before stays on a muted NLA track."""
+    from posegen_core import directing
+
+    from . import character
+
+    if obj is None or obj.type != "ARMATURE":
+        raise rig_mod.RigError("select a PoseGen rig or a character's armature first")
+    first, last = span or key_span(obj, context.scene.frame_current)
+    poses = character.motion_of_character(context, obj, [first, last])
+    rate = _scene_rate(context, None)
+    gen = generator(request.model)
+    frames = max(2, int(round((last - first) / rate * gen.fps)) + 1)
+    values = {**request.values, "count": 1, "frames": frames, "seconds": None, "path": None, "loop": False,
+              "in_place": False, "from_pose": directing.pose_of(poses, 0), "to_pose": directing.pose_of(poses, 1)}
+    (motion,) = pipeline.generate(pipeline.Request(values, request.model))
+    # As long as the gap between the keys: its rate set so that it spans them exactly.
+    motion = Motion.from_rotations(motion.root_translation, motion.local_quat_wxyz, motion.rest_offsets,
+                                   (frames - 1) * rate / (last - first), action=motion.action, metadata=motion.metadata)
+    (motion,) = pipeline.at_rate([motion], rate)
+    outside = rig_mod.keys_outside(obj, first, last)
+    name = f"{request.values['action']} between {first} and {last} (PoseGen)"
+    with _undo_on_error(context):
+        if rig_mod.is_posegen_rig(obj):
+            offset = rig_mod.Y_UP_TO_Z_UP.T @ np.array(obj.matrix_world)[:3, 3]  # the keys are in the rig's own frame
+            motion = Motion.from_rotations(motion.root_translation - offset, motion.local_quat_wxyz,
+                                           rig_mod.rest_offsets_of(obj), motion.fps, action=motion.action)
+            rig_mod.keep_current_action(obj)
+            rig_mod.key_motion(obj, motion, start_frame=first, name=name)
+        else:
+            yield from character.key_on_character(obj, motion, character.bone_map_of(obj), first, name)
+        rig_mod.add_keys(obj, outside)
+    return f"{motion.num_frames - 2} frames of {request.values['action']} between keys {first} and {last} on {obj.name}"

@@ -179,6 +179,42 @@ def key_channels(obj, name: str, channels):
     return action
 
 
+def keyed_frames(obj) -> list[int]:
+    """The whole frames the current action holds keys on, in order."""
+    _, fcurves = rig_fcurves(obj)
+    return sorted({int(round(kp.co[0])) for fc in fcurves for kp in fc.keyframe_points})
+
+
+def keys_outside(obj, first: float, last: float) -> list[tuple[str, int, str, np.ndarray]]:
+    """The current action's keys before `first` and after `last`, per F-curve: (data path,
+    index, group, keys (K, 2) of frame and value), as key_channels takes them."""
+    _, fcurves = rig_fcurves(obj)
+    out = []
+    for fc in fcurves:
+        co = np.zeros(2 * len(fc.keyframe_points), dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        keys = co.reshape(-1, 2).astype(np.float64)
+        keys = keys[(keys[:, 0] < first - 1e-3) | (keys[:, 0] > last + 1e-3)]
+        if len(keys):
+            out.append((fc.data_path, fc.array_index, fc.group.name if fc.group else "", keys))
+    return out
+
+
+def add_keys(obj, channels) -> None:
+    """Merge keys (key_channels' channels) into the current action, linearly: each into its
+    F-curve, made where the action has none yet."""
+    action, fcurves = rig_fcurves(obj)
+    by_path = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+    for path, index, group, keys in channels:
+        fc = by_path.get((path, index))
+        if fc is None:
+            grouped = {"action_group": group} if group and not layered_actions() else {}
+            fc = fcurves.new(path, index=index, **grouped)
+        for frame, value in keys.tolist():
+            fc.keyframe_points.insert(frame, value, options={"FAST"}).interpolation = "LINEAR"
+        fc.update()
+
+
 def key_motion(obj, motion: Motion, start_frame: float = 0.0, name: str | None = None):
     """Key the motion on a PoseGen rig as a new action, in bulk, frame i of the motion on
     scene frame start_frame + i (resample the motion to the scene's rate first); returns the

@@ -273,6 +273,21 @@ def test_root_motion_on_the_rig_is_a_root_bone_under_the_pelvis(addon_run):
     assert np.abs(motion.joints[:, 0] - pelvis).max() < 1e-4
 
 
+def test_fill_between_keys_walks_from_one_keyed_pose_into_the_next(addon_run):
+    """Fill between keys on a rig whose keys between frames 10 and 40 were deleted: the keys
+    outside stay as they were (frames 5, 10, 40, 45 unchanged), every frame between is keyed,
+    nothing jumps at either key, the earlier action is kept on a muted NLA track."""
+    rep = addon_run[0]
+    assert rep["fill"] == [True, ""], rep["fill"]
+    for frame, joints in rep["fill_before"].items():
+        assert np.abs(np.asarray(rep["fill_after"][frame]) - np.asarray(joints)).max() < 1e-4, frame
+    assert set(range(10, 41)) <= set(rep["fill_keyed"])
+    joints = np.asarray(rep["fill_frames"])
+    speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=1) * 20.0  # the scene runs at the model's 20 fps
+    assert speed.max() < 5.0, speed.max()  # the data's 99th percentile of joint speed is 4.2-4.7 m/s
+    assert rep["fill_nla"] and all(rep["fill_nla"])
+
+
 def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
     """Each generation option is declared once (posegen.options): the CLI's flags, the batch
     script's flags, the panel's settings and the sampling operators' properties all hold it,

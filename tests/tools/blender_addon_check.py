@@ -216,6 +216,20 @@ bpy.context.view_layer.objects.active = rooted
 report["root_export_glb"] = try_op(bpy.ops.posegen.export_glb, filepath=os.path.join(out, "rooted.glb"), body=False)
 s.root_motion = False
 s.path_curve = None
+# Fill between keys: the walker's keys between frames 10 and 40 (scene frames) deleted, as if an
+# animator had keyed two poses; filled with a walk from the pose at 10 into the pose at 40.
+sparse = next(o for o in rigs_now() if o.name == walker.name)
+for fc in addon.rig.rig_fcurves(sparse)[1]:
+    for kp in reversed([kp for kp in fc.keyframe_points if 10 < kp.co[0] < 40]):
+        fc.keyframe_points.remove(kp)
+report["fill_before"] = {f: world_joints(sparse, f)[0] for f in (5, 10, 40, 45) if f < scene.frame_start + keys}
+bpy.context.view_layer.objects.active = sparse
+scene.frame_set(20)
+report["fill"] = try_op(bpy.ops.posegen.fill_between_keys, foot_lock=False)
+report["fill_after"] = {f: world_joints(sparse, f)[0] for f in report["fill_before"]}
+report["fill_frames"] = [world_joints(sparse, f)[0] for f in range(10, 41)]
+report["fill_keyed"] = addon.rig.keyed_frames(sparse)
+report["fill_nla"] = [t.mute for t in sparse.animation_data.nla_tracks]
 scene.frame_set(scene.frame_start + 20)
 report["pose_at_20"] = world_joints(walker, scene.frame_start + 20)[0]
 bpy.context.view_layer.objects.active = walker
