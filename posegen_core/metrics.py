@@ -206,11 +206,66 @@ def pose_diversity(joints: np.ndarray, rng: np.random.Generator | None = None, p
     return float(np.mean([np.linalg.norm(rel[i] - rel[k], axis=-1).mean() for i, k in zip(a, b)]))
 
 
+def ground_speed(joints: np.ndarray, fps: float) -> float:
+    """Mean speed (m/s) of the pelvis over the ground. joints (B, T, 24, 3)."""
+    j = np.asarray(joints, np.float64)
+    return float(np.linalg.norm(np.diff(j[:, :, 0][..., [0, 2]], axis=1), axis=-1).mean() * fps)
+
+
+def travel_direction_deg(joints: np.ndarray) -> float:
+    """Where the body goes relative to where it faces at its first frame (degrees, mean over
+    sequences as a direction): 0 forward, 180 backward, +90 towards its left. joints (B, T, 24, 3)."""
+    j = np.asarray(joints, np.float64)
+    step = j[:, -1, 0, [0, 2]] - j[:, 0, 0, [0, 2]]
+    relative = np.arctan2(step[:, 0], step[:, 1]) - heading(j)[:, 0]
+    weight = np.linalg.norm(step, axis=-1)
+    return float(np.degrees(np.angle(np.sum(weight * np.exp(1j * relative)))))
+
+
+def torso_lean_deg(joints: np.ndarray) -> float:
+    """How far the trunk bends from upright at its deepest (degrees: pelvis to neck against
+    +Y, the largest over frames, averaged over sequences): a bow's depth. joints (B, T, 24, 3)."""
+    j = np.asarray(joints, np.float64)
+    trunk = j[:, :, _J["neck"]] - j[:, :, _J["pelvis"]]
+    cos = trunk[..., 1] / np.maximum(np.linalg.norm(trunk, axis=-1), 1e-12)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max(axis=1).mean())
+
+
+def hand_height(joints: np.ndarray) -> float:
+    """How high the hands go above the shoulders (m: the higher wrist's height over its
+    shoulder, the largest over frames, averaged over sequences): a wave or a guiding arm."""
+    j = np.asarray(joints, np.float64)
+    above = np.maximum(j[:, :, _J["right_wrist"], 1] - j[:, :, _J["right_shoulder"], 1],
+                       j[:, :, _J["left_wrist"], 1] - j[:, :, _J["left_shoulder"], 1])
+    return float(above.max(axis=1).mean())
+
+
+def nearest_distance(query: np.ndarray, bank: np.ndarray, chunk: int = 32) -> np.ndarray:
+    """(Q,) for each query sequence the mean joint distance (m) to its nearest sequence in the
+    bank: the pelvis-relative poses frame by frame, joints and frames averaged. query (Q, T,
+    24, 3), bank (N, T, 24, 3), both turned alike (facing +Z at frame 0, as training windows
+    and samples are). A generated motion as near its training data as a new real take is
+    (held out) is real-looking; one much nearer replays the data."""
+    rel = lambda x: (np.asarray(x, np.float32) - np.asarray(x, np.float32)[:, :, :1]).reshape(len(x), -1, 3)
+    q, b = rel(query), rel(bank)
+    best = np.full(len(q), np.inf)
+    for start in range(0, len(b), chunk):
+        part = b[start:start + chunk]
+        d = np.linalg.norm(q[:, None] - part[None], axis=-1).mean(axis=-1)  # (Q, chunk)
+        best = np.minimum(best, d.min(axis=1))
+    return best
+
+
 def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The per-action motion measures of a set of sequences of one action (B, T, 24, 3):
     leg swing, steps, ankle and wrist speeds relative to the pelvis, heading change, wrist
-    waves, sample diversity, jitter and foot skating."""
+    waves, sample diversity, jitter and foot skating, speed and direction of travel, the
+    trunk's lean and the hands' height."""
     return {
+        "speed": ground_speed(joints, fps),
+        "travel_deg": travel_direction_deg(joints),
+        "lean_deg": torso_lean_deg(joints),
+        "hand_height": hand_height(joints),
         "leg_swing": leg_swing(joints),
         "steps": steps_per_window(joints),
         "ankle_speed": 0.5 * (relative_speed(joints, "left_ankle", fps) + relative_speed(joints, "right_ankle", fps)),

@@ -143,3 +143,43 @@ def test_the_monitor_takes_table_1(dataset2_sample_dir, tmp_path, monkeypatch):
         + 0.5 * sum(abs(np.log(row["table1"][k] / probe.data[k])) for k in ("fid", "foot_skating", "jitter")))
     monitor.plot([{**row, "iteration": 1, "score": 0.5}], ref, str(tmp_path / "m.png"), probe.data)
     assert (tmp_path / "m.png").stat().st_size > 1000
+
+
+def test_travel_direction_lean_and_hand_height_measure_what_they_say():
+    frames = 40
+    still = rest_joints(frames)
+    back = still.copy()
+    back[..., 2] -= np.linspace(0.0, 1.0, frames)[:, None]  # backing away along -Z while facing +Z
+    left = still.copy()
+    left[..., 0] += np.linspace(0.0, 1.0, frames)[:, None]  # stepping to its left (+X)
+    assert abs(abs(metrics.travel_direction_deg(back[None])) - 180) < 1
+    assert abs(metrics.travel_direction_deg(left[None]) - 90) < 1
+    assert abs(metrics.ground_speed(back[None], 20.0) - 20.0 / (frames - 1)) < 1e-6
+    bowed = still.copy()
+    upper = [J[n] for n in ("spine1", "spine2", "spine3", "neck", "head", "left_collar", "right_collar", "left_shoulder",
+                            "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand")]
+    pelvis = bowed[:, :1]
+    c, s = np.cos(np.radians(40)), np.sin(np.radians(40))
+    rel = bowed[:, upper] - pelvis
+    bowed[:, upper] = pelvis + np.stack([rel[..., 0], c * rel[..., 1] - s * rel[..., 2], s * rel[..., 1] + c * rel[..., 2]], -1)
+    upright = metrics.torso_lean_deg(still[None])  # the rest trunk leans 4.5 degrees back
+    assert upright < 10 and abs(metrics.torso_lean_deg(bowed[None]) - (40 - upright)) < 1  # bent 40 forward from it
+    raised = still.copy()
+    raised[:, J["right_wrist"], 1] = raised[:, J["right_shoulder"], 1] + 0.3
+    assert metrics.hand_height(still[None]) < 0.05 and abs(metrics.hand_height(raised[None]) - 0.3) < 1e-9
+
+
+def test_the_nearest_window_distance_tells_new_takes_from_replays(dataset2_sample_dir):
+    """A window of the bank is at 0 from it (a replay is caught: its ratio to held-out takes
+    is far under 0.8); another clip's window is centimetres away; noise moves it further."""
+    from posegen.train import data
+
+    windows = data.load_or_build(dataset2_sample_dir, log=None)
+    walk = windows.joints[windows.action == windows.actions.index("walk")]
+    bank, other = walk[:-4], walk[-4:]
+    replay = metrics.nearest_distance(bank[:4], bank)
+    new = metrics.nearest_distance(other, bank)
+    assert np.allclose(replay, 0.0, atol=1e-6) and (new > 0.005).all()
+    noisy = other + np.random.default_rng(0).normal(0, 0.05, other.shape)
+    assert (metrics.nearest_distance(noisy, bank) > new).all()
+    assert replay.mean() / new.mean() < 0.8  # what the realism check flags as replay

@@ -81,8 +81,33 @@ def find_models(folder: str) -> dict[str, str]:
     return found
 
 
+def realism_banks(windows, train_idx: np.ndarray, seed: int = 0) -> dict[str, np.ndarray]:
+    """{action: (N, T, 24, 3)} up to REALISM_BANK training windows of each action, the sequences
+    metrics.nearest_distance measures generated motions and held-out takes against."""
+    rng = np.random.default_rng([seed, 7])
+    banks = {}
+    for a, action in enumerate(windows.actions):
+        mine = train_idx[windows.action[train_idx] == a]
+        banks[action] = windows.joints[np.sort(rng.choice(mine, min(REALISM_BANK, len(mine)), replace=False))]
+    return banks
+
+
+def held_out_realism(windows, test_idx: np.ndarray, banks: dict[str, np.ndarray], per_action: int = 64,
+                     seed: int = 0) -> dict[str, float]:
+    """{action: mean nearest-training-window distance (m) of up to `per_action` held-out windows}:
+    how near a new real take comes to the training data (the yardstick of realism)."""
+    rng = np.random.default_rng([seed, 8])
+    out = {}
+    for a, action in enumerate(windows.actions):
+        mine = test_idx[windows.action[test_idx] == a]
+        if len(mine):
+            pick = rng.choice(mine, min(per_action, len(mine)), replace=False)
+            out[action] = float(metrics.nearest_distance(windows.joints[pick], banks[action]).mean())
+    return out
+
+
 def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, labels: np.ndarray,
-              frames: int, repetitions: int, seed: int, to_classifier=None) -> dict:
+              frames: int, repetitions: int, seed: int, to_classifier=None, banks: dict | None = None) -> dict:
     """One model's row: `repetitions` times, a sequence per label with fresh noise, measured
     against the reference features."""
     gen = Generator.load(folder)
@@ -97,27 +122,34 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
         joints = sample_joints(model, labels, frames, lengths, torch.Generator().manual_seed(seed * 1000 + r))
         runs.append(table1_measures(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
-            "per_action": generated_action_measures(gen, frames, seed=seed)}
+            "per_action": generated_action_measures(gen, frames, seed=seed, banks=banks)}
 
 
-ACTION_MEASURES = ("leg_swing", "steps", "ankle_speed", "turn_deg", "right_wrist_waves", "right_wrist_speed",
-                   "pose_diversity", "jitter", "foot_skating")
+ACTION_MEASURES = ("leg_swing", "steps", "speed", "travel_deg", "turn_deg", "lean_deg", "hand_height", "right_wrist_waves",
+                   "right_wrist_speed", "pose_diversity", "jitter", "foot_skating", "nearest_real_m")
 ACTION_HEADERS = {"leg_swing": "leg swing (m)", "steps": "steps / 3 s", "ankle_speed": "ankle speed (m/s)",
+                  "speed": "speed (m/s)", "travel_deg": "travel dir. (deg)", "lean_deg": "lean (deg)",
+                  "hand_height": "hand above shoulder (m)",
                   "turn_deg": "turn (deg)", "right_wrist_waves": "R-wrist waves / 3 s",
                   "right_wrist_speed": "R-wrist speed (m/s)", "pose_diversity": "diversity (m)",
-                  "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)"}
+                  "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)",
+                  "nearest_real_m": "nearest training window (m)"}
+REALISM_BANK = 1500  # training windows per action the nearest-window distance searches (the same for data and models)
 
 
 def generated_action_measures(gen: Generator, frames: int, samples: int = 64, seed: int = 0,
-                              long_frames: int = 200) -> dict:
+                              long_frames: int = 200, banks: dict | None = None) -> dict:
     """The per-action measures of `samples` generated Motions per action, taken on
-    Motion.joints (what users receive), plus two checks on walks: the leg swing of the last
-    `frames` frames of `long_frames`-frame walks, and how far (m) the joints move when the
-    per-frame noise is zeroed (0: the latent is unused)."""
+    Motion.joints (what users receive), with banks (realism_banks) their nearest-training-window
+    distance, plus two checks on walks: the leg swing of the last `frames` frames of
+    `long_frames`-frame walks, and how far (m) the joints move when the per-frame noise is
+    zeroed (0: the latent is unused)."""
     out: dict = {"actions": {}}
     for action in gen.actions:
-        motions = gen.generate(action, n=samples, frames=frames, seed=seed)
-        out["actions"][action] = metrics.action_measures(np.stack([m.joints for m in motions]), gen.fps)
+        joints = np.stack([m.joints for m in gen.generate(action, n=samples, frames=frames, seed=seed)])
+        out["actions"][action] = metrics.action_measures(joints, gen.fps)
+        if banks is not None:
+            out["actions"][action]["nearest_real_m"] = float(metrics.nearest_distance(joints, banks[action]).mean())
     if "walk" in gen.actions:
         long = gen.generate("walk", n=16, frames=long_frames, seed=seed)
         out["long_walk_leg_swing_last"] = metrics.leg_swing(np.stack([m.joints[-frames:] for m in long]))
@@ -159,11 +191,14 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(test_idx, len(model_labels))
         runs.append(table1_measures(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
-    rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None,
-                                         "per_action": {"actions": window_measures(windows, test_idx, windows.actions, seed=seed)}}
+    banks = realism_banks(windows, train_idx, seed)
+    truth = window_measures(windows, test_idx, windows.actions, seed=seed)
+    for action, distance in held_out_realism(windows, test_idx, banks, seed=seed).items():
+        truth[action]["nearest_real_m"] = distance
+    rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None, "per_action": {"actions": truth}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, model_labels,
-                               windows.joints.shape[1], repetitions, seed)
+                               windows.joints.shape[1], repetitions, seed, banks=banks)
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
@@ -254,8 +289,9 @@ def action_table_markdown(generated: dict, data: dict) -> list[str]:
     lines = ["| action | " + " | ".join(ACTION_HEADERS[m] for m in ACTION_MEASURES) + " |",
              "|---" * (len(ACTION_MEASURES) + 1) + "|"]
     for action, measures in generated["actions"].items():
-        cells = [f"{data[action][m]:.3g} / {measures[m]:.3g}" if action in data else f"{measures[m]:.3g}"
-                 for m in ACTION_MEASURES]
+        nan = float("nan")
+        cells = [f"{data[action].get(m, nan):.3g} / {measures.get(m, nan):.3g}" if action in data
+                 else f"{measures.get(m, nan):.3g}" for m in ACTION_MEASURES]
         lines.append(f"| {action} | " + " | ".join(cells) + " |")
     if "noise_effect_m" in generated:
         lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {generated['long_walk_leg_swing_last']:.3f} m "
