@@ -44,7 +44,10 @@ _ITEMS: dict[str, list] = {}
 
 def _action_items(self, context):
     if "actions" not in _ITEMS:
-        _ITEMS["actions"] = [(a, a, "") for a in operations.generator().actions]
+        gen = operations.generator()
+        clips = gen.card.get("training", {}).get("clips_per_action") or {}
+        _ITEMS["actions"] = [(a, a, f"learned from {clips[a]} motion-capture takes" if a in clips else "")
+                             for a in gen.actions]
     return _ITEMS["actions"]
 
 

@@ -300,6 +300,9 @@ def test_training_on_a_folder_of_your_own_bvh_files_monitors_and_exports(tmp_pat
 
     card = json.loads((out / "model" / "card.json").read_text())
     assert card["actions"] == ["hop", "jacks", "stroll"]
+    clips = card["training"]["clips_per_action"]  # what the card and the Blender panel say each action learned from
+    assert sorted(clips) == card["actions"] and all(1 <= n <= 2 for n in clips.values())
+    assert "hop (" in (out / "model" / "MODEL_CARD.md").read_text()
     monitor = json.loads((out / "monitor.json").read_text())
     assert set(monitor["rows"][-1]["actions"]) == set(monitor["data"]) == {"hop", "jacks", "stroll"}
     from posegen_core.generator import Generator

@@ -34,6 +34,22 @@ DATA_CARDS = {
 }
 
 
+# How the datasets' style names became one vocabulary, for the card.
+STYLE_NOTES = {
+    "bandai": "one vocabulary of both datasets' style names: a name in both (active, feminine, normal) is one style, "
+              "its takes from both datasets together (the same direction to the actors by the same company); names "
+              "that differ stay apart even where they sound alike (dataset-2's elderly, exhausted, masculine, youthful "
+              "beside dataset-1's old, tired, masculinity, childish), since each was one dataset's direction to its "
+              "own actors: a user picks the one whose look they want",
+}
+
+
+def clips_per_action(windows: data_mod.WindowSet) -> dict[str, int]:
+    """{action: training clips}: how many takes each action learned from."""
+    train = ~windows.is_test
+    return {a: int(len(np.unique(windows.clip[train & (windows.action == i)]))) for i, a in enumerate(windows.actions)}
+
+
 def model_state_to_arrays(model: MotionVAE, rest_offsets: np.ndarray) -> dict[str, np.ndarray]:
     """The float32 arrays the numpy sampler reads."""
     arrays = {
@@ -100,6 +116,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
         "training": {
             "data": DATA_CARDS.get(tcfg["data"], {"name": tcfg["data"], "licence": "see the data's own licence"}),
             "train_windows": int(len(windows.subset("train"))),
+            "clips_per_action": clips_per_action(windows),
+            "styles_per_dataset": STYLE_NOTES.get(tcfg["data"]),
             "settings": tcfg,
             "iterations_done": int(state["iteration"]),
             "exported_iteration": int(row["iteration"]) if row else int(state["iteration"]),
@@ -159,8 +177,8 @@ def model_card_markdown(card: dict) -> str:
     return f"""# Model card: {card['name']}
 
 - Model: PoseGen `{variant}` ({parts}), dim_z {card['model']['dim_z']}, hidden {card['model']['hidden']}.
-- Actions: {', '.join(card['actions'])}.
-- Styles (optional condition): {', '.join(card['styles']) or 'none'}.
+- Actions{' (training clips)' if t.get('clips_per_action') else ''}: {_actions_markdown(card)}.
+- Styles (optional condition): {', '.join(card['styles']) or 'none'}{_styles_note(t)}.
 - Output: {card['frames']} frames at {card['fps']:g} fps per trained sequence (longer ones are generated autoregressively).
 - Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
 - Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
@@ -174,6 +192,16 @@ Mean horizontal pelvis speed per action (m/s), training data beside 64 generated
 |---|---|---|
 {rows}
 {_table1_markdown(card["metrics"].get("table1"))}{_table1_markdown(card["metrics"].get("table1_data_labels"))}"""
+
+
+def _actions_markdown(card: dict) -> str:
+    clips = card["training"].get("clips_per_action") or {}
+    return ", ".join(f"{a} ({clips[a]})" if a in clips else a for a in card["actions"])
+
+
+def _styles_note(training: dict) -> str:
+    note = training.get("styles_per_dataset")
+    return f" ({note})" if note else ""
 
 
 def _chosen_markdown(training: dict) -> str:
