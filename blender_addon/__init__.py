@@ -258,6 +258,16 @@ class POSEGEN_OT_detect_bone_map(_PoseGenOperator):
         return operations.detect_bone_map(context.active_object)
 
 
+class POSEGEN_OT_start_bone_map(_PoseGenOperator):
+    """Start the selected armature's bone map by hand: one empty row per SMPL joint, each to be
+    given the armature's bone at that joint (for skeletons whose names no map knows)"""
+    bl_idname = "posegen.start_bone_map"
+    bl_label = "Map by hand"
+
+    def run(self, context, s):
+        return operations.start_bone_map(context.active_object)
+
+
 class POSEGEN_OT_generate_on_character(_SampledOperator):
     """Generate a motion and key it on the selected character's armature through its bone map
     (world-space rotations; the root scaled by leg length); the earlier action is kept"""
@@ -496,9 +506,10 @@ class POSEGEN_UL_segments(bpy.types.UIList):
 
 class POSEGEN_UL_bone_map(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
-        row = layout.row(align=True)
-        row.label(text=item.joint)
-        row.prop_search(item, "bone", data.data, "bones", text="")
+        # The joint's name narrow, the bone's search wide: at the sidebar's default width both read.
+        row = layout.split(factor=0.38, align=True)
+        row.label(text=item.joint.replace("_", " "))
+        row.prop_search(item, "bone", data.data, "bones", text="", icon="BONE_DATA")
 
 
 class POSEGEN_PT_panel(bpy.types.Panel):
@@ -535,9 +546,10 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         if obj is not None and obj.type == "ARMATURE" and "posegen_rig" not in obj.keys():
             box = self.layout.box()
             box.label(text=f"Character: {obj.name}")
-            box.operator(POSEGEN_OT_detect_bone_map.bl_idname, icon="BONE_DATA")
-            if len(obj.posegen_bones):
-                box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
+            row = box.row(align=True)
+            row.operator(POSEGEN_OT_detect_bone_map.bl_idname, icon="BONE_DATA")
+            row.operator(POSEGEN_OT_start_bone_map.bl_idname, icon="GREASEPENCIL")
+            box.template_list("POSEGEN_UL_bone_map", "", obj, "posegen_bones", obj, "posegen_bone_index", rows=6)
             row = box.row()
             row.operator(POSEGEN_OT_generate_on_character.bl_idname, icon="ARMATURE_DATA")
             row.operator(POSEGEN_OT_generate_on_character.bl_idname, text="Timeline").timeline = True
@@ -567,7 +579,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
 
 
 CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGEN_OT_generate, POSEGEN_OT_fill_between_keys,
-           POSEGEN_OT_detect_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_OT_motion_file_on_character,
+           POSEGEN_OT_detect_bone_map, POSEGEN_OT_start_bone_map, POSEGEN_OT_generate_on_character, POSEGEN_OT_motion_file_on_character,
            POSEGEN_OT_import_motion_file,
            POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,

@@ -178,13 +178,31 @@ def timeline_steps(context, request: pipeline.Request, fps: float | None = None,
 def detect_bone_map(obj) -> str:
     """Detect the character's bone map from its bone names and keep it on the armature."""
     from posegen_core.character import detect_bone_map as detect
+    from posegen_core.retarget import RetargetError
 
     from . import character
 
     character.check_target(obj)
-    bone_map = detect(character.skeleton_of(obj), repr(obj.name))
+    try:
+        bone_map = detect(character.skeleton_of(obj), repr(obj.name))
+    except RetargetError as e:  # the library's advice is for Python; in the panel, say what to do there
+        detail = str(e).split("; pass joint_map")[0]
+        raise RetargetError(f"{detail}: map the bones by hand in the Character box (Map by hand, then pick each "
+                            "joint's bone in the list)") from None
     character.keep_bone_map(obj, bone_map)
     return f"{len(bone_map)} of 24 SMPL joints mapped to bones of {obj.name}"
+
+
+def start_bone_map(obj) -> str:
+    """An empty bone map on the armature, one row per SMPL joint, to fill by hand (a map kept
+    there already stays as it is)."""
+    from . import character
+
+    character.check_target(obj)
+    if len(obj.posegen_bones):
+        return f"{obj.name} has a bone map already: edit its rows"
+    character.keep_bone_map(obj, {})
+    return f"24 empty rows on {obj.name}: pick each joint's bone"
 
 
 def generate_on_character_steps(context, obj, request: pipeline.Request, fps: float | None = None) -> Steps:

@@ -496,6 +496,19 @@ def test_mixamo_joints_land_on_the_generated_walk(character_run):
     assert error[:, ends].max() < 0.02 and error.max() < 1e-3, error.max(0)
 
 
+def test_an_armature_of_unknown_bone_names_is_mapped_by_hand_in_the_panel(character_run):
+    """Bone names no map knows: Detect bone map says to map them by hand in the panel (no
+    Python hint), Map by hand gives one empty row per SMPL joint, and once each row has its
+    bone, Generate on character moves the armature exactly as the same armature with the names
+    Detect knows."""
+    rep = character_run[0]
+    ok, message = rep["unknown_detect"]
+    assert not ok and "map the bones by hand in the Character box" in message and "joint_map=" not in message
+    assert rep["unknown_start"] == [True, ""] and rep["unknown_rows"] == list(JOINT_NAMES)
+    assert rep["unknown_generate"] == [True, ""] and rep["known_generate"] == [True, ""]
+    assert np.abs(np.asarray(rep["unknown_heads"]) - np.asarray(rep["known_heads"])).max() < 1e-4
+
+
 def test_character_actions_are_kept_and_the_map_is_saved(character_run):
     rep = character_run[0]
     assert rep["metarig_bones"] == 159 and rep["rigify_detect"] == [True, ""]

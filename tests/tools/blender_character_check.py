@@ -179,6 +179,25 @@ report["mixamo_export_vrma"] = try_op(bpy.ops.posegen.export_vrma, filepath=os.p
 report["mixamo_export_guides"] = try_op(bpy.ops.posegen.export_guides, filepath=os.path.join(out, "mixamo_guides"),
                                         camera="fixed", width=128, height=192)
 
+# An armature whose bone names no map knows, mapped entirely by hand through the panel's
+# operators: Detect says what to do in the panel, Map by hand gives the rows, each row is given
+# its bone, and Generate on character animates it like the Mixamo-named one.
+unknown = mixamo_character("Unknown names")
+for j, joint in enumerate(JOINT_NAMES):
+    unknown.data.bones[f"mixamorig:{mixamo[joint]}"].name = f"b{j:02d}"
+report["unknown_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
+report["unknown_start"] = try_op(bpy.ops.posegen.start_bone_map)
+report["unknown_rows"] = [p.joint for p in unknown.posegen_bones]
+for pair in unknown.posegen_bones:
+    pair.bone = f"b{JOINT_NAMES.index(pair.joint):02d}"
+report["unknown_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+frames = range(scene.frame_start, scene.frame_start + 20)
+report["unknown_heads"] = posed(unknown, frames)[0]
+known = mixamo_character("Known names")  # the same armature with the names Detect knows
+report["known_generate"] = try_op(bpy.ops.posegen.generate_on_character)
+report["known_heads"] = posed(known, frames)[0]
+select(character)
+
 # A wrong edit of the map names the problem and changes nothing; the map is saved with the file.
 actions_before = len(bpy.data.actions)
 character.posegen_bones[JOINT_NAMES.index("left_knee")].bone = "mixamorig:LeftUpLeg"
