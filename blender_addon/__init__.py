@@ -535,6 +535,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         row = box.row()
         row.prop(s, "loop")
         row.prop(s, "in_place")
+        box.prop(s, "root_motion")
         box.prop(s, "from_current")
         if not s.from_current:
             box.prop(s, "from_pose")

@@ -52,9 +52,25 @@ CAPSULE_START, CAPSULE_END, CAPSULE_RADIUS = _capsule_layout()
 def posed_capsules(joints: np.ndarray, world_rotations: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The body's capsule axes in a pose: joints (..., 24, 3), world rotations (..., 24, 3, 3)
     -> start and end points (..., N, 3), radii CAPSULE_RADIUS. The head is a sphere (start ==
-    end); a leaf bone gets a tip half its own length long."""
+    end); a leaf bone gets a tip half its own length long; the feet's capsules stand on the
+    floor at rest, not through it."""
     rest = np.asarray(rest_offsets, dtype=np.float64)
-    a = joints[..., CAPSULE_START, :]
+    a, b = _capsule_axes(joints, world_rotations, rest)
+    # The capsules round the toes would reach below the floor the feet stand on: each axis end
+    # nearer the rest floor than its radius is raised (in its joint's frame) to touch it.
+    bind = rest_joint_positions(rest)
+    rest_a, rest_b = _capsule_axes(bind, np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), rest)
+    floor = bind[:, 1].min()
+    up = np.einsum("...nij,j->...ni", world_rotations[..., CAPSULE_START, :, :], np.array([0.0, 1.0, 0.0]))
+    for end, at_rest in ((a, rest_a), (b, rest_b)):
+        lift = np.maximum(CAPSULE_RADIUS - (at_rest[:, 1] - floor), 0.0)
+        lift[CAPSULE_END == -2] = 0.0  # the head sphere
+        end += lift[:, None] * up
+    return a, b
+
+
+def _capsule_axes(joints: np.ndarray, world_rotations: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array(joints[..., CAPSULE_START, :])
     b = np.array(a)
     bones = CAPSULE_END >= 0
     b[..., bones, :] = joints[..., CAPSULE_END[bones], :]

@@ -84,8 +84,8 @@ DIRECTION = (
 )
 GENERATE = SAMPLING + LENGTH + DIRECTION
 # A timeline's segments carry their own lengths; the rest of the directed options apply to it whole.
-TIMELINE = SAMPLING[1:] + (Option("blend_frames", "int", 10, "frames over which one action's label fades into the "
-                                  "next", "Blend frames", minimum=0, maximum=120),) + DIRECTION
+TIMELINE = SAMPLING[1:] + (Option("blend_frames", "int", 10, "frames over which each action blends in from the pose "
+                                  "the one before ends in", "Blend frames", minimum=0, maximum=120),) + DIRECTION
 _BY_NAME = {o.name: o for o in GENERATE + TIMELINE}
 
 

@@ -153,6 +153,8 @@ def timeline(gen, request: Request, direction: directing.Direction) -> Motion:
     started from a given pose, laid on the path, ended in a given pose."""
     if direction.loop:
         raise RequestError("a timeline cannot loop (its first and last actions differ); leave out loop")
+    if direction.speed is not None:
+        raise RequestError("a timeline's length is its segments' frames: leave out speed (each action walks its own)")
     for action, frames in request.segments:
         _check_count(f"frames of {action}", frames, 1, MAX_FRAMES)
     first = directing.pose_features(direction.from_pose) if direction.from_pose is not None else None

@@ -54,8 +54,12 @@ def test_body_mesh_moves_with_its_bones():
     local = verts - bind[joint]
     posed = motion.joints[:, joint] + np.einsum("tvij,vj->tvi", world[:, joint], local)
     assert np.allclose(np.linalg.norm(posed - motion.joints[:, joint], axis=-1), np.linalg.norm(local, axis=-1))
-    # Feet reach the floor at rest, the head is the highest part.
-    assert abs(verts[:, 1].min()) < 0.1 and joint[np.argmax(verts[:, 1])] == JOINT_NAMES.index("head")
+    # The feet stand on the floor at rest (the lowest joint's height), not through it (they were
+    # 2-6 cm below: the feet looked cut off), and the head is the highest part.
+    floor = bind[:, 1].min()
+    assert -1e-6 < verts[:, 1].min() - floor < 0.005 and joint[np.argmax(verts[:, 1])] == JOINT_NAMES.index("head")
+    feet = [JOINT_NAMES.index(f"{side}_{part}") for side in ("left", "right") for part in ("ankle", "foot")]
+    assert np.isin(joint[verts[:, 1] < floor + 0.005], feet).all()  # the feet's capsules touch it, nothing else
 
 
 def test_glb_bad_input_writes_nothing(tmp_path):
