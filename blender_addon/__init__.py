@@ -481,9 +481,12 @@ class POSEGEN_OT_export_guides(_ExportOperator):
         from posegen.exporters.openpose import GuideOptions
 
         maps = tuple(m for m in ("depth", "normal", "semantic_map", "mask") if getattr(self, m))
+        scene_camera = self.camera == "SCENE" and context.scene.camera is not None
+        if self.camera == "SCENE" and not scene_camera:  # no camera in the scene: one fitted to the motion
+            self.report({"INFO"}, "the scene has no camera: the guides use one fitted to the motion")
         options = GuideOptions(self.width, self.height, camera="fixed" if self.camera == "SCENE" else self.camera,
                                video=self.video, maps=maps)
-        return operations.export_guides(context, context.active_object, path, options, scene_camera=self.camera == "SCENE")
+        return operations.export_guides(context, context.active_object, path, options, scene_camera=scene_camera)
 
 
 def _import_menu(self, context):

@@ -168,6 +168,7 @@ def test_pose_guides_from_the_scene_camera_match_blenders_projection(addon_run):
     the bone (lens, shift, rotation of the scene camera), within 0.5 px."""
     rep, out, _ = addon_run
     assert rep["export_guides"] == [True, ""]
+    assert rep["export_guides_no_camera"] == [True, ""] and rep["guides_fitted_frames"] == 30  # no camera: a fitted one
     assert {"camera.json", "coco18", "body25", "dwpose", "mask"} <= set(rep["guides_files"])
     frame = json.load(open(out / "guides" / "body25" / "frame_000005_keypoints.json"))
     kp = np.asarray(frame["people"][0]["pose_keypoints_2d"]).reshape(25, 3)

@@ -91,6 +91,10 @@ bpy.ops.export_anim.bvh(filepath=os.path.join(out, "blender.bvh"), frame_start=1
 bpy.ops.export_scene.gltf(filepath=os.path.join(out, "blender.glb"), export_format="GLB", use_selection=True)
 report["blender_files"] = sorted(f for f in os.listdir(out) if f.startswith("blender"))
 
+# Pose guides with the default camera (the scene's) in a scene that has none: a fitted one.
+report["export_guides_no_camera"] = try_op(bpy.ops.posegen.export_guides, filepath=os.path.join(out, "guides_fitted"))
+report["guides_fitted_frames"] = len(os.listdir(os.path.join(out, "guides_fitted", "dwpose"))) \
+    if os.path.isdir(os.path.join(out, "guides_fitted", "dwpose")) else 0
 # Pose guides seen by the scene's camera: the knee's keypoint is where Blender projects the bone.
 cam_data = bpy.data.cameras.new("Guide camera")
 cam_data.lens, cam_data.shift_x = 35.0, 0.05
