@@ -99,6 +99,9 @@ class POSEGEN_PG_settings(bpy.types.PropertyGroup):
                               description="Add the motion as a new action on the selected PoseGen rig (the current "
                                           "action is kept on a muted NLA track)")
     body: BoolProperty(name="Body mesh", default=False, description="Add the skinned capsule body to new rigs")
+    key_every: IntProperty(name="Key every", default=1, min=1, max=30,
+                           description="Key every Nth frame only (Bezier between), fewer keys to edit; the message "
+                                       "says how far the bones then stray from every frame's pose")
     path_curve: PointerProperty(name="Path", type=bpy.types.Object, poll=_is_curve,
                                 description="A curve in the scene to walk along (from its first point; the rigs are "
                                             "placed at the origin so that the curve's coordinates hold)")
@@ -242,7 +245,8 @@ class POSEGEN_OT_generate(_SampledOperator):
 
     def make_steps(self, context, s):
         return operations.generate_steps(context, self.request(context, s), _fps(s),
-                                         on_rig=context.active_object if s.on_selected else None, body=s.body)
+                                         on_rig=context.active_object if s.on_selected else None, body=s.body,
+                                         key_every=s.key_every)
 
 
 _sampled(POSEGEN_OT_generate, options.GENERATE)
@@ -279,7 +283,7 @@ class POSEGEN_OT_generate_on_character(_SampledOperator):
     def make_steps(self, context, s):
         segments = _timeline_segments(s) if self.timeline else ()
         return operations.generate_on_character_steps(context, context.active_object, self.request(context, s, segments),
-                                                      _fps(s))
+                                                      _fps(s), key_every=s.key_every)
 
 
 _sampled(POSEGEN_OT_generate_on_character, PANEL_OPTIONS)
@@ -528,7 +532,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
             col.prop(s, name)
         if s.fps_mode == "CUSTOM":
             col.prop(s, "fps")
-        for name in ("count", "seed", "on_selected", "body", "foot_lock"):
+        for name in ("count", "seed", "on_selected", "body", "foot_lock", "key_every"):
             col.prop(s, name)
         box = col.box()
         box.label(text="Direct the motion")

@@ -116,7 +116,22 @@ def _add_rigs(context, motions: list[Motion], fps: float | None, body: bool, nam
 # from a modal timer (progress shown, Esc cancels); closing a step generator part-way rolls
 # back everything it made (_undo_on_error sees the GeneratorExit). run_steps runs one through.
 
-def generate_steps(context, request: pipeline.Request, fps: float | None = None, on_rig=None, body: bool = False) -> Steps:
+def _thinned(context, objects, every: int) -> str:
+    """Thin the keys PoseGen just made on each object to every `every`-th frame (rig.thin_keys);
+    what it costs, for the operator's message ("" for every frame)."""
+    if every <= 1:
+        return ""
+    worst = {"rotation_deg": 0.0, "location_m": 0.0}
+    for obj in objects:
+        scale = float(np.mean([v.length for v in obj.matrix_world.to_3x3().col]))
+        cost = rig_mod.thin_keys(obj, every, context.scene.frame_start, scale)
+        worst = {k: max(worst[k], cost[k]) for k in worst}
+    return (f"; keys every {every} frames: bones within {worst['rotation_deg']:.2f} degrees and "
+            f"{100 * worst['location_m']:.1f} cm of every frame's")
+
+
+def generate_steps(context, request: pipeline.Request, fps: float | None = None, on_rig=None, body: bool = False,
+                   key_every: int = 1) -> Steps:
     """Generate the request's motions (posegen.pipeline: directed, feet locked if asked) as new
     rigs, or one as a new action on the PoseGen rig `on_rig` (whose earlier action is kept on
     a muted NLA track). fps: set the scene to this rate (None: keep the scene's); the motions
@@ -139,9 +154,10 @@ def generate_steps(context, request: pipeline.Request, fps: float | None = None,
             rig_mod.keep_current_action(on_rig)
             rig_mod.key_motion(on_rig, motion, start_frame=context.scene.frame_start)
             _extend_frame_range(context, context.scene.frame_start + motion.num_frames - 1)
-            return f"new action {action} on {on_rig.name}"
+            return f"new action {action} on {on_rig.name}" + _thinned(context, [on_rig], key_every)
         yield from _add_rigs(context, motions, fps, body, f"PoseGen {action}", at_origin=_placed(request))
-    return f"{len(motions)} {action} rig(s), {motions[0].num_frames} frames"
+        cost = _thinned(context, list(context.selected_objects), key_every)
+    return f"{len(motions)} {action} rig(s), {motions[0].num_frames} frames" + cost
 
 
 def _placed(request: pipeline.Request) -> bool:
@@ -205,7 +221,8 @@ def start_bone_map(obj) -> str:
     return f"24 empty rows on {obj.name}: pick each joint's bone"
 
 
-def generate_on_character_steps(context, obj, request: pipeline.Request, fps: float | None = None) -> Steps:
+def generate_on_character_steps(context, obj, request: pipeline.Request, fps: float | None = None,
+                                key_every: int = 1) -> Steps:
     """Generate the request's motion (one; directed, feet locked if asked) and key it on the
     user's armature through its bone map (kept on the armature, or detected), as a new
     action; the earlier action stays on a muted NLA track. On a control rig it steps frame by
@@ -215,7 +232,8 @@ def generate_on_character_steps(context, obj, request: pipeline.Request, fps: fl
     character.check_target(obj)
     (motion,) = pipeline.generate(pipeline.Request({**request.values, "count": 1}, request.model, request.segments))
     name = "+".join(a for a, _ in request.segments) if request.segments else request.values["action"]
-    return (yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", fps))
+    message = yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", fps)
+    return message + _thinned(context, [obj], key_every)
 
 
 def motion_file_on_character_steps(context, obj, path: str, fps: float | None = None, own_rate: bool = False,

@@ -179,6 +179,44 @@ def key_channels(obj, name: str, channels):
     return action
 
 
+def thin_keys(obj, every: int, start_frame: float, scale_m: float = 1.0) -> dict[str, float]:
+    """Keep every `every`-th key of the current action from start_frame (and its last), Bezier
+    (auto-clamped) between them, for an animator to edit; returns what it costs against the
+    full keys, Blender's curves evaluated at every frame: {"rotation_deg": the largest turn of
+    a bone away from its full-rate rotation, "location_m": the largest shift of a bone (its
+    location channels, in metres by the object's scale `scale_m`)}."""
+    _, fcurves = rig_fcurves(obj)
+    full: dict[tuple[str, int], np.ndarray] = {}
+    for fc in fcurves:
+        co = np.zeros(2 * len(fc.keyframe_points), dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        keys = co.reshape(-1, 2).astype(np.float64)
+        full[(fc.data_path, fc.array_index)] = keys
+        last = keys[:, 0].max()
+        kept = [i for i, f in enumerate(keys[:, 0]) if round(f - start_frame) % every == 0 or f == last]
+        for i in sorted(set(range(len(keys))) - set(kept), reverse=True):
+            fc.keyframe_points.remove(fc.keyframe_points[i], fast=True)
+        for kp in fc.keyframe_points:
+            kp.interpolation = "BEZIER"
+            kp.handle_left_type = kp.handle_right_type = "AUTO_CLAMPED"
+        fc.update()
+    by_path = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+    evaluated = {k: np.array([by_path[k].evaluate(f) for f in keys[:, 0]]) for k, keys in full.items()}
+    rotation, location = 0.0, 0.0
+    for path in {p for p, _ in full}:
+        want = np.stack([full[(path, i)][:, 1] for i in range(4) if (path, i) in full], axis=-1)
+        got = np.stack([evaluated[(path, i)] for i in range(4) if (path, i) in full], axis=-1)
+        if path.endswith("rotation_quaternion") and want.shape[-1] == 4:
+            got = got / np.linalg.norm(got, axis=-1, keepdims=True)
+            dot = np.clip(np.abs(np.sum(want / np.linalg.norm(want, axis=-1, keepdims=True) * got, axis=-1)), 0.0, 1.0)
+            rotation = max(rotation, float(np.degrees(2 * np.arccos(dot)).max()))
+        elif path.endswith(("rotation_euler", "rotation_axis_angle")):
+            rotation = max(rotation, float(np.degrees(np.abs(got - want)).max()))
+        elif path.endswith("location"):
+            location = max(location, float(np.linalg.norm(got - want, axis=-1).max() * scale_m))
+    return {"rotation_deg": rotation, "location_m": location}
+
+
 def keyed_frames(obj) -> list[int]:
     """The whole frames the current action holds keys on, in order."""
     _, fcurves = rig_fcurves(obj)
@@ -298,14 +336,23 @@ def motion_from_rig(obj) -> Motion:
     if pelvis is None:
         raise RigError(f"{obj.name}'s action was not made by PoseGen (no pelvis location keys)")
     count = len(pelvis.keyframe_points)
+    co = np.zeros(2 * count, dtype=np.float32)
+    pelvis.keyframe_points.foreach_get("co", co)
+    keyed = co[0::2]
+    # Keys on every frame are read as they are; thinned keys (Key every N) as Blender's curves
+    # give every frame between the first and the last.
+    every_frame = count < 2 or np.allclose(np.diff(keyed), 1.0, atol=1e-4)
+    frames = keyed if every_frame else np.arange(round(keyed[0]), round(keyed[-1]) + 1, dtype=np.float64)
 
     def values(path: str, index: int) -> np.ndarray:
         fc = by_path.get((path, index))
         if fc is None or len(fc.keyframe_points) != count:
             raise RigError(f"{obj.name}: channel {path}[{index}] is missing or keyed on other frames")
-        co = np.zeros(2 * count, dtype=np.float32)
-        fc.keyframe_points.foreach_get("co", co)
-        return co[1::2].astype(np.float64)
+        if not every_frame:
+            return np.array([fc.evaluate(f) for f in frames])
+        values = np.zeros(2 * count, dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", values)
+        return values[1::2].astype(np.float64)
 
     bone_rest = bone_rest_of(obj)
     location = np.stack([values('pose.bones["pelvis"].location', i) for i in range(3)], 1) @ bone_rest[0].T

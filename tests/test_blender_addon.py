@@ -289,6 +289,25 @@ def test_fill_between_keys_walks_from_one_keyed_pose_into_the_next(addon_run):
     assert rep["fill_nla"] and all(rep["fill_nla"])
 
 
+def test_key_every_n_frames_keys_fewer_frames_and_says_what_it_costs(addon_run):
+    """Key every 4 frames: keys on frames 1, 5, ... and the last, Bezier between; the message
+    gives the bones' largest stray from every frame's pose, and the rig, as Blender evaluates
+    it (and as it reads back for export: all 40 frames), stays within it of the motion."""
+    import re
+
+    rep = addon_run[0]
+    keys = rep["thinned_keys"]
+    assert keys[:3] == [1, 5, 9] and keys[-1] == 40 and len(keys) == 11
+    found = re.search(r"keys every 4 frames: bones within ([\d.]+) degrees and ([\d.]+) cm", rep["thinned_message"])
+    assert found, rep["thinned_message"]
+    assert 0.0 < float(found[1]) < 30.0 and rep["thinned_frames"] == 40  # 20 fps keyed at 5 per second: a wrist strays
+    (motion,) = pipeline.generate(pipeline.Request.make(action="walk", frames=40, seed=0, foot_lock=False))
+    order = [rep["thinned_names"].index(n) for n in JOINT_NAMES]  # the rig's bones are in depth-first order
+    joints = np.asarray(rep["thinned_joints"])[:, order] - np.asarray(rep["thinned_location"])
+    error = np.linalg.norm(joints - motion.joints, axis=-1)
+    assert error[::4].max() < 1e-4 and 1e-4 < error.max() < 0.1, error.max()  # exact on the keys, within cm between
+
+
 def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
     """Each generation option is declared once (posegen.options): the CLI's flags, the batch
     script's flags, the panel's settings and the sampling operators' properties all hold it,

@@ -220,6 +220,21 @@ bpy.context.view_layer.objects.active = rooted
 report["root_export_glb"] = try_op(bpy.ops.posegen.export_glb, filepath=os.path.join(out, "rooted.glb"), body=False)
 s.root_motion = False
 s.path_curve = None
+# Key every 4 frames: fewer keys, Bezier between them; the message says what it costs, and the
+# rig reads back (exports) every frame as Blender's curves give it.
+s.key_every, s.action, s.seed, s.path_curve, s.frames, s.foot_lock = 4, "walk", 0, None, 40, False
+before = {o.name for o in rigs_now()}
+bpy.ops.posegen.generate()
+thinned = next(o for o in rigs_now() if o.name not in before)
+report["thinned_keys"] = addon.rig.keyed_frames(thinned)
+report["thinned_message"] = addon.operations.generate(bpy.context, addon.operations.pipeline.Request.make(
+    action="walk", frames=40, seed=0, foot_lock=False), None, key_every=4)
+report["thinned_frames"] = addon.rig.motion_from_rig(thinned).num_frames
+report["thinned_joints"] = [world_joints(thinned, scene.frame_start + f)[0] for f in range(40)]
+report["thinned_location"] = (np.array(thinned.matrix_world.translation) @ Y_UP_TO_Z_UP).tolist()
+report["thinned_names"] = world_joints(thinned, scene.frame_start)[1]
+s.key_every = 1
+
 # Fill between keys: the walker's keys between frames 10 and 40 (scene frames) deleted, as if an
 # animator had keyed two poses; filled with a walk from the pose at 10 into the pose at 40.
 sparse = next(o for o in rigs_now() if o.name == walker.name)
