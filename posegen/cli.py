@@ -163,8 +163,12 @@ def _cmd_train_classifier(args) -> int:
 def _cmd_eval(args) -> int:
     from posegen.train import evaluate
 
+    data_name = args.data or "bandai2"
     if args.protocol == "bandai":
-        report = evaluate.evaluate_bandai(args.models or models_dir(), args.classifier, data=args.data or "bandai2", samples=args.samples,
+        classifier = args.classifier
+        if classifier == DEFAULT_CLASSIFIER and data_name == "bandai":  # both datasets: their own classifier
+            classifier = os.path.join(models_dir(), "classifier-bandai")
+        report = evaluate.evaluate_bandai(args.models or models_dir(), classifier, data=data_name, samples=args.samples,
                                           repetitions=args.repetitions, seed=args.seed, labels=args.labels)
     elif args.protocol == "humanact12":
         if not args.data:
@@ -179,7 +183,8 @@ def _cmd_eval(args) -> int:
         raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12")
     report["command"] = args.invocation
     suffix = "" if args.labels == "uniform" else f"-{args.labels}-labels"
-    for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}{suffix}"):
+    both = "-both-datasets" if args.protocol == "bandai" and data_name == "bandai" else ""
+    for p in evaluate.write_report(report, args.report, f"table1-{args.protocol}{both}{suffix}"):
         print(p)
     if args.update_cards:
         from posegen.train.export import record_metrics

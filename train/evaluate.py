@@ -176,11 +176,16 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     from . import data as data_mod
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
-    folders = with_bundled(find_models(models_dir))
+    found = find_models(models_dir)
+    folders = with_bundled(found)
     classifier, clf_np = load_exported(classifier_dir)
     windows = data_mod.load_or_build(data, log=log, min_clips=int(clf_np.card.get("min_clips", 1)))
     if list(clf_np.labels) != list(windows.actions):
         raise EvaluationError(f"{classifier_dir}: classifier labels {clf_np.labels} are not {data}'s actions")
+    if BUNDLED_ROW in folders and BUNDLED_ROW not in found and list(Generator.load(folders[BUNDLED_ROW]).actions) != list(windows.actions):
+        del folders[BUNDLED_ROW]  # the bundled model learned other actions (other data): it has its own report
+        if log:
+            log(f"the bundled model's actions are not {data}'s: left out of this report")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
     model_labels = metrics.sample_labels(windows.action[train_idx], len(windows.actions), samples, labels)
     reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
