@@ -12,11 +12,12 @@ from benchmarks import (
     bench_export,
     bench_guides,
     bench_sampler,
+    bench_styles,
     bench_train_step,
 )
 
 BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "directed": bench_directed, "eval": bench_eval, "export": bench_export,
-              "guides": bench_guides, "sampler": bench_sampler, "train_step": bench_train_step}
+              "guides": bench_guides, "sampler": bench_sampler, "styles": bench_styles, "train_step": bench_train_step}
 
 
 def main(names: list[str]) -> int:
