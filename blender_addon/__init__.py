@@ -34,7 +34,7 @@ import bpy  # noqa: E402
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
 from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
 
-from posegen import options  # noqa: E402
+import posegen.options as options  # noqa: E402
 
 from . import operations, props  # noqa: E402
 

@@ -37,7 +37,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     _import_addon()  # puts the packages the add-on carries on sys.path
     from posegen.exporters.guide_args import add_guide_arguments
 
-    from posegen import options
+    import posegen.options as options
 
     p = argparse.ArgumentParser(prog="blender -b -P blender_addon/batch.py --", description=__doc__.split("\n\n")[0])
     options.add_arguments(p, options.GENERATE)  # the generation options, as posegen generate declares them
@@ -64,7 +64,8 @@ def main(argv: list[str]) -> int:
     from posegen.exporters.formats import write_motions
     from posegen.exporters.guide_args import guide_options
 
-    from posegen import options, pipeline
+    import posegen.options as options
+    import posegen.pipeline as pipeline
 
     started = time.perf_counter()
     try:

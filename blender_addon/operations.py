@@ -14,7 +14,7 @@ import numpy as np
 from mathutils import Matrix
 from posegen.exporters.formats import FormatError
 
-from posegen import pipeline
+import posegen.pipeline as pipeline
 from posegen_core.errors import PoseGenError
 from posegen_core.generator import Generator
 from posegen_core.motion import Motion

@@ -208,7 +208,7 @@ def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
     assert rep["export_missing_folder"][0] is False and "does not exist" in rep["export_missing_folder"][1]
     assert rep["generate_failing"][0] is False and "body mesh failed" in rep["generate_failing"][1]
     assert rep["fps_after_failure"] == 25.0 and rep["objects_unchanged"]
-    assert rep["no_stray_files"] == ["blender.bvh", "blender.glb", "guides", "ours.bvh", "ours.glb", "ours_cm.bvh"]
+    assert rep["no_stray_files"] == ["blender.bvh", "blender.glb", "guides", "guides_fitted", "ours.bvh", "ours.glb", "ours_cm.bvh"]
 
 
 def test_generate_keeps_the_scene_rate_and_keys_whole_frames(addon_run):
