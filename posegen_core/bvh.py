@@ -364,6 +364,10 @@ def read(path: str | os.PathLike) -> BvhClip:
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
+            start = f.read(1 << 16)
+            if b"\r" in start and b"\n" not in start:  # old Mac line endings (CR only): no line to read by
+                return parse(_decode(start + f.read()).replace("\r", "\n"), path)
+            f.seek(0)
             head: list[bytes] = []
             after_motion = -1  # non-blank lines seen since MOTION
             while after_motion < 2:

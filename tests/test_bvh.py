@@ -172,3 +172,16 @@ def test_reads_all_of_dataset_2():
         assert np.isfinite(clip.world_positions).all(), f
         frames += clip.num_frames
     assert frames == 384_931
+
+
+@pytest.mark.parametrize("ending", ["\n", "\r\n", "\r"])
+def test_every_kind_of_line_ending_reads_the_same(tmp_path, ending):
+    """LF, CRLF (Windows) and CR only (old Mac tools): the same clip (CR-only files were refused
+    after their header: 'declared but the file holds 0 frames')."""
+    src = os.path.join(os.path.dirname(__file__), "data", "wild", "cmu_07_01_walk_excerpt.bvh")
+    with open(src, encoding="utf-8") as f:
+        text = f.read().replace("\r\n", "\n")
+    path = tmp_path / "walk.bvh"
+    path.write_bytes(text.replace("\n", ending).encode())
+    clip, reference = bvh.read(str(path)), bvh.parse(text)
+    assert clip.motion.shape == reference.motion.shape and np.array_equal(clip.motion, reference.motion)
