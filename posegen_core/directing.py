@@ -27,7 +27,8 @@ MAX_COORDINATE_M = 10_000.0  # a waypoint beyond 10 km is a unit mistake, not a 
 CORNER_RADIUS_M = 0.25       # the path's corners are rounded over about this much of it
 TRAVEL_SMOOTHING_S = 0.5     # the body's travel, its steps' sway smoothed away, over this long
 MIN_TRAVEL_M_PER_S = 0.25    # slower than this on average, an action does not travel (waves, bows)
-BLEND_S = 0.75               # a given pose blends into the generated motion over this long
+BLEND_S = 0.75               # a given pose blends into the generated motion over this long at least,
+BLEND_SPEED = 1.0            # and longer where a joint would move faster than this (m/s) only to blend
 
 
 class DirectionError(PoseGenError):
@@ -410,14 +411,22 @@ def _blend_weights(frames: int, fps: float, at_start: bool, blend_frames: int | 
 def _blended_into(motion: Motion, pose: Motion, at_start: bool, blend_frames: int | None = None) -> Motion:
     """The motion cross-faded with the held pose at its first (or last) frame: there every
     joint's rotation and the pelvis are the pose's exactly; the motion takes over over
-    BLEND_S (each rotation slerped from the pose's to the motion's, the pelvis shifted by the
-    difference fading out, so a travelling motion keeps its speed)."""
+    BLEND_S (each rotation and the pelvis's height blended from the pose's to the motion's,
+    the pelvis's place over the ground shifted by the difference fading out, so a travelling
+    motion keeps its speed)."""
     i = 0 if at_start else -1
+    if blend_frames is None:  # a pose far from the motion's blends in for longer, so no joint hurries
+        rel = lambda j: j - j[:1]
+        far = float(np.linalg.norm(rel(pose.joints[0]) - rel(motion.joints[i]), axis=-1).max())
+        blend_frames = max(int(round(BLEND_S * motion.fps)), int(np.ceil(1.5 * far * motion.fps / BLEND_SPEED)))
     w = _blend_weights(motion.num_frames, motion.fps, at_start, blend_frames)
     q = motion.local_quat_wxyz
     held = np.broadcast_to(pose.local_quat_wxyz[0], q.shape)
     quats = rot.quat_wxyz_slerp(held, q, np.repeat(w[:, None], NUM_JOINTS, 1))
     root = motion.root_translation + (1 - w)[:, None] * (pose.root_translation[0] - motion.root_translation[i])
+    # The height cross-fades as the rotations do (a motion that rises or sinks away from the pose
+    # does so only as it takes over); over the ground the shift fades, so travel keeps its speed.
+    root[:, 1] = (1 - w) * pose.root_translation[0, 1] + w * motion.root_translation[:, 1]
     return _rebuilt(motion, root, quats)
 
 
