@@ -130,6 +130,8 @@ def test_from_and_to_given_poses_is_in_betweening_without_a_pop():
         assert np.allclose(m.rest_offsets, clip.rest_offsets)  # on the pose's own skeleton
         speed = np.linalg.norm(np.diff(m.joints, axis=0), axis=-1).max(axis=1) * m.fps
         assert speed[:10].max() < 5.0 and speed[-10:].max() < 5.0  # the data's 99th percentile is 4.2-4.7 m/s
+        # No hop out of the pose: the pelvis stays near its height (it sank 44 cm, then rose 33 cm over it).
+        assert np.abs(m.joints[:15, 0, 1] - clip.joints[-1, 0, 1]).max() < 0.03
 
 
 def test_a_pose_alone_places_the_motion():
