@@ -27,6 +27,7 @@ MAX_COORDINATE_M = 10_000.0  # a waypoint beyond 10 km is a unit mistake, not a 
 CORNER_RADIUS_M = 0.25       # the path's corners are rounded over about this much of it
 TRAVEL_SMOOTHING_S = 0.5     # the body's travel, its steps' sway smoothed away, over this long
 MIN_TRAVEL_M_PER_S = 0.25    # slower than this on average, an action does not travel (waves, bows)
+MAX_SWAY_M = 0.08            # on a path, the pelvis strays at most this far from its smoothed travel
 BLEND_S = 0.75               # a given pose blends into the generated motion over this long at least,
 BLEND_SPEED = 1.0            # and longer where a joint would move faster than this (m/s) only to blend
 
@@ -222,6 +223,14 @@ def follow_path(motion: Motion, path: Path) -> Motion:
                              f"over the ground, under {MIN_TRAVEL_M_PER_S} m/s): a path needs a walk, run or "
                              "other locomotion")
     base, progress = travel(motion)
+    # The steps' sway about the travel stays; a wider swerve of the sample's own (a run that
+    # veers 20 cm for a stride) would leave the path: held within MAX_SWAY_M of it.
+    offset = motion.root_translation[:, [0, 2]] - base
+    size = np.linalg.norm(offset, axis=1, keepdims=True)
+    if (size > MAX_SWAY_M).any():
+        root = motion.root_translation.copy()
+        root[:, [0, 2]] = base + offset * np.minimum(1.0, MAX_SWAY_M / np.maximum(size, 1e-12))
+        motion = _rebuilt(motion, root, motion.local_quat_wxyz)
     along = progress * (path.length / max(progress[-1], 1e-9))
     target, tangent = path.at(along)
     body = smooth(facing(motion), TRAVEL_SMOOTHING_S * motion.fps)
