@@ -30,10 +30,9 @@ MAX_TOTAL_FRAMES = 1_000_000
 VARIANTS = ("a2m", "ipg", "gcn", "full")
 # Batches of at least this many sequences per core are split over the cores (see sample_features).
 SPLIT_ROWS = 64
-# A given first pose (sample_features' first_pose): the recurrent state warms up on it this many
-# steps, its features held within this many standard deviations of the data's.
-WARMUP_STEPS = 8
-WARMUP_SPREAD = 4.0
+# A given first pose (sample_features' first_pose) has its features held within this many
+# standard deviations of the data's.
+FIRST_POSE_SPREAD = 4.0
 
 try:  # optional: absent in Blender's Python, where batches are small
     from threadpoolctl import threadpool_limits
@@ -324,37 +323,33 @@ class Generator:
         given = None
         if first_pose is not None:
             # A pose from outside the data is held within the range the model saw (its features
-            # within WARMUP_SPREAD standard deviations of their mean), and the recurrent state is
-            # warmed up on it for WARMUP_STEPS steps of the mean noise, their outputs dropped: the
-            # decoder's first step from a cold state expects the initial pose generator's pose,
-            # and from any other it sank the body 40 cm before springing back.
-            spread = WARMUP_SPREAD * self.feature_std
+            # within FIRST_POSE_SPREAD standard deviations of their mean). From it the decoder's
+            # first steps dip the pelvis (a cold state expects the initial pose generator's
+            # pose); directing's cross-fade into the exact pose covers that. Warming the state up
+            # on the held pose removed the dip but also the momentum: a run from a standing pose
+            # then shuffled at 1 m/s.
+            spread = FIRST_POSE_SPREAD * self.feature_std
             given = np.clip(np.array(first_pose, np.float32), self.feature_mean - spread, self.feature_mean + spread)
             given[:, self.fixed_features] = self.feature_mean[self.fixed_features]
-        steps = frames + (WARMUP_STEPS if given is not None else 0)
-        for step in range(steps):
-            t = max(step - (steps - frames), 0)  # the frame this step makes (warm-up steps make frame 0's condition)
-            warming = step < steps - frames
-            from_ipg = step == 0 and self.uses_ipg and given is None
+        for t in range(frames):
+            from_ipg = t == 0 and self.uses_ipg
             if from_ipg:
                 z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
-            if given is not None and step <= steps - frames:
+            if t == 0 and given is not None:
                 prev = given
             from_pose = prev @ self._pose_gates
             if not from_ipg:
                 h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
                 stats = h_prior @ head + head_b  # mu and half the log variance
-                noise = 0.0 if warming else np.exp(stats[:, self.dim_z:]) * eps[:, t]
-                z = stats[:, :self.dim_z] + noise
+                z = stats[:, :self.dim_z] + np.exp(stats[:, self.dim_z:]) * eps[:, t]
             x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ z_gates, states[0])
             for i in range(1, self.decoder_layers):
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
             prev = self._pose_head(x)
             prev[:, self.fixed_features] = self.feature_mean[self.fixed_features]
-            if not warming:
-                out[:, t] = prev
+            out[:, t] = prev
         return out
 
     def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
