@@ -19,7 +19,10 @@ def test_bundled_model_is_small_and_documented(gen):
     size = sum(os.path.getsize(os.path.join(DEFAULT_MODEL_DIR, f)) for f in os.listdir(DEFAULT_MODEL_DIR))
     assert size < 10 * 2**20
     card = gen.card
-    assert card["name"] == f"posegen-{gen.variant}-bandai2" and len(gen.actions) == 10 and len(gen.styles) == 7
+    # Both Bandai-Namco datasets: every action with takes in several styles, every style name.
+    assert card["name"] == f"posegen-{gen.variant}-bandai" and len(gen.actions) == 18 and len(gen.styles) == 19
+    clips = card["training"]["clips_per_action"]
+    assert set(clips) == set(gen.actions) and min(clips.values()) >= 5
     assert "CC BY-NC 4.0" in card["training"]["data"]["licence"]
     assert card["training"]["command"].startswith("posegen train")
     assert card["metrics"]["root_speed"]
@@ -83,3 +86,26 @@ def test_the_bundled_model_moves_like_the_data(gen):
     long = gen.generate("walk", n=16, frames=200, seed=11)
     assert metrics.leg_swing(np.stack([m.joints[-60:] for m in long])) >= 0.6 * data["walk"]["leg_swing"]
     assert measures("walk")["pose_diversity"] >= 0.5 * data["walk"]["pose_diversity"]
+
+
+def test_the_new_actions_go_where_and_how_they_should(gen):
+    """Dataset-1's actions, against the held-out data's measures in the card: walk-back travels
+    backwards, the diagonal walks to their own side, dash faster than run, bow bends the trunk
+    and bye/byebye raise a hand and wave."""
+    from posegen_core import metrics
+
+    data = gen.card["metrics"]["table1"]["data_per_action"]
+
+    def measures(action):
+        motions = gen.generate(action, n=32, frames=60, seed=11)
+        return metrics.action_measures(np.stack([m.joints for m in motions]), gen.fps)
+
+    back, left, right = measures("walk-back"), measures("walk-left"), measures("walk-right")
+    assert abs(back["travel_deg"]) > 150 and 0.5 * data["walk-back"]["speed"] < back["speed"]
+    assert left["travel_deg"] > 10 and right["travel_deg"] < -10
+    assert measures("dash")["speed"] > measures("run")["speed"] > 1.5
+    walk_lean = measures("walk")["lean_deg"]
+    assert measures("bow")["lean_deg"] > walk_lean + 5
+    for action in ("bye", "byebye"):
+        got = measures(action)
+        assert got["hand_height"] > 0.0 and got["right_wrist_waves"] >= 0.7 * data[action]["right_wrist_waves"], action
