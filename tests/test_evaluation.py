@@ -103,7 +103,8 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
     models = tmp_path / "models"
     models.mkdir()
-    shutil.copytree(os.path.join(ROOT, "posegen_core", "models", "default"), models / "bundled")
+    # A dataset-2 model (the bundled one learned both datasets' actions and has its own report).
+    shutil.copytree(os.path.join(ROOT, "models", "bandai2-ipg-long"), models / "bundled")
     data = dataset2_sample_dir
     code = main(["eval", "--models", str(models), "--data", data, "--classifier", CLASSIFIER, "--samples", "100",
                  "--repetitions", "3", "--report", str(tmp_path / "reports"), "--update-cards"])

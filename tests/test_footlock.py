@@ -114,7 +114,7 @@ def test_foot_locked_walks_meet_the_goals(bundled_walks, real_walks):
     share_real, _ = metrics.toe_contact(real_walks, FPS)
     share_before, slide_before = metrics.toe_contact(before, gen.fps)
     share_after, slide_after = metrics.toe_contact(after, gen.fps)
-    assert slide_after <= 0.2 < slide_before, (slide_before, slide_after)
+    assert slide_after <= 0.2 and slide_after < 0.5 * slide_before, (slide_before, slide_after)
     assert share_after >= max(0.6 * share_real, share_before), (share_real, share_before, share_after)
     data_jitter = gen.card["metrics"]["table1"]["data_per_action"]["walk"]["jitter"]
     assert metrics.jitter(after, gen.fps) <= 1.5 * data_jitter
