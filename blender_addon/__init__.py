@@ -545,8 +545,8 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         box.prop(s, "root_motion")
         box.prop(s, "from_current")
         if not s.from_current:
-            box.prop(s, "from_pose")
-        box.prop(s, "to_pose")
+            box.prop(s, "from_pose", text="From")
+        box.prop(s, "to_pose", text="To")
         col.operator(POSEGEN_OT_generate.bl_idname, icon="ARMATURE_DATA")
         obj = context.active_object
         if obj is not None and obj.type == "ARMATURE":
