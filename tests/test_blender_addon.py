@@ -529,6 +529,16 @@ def test_an_armature_of_unknown_bone_names_is_mapped_by_hand_in_the_panel(charac
     assert np.abs(np.asarray(rep["unknown_heads"]) - np.asarray(rep["known_heads"])).max() < 1e-4
 
 
+def test_a_timeline_keys_on_a_character(character_run):
+    """The Character box's Timeline: walk 30 frames then run 30, keyed on the Mixamo-named
+    character as one action, whose hips walk, then run faster."""
+    rep = character_run[0]
+    assert rep["character_timeline"] == [True, ""] and rep["character_timeline_action"] == "walk+run (PoseGen)"
+    hips = np.asarray(rep["character_timeline_hips"])  # Blender's Z-up world, the scene at the model's 20 fps
+    speed = np.linalg.norm(np.diff(hips[:, :2], axis=0), axis=-1) * 20.0
+    assert 0.5 < speed[5:25].mean() < speed[40:].mean(), (speed[5:25].mean(), speed[40:].mean())
+
+
 def test_character_actions_are_kept_and_the_map_is_saved(character_run):
     rep = character_run[0]
     assert rep["metarig_bones"] == 159 and rep["rigify_detect"] == [True, ""]

@@ -196,6 +196,21 @@ report["unknown_heads"] = posed(unknown, frames)[0]
 known = mixamo_character("Known names")  # the same armature with the names Detect knows
 report["known_generate"] = try_op(bpy.ops.posegen.generate_on_character)
 report["known_heads"] = posed(known, frames)[0]
+# Timeline on character (the Character box's Timeline button): walk then run keyed on it.
+timeline_character = mixamo_character("Mixamo timeline")
+settings = scene.posegen
+settings.segments.clear()
+for action, count in (("walk", 30), ("run", 30)):
+    seg = settings.segments.add()
+    seg.action, seg.frames = action, count
+report["character_timeline"] = try_op(bpy.ops.posegen.generate_on_character, timeline=True)
+action = timeline_character.animation_data.action
+report["character_timeline_action"] = action.name if action else None
+hips = timeline_character.pose.bones["mixamorig:Hips"]
+report["character_timeline_hips"] = []
+for f in range(scene.frame_start, scene.frame_start + 60):
+    scene.frame_set(f)
+    report["character_timeline_hips"].append(list(timeline_character.matrix_world @ hips.head))
 select(character)
 
 # A wrong edit of the map names the problem and changes nothing; the map is saved with the file.
