@@ -54,7 +54,14 @@ def unpack_bandai_namco(which: int, shared: str | None = None) -> str:
     with tarfile.open(archive, "r:*") as tar:
         tar.extractall(tmp, filter="data")
     os.makedirs(target, exist_ok=True)
-    os.replace(os.path.join(tmp, f"Bandai-Namco-Research-Motiondataset-{which}"),
-               os.path.join(target, f"Bandai-Namco-Research-Motiondataset-{which}"))
-    os.rmdir(tmp)
+    try:
+        os.replace(os.path.join(tmp, f"Bandai-Namco-Research-Motiondataset-{which}"),
+                   os.path.join(target, f"Bandai-Namco-Research-Motiondataset-{which}"))
+    except OSError:
+        # Another process (a parallel test worker) unpacked it first: keep theirs.
+        if not (os.path.isdir(folder) and os.listdir(folder)):
+            raise
+    import shutil
+
+    shutil.rmtree(tmp, ignore_errors=True)
     return folder

@@ -183,3 +183,26 @@ def test_a_misnamed_clip_in_a_bandai_namco_folder_is_refused_by_name(tmp_path, s
     os.symlink(os.path.join(sample_dir, name), tmp_path / "walk take 2.bvh")
     with pytest.raises(datasets.DatasetError, match="walk take 2.bvh is not named as a Bandai-Namco clip"):
         list(datasets.iter_bandai_namco(tmp_path))
+
+
+def _unpack_dataset_1(cache: str) -> str:
+    os.environ["POSEGEN_CACHE"] = cache
+    from posegen_core import paths
+
+    return paths.unpack_bandai_namco(1)
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_parallel_workers_unpacking_a_dataset_at_once_share_one_copy(tmp_path):
+    """Test workers (or runs) that unpack the same archive at once: each gets the folder, one copy
+    stays, no temporary is left (the second one's rename failed: 'Directory not empty')."""
+    import multiprocessing
+
+    from tests.conftest import require_shared
+
+    require_shared("data", "bandai-namco", "bandai-namco-motiondataset-1.tar.xz")
+    with multiprocessing.get_context("spawn").Pool(3) as pool:
+        folders = pool.map(_unpack_dataset_1, [str(tmp_path)] * 3)
+    assert len(set(folders)) == 1 and len(os.listdir(folders[0])) > 174
+    assert os.listdir(tmp_path) == ["data"]
