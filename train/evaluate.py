@@ -325,8 +325,14 @@ def write_report(report: dict, folder: str, name: str) -> list[str]:
 
     os.makedirs(folder, exist_ok=True)
     json_path, md_path = os.path.join(folder, f"{name}.json"), os.path.join(folder, f"{name}.md")
+    # Model folders inside the repository are written relative to it: no machine's path in a report.
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    portable = {**report, "rows": {
+        k: {**row, "folder": os.path.relpath(row["folder"], root)
+            if row["folder"] and os.path.abspath(row["folder"]).startswith(root + os.sep) else row["folder"]}
+        for k, row in report["rows"].items()}}
     with atomic_write(json_path) as f:
-        f.write((json.dumps(report, indent=2) + "\n").encode())
+        f.write((json.dumps(portable, indent=2) + "\n").encode())
     with atomic_write(md_path) as f:
         f.write((markdown_table(report) + per_action_markdown(report)).encode())
     return [json_path, md_path]
