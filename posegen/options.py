@@ -11,6 +11,8 @@ import dataclasses
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from posegen_core.generator import MAX_FRAMES
+
 # Why foot lock is on by default: a generated walk's toes slide 0.33 m/s unlocked (0.08 locked),
 # and every directed option (paths, speeds, poses) moves the body under its feet; a user who
 # wants the raw samples turns it off (--no-foot-lock, the Foot lock box).
@@ -50,7 +52,6 @@ class Option:
         return value
 
 
-MAX_FRAMES = 10_000  # posegen_core.generator.MAX_FRAMES, without loading the sampler
 
 SAMPLING = (
     Option("action", "str", "walk", "the action to generate (the model's actions are listed below)", "Action"),

@@ -452,8 +452,7 @@ def start_from(motion: Motion, pose: Motion, place: bool = True) -> Motion:
     first frame the pose exactly, blending into the motion over BLEND_S."""
     placed = on_skeleton(motion, pose.rest_offsets)
     if place:
-        placed = turned_and_moved(placed, facing(pose)[0] - facing(placed)[0], placed.root_translation[0, [0, 2]],
-                                  pose.root_translation[0, [0, 2]])
+        placed = _moved_to_pose(placed, pose)
     else:
         pose = _moved_to(pose, placed, 0)
     out = _blended_into(placed, pose, at_start=True)
@@ -551,18 +550,15 @@ class Direction:
         if self.loop and (self.from_pose is not None or self.to_pose is not None):
             raise DirectionError("a loop has no first or last pose of its own: leave out from_pose and to_pose")
 
-    @property
-    def is_plain(self) -> bool:
-        return self == Direction(frames=self.frames)
-
 
 def action_speed(gen, action: str, style: str | None = None, seed: int = 0) -> float:
     """The action's own speed over the ground (m/s): four 3-second samples measured."""
     return float(np.mean([travel_speed(m) for m in gen.generate(action, n=4, frames=60, seed=seed, style=style)]))
 
 
-def planned_frames(gen, action: str, direction: Direction, style: str | None = None, seed: int = 0) -> int:
-    """How many frames the directed motion has."""
+def planned_frames(gen, action: str, direction: Direction, style: str | None = None, seed: int = 0,
+                   path: Path | None = None) -> int:
+    """How many frames the directed motion has (path: the direction's, made once by the caller)."""
     if direction.seconds is not None:
         return max(2, int(round(direction.seconds * gen.fps)))
     if direction.frames is not None:
@@ -572,7 +568,7 @@ def planned_frames(gen, action: str, direction: Direction, style: str | None = N
         if speed < MIN_TRAVEL_M_PER_S:
             raise DirectionError(f"{action} does not travel (its samples move {speed:.2f} m/s over the ground): a path "
                                  "needs a walk, run or other locomotion")
-        return frames_for_path(make_path(direction.path), speed, gen.fps)
+        return frames_for_path(path or make_path(direction.path), speed, gen.fps)
     return 60
 
 
@@ -582,7 +578,8 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     given pose's features, then looped, kept in place, laid on the path and blended into the
     given poses (in that order). Feet are not locked here: the pipeline does that after."""
     direction.check()
-    frames = planned_frames(gen, action, direction, style, seed)
+    path = make_path(direction.path) if direction.path is not None else None
+    frames = planned_frames(gen, action, direction, style, seed, path)
     sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
@@ -591,7 +588,6 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     if to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
         motions = [min(motions[i * draws:(i + 1) * draws], key=lambda m: pose_distance(m, -1, to_pose, 0))
                    for i in range(n)]
-    path = make_path(direction.path) if direction.path is not None else None
     out = []
     for i, m in enumerate(motions):
         if direction.loop:
