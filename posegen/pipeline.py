@@ -160,16 +160,7 @@ def timeline(gen, request: Request, direction: directing.Direction) -> Motion:
     first = directing.pose_features(direction.from_pose) if direction.from_pose is not None else None
     motion = gen.timeline(list(request.segments), seed=request.values["seed"], style=request.values["style"],
                           blend_frames=request.values.get("blend_frames", 10), first_pose=first)
-    if direction.in_place:
-        motion = directing.in_place(motion)
-    if direction.path is not None:
-        motion = directing.follow_path(motion, directing.make_path(direction.path))
-    if direction.from_pose is not None:
-        motion = directing.start_from(motion, direction.from_pose, place=direction.path is None)
-    if direction.to_pose is not None:
-        motion = directing.end_in(motion, direction.to_pose, keep_start=direction.from_pose is not None,
-                                  place=direction.path is None)
-    return motion
+    return directing.directed(motion, direction)
 
 
 def foot_locked(motions: Sequence[Motion], lock: bool) -> list[Motion]:

@@ -590,18 +590,25 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
                    for i in range(n)]
     out = []
     for i, m in enumerate(motions):
-        if direction.loop:
-            m = make_loop(m, frames)
-        if direction.in_place:
-            m = in_place(m)
-        if path is not None:
-            m = follow_path(m, path)
-        if direction.from_pose is not None:
-            m = start_from(m, direction.from_pose, place=path is None)
-        if direction.to_pose is not None:
-            m = end_in(m, direction.to_pose, keep_start=direction.from_pose is not None, place=path is None)
+        m = directed(make_loop(m, frames) if direction.loop else m, direction, path)
         out.append(dataclasses.replace(m, metadata={**m.metadata, "sample": i}))
     return out
+
+
+def directed(motion: Motion, direction: Direction, path: Path | None = None) -> Motion:
+    """A sampled motion (looped already, if asked) kept in place, laid on the path (made from
+    direction.path unless given) and blended into the given poses, in that order."""
+    if path is None and direction.path is not None:
+        path = make_path(direction.path)
+    if direction.in_place:
+        motion = in_place(motion)
+    if path is not None:
+        motion = follow_path(motion, path)
+    if direction.from_pose is not None:
+        motion = start_from(motion, direction.from_pose, place=path is None)
+    if direction.to_pose is not None:
+        motion = end_in(motion, direction.to_pose, keep_start=direction.from_pose is not None, place=path is None)
+    return motion
 
 
 # ------------------------------------------------------------------ root motion
