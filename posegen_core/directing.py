@@ -20,6 +20,8 @@ import numpy as np
 from . import metrics
 from . import rotations as rot
 from .errors import PoseGenError
+from .features import features_to_lie
+from .lie import lie_to_joints
 from .motion import Motion
 from .skeleton import NUM_JOINTS
 
@@ -100,11 +102,12 @@ def turned_and_moved(motion: Motion, yaw: np.ndarray | float, pivot_xz: np.ndarr
     yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), (frames,))
     pivot = np.broadcast_to(np.asarray(pivot_xz, dtype=np.float64), (frames, 2))
     target = np.broadcast_to(np.asarray(target_xz, dtype=np.float64), (frames, 2))
-    root = motion.root_translation.copy()
-    root[:, [0, 2]] = rotate_xz(root[:, [0, 2]] - pivot, yaw) + target
+    # A turn about the vertical and a shift move every joint rigidly: no forward kinematics needed.
+    joints = motion.joints.copy()
+    joints[..., [0, 2]] = rotate_xz(joints[..., [0, 2]] - pivot[:, None], yaw[:, None]) + target[:, None]
     quats = motion.local_quat_wxyz.copy()
     quats[:, 0] = rot.quat_wxyz_multiply(yaw_to_quat_wxyz(yaw), quats[:, 0])
-    return _rebuilt(motion, root, quats)
+    return dataclasses.replace(motion, joints=joints, root_translation=joints[:, 0], local_quat_wxyz=quats)
 
 
 # ------------------------------------------------------------------ paths
@@ -265,9 +268,15 @@ def in_place(motion: Motion) -> Motion:
 
 def _body_frame_pose(motion: Motion) -> np.ndarray:
     """(T, 24, 3) joints relative to the pelvis on the ground, turned so the body faces +Z."""
-    rel = motion.joints - motion.root_translation[:, None, :] * np.array([1.0, 0.0, 1.0])
-    h = facing(motion)
-    xz = rotate_xz(rel[..., [0, 2]], -h[:, None])
+    return joints_to_body_frame(motion.joints)
+
+
+def joints_to_body_frame(joints: np.ndarray) -> np.ndarray:
+    """(..., T, 24, 3) joints -> the same relative to the pelvis on the ground (its x and z),
+    turned so the body faces +Z each frame."""
+    rel = joints - joints[..., :1, :] * np.array([1.0, 0.0, 1.0])
+    h = metrics.heading(joints)
+    xz = rotate_xz(rel[..., [0, 2]], -h[..., None])
     return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
 
 
@@ -389,22 +398,30 @@ def _leg_length(rest_offsets: np.ndarray) -> float:
     return float(lengths[4] + lengths[7])
 
 
-def on_skeleton(motion: Motion, rest_offsets: np.ndarray) -> Motion:
-    """The motion on another skeleton (a given pose's): each bone keeps its world direction,
-    with the new skeleton's lengths; the pelvis's height and travel scale with the legs."""
-    from .skeleton import PARENTS
+def joints_to_skeleton(joints: np.ndarray, from_rest: np.ndarray, to_rest: np.ndarray) -> np.ndarray:
+    """(..., T, 24, 3) joints of a skeleton with rest offsets from_rest -> the same pose on
+    to_rest (24, 3): each bone keeps its world direction, with to_rest's lengths; the pelvis's
+    height and travel scale with the legs."""
+    from .skeleton import LEVELS, PARENTS
 
-    rest = np.asarray(rest_offsets, dtype=np.float64)
-    scale = _leg_length(rest) / max(_leg_length(motion.rest_offsets), 1e-9)
-    j = motion.joints
+    rest = np.asarray(to_rest, dtype=np.float64)
+    scale = _leg_length(rest) / max(_leg_length(np.asarray(from_rest, dtype=np.float64)), 1e-9)
     lengths = np.linalg.norm(rest, axis=-1)
-    out = np.zeros_like(j)
-    out[:, 0] = motion.root_translation * scale
-    for c in range(1, NUM_JOINTS):
-        p = int(PARENTS[c])
-        bone = j[:, c] - j[:, p]
-        out[:, c] = out[:, p] + bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-12) * lengths[c]
-    return Motion.from_joints(out, motion.fps, rest_offsets=rest, action=motion.action, style=motion.style,
+    out = np.zeros_like(joints)
+    out[..., 0, :] = joints[..., 0, :] * scale
+    for level in LEVELS[1:]:
+        parents = PARENTS[level]
+        bone = joints[..., level, :] - joints[..., parents, :]
+        unit = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-12)
+        out[..., level, :] = out[..., parents, :] + unit * lengths[level, None]
+    return out
+
+
+def on_skeleton(motion: Motion, rest_offsets: np.ndarray) -> Motion:
+    """The motion on another skeleton (a given pose's): joints_to_skeleton, then the rig's
+    rotations for it."""
+    return Motion.from_joints(joints_to_skeleton(motion.joints, motion.rest_offsets, rest_offsets), motion.fps,
+                              rest_offsets=rest_offsets, action=motion.action, style=motion.style,
                               metadata=dict(motion.metadata))
 
 
@@ -450,7 +467,7 @@ def start_from(motion: Motion, pose: Motion, place: bool = True) -> Motion:
     the origin) put on the pose's skeleton, where the pose stands and facing where it faces
     (place False: the pose is taken to where the motion starts instead, as on a path), its
     first frame the pose exactly, blending into the motion over BLEND_S."""
-    placed = on_skeleton(motion, pose.rest_offsets)
+    placed = motion if np.allclose(motion.rest_offsets, pose.rest_offsets) else on_skeleton(motion, pose.rest_offsets)
     if place:
         placed = _moved_to_pose(placed, pose)
     else:
@@ -583,11 +600,19 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
-    motions = gen.generate(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)
-    to_pose = direction.to_pose
-    if to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
-        motions = [min(motions[i * draws:(i + 1) * draws], key=lambda m: pose_distance(m, -1, to_pose, 0))
-                   for i in range(n)]
+    feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)
+    if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
+        ends = lie_to_joints(*features_to_lie(feats[:, -1]), np.linalg.norm(gen.rest_offsets, axis=-1))
+        gap = np.linalg.norm(joints_to_body_frame(ends[:, None]) - _body_frame_pose(direction.to_pose)[:1], axis=-1)
+        keep = np.arange(n) * draws + gap.mean(axis=(1, 2)).reshape(n, draws).argmin(axis=1)
+        feats, labels = feats[keep], [labels[k] for k in keep]
+    if direction.from_pose is None:
+        motions = gen.features_to_motions(feats, labels)
+    else:  # straight onto the pose's skeleton: one inverse kinematics, not two
+        rest = direction.from_pose.rest_offsets
+        chain = lie_to_joints(*features_to_lie(feats), np.linalg.norm(gen.rest_offsets, axis=-1))
+        motions = [Motion.from_joints(j, gen.fps, rest_offsets=rest, **label)
+                   for j, label in zip(joints_to_skeleton(chain, gen.rest_offsets, rest), labels)]
     out = []
     for i, m in enumerate(motions):
         m = directed(make_loop(m, frames) if direction.loop else m, direction, path)

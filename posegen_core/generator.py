@@ -375,6 +375,14 @@ class Generator:
         """n Motions of `frames` frames for an action (and style; None: any). first_pose (72,):
         the features of a pose to start from (posegen_core.directing.pose_features; the
         directed generation in directing.generate_directed uses it)."""
+        feats, labels = self.sample(action, n, frames, seed, style, first_pose)
+        return self.features_to_motions(feats, labels)
+
+    def sample(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None,
+               first_pose: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
+        """What generate() turns into Motions: features (n, frames, 72) and one dict of Motion
+        fields per motion (for features_to_motions), so that a caller that keeps only some
+        samples converts only those."""
         frames = self._check_frames(frames)
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise GenerationError(f"n must be a positive integer, got {n!r}")
@@ -382,9 +390,7 @@ class Generator:
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init, first_pose)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
-        return self.features_to_motions(
-            feats, [{"action": action, "style": style, "metadata": {**meta, "sample": i}} for i in range(n)]
-        )
+        return feats, [{"action": action, "style": style, "metadata": {**meta, "sample": i}} for i in range(n)]
 
     def timeline(
         self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10,

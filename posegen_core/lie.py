@@ -32,15 +32,21 @@ def joints_to_lie(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns root_translation (..., 3) and lie (..., 24, 3); lie[..., 0, :] is zero.
     """
     joints = _check_joints(joints)
-    lie = np.zeros_like(joints)
-    for chain in KINEMATIC_CHAINS:
-        world = np.broadcast_to(np.eye(3), joints.shape[:-2] + (3, 3))
-        for parent, child in zip(chain[:-1], chain[1:]):
-            direction = joints[..., child, :] - joints[..., parent, :]
-            swing = rot.rotation_between(np.broadcast_to(RAW_OFFSETS[child], direction.shape), direction)
-            local = np.swapaxes(world, -1, -2) @ swing
-            lie[..., child, :] = rot.so3_log(local)
-            world = swing
+    local = np.zeros(joints.shape[:-2] + (NUM_JOINTS, 3, 3))
+    local[..., :, :, :] = np.eye(3)
+    world = {chain: np.broadcast_to(np.eye(3), joints.shape[:-2] + (1, 3, 3)) for chain in KINEMATIC_CHAINS}
+    # Link k of every chain at once (the chains are independent: each starts from the identity).
+    for k in range(max(len(c) for c in KINEMATIC_CHAINS) - 1):
+        chains = [c for c in KINEMATIC_CHAINS if len(c) > k + 1]
+        parents = np.array([c[k] for c in chains])
+        children = np.array([c[k + 1] for c in chains])
+        direction = joints[..., children, :] - joints[..., parents, :]
+        swing = rot.rotation_between(np.broadcast_to(RAW_OFFSETS[children], direction.shape), direction)
+        before = np.concatenate([world[c] for c in chains], axis=-3)
+        local[..., children, :, :] = np.swapaxes(before, -1, -2) @ swing
+        world.update({c: swing[..., i:i + 1, :, :] for i, c in enumerate(chains)})
+    lie = rot.so3_log(local)
+    lie[..., 0, :] = 0.0
     return joints[..., 0, :].copy(), lie
 
 
