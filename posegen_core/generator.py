@@ -223,10 +223,17 @@ class Generator:
             raise GenerationError(f"frames must be an integer from 1 to {MAX_FRAMES}, got {frames!r}")
         return int(frames)
 
-    @staticmethod
-    def relative_time(frames: int) -> np.ndarray:
-        """(T,) t / (T - 1), the condition's time counter."""
-        return (np.arange(frames, dtype=np.float32) / max(frames - 1, 1)).astype(np.float32)
+    def relative_time(self, frames: int) -> np.ndarray:
+        """(T,) the condition's time counter: t / (T - 1), as in training. Over more than two
+        training windows it runs 0 -> 1 once per window length instead. Stretched over a
+        minute, it advanced 20x slower than the model ever saw it, and a run's strides shrank
+        to 0.6x by the last seconds; as a sawtooth, the model sees the counter it was trained
+        on and keeps its state throughout (restarting from each window's last pose kept the
+        strides too, but every restart turned the walk a little: 20-60 degrees a minute)."""
+        t = np.arange(frames, dtype=np.float32)
+        if frames > 2 * self.trained_frames:
+            return (t % self.trained_frames) / max(self.trained_frames - 1, 1)
+        return t / max(frames - 1, 1)
 
     def condition(self, labels: np.ndarray, frames: int) -> np.ndarray:
         """labels (B, A + S) or (B, T, A + S) -> cond (B, T, A + S + 1)."""
