@@ -17,8 +17,12 @@ from .errors import PoseGenError
 from .motion import Motion
 from .skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 
-# The joints every map must provide; spine3 and the hands may be made up.
+# The joints every character map must provide; spine3 and the hands may be made up.
 OPTIONAL_JOINTS = ("spine3", "left_hand", "right_hand")
+# The joints a clip must provide (with the neck or the head); the rest are inferred from their
+# neighbours when the clip lacks them (_infer_missing) and listed in metadata["retarget"]["inferred"].
+REQUIRED_CLIP_JOINTS = tuple(f"{s}_{j}" for s in ("left", "right")
+                             for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")) + ("pelvis",)
 
 _SIDES = ("left", "right")
 
@@ -137,10 +141,15 @@ def _plain(name: str) -> str:
     return plain.translate(_SEPARATORS)
 
 
-def detect_joint_map(names: Sequence[str], where: str) -> dict[str, str]:
+def detect_joint_map(names: Sequence[str], where: str, parents: Sequence[int] | None = None,
+                     positions: np.ndarray | None = None) -> dict[str, str]:
     """The known map whose required joints are all among `names` (compared without namespace,
-    prefix, separators or case), as {SMPL joint: known name}; errors say which skeleton it
-    looks like and what it lacks, naming `where` (a file, an armature)."""
+    prefix, separators or case), as {SMPL joint: known name}; else, given the tree (`parents`,
+    one index per name, -1 for a root; `positions` (T, J, 3) to choose among spine joints), the
+    joints that the tree and the names' words find
+    (skeleton_roles.structural_map: a skeleton with fewer joints, whose missing ones the
+    retargeting infers). Errors say which skeleton it looks like and what it lacks, naming
+    `where` (a file, an armature)."""
     present = {_plain(n) for n in names}
     missing_by_map = {}
     for name, joint_map in KNOWN_MAPS.items():
@@ -148,6 +157,14 @@ def detect_joint_map(names: Sequence[str], where: str) -> dict[str, str]:
         missing_by_map[name] = [v for v in required if _plain(v) not in present]
         if not missing_by_map[name]:
             return joint_map
+    why = ""
+    if parents is not None:
+        from .skeleton_roles import structural_map
+
+        found, why_not = structural_map(names, parents, positions)
+        if found:
+            return found
+        why = f" ({why_not})"
     closest = min(missing_by_map, key=lambda n: len(missing_by_map[n]))
     missing = missing_by_map[closest]
     if len(missing) <= 5:  # one known skeleton, a few joints short: name them and what looks like them
@@ -158,10 +175,10 @@ def detect_joint_map(names: Sequence[str], where: str) -> dict[str, str]:
             near = difflib.get_close_matches(_plain(m), [_plain(n) for n in names], n=1, cutoff=0.5)
             hints.append(f"{m}" + (f" (closest there: {next(n for n in names if _plain(n) == near[0])!r})"
                                    if near else ""))
-        raise RetargetError(f"{where}: looks like the {closest} skeleton but lacks {', '.join(hints)}; "
+        raise RetargetError(f"{where}: looks like the {closest} skeleton but lacks {', '.join(hints)}{why}; "
                             "pass joint_map={smpl_name: joint_name}")
     raise RetargetError(
-        f"{where}: skeleton not recognised ({len(names)} joints: {', '.join(names[:12])}"
+        f"{where}: skeleton not recognised{why} ({len(names)} joints: {', '.join(names[:12])}"
         f"{', ...' if len(names) > 12 else ''}); known skeletons: {', '.join(KNOWN_MAPS)}; "
         "pass joint_map={smpl_name: joint_name}"
     )
@@ -183,6 +200,44 @@ def resolve_joint_map(joint_map: dict[str, str], names: Sequence[str]) -> dict[s
     names that compare equal: ORG-, then plain, then DEF-)."""
     by_plain = {_plain(n): n for n in sorted(names, key=_rank, reverse=True)}  # the best rank is written last
     return {smpl: by_plain[_plain(v)] for smpl, v in joint_map.items() if _plain(v) in by_plain}
+
+
+# SMPL joint pairs that a rig holds at a fixed distance: its bones, and the children of its two
+# branching joints (the pelvis's and spine3's frames are made of them).
+_RIGID_PAIRS = tuple((JOINT_NAMES[PARENTS[j]], JOINT_NAMES[j]) for j in range(1, len(JOINT_NAMES))) + (
+    ("left_hip", "right_hip"), ("left_hip", "spine1"), ("right_hip", "spine1"),
+    ("left_collar", "right_collar"), ("left_collar", "neck"), ("right_collar", "neck"))
+
+
+def _non_rigidity(clip: PosedClip, joint_map: dict[str, str]) -> float:
+    """How far (file units, the worst over the pairs) the distance between two mapped joints that
+    an SMPL rig keeps apart by a fixed length changes over the clip: 0 when a rig can follow the
+    mapped joints exactly."""
+    by_plain = {_plain(n): i for i, n in enumerate(clip.names)}
+    index = {k: by_plain[_plain(v)] for k, v in joint_map.items() if _plain(v) in by_plain}
+    worst = 0.0
+    for a, b in _RIGID_PAIRS:
+        if a in index and b in index:
+            d = np.linalg.norm(clip.world_positions[:, index[a]] - clip.world_positions[:, index[b]], axis=-1)
+            worst = max(worst, float(np.ptp(d)))
+    return worst
+
+
+def _most_rigid_map(clip: PosedClip, known: dict[str, str]) -> dict[str, str]:
+    """The detected map, or the one the skeleton's tree gives (skeleton_roles.structural_map)
+    when a known naming scheme maps the joints of this file less rigidly (FAIR's Mixamo names
+    with a Spine3 joint where the arms branch, CMU's Neck and Neck1): the map whose joints a
+    rig can follow exactly."""
+    if clip.parents is None or known not in KNOWN_MAPS.values():
+        return known
+    from .skeleton_roles import structural_map
+
+    tree, _ = structural_map(clip.names, clip.parents, clip.world_positions)
+    size = float(np.ptp(clip.world_positions[0], axis=0).max())
+    worst = _non_rigidity(clip, known)
+    if tree and worst > 1e-4 * size and _non_rigidity(clip, tree) < 0.5 * worst:
+        return tree
+    return known
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,15 +320,22 @@ def detect_up(joints: np.ndarray) -> str:
 
 def _fill_coincident(out: np.ndarray, index: dict[str, int]) -> None:
     """Joints mapped to a clip joint that sits on its SMPL parent (CMU's LowerBack, Neck and
-    Shoulders have OFFSET 0) would make zero-length bones: place them between the parent and
+    Shoulders have OFFSET 0), or on its other side's (a Biovision collar at the neck's base),
+    would make zero-length bones or no left-to-right axis: place them between the parent and
     their SMPL child in SMPL's proportions instead; a hand on its wrist is made up later."""
     size = float(np.ptp(out[0], axis=0).max()) or 1.0
-    for j, name in enumerate(JOINT_NAMES):
-        if j == 0 or name not in index:
-            continue
-        parent = PARENTS[j]
-        if np.linalg.norm(out[:, j] - out[:, parent], axis=-1).max() > 1e-6 * size:
-            continue
+
+    def apart(a: int, b: int) -> bool:
+        return bool(np.linalg.norm(out[:, a] - out[:, b], axis=-1).max() > 1e-6 * size)
+
+    def on_mirror(name: str) -> bool:
+        mirror = name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+        return mirror != name and mirror in index and not apart(JOINT_NAMES.index(name), JOINT_NAMES.index(mirror))
+
+    fill = [j for j, name in enumerate(JOINT_NAMES)
+            if j and name in index and (not apart(j, PARENTS[j]) or on_mirror(name))]
+    for j in fill:  # parents before children (JOINT_NAMES is in tree order)
+        name, parent = JOINT_NAMES[j], PARENTS[j]
         children = [c for c in range(len(JOINT_NAMES)) if PARENTS[c] == j]
         if not children:
             del index[name]  # a leaf (hand): made up from the wrist
@@ -281,6 +343,98 @@ def _fill_coincident(out: np.ndarray, index: dict[str, int]) -> None:
         child = children[0]
         own, nxt = np.linalg.norm(DEFAULT_REST_OFFSETS[j]), np.linalg.norm(DEFAULT_REST_OFFSETS[child])
         out[:, j] = out[:, parent] + own / (own + nxt) * (out[:, child] - out[:, parent])
+
+
+def _attach(out: np.ndarray, j: int, frame_joint: int, clip: PosedClip, at: np.ndarray, t: int, base: int) -> None:
+    """Place SMPL joint j at point `at` (file axes) in frame t and carry it with the clip's joint
+    `frame_joint` through the other frames (a point fixed in that joint's frame, as a bone would
+    be): the SMPL bones to and from it keep their length whenever its neighbours move rigidly
+    with that joint. `base` is the SMPL joint whose position is the frame's origin."""
+    rot = clip.world_rotations[:, frame_joint]
+    local = rot[t].T @ (at - out[t, base])
+    out[:, j] = out[:, base] + np.einsum("tij,j->ti", rot, local)
+
+
+# The SMPL chain through the trunk: a joint missing between two found ones is placed evenly
+# between them (spine3 halfway between spine2 and the neck, as the Bandai-Namco skeleton needs).
+_TRUNK = ("pelvis", "spine1", "spine2", "spine3", "neck", "head")
+FOOT_LENGTH_RATIO = float(np.linalg.norm(DEFAULT_REST_OFFSETS[10]) / (np.linalg.norm(DEFAULT_REST_OFFSETS[4])
+                                                                     + np.linalg.norm(DEFAULT_REST_OFFSETS[7])))
+ANKLE_HEIGHT_RATIO = 0.08 / 0.79  # SMPL's ankle above the floor over its leg (hip to ankle)
+
+
+def _infer_missing(out: np.ndarray, index: dict[str, int], clip: PosedClip, up: np.ndarray) -> None:
+    """Make up, in place, the SMPL joints that `index` (SMPL joint -> clip joint) lacks, each
+    carried rigidly by a found joint's frame (_attach): trunk joints between found ones evenly
+    spaced (a head beyond the neck along the spine), collars halfway between spine3 and the
+    upper arm, hands along the forearm's rest direction carried by the wrist (HAND_LENGTH_RATIO),
+    toes ahead of the ankle in the foot's direction at rest (its End Site or child, else the
+    body's forward), down to the floor (the clip's lowest point over all frames) but no
+    further than SMPL's foot proportion allows. `up` is the file's up axis as a vector."""
+    J = {n: k for k, n in enumerate(JOINT_NAMES)}
+    found = [n for n in _TRUNK if n in index]
+    for a, b in zip(found, found[1:]):
+        ia, ib = _TRUNK.index(a), _TRUNK.index(b)
+        for k in range(ia + 1, ib):
+            f = (k - ia) / (ib - ia)
+            at = out[0, J[a]] + f * (out[0, J[b]] - out[0, J[a]])
+            _attach(out, J[_TRUNK[k]], index[a], clip, at, 0, J[a])
+    top = found[-1]
+    for k in range(_TRUNK.index(top) + 1, len(_TRUNK)):  # only the head can be missing above the last found
+        below = found[-2] if len(found) > 1 else "pelvis"
+        at = out[0, J[top]] + 0.5 * (out[0, J[top]] - out[0, J[below]])
+        _attach(out, J[_TRUNK[k]], index[top], clip, at, 0, J[top])
+    for side in _SIDES:
+        collar, shoulder = J[f"{side}_collar"], J[f"{side}_shoulder"]
+        if f"{side}_collar" not in index:
+            at = 0.5 * (out[0, J["spine3"]] + out[0, shoulder])
+            holder = "spine3" if "spine3" in index else found[0]
+            _attach(out, collar, index[holder], clip, at, 0, J["spine3"])
+        if f"{side}_hand" not in index:
+            wrist_i = index[f"{side}_wrist"]
+            wrist, elbow = out[:, J[f"{side}_wrist"]], out[:, J[f"{side}_elbow"]]
+            # Carry the forearm's rest direction through the wrist's own rotation: keeps wrist flex.
+            forearm_rest = _unit(clip.rest_bones[wrist_i])
+            direction = np.einsum("tij,j->ti", clip.world_rotations[:, wrist_i], forearm_rest)
+            length = HAND_LENGTH_RATIO * np.linalg.norm(wrist[0] - elbow[0])
+            out[:, J[f"{side}_hand"]] = wrist + length * direction
+    if "left_foot" in index and "right_foot" in index:
+        return
+    heights = clip.world_positions @ up
+    floor = float(heights.min())
+    leg = float(np.mean([chain_length(out[:1], c) for c in LEG_CHAINS]))
+    lowest_ankle = float(min((out[:, J[f"{s}_ankle"]] @ up).min() for s in _SIDES))
+    if lowest_ankle - floor < 0.02 * leg:  # nothing below the ankles: the floor is an ankle's height lower
+        floor = lowest_ankle - ANKLE_HEIGHT_RATIO * leg
+    foot_length = FOOT_LENGTH_RATIO * leg
+    children = _children(clip)
+    for side in _SIDES:
+        if f"{side}_foot" in index:
+            continue
+        ankle, ankle_i = J[f"{side}_ankle"], index[f"{side}_ankle"]
+        t = int(np.argmin(out[:, ankle] @ up))  # the foot's rest: when its ankle is lowest
+        a = out[t, ankle]
+        direction = None
+        for c in children.get(ankle_i, []):
+            d = clip.world_positions[t, c] - a
+            flat = d - (d @ up) * up
+            if np.linalg.norm(flat) > 0.5 * np.linalg.norm(d) > 0:
+                direction = _unit(flat)
+                break
+        if direction is None:
+            across = out[t, J["left_hip"]] - out[t, J["right_hip"]]
+            direction = _unit(np.cross(across, up))
+        drop = float(np.clip(a @ up - floor, 0.0, 0.9 * foot_length))
+        at = a + np.sqrt(foot_length**2 - drop**2) * direction - drop * up
+        _attach(out, J[f"{side}_foot"], ankle_i, clip, at, t, ankle)
+
+
+def _children(clip: PosedClip) -> dict[int, list[int]]:
+    kids: dict[int, list[int]] = {}
+    for i, p in enumerate(clip.parents or ()):
+        if p >= 0:
+            kids.setdefault(p, []).append(i)
+    return kids
 
 
 def _starts_with_reference_pose(joints: np.ndarray) -> bool:
@@ -318,6 +472,8 @@ class PosedClip:
     rest axes (what its rotation carries along: a BVH's OFFSET, whose rest has no rotation).
     root_placed: whether the clip places its root (a BVH root without position channels does
     not: such a clip is stood on its lowest point).
+    parents: each joint's parent index (-1 for a root), when known: lets a skeleton that no
+    known naming covers be mapped by its tree (detect_joint_map).
     """
 
     path: str
@@ -327,6 +483,7 @@ class PosedClip:
     rest_bones: np.ndarray
     fps: float
     root_placed: bool = True
+    parents: tuple[int, ...] | None = None
 
     @property
     def num_frames(self) -> int:
@@ -338,6 +495,7 @@ def bvh_to_posed_clip(clip: BvhClip) -> PosedClip:
     with its joint), as world transforms."""
     ends = sorted(clip.end_sites)
     names = tuple(clip.names) + tuple(clip.names[j] + END_SITE for j in ends)
+    parents = tuple(int(p) for p in clip.parents) + tuple(ends)
     positions, rotations, bones = clip.world_positions, clip.world_rotations, clip.offsets
     if ends:
         offsets = np.stack([clip.end_sites[j] for j in ends])
@@ -346,7 +504,7 @@ def bvh_to_posed_clip(clip: BvhClip) -> PosedClip:
         rotations = np.concatenate([rotations, clip.world_rotations[:, ends]], axis=1)
         bones = np.concatenate([bones, offsets])
     root_placed = any(c.lower().endswith("position") for c in clip.channels[0])
-    return PosedClip(clip.path, names, positions, rotations, bones, clip.fps, root_placed)
+    return PosedClip(clip.path, names, positions, rotations, bones, clip.fps, root_placed, parents)
 
 
 def to_smpl24_joints(clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
@@ -362,7 +520,8 @@ def retarget_joints(
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0, and what was
     decided on the way ({"joint_map": ..., "scale": metres per unit, "up": file axis,
     "dropped_first_frame": bool, "lifted_to_floor_m": how far a clip whose root has no position
-    channels was raised to stand on its lowest point}).
+    channels was raised to stand on its lowest point, "inferred": the SMPL joints the clip lacks,
+    made up from their neighbours (_infer_missing)}).
 
     joint_map: {SMPL joint: clip joint}, default: the known skeleton whose names the clip has.
     scale: metres per file unit, default guessed from the bone lengths (guess_scale).
@@ -372,7 +531,9 @@ def retarget_joints(
     if isinstance(clip, BvhClip):
         clip = bvh_to_posed_clip(clip)
     names, pos = list(clip.names), clip.world_positions
-    joint_map = detect_joint_map(names, clip.path) if joint_map is None else dict(joint_map)
+    if joint_map is None:
+        joint_map = _most_rigid_map(clip, detect_joint_map(names, clip.path, clip.parents, clip.world_positions))
+    joint_map = dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
         raise RetargetError(f"joint_map names unknown SMPL joints {unknown}; valid: {', '.join(JOINT_NAMES)}")
@@ -387,28 +548,23 @@ def retarget_joints(
         src = joint_map.get(smpl)
         if src is not None and _plain(src) in by_plain:
             index[smpl] = by_plain[_plain(src)]
-        elif smpl not in OPTIONAL_JOINTS:
+        elif smpl in REQUIRED_CLIP_JOINTS:
             raise RetargetError(f"{clip.path}: joint {src or '(unmapped)'!r} for SMPL {smpl} not in the file")
+    if "neck" not in index and "head" not in index:
+        raise RetargetError(f"{clip.path}: the joint map names neither a neck nor a head joint")
     out = np.zeros((clip.num_frames, len(JOINT_NAMES), 3))
     for smpl, i in index.items():
         out[:, JOINT_NAMES.index(smpl)] = pos[:, i]
     _fill_coincident(out, index)
-    if "spine3" not in index:
-        out[:, 9] = 0.5 * (out[:, 6] + out[:, 12])
-    for side in _SIDES:
-        if f"{side}_hand" in index:
-            continue
-        wrist_i = index[f"{side}_wrist"]
-        wrist, elbow = out[:, JOINT_NAMES.index(f"{side}_wrist")], out[:, JOINT_NAMES.index(f"{side}_elbow")]
-        # Carry the forearm's rest direction through the wrist's own rotation: keeps wrist flex.
-        forearm_rest = _unit(clip.rest_bones[wrist_i])
-        direction = np.einsum("tij,j->ti", clip.world_rotations[:, wrist_i], forearm_rest)
-        length = HAND_LENGTH_RATIO * np.linalg.norm(wrist[0] - elbow[0])
-        out[:, JOINT_NAMES.index(f"{side}_hand")] = wrist + length * direction
+    mapped = set(index)
+    file_up = detect_up(out) if up == "auto" else up
+    _infer_missing(out, index, clip, _TO_Y_UP[file_up][1])
+    inferred = [n for n in JOINT_NAMES if n not in mapped]
     dropped = not keep_first_frame and _starts_with_reference_pose(out)
     if dropped:
         out = out[1:]
-    file_up = detect_up(out) if up == "auto" else up
+        if up == "auto":
+            file_up = detect_up(out)
     out = out @ _TO_Y_UP[file_up].T
     if scale is None:
         scale = guess_scale(out)
@@ -419,8 +575,8 @@ def retarget_joints(
         # its lowest point.
         lifted = -float(out[..., 1].min())
         out[..., 1] += lifted
-    named = {smpl: names[i] for smpl, i in index.items()}
-    return out, {"joint_map": named, "scale": float(scale), "up": file_up, "dropped_first_frame": bool(dropped),
+    named = {smpl: names[index[smpl]] for smpl in JOINT_NAMES if smpl in mapped and smpl in index}
+    return out, {"joint_map": named, "inferred": inferred, "scale": float(scale), "up": file_up, "dropped_first_frame": bool(dropped),
                  "lifted_to_floor_m": lifted}
 
 

@@ -50,9 +50,11 @@ def test_common_skeleton_names_through_the_declared_maps(sample_dir, style):
 def test_unknown_skeleton_lists_known_ones_and_explicit_map_works(sample_dir):
     text = open(walk_file(sample_dir)).read()
     clip = bvh.parse(renamed(text, {"Hips": "Pelvis_X"}), "odd.bvh")
-    # One joint short of a known skeleton: the message names it and what in the file looks like it.
+    # One joint short of a known skeleton: by names alone the message names it and what in the
+    # file looks like it; the file's tree finds the pelvis where the legs meet.
     with pytest.raises(retarget.RetargetError, match="looks like the bandai-namco skeleton but lacks Hips"):
-        retarget.to_smpl24(clip)
+        retarget.detect_joint_map(clip.names, clip.path)
+    assert retarget.to_smpl24(clip).metadata["retarget"]["joint_map"]["pelvis"] == "Pelvis_X"
     stranger = bvh.parse(renamed(text, {n: f"bone{i}" for i, n in enumerate(("Hips", "Spine", "Chest", "Neck", "Head",
                                                                                  "Hand_L", "Hand_R"))}), "odd.bvh")
     with pytest.raises(retarget.RetargetError, match="not recognised .*known skeletons: bandai-namco, cmu, cmu-asf, mixamo"):

@@ -235,3 +235,86 @@ def test_vrm_animation_round_trips_through_every_format(ext, tmp_path):
     (back,) = read_motions(out)
     assert back.num_frames == original.num_frames and np.abs(back.joints - original.joints).max() < 1e-4
 
+
+
+BOXING = os.path.join(WILD, "assimp_boxing_excerpt.bvh")
+BOXING_TOELESS = os.path.join(WILD, "assimp_boxing_toeless_excerpt.bvh")
+BOXING_ONE_SPINE = os.path.join(WILD, "assimp_boxing_single_spine_excerpt.bvh")
+XSENS = os.path.join(WILD, "pybvh_xsens_test2.bvh")
+# How far the Motion's mapped joints may land from the file's: 1e-4 m where the file's mapped
+# joints move rigidly as SMPL's rig does; otherwise the file articulates where the rig cannot
+# (CMU's zero-length LowerBack and shoulders, its Neck/Neck1; the boxer's collars turning at the
+# neck's base; FAIR's four spine joints), and the fit's error (metadata "fit_error_m") is what
+# is left, measured here.
+MAPPED_WITHIN = {CMU: 6e-3, CMU_ASF: 1.5e-2, FAIR_JUMP: 1e-3, ROKOKO: 1e-4, POSER: 1e-4, XSENS: 1e-4,
+                 BOXING: 3.1e-2, BOXING_TOELESS: 3.1e-2, BOXING_ONE_SPINE: 3.1e-2}
+
+
+def _file_joints(path: str, m: Motion) -> dict[str, np.ndarray]:
+    """The file's own positions of the joints the Motion maps, in the Motion's axes and metres."""
+    clip = retarget.bvh_to_posed_clip(bvh.read(path))
+    decided = m.metadata["retarget"]
+    raw, _ = retarget.retarget_joints(clip, decided["joint_map"], decided["scale"], decided["up"])
+    if decided["dropped_first_frame"]:
+        raw = raw[1:] if len(raw) > m.num_frames else raw
+    return {name: raw[:, J[name]] for name in decided["joint_map"]}
+
+
+@pytest.mark.parametrize("path", list(MAPPED_WITHIN), ids=[os.path.basename(p)[:-4] for p in MAPPED_WITHIN])
+def test_every_wild_bvh_converts_with_no_option(path):
+    """Upright, human height, feet on the floor at rest, the hips travelling as the file's do,
+    every mapped joint where the file puts it, and what the file lacks listed as inferred."""
+    (m,) = read_motions(path)
+    decided = m.metadata["retarget"]
+    j = m.joints
+    above = j[:, J["head"], 1] - j[:, J["pelvis"], 1]
+    assert above[0] > 0.3 and (above > 0.1).all()  # upright (FAIR's jumper crouches)
+    span = j[:, J["head"], 1] - j[:, :, 1].min(axis=1)
+    assert 1.1 < span[0] and span.max() < 2.0  # human height (head joint above the lowest joint)
+    feet = j[:, [J["left_ankle"], J["right_ankle"], J["left_foot"], J["right_foot"]], 1]
+    if POSER != path:  # the pirouette spins on one toe, its root unplaced: stood on its lowest point
+        assert abs(feet.min(axis=1)[0]) < 0.05 or abs(feet.min()) < 0.05  # on the floor at rest
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all() or path == POSER
+    file = _file_joints(path, m)
+    worst = max(float(np.linalg.norm(j[:, J[n]] - p, axis=-1).max()) for n, p in file.items())
+    assert worst < MAPPED_WITHIN[path]
+    # The hips travel as the file's own do (within 20%), where they travel at all.
+    ours = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=-1).sum()
+    theirs = np.linalg.norm(np.diff(file["pelvis"][:, [0, 2]], axis=0), axis=-1).sum()
+    if theirs > 0.05:
+        assert ours / theirs == pytest.approx(1.0, abs=0.2)
+    assert set(decided["inferred"]) == set(JOINT_NAMES) - set(decided["joint_map"])
+    assert fk_error(m) < 1e-4
+
+
+def test_biovision_skeletons_without_toes_or_with_one_spine_joint_infer_what_they_lack():
+    """assimp's boxer (Biovision names: Collar, Shoulder, Elbow, Wrist, Hip, Knee, Ankle; no
+    known naming scheme covers it), the same capture without its toes, and with one spine
+    joint: mapped by the tree with no option; toes made up ahead of the ankles down to the floor,
+    the spine evenly between the hips and the chest, all listed."""
+    full, toeless, one_spine = (read_motions(p)[0] for p in (BOXING, BOXING_TOELESS, BOXING_ONE_SPINE))
+    assert full.metadata["retarget"]["joint_map"]["left_shoulder"] == "LeftShoulder"
+    assert full.metadata["retarget"]["joint_map"]["left_hip"] == "LeftHip"
+    assert full.metadata["retarget"]["inferred"] == ["spine2"]
+    assert toeless.metadata["retarget"]["inferred"] == ["spine2", "left_foot", "right_foot"]
+    assert one_spine.metadata["retarget"]["inferred"] == ["spine1", "spine2"]
+    for side in ("left", "right"):
+        ankle, toe = J[f"{side}_ankle"], J[f"{side}_foot"]
+        made_up = toeless.joints[:, toe] - toeless.joints[:, ankle]
+        real = full.joints[:, toe] - full.joints[:, ankle]
+        assert made_up[:, 2].mean() > 0.08  # ahead of the ankle (the body faces +Z)
+        assert np.abs(toeless.joints[:, toe, 1].min()) < 0.02  # reaches the floor
+        # within 7 cm of where the capture put the toes (its feet turn out; the made-up ones face forward)
+        assert np.linalg.norm(made_up - real, axis=-1).max() < 0.07
+        np.testing.assert_allclose(np.linalg.norm(made_up, axis=-1), np.linalg.norm(made_up[0]), atol=1e-6)  # a bone
+    np.testing.assert_allclose(toeless.joints[:, :10], full.joints[:, :10], atol=1e-9)  # the rest is unchanged
+
+
+def test_a_skeleton_with_more_spine_joints_than_smpl_maps_the_rigid_ones():
+    """pybvh's Xsens-style test clip (Chest, Chest2, Chest3, Chest4; CRLF line ends; wrists
+    ending in End Sites): the two lower SMPL spine joints go to the file joints that a rig can
+    follow, every mapped joint within 1e-4 m, nothing inferred."""
+    (m,) = read_motions(XSENS)
+    decided = m.metadata["retarget"]
+    assert decided["joint_map"]["spine3"] == "Chest4" and decided["joint_map"]["left_hand"] == "LeftWrist End Site"
+    assert decided["inferred"] == [] and m.metadata["fit_error_m"] < 1e-4
