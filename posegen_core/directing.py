@@ -280,25 +280,30 @@ def joints_to_body_frame(joints: np.ndarray) -> np.ndarray:
     return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
 
 
-def loop_cut(motion: Motion, frames: int, search: float = 0.25) -> tuple[int, int]:
-    """(start, length): the stretch of `motion` whose end flows best into its start, of about
-    `frames` frames (within +-search of it): the pose and the joints' velocities (in the body's
-    own frame) at start and start + length as alike as the motion allows."""
-    pose = _body_frame_pose(motion)
+def loop_cut(joints: np.ndarray, frames: int, search: float = 0.25) -> tuple[int, int]:
+    """(start, length): the stretch of a motion's joints (T, 24, 3) whose end flows best into
+    its start, of about `frames` frames (within +-search of it): the pose and the joints'
+    velocities (in the body's own frame) at start and start + length as alike as the motion
+    allows, and little natural change of velocity at the last frame."""
+    pose = joints_to_body_frame(joints)
     vel = np.diff(pose, axis=0)
     change = np.linalg.norm(np.diff(vel, axis=0), axis=-1).mean(axis=1)  # (T - 2,) how much each frame's velocity changes
     lo, hi = max(2, int(frames * (1 - search))), int(np.ceil(frames * (1 + search)))
     best, best_cost = (0, frames), np.inf
     for length in range(lo, hi + 1):
-        starts = np.arange(1, motion.num_frames - 2 - length)
+        starts = np.arange(1, len(joints) - 2 - length)
         if len(starts) == 0:
             continue
         d_pose = np.linalg.norm(pose[starts] - pose[starts + length], axis=-1).mean(axis=1)
-        d_vel = np.linalg.norm(vel[starts] - vel[starts + length], axis=-1).mean(axis=1) * 3.0
-        # The seam keeps what the closing cannot smooth, the motion's own change of velocity
-        # there: best where it changes little (a wrist at the end of its swing is a bad seam).
-        d_change = (change[starts - 1] + change[starts + length - 1]) * 10.0
-        cost = d_pose + d_vel + d_change + 1e-3 * np.abs(length - frames) / frames
+        d_vel = np.linalg.norm(vel[starts] - vel[starts + length], axis=-1).mean(axis=1) * 6.0
+        # The seam keeps what the closing cannot smooth: the closing gives the last frame's step
+        # into the seam the start's velocity, so the motion's own change of velocity at the last
+        # frame stays (a foot striking the floor there, a wrist at the end of its swing).
+        d_change = change[starts + length - 2] * 40.0
+        # and the step across the seam is the start's own: best where the body moves slowly (a
+        # wave cut mid-swing steps twice its median step there)
+        d_speed = np.linalg.norm(vel[starts], axis=-1).mean(axis=1) * 6.0
+        cost = d_pose + d_vel + d_change + d_speed + 1e-3 * np.abs(length - frames) / frames
         i = int(np.argmin(cost))
         if cost[i] < best_cost:
             best, best_cost = (int(starts[i]), length), float(cost[i])
@@ -309,10 +314,18 @@ def closing_curve(mismatch: np.ndarray, velocity_mismatch: np.ndarray, length: i
     """The correction that closes a loop of `length` frames: c (length, ...) with c = 0 and
     flat at the first frame, and at the frame after the last (the first again) c = -mismatch
     with slope -velocity_mismatch per frame, so that both the value and its velocity flow
-    through the seam (a cubic Hermite in t / length). mismatch, velocity_mismatch (...)."""
-    s = (np.arange(length) / length).reshape((length,) + (1,) * np.ndim(mismatch))
-    d, e = np.asarray(mismatch, dtype=np.float64), np.asarray(velocity_mismatch, dtype=np.float64) * length
-    return (e - 3 * d) * s ** 2 + (2 * d - e) * s ** 3
+    through the seam. The value's part eases in over the whole cycle (smoothstep); the
+    velocity's part is a bump over the cycle's second half:
+    spread over all of it, a velocity mismatch of a few degrees per frame grew into tens of
+    degrees mid-cycle and made a walk loop's legs swing 1.3x wider.
+    mismatch, velocity_mismatch (...)."""
+    shape = (length,) + (1,) * np.ndim(mismatch)
+    s = (np.arange(length) / length).reshape(shape)
+    d, v = np.asarray(mismatch, dtype=np.float64), np.asarray(velocity_mismatch, dtype=np.float64)
+    k = max(2, length // 2)
+    u = np.minimum((length - np.arange(length)) / k, 1.0).reshape(shape)  # 1 -> 0 over the last k frames
+    # Scaled so that the last frame's step into the seam is -v exactly (unscaled: (1 - 1/k)^2 of it).
+    return -d * (3 * s ** 2 - 2 * s ** 3) + v * k * u * (1 - u) ** 2 / (1 - 1 / k) ** 2
 
 
 def make_loop(motion: Motion, frames: int) -> Motion:
@@ -324,7 +337,7 @@ def make_loop(motion: Motion, frames: int) -> Motion:
     remainder goes with the pelvis's rotation, which turns the steps with it. The pelvis
     travels the same straight distance each cycle (metadata loop_travel_m: the (x, z) a game
     engine adds per cycle)."""
-    start, length = loop_cut(motion, frames)
+    start, length = loop_cut(motion.joints, frames)
     end = start + length  # the frame the loop returns to its start at
     q = motion.local_quat_wxyz
     log_delta = lambda a, b: rot.quat_wxyz_to_axis_angle(rot.quat_wxyz_multiply(a, rot.quat_wxyz_conjugate(b)))
@@ -601,8 +614,9 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
     feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)
+    lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
-        ends = lie_to_joints(*features_to_lie(feats[:, -1]), np.linalg.norm(gen.rest_offsets, axis=-1))
+        ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
         gap = np.linalg.norm(joints_to_body_frame(ends[:, None]) - _body_frame_pose(direction.to_pose)[:1], axis=-1)
         keep = np.arange(n) * draws + gap.mean(axis=(1, 2)).reshape(n, draws).argmin(axis=1)
         feats, labels = feats[keep], [labels[k] for k in keep]
@@ -610,7 +624,7 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
         motions = gen.features_to_motions(feats, labels)
     else:  # straight onto the pose's skeleton: one inverse kinematics, not two
         rest = direction.from_pose.rest_offsets
-        chain = lie_to_joints(*features_to_lie(feats), np.linalg.norm(gen.rest_offsets, axis=-1))
+        chain = lie_to_joints(*features_to_lie(feats), lengths)
         motions = [Motion.from_joints(j, gen.fps, rest_offsets=rest, **label)
                    for j, label in zip(joints_to_skeleton(chain, gen.rest_offsets, rest), labels)]
     out = []

@@ -91,15 +91,32 @@ def test_seconds_give_the_length_and_a_minute_of_walking_still_walks():
     assert 0.8 < last[0, :, 0, 1].mean() < 1.0  # upright, not drifting into a crouch
 
 
+def test_a_minute_of_running_keeps_its_strides():
+    runs = generate(action="run", seconds=60.0, count=4, foot_lock=False)
+    joints = np.stack([m.joints for m in runs])
+    first, last = metrics.leg_swing(joints[:, 60:180]), metrics.leg_swing(joints[:, -60:])
+    # With the time counter stretched over the minute (before the sawtooth) this was 0.5-0.6.
+    assert 0.8 < last / first < 1.25, (first, last)
+
+
+def test_closing_curve_closes_value_and_velocity_and_keeps_the_velocity_part_near_the_seam():
+    d, v, length = np.array([0.3, -0.2]), np.array([0.02, 0.05]), 40
+    c = directing.closing_curve(d, v, length)
+    assert np.allclose(c[0], 0) and np.allclose(c[1] - c[0], 0, atol=1e-3)  # flat from nothing at the first frame
+    # At the seam (one frame after the last) the curve is -d, and its last step into it is -v.
+    assert np.allclose(-d - c[-1], -v, atol=1e-3)
+    only_velocity = directing.closing_curve(np.zeros(2), v, length)
+    assert np.allclose(only_velocity[: length // 2], 0)  # the velocity's bump: the cycle's second half only
+
+
 @pytest.mark.parametrize("action", ["walk", "run", "wave-right-hand"])
 def test_a_loop_flows_from_its_last_frame_into_its_first(action):
     for m in generate(action=action, loop=True, count=4, foot_lock=False):
         assert 45 <= m.num_frames <= 75  # near the 60 asked, at a whole cycle
         seam = directing.seam_jumps(m)
-        # The goal is 1.5x the motion's own median change; most cycles stay under it, the worst of
-        # these four per action reach 1.5-1.7x where a sample speeds up or changes its swing
-        # within the cycle (docs/directed.md). A cut that is no loop jumps over 3x (below).
-        assert seam["position"] < 1.75 and seam["velocity"] < 1.75, seam
+        # The goal: 1.5x the motion's own median change (16 cycles per action in
+        # benchmarks/bench_directed.py). A cut that is no loop jumps over 3x (below).
+        assert seam["position"] < 1.5 and seam["velocity"] < 1.5, seam
     # Cut anywhere else, the same motion jumps: the measure can fail.
     (raw,) = generate(action="walk", frames=47, foot_lock=False)
     assert directing.seam_jumps(raw)["position"] > 3
