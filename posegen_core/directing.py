@@ -454,10 +454,14 @@ def _blended_into(motion: Motion, pose: Motion, at_start: bool, blend_frames: in
     the pelvis's place over the ground shifted by the difference fading out, so a travelling
     motion keeps its speed)."""
     i = 0 if at_start else -1
-    if blend_frames is None:  # a pose far from the motion's blends in for longer, so no joint hurries
-        rel = lambda j: j - j[:1]
-        far = float(np.linalg.norm(rel(pose.joints[0]) - rel(motion.joints[i]), axis=-1).max())
-        blend_frames = max(int(round(BLEND_S * motion.fps)), int(np.ceil(1.5 * far * motion.fps / BLEND_SPEED)))
+    if blend_frames is None:
+        # A pose far from where the motion is over the blend (a wave raising its hand at once
+        # from a walking pose) blends in for longer, so that no joint hurries.
+        base = int(round(BLEND_S * motion.fps))
+        near = motion.joints[:base] if at_start else motion.joints[-base:]
+        rel = lambda j: j - j[..., :1, :]
+        far = float(np.linalg.norm(rel(pose.joints[:1]) - rel(near), axis=-1).max())
+        blend_frames = max(base, int(np.ceil(1.5 * far * motion.fps / BLEND_SPEED)))
     w = _blend_weights(motion.num_frames, motion.fps, at_start, blend_frames)
     q = motion.local_quat_wxyz
     held = np.broadcast_to(pose.local_quat_wxyz[0], q.shape)
