@@ -219,6 +219,14 @@ def check_target(obj) -> None:
         raise CharacterError(f"{obj.name!r} is a PoseGen rig; Generate keys it directly (clear 'On selected rig' for new rigs)")
 
 
+def armature_to_world(obj) -> np.ndarray:
+    """(4, 4) the armature's space -> PoseGen's world (Y-up metres): the object's placement,
+    turn and scale (its parents' included), then Blender's Z-up turned to Y-up."""
+    to_world = np.eye(4)
+    to_world[:3, :3] = rig_mod.Y_UP_TO_Z_UP.T
+    return to_world @ np.array(obj.matrix_world)
+
+
 def motion_of_character(context, obj, frames: list[int] | None = None) -> Motion:
     """The armature's current animation as a Motion in PoseGen's world (its placement, units
     and rest pose included): every scene frame of its action's range (or the given frames),
@@ -243,9 +251,6 @@ def motion_of_character(context, obj, frames: list[int] | None = None) -> Motion
                 posed[i, mapped] = [np.array(pb.matrix) for pb in bones]
     finally:
         scene.frame_set(current)
-    to_world = np.eye(4)
-    to_world[:3, :3] = rig_mod.Y_UP_TO_Z_UP.T
-    to_world = to_world @ np.array(obj.matrix_world)
     fps = scene.render.fps / scene.render.fps_base
-    return character_to_motion(skeleton, bone_map, posed, to_world, fps,
+    return character_to_motion(skeleton, bone_map, posed, armature_to_world(obj), fps,
                                action=action.get("posegen_action") or action.name)

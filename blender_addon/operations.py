@@ -230,10 +230,31 @@ def generate_on_character_steps(context, obj, request: pipeline.Request, fps: fl
     from . import character
 
     character.check_target(obj)
+    request = _on_character_ground(obj, request)
     (motion,) = pipeline.generate(pipeline.Request({**request.values, "count": 1}, request.model, request.segments))
     name = "+".join(a for a, _ in request.segments) if request.segments else request.values["action"]
     message = yield from _key_on_character(context, obj, motion, f"{name} (PoseGen)", fps)
     return message + _thinned(context, [obj], key_every)
+
+
+def _on_character_ground(obj, request: pipeline.Request) -> pipeline.Request:
+    """The request with its path (scene ground points) and speed where the motion must go for
+    the character, wherever it stands, however it is turned and scaled and whatever its legs'
+    length, to walk the path in the scene (posegen_core.character.world_ground_to_motion)."""
+    from posegen_core.character import world_ground_to_motion
+
+    from . import character
+
+    v = request.values
+    if v.get("path") is None:
+        return request
+    path = pipeline.read_waypoints(v["path"]) if isinstance(v["path"], str) else np.asarray(v["path"], np.float64)
+    points, metres = world_ground_to_motion(path, character.skeleton_of(obj), character.bone_map_of(obj),
+                                            pipeline.generator(request.model).rest_offsets,
+                                            character.armature_to_world(obj))
+    speed = v.get("speed")
+    return pipeline.Request({**v, "path": points, "speed": None if speed is None else speed / metres},
+                            request.model, request.segments)
 
 
 def motion_file_on_character_steps(context, obj, path: str, fps: float | None = None, own_rate: bool = False,

@@ -259,10 +259,7 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     # The pelvis: over the floor, the motion's root travel scaled by the legs and turned into the
     # skeleton's space; up, as high as puts the character's feet where the motion's are.
     pelvis = index["pelvis"]
-    legs = np.zeros((1, len(JOINT_NAMES), 3))
-    for joint in {j for chain in LEG_CHAINS for j in chain}:
-        legs[0, _J[joint]] = skeleton.heads[index[joint]]
-    scale = sum(chain_length(legs, c) for c in LEG_CHAINS) / sum(chain_length(bind[None], c) for c in LEG_CHAINS)
+    scale = leg_scale(skeleton, index, motion.rest_offsets)
     travel = motion.root_translation - bind[0]
     travel[:, 1] = 0.0
     up = to_sk[:, 1] / np.linalg.norm(to_sk[:, 1])
@@ -280,6 +277,35 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     lift = scale * foot_clearance(motion) - lowest  # (T,) the pelvis up from its rest
     location = (travel @ to_sk.T * scale + lift[:, None] * up) @ rest[pelvis]  # into the pelvis bone's rest axes
     return quats, location
+
+
+def leg_scale(skeleton: Skeleton, index: dict[str, int], rest_offsets: np.ndarray) -> float:
+    """The character's legs (skeleton units) per metre of a motion's legs with rest_offsets:
+    the scale retarget_motion gives the pelvis's travel. index: check_bone_map's."""
+    legs = np.zeros((1, len(JOINT_NAMES), 3))
+    for joint in {j for chain in LEG_CHAINS for j in chain}:
+        legs[0, _J[joint]] = skeleton.heads[index[joint]]
+    bind = rest_joint_positions(rest_offsets)[None]
+    return sum(chain_length(legs, c) for c in LEG_CHAINS) / sum(chain_length(bind, c) for c in LEG_CHAINS)
+
+
+def world_ground_to_motion(points_xz: np.ndarray, skeleton: Skeleton, bone_map: dict[str, str],
+                           rest_offsets: np.ndarray, to_world: np.ndarray) -> tuple[np.ndarray, float]:
+    """Where a motion (of rest_offsets, pelvis starting over the origin) must go for
+    retarget_motion to put the character's pelvis over the given ground points of the scene:
+    points_xz (K, 2) in PoseGen's world (Y-up metres) -> (K, 2) in the motion's, and the
+    world's metres per metre of the motion (a speed along the path divides by it). to_world
+    (4, 4): armature space -> PoseGen's world, as character_to_motion takes it. The character
+    stands upright in the world (its up is the world's)."""
+    index = check_bone_map(skeleton, bone_map)
+    to_world = np.asarray(to_world, np.float64)
+    to_sk = character_frame(skeleton, bone_map)
+    scale = leg_scale(skeleton, index, rest_offsets)
+    points = np.asarray(points_xz, np.float64)
+    world = np.stack([points[:, 0], np.zeros(len(points)), points[:, 1]], axis=1)
+    armature = (world - to_world[:3, 3]) @ np.linalg.inv(to_world[:3, :3]).T
+    travel = (armature - skeleton.heads[index["pelvis"]]) @ to_sk / scale  # the inverse of retarget_motion's pelvis
+    return travel[:, [0, 2]], float(scale * np.cbrt(abs(np.linalg.det(to_world[:3, :3]))))
 
 
 BLENDER_ROTATION_MODES = ("QUATERNION", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE")

@@ -14,6 +14,7 @@ from posegen_core.character import (
     posed_heads,
     posed_matrices,
     retarget_motion,
+    world_ground_to_motion,
 )
 from posegen_core.generator import Generator
 from posegen_core.kinematics import rest_joint_positions
@@ -102,6 +103,30 @@ def test_root_travel_scales_with_the_legs(walk):
     _, loc_small = retarget_motion(walk, small, detect_bone_map(small), Z_UP)
     _, loc_large = retarget_motion(walk, large, detect_bone_map(large), Z_UP)
     assert np.allclose(loc_large, 1.5 * loc_small)
+
+
+def test_a_path_in_the_scene_maps_to_where_the_motion_must_walk(walk):
+    """The character (150 units per metre of the motion's legs, in an armature scaled to 0.01,
+    turned 90 degrees and moved) walks the scene's ground points when the motion walks the
+    points world_ground_to_motion gives: its pelvis lands on them, and 1.5 m of the scene is a
+    metre of the motion."""
+    skeleton = character(walk, scale=150.0)
+    bone_map = detect_bone_map(skeleton)
+    turn = rot.axis_angle_to_matrix(np.array([0.0, np.pi / 2, 0.0]))
+    to_world = np.eye(4)
+    to_world[:3, :3] = turn @ Z_UP.T * 0.01
+    to_world[:3, 3] = [3.0, 0.0, -2.0]
+    points = np.array([[3.0, -2.0], [3.5, 1.0], [6.0, 2.0], [4.0, 4.0]])
+    ground, metres = world_ground_to_motion(points, skeleton, bone_map, walk.rest_offsets, to_world)
+    assert metres == pytest.approx(1.5)
+    root = np.repeat(walk.root_translation[:1], len(points), axis=0)
+    root[:, [0, 2]] = ground
+    moved = type(walk).from_rotations(root, walk.local_quat_wxyz[:len(points)], walk.rest_offsets, walk.fps)
+    _, location = retarget_motion(moved, skeleton, bone_map)
+    pelvis = check_bone_map(skeleton, bone_map)["pelvis"]
+    armature = skeleton.heads[pelvis] + location @ skeleton.rest[pelvis].T
+    world = armature @ to_world[:3, :3].T + to_world[:3, 3]
+    assert np.abs(world[:, [0, 2]] - points).max() < 1e-9
 
 
 def _z_up_units_to_world(skeleton, motion, scale=120.0):

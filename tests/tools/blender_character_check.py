@@ -288,6 +288,29 @@ obj.matrix_world = turns["z"]
 report["turned"]["rigify_z"] = [try_op(bpy.ops.posegen.generate_on_character), character_report(obj),
                                 [list(r) for r in turns["z"]]]
 
+# A curve in the scene as the path of a character that stands elsewhere, turned and scaled (an
+# FBX armature, its object turned 90 degrees about Z, 1.6x, moved): its hips walk the curve
+# where Blender draws it, and the curve's length at the character's own stride.
+curve_data = bpy.data.curves.new("Character path", "CURVE")
+curve_data.dimensions = "3D"
+spline = curve_data.splines.new("POLY")
+spline.points.add(2)
+for point, co in zip(spline.points, [(0.0, 0.0, 0.0, 1.0), (0.0, 3.0, 0.0, 1.0), (3.0, 3.0, 0.0, 1.0)]):
+    point.co = co
+path_curve = bpy.data.objects.new("Character path", curve_data)
+scene.collection.objects.link(path_curve)
+path_curve.location = (1.0, -1.0, 0.0)
+walker = mixamo_character("Mixamo on a path", Matrix.Translation((-2.0, 4.0, 0.0)) @ Matrix.Rotation(math.radians(90), 4, "Z")
+                          @ Matrix.Scale(1.6, 4) @ FBX_TURN)
+s.action, s.path_curve, s.seconds = "walk", path_curve, 0.0
+report["path_character"] = try_op(bpy.ops.posegen.generate_on_character)
+first, last = (int(round(f)) for f in walker.animation_data.action.frame_range)
+report["path_character_hips"] = []
+for f in range(first, last + 1):
+    scene.frame_set(f)
+    report["path_character_hips"].append(list(walker.matrix_world @ walker.pose.bones["mixamorig:Hips"].head))
+s.path_curve = None
+
 # An animator's own action, keyed in Euler (and axis-angle, and quaternion on one bone) on
 # every bone, then Generate on character: the bones keep their rotation modes, the walk is
 # keyed in them, and the earlier action, unmuted on its NLA track, plays as it did.
