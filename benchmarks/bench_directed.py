@@ -1,7 +1,9 @@
-"""Directed motion (posegen_core.directing through posegen.pipeline) with the bundled model,
-measured against the issue's goals: paths, long motions, loops, given poses, and what the
-options cost beside plain generate(). The data's measures come from the model's training
-windows (../shared, cached by train.data), so this needs the train extra and the data.
+"""Directed motion (posegen_core.directing through posegen.pipeline) with the bundled model:
+what the options cost beside plain generate(), then the goals' measures of
+posegen/evaluate_directed.py (paths, long motions, loops, given poses; `posegen eval
+--protocol directed` writes those alone as a report). The data's measures come from the
+model's training windows (../shared, cached by train.data), so this needs the train extra and
+the data.
 
     python -m benchmarks.run directed
 """
@@ -13,163 +15,9 @@ import numpy as np
 
 from benchmarks.timing import best_of
 
-SEEDS = 8
-PATHS = {
-    "straight 8 m": [[0.0, 0.0], [0.0, 8.0]],
-    "S-curve": [[0.0, 0.0], [1.0, 2.0], [-1.0, 4.0], [1.0, 6.0], [0.0, 8.0]],
-    "90-degree corner": [[0.0, 0.0], [0.0, 4.0], [4.0, 4.0]],
-    "circle r 1.5 m": [[1.5 * np.sin(a), 1.5 - 1.5 * np.cos(a)] for a in np.linspace(0.0, 2 * np.pi, 65)],
-}
-
-
-def _row(name: str, value: float, unit: str, baseline: str = "-", baseline_value: float | None = None,
-         goal: str = "-") -> dict:
-    ratio = value / baseline_value if baseline_value else None
-    return {"benchmark": name, "value": value, "unit": unit, "baseline": baseline, "baseline_value": baseline_value,
-            "ratio": ratio, "goal": goal}
-
-
-def _data(gen):
-    """{action: measures of its training windows}, and each action's 99th percentile of joint speed."""
-    from posegen.train import data as data_mod
-    from posegen.train import monitor
-
-    spec = gen.card["training"]["settings"]["data"]
-    windows = data_mod.load_or_build(spec, log=None, min_clips=gen.card["training"]["settings"].get("min_clips", 1))
-    train = windows.subset("train")
-    measures = monitor.window_measures(windows, train, list(gen.actions))
-    speed_p99, pelvis = {}, {}
-    for a, action in enumerate(windows.actions):
-        j = windows.joints[train[windows.action[train] == a]][:300]
-        speed_p99[action] = float(np.percentile(np.linalg.norm(np.diff(j, axis=1), axis=-1) * windows.fps, 99))
-        pelvis[action] = float(j[:, :, 0, 1].mean())
-    return measures, speed_p99, pelvis
-
-
-def _path_rows(gen, data) -> list[dict]:
-    from posegen import pipeline
-    from posegen_core import directing, metrics
-
-    rows = []
-    for action in [a for a in ("walk", "run") if a in gen.actions]:
-        for name, waypoints in PATHS.items():
-            path = directing.make_path(waypoints)
-            mean_d, max_d, end_d, face, swing, steps, slide = [], [], [], [], [], [], []
-            for seed in range(SEEDS):
-                (m,) = pipeline.generate(pipeline.Request.make(action=action, path=np.array(waypoints), seed=seed))
-                d = path.distance_to(m.root_translation[:, [0, 2]])
-                mean_d.append(d.mean())
-                max_d.append(d.max())
-                end_d.append(np.linalg.norm(m.root_translation[-1, [0, 2]] - path.points[-1]))
-                _, tangent = path.at(directing.travel(m)[1] * path.length / directing.travel(m)[1][-1])
-                face.append(np.degrees(np.abs(np.angle(np.exp(1j * (directing.facing(m) - tangent))))).mean())
-                windows = _windows(m.joints)
-                swing.append(metrics.leg_swing(windows))
-                steps.append(metrics.steps_per_window(windows))
-                slide.append(metrics.foot_skating(m.joints[None], m.fps))
-            ref = data[action]
-            rows += [
-                _row(f"path {action}, {name}: pelvis to path, mean / max over {SEEDS} seeds", float(np.mean(mean_d) * 100),
-                     "cm", "the worst seed's max (cm)", float(np.max(max_d) * 100), "mean <= 5, max <= 15"),
-                _row(f"path {action}, {name}: end reached", float(np.max(end_d) * 100), "cm", goal="<= 10"),
-                _row(f"path {action}, {name}: facing off the tangent, mean", float(np.mean(face)), "deg", goal="<= 15"),
-                _row(f"path {action}, {name}: leg swing", float(np.mean(swing)), "m", "data", ref["leg_swing"], "0.7-1.3x"),
-                _row(f"path {action}, {name}: steps / 3 s", float(np.mean(steps)), "", "data", ref["steps"], "0.7-1.3x"),
-                _row(f"path {action}, {name}: foot skating (foot lock on)", float(np.mean(slide)), "m/s", "data",
-                     ref["foot_skating"], "<= 1x"),
-            ]
-    return rows
-
-
-def _duration_rows(gen, data, pelvis) -> list[dict]:
-    from posegen import pipeline
-    from posegen_core import directing, metrics
-
-    rows = []
-    for action in [a for a in ("walk", "run") if a in gen.actions]:
-        motions = pipeline.generate(pipeline.Request.make(action=action, seconds=60.0, count=SEEDS, foot_lock=False))
-        last = np.stack([m.joints[-60:] for m in motions])
-        ref = data[action]
-        turn = [abs(np.degrees(directing.facing(m)[-1] - directing.facing(m)[0])) for m in motions]
-        rows += [
-            _row(f"60 s {action}: leg swing, last 3 s", metrics.leg_swing(last), "m", "data", ref["leg_swing"], "0.7-1.3x"),
-            _row(f"60 s {action}: steps, last 3 s", metrics.steps_per_window(last), "", "data", ref["steps"], "0.7-1.3x"),
-            _row(f"60 s {action}: pelvis height, last 3 s", float(last[:, :, 0, 1].mean()), "m", "data", pelvis[action],
-                 "0.7-1.3x"),
-            _row(f"60 s {action}: turn over 60 s, worst of {SEEDS}", float(np.max(turn)), "deg",
-                 goal="< 45 (walk)" if action == "walk" else "-"),
-        ]
-    return rows
-
-
-def _loop_rows(gen, data) -> list[dict]:
-    from posegen import pipeline
-    from posegen_core import directing, metrics
-
-    rows = []
-    for action, in_place in [(a, p) for a in ("walk", "run", "wave-right-hand") if a in gen.actions for p in (False, True)]:
-        motions = pipeline.generate(pipeline.Request.make(action=action, loop=True, in_place=in_place, count=SEEDS,
-                                                          foot_lock=False))
-        seams = [directing.seam_jumps(m) for m in motions]
-        label = f"loop {action}{' in place' if in_place else ''}"
-        rows += [_row(f"{label}: seam jump in position, worst of {SEEDS}", max(s["position"] for s in seams),
-                      "x median step", goal="<= 1.5"),
-                 _row(f"{label}: seam jump in velocity, worst of {SEEDS}", max(s["velocity"] for s in seams),
-                      "x median change", goal="<= 1.5")]
-        if not in_place:
-            windows = np.concatenate([_windows(_played(m, 5)) for m in motions])
-            rows.append(_row(f"{label}: played 5 times, leg swing", metrics.leg_swing(windows), "m", "data",
-                             data[action]["leg_swing"], "0.7-1.3x"))
-    return rows
-
-
-def _windows(joints: np.ndarray, frames: int = 60) -> np.ndarray:
-    """(T, 24, 3) -> (T // frames, frames, 24, 3): the measures' 3-second windows."""
-    return joints[: (len(joints) // frames) * frames].reshape(-1, frames, 24, 3)
-
-
-def _played(motion, times: int) -> np.ndarray:
-    """(T * times, 24, 3) the loop played `times` times, each cycle moved on by its travel."""
-    shift = np.zeros(3)
-    shift[[0, 2]] = motion.metadata["loop_travel_m"]
-    return np.concatenate([motion.joints + k * shift for k in range(times)])
-
-
-def _pose_rows(gen, speed_p99) -> list[dict]:
-    from posegen.exporters.formats import read_motions
-
-    from posegen import pipeline
-
-    wild = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "data", "wild")
-    source = os.path.join(wild, "cmu_07_01_walk_excerpt.bvh")
-    clip = read_motions(source)[0]
-    rows = []
-    for action in [a for a in ("walk", "wave-right-hand") if a in gen.actions]:
-        first_err, last_err, pop_start, pop_end = [], [], [], []
-        for seed in range(SEEDS):
-            (m,) = pipeline.generate(pipeline.Request.make(action=action, seed=seed, from_pose=f"{source}:-1",
-                                                           to_pose=f"{source}:0", foot_lock=False))
-            rel = lambda j: j - j[0]
-            first_err.append(np.linalg.norm(rel(m.joints[0]) - rel(clip.joints[-1]), axis=-1).max())
-            last_err.append(np.linalg.norm(rel(m.joints[-1]) - rel(clip.joints[0]), axis=-1).max())
-            speed = np.linalg.norm(np.diff(m.joints, axis=0), axis=-1).max(axis=1) * m.fps
-            pop_start.append(speed[:10].max())
-            pop_end.append(speed[-10:].max())
-        rows += [
-            _row(f"{action} from and to CMU walk poses: first frame, worst joint of {SEEDS}", float(np.max(first_err) * 100),
-                 "cm", goal="<= 1"),
-            _row(f"{action} from and to CMU walk poses: last frame, worst joint", float(np.max(last_err) * 100), "cm",
-                 goal="<= 2"),
-            _row(f"{action}: fastest joint in the 10 frames after the given pose", float(np.max(pop_start)), "m/s",
-                 "data's 99th percentile", speed_p99[action], "<= 1x"),
-            _row(f"{action}: fastest joint in the 10 frames before the given pose", float(np.max(pop_end)), "m/s",
-                 "data's 99th percentile", speed_p99[action], "<= 1x"),
-        ]
-    return rows
-
 
 def _timing_rows(gen) -> list[dict]:
-    from posegen import pipeline
+    from posegen import evaluate_directed, pipeline
 
     wild = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "data", "wild")
     # The pose as a front end holds it once read (Blender's current pose, a file read once).
@@ -179,21 +27,18 @@ def _timing_rows(gen) -> list[dict]:
     cases: dict[str, dict[str, object]] = {
         "path (4 m straight, 60 frames)": {"path": np.array([[0.0, 0.0], [0.0, 4.0]]), "seconds": 3.0},
         "loop (about 60 frames)": {"loop": True}, "from and to a given pose": {"from_pose": pose, "to_pose": pose}}
-    rows = [_row("generate() one 60-frame Motion", plain * 1000, "ms", goal="<= 20 ms")]
+    rows = [evaluate_directed.row("generate() one 60-frame Motion", plain * 1000, "ms", goal="<= 20 ms")]
     for name, extra in cases.items():
         values = {**base, **extra}
         if "seconds" in values:
             values.pop("frames")
         t = best_of(lambda v=values: pipeline.generate(pipeline.Request.make(**v)), repeats=10)
-        rows.append(_row(f"directed generate, {name}", t * 1000, "ms", "generate() one 60-frame Motion", plain * 1000,
-                         "<= 2x"))
+        rows.append(evaluate_directed.row(f"directed generate, {name}", t * 1000, "ms",
+                                          "generate() one 60-frame Motion", plain * 1000, "<= 2x"))
     return rows
 
 
 def run() -> list[dict]:
-    from posegen import pipeline
+    from posegen import evaluate_directed, pipeline
 
-    gen = pipeline.generator()
-    data, speed_p99, pelvis = _data(gen)
-    return (_timing_rows(gen) + _path_rows(gen, data) + _duration_rows(gen, data, pelvis) + _loop_rows(gen, data)
-            + _pose_rows(gen, speed_p99))
+    return _timing_rows(pipeline.generator()) + evaluate_directed.measure()

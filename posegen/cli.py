@@ -170,6 +170,15 @@ def _cmd_eval(args) -> int:
             classifier = os.path.join(models_dir(), "classifier-bandai")
         report = evaluate.evaluate_bandai(args.models or models_dir(), classifier, data=data_name, samples=args.samples,
                                           repetitions=args.repetitions, seed=args.seed, labels=args.labels)
+    elif args.protocol == "directed":
+        from posegen import evaluate_directed
+
+        model = args.models  # one model folder; default the bundled model
+        rows = evaluate_directed.measure(model)
+        for p in evaluate_directed.write_report(rows, args.report, model, args.invocation):
+            print(p)
+        print(evaluate_directed.markdown_table(rows), end="")
+        return 0
     elif args.protocol == "humanact12":
         if not args.data:
             raise evaluate.EvaluationError("--protocol humanact12 needs --data PATH (a HumanAct12 folder or humanact12poses.pkl)")
@@ -180,7 +189,7 @@ def _cmd_eval(args) -> int:
         report = evaluate.evaluate_humanact12(args.data, clf, args.models, samples=args.samples,
                                               repetitions=args.repetitions, seed=args.seed, labels=args.labels)
     else:
-        raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12")
+        raise evaluate.EvaluationError(f"unknown protocol {args.protocol!r}; valid: bandai, humanact12, directed")
     report["command"] = args.invocation
     suffix = "" if args.labels == "uniform" else f"-{args.labels}-labels"
     both = "-both-datasets" if args.protocol == "bandai" and data_name == "bandai" else ""
@@ -387,9 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="the paper's Table 1 (Action2Motion's protocol) for every model in a folder")
     ev.add_argument("--models", default=None,
-                    help="folder of model folders (bandai: default models/; humanact12: default none, ground truth only)")
+                    help="folder of model folders (bandai: default models/; humanact12: default none, ground truth "
+                         "only); directed: one model folder (default the bundled model)")
     ev.add_argument("--report", default="reports", help="folder for the JSON and Markdown report")
-    ev.add_argument("--protocol", default="bandai", help="bandai (our data and classifier) or humanact12")
+    ev.add_argument("--protocol", default="bandai",
+                    help="bandai (Table 1 on our data and classifier), humanact12, or directed (paths, long motions, "
+                         "loops and given poses against their goals)")
     ev.add_argument("--data", default=None, help="bandai: dataset (default bandai2); humanact12: its folder or .pkl")
     ev.add_argument("--classifier", default=DEFAULT_CLASSIFIER,
                     help="classifier folder (humanact12: default the released one in ../shared)")

@@ -249,3 +249,22 @@ def test_cli_root_motion_writes_a_root_bone_in_bvh_and_glb(tmp_path):
     assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - m.joints).max() < 1e-4
     assert np.abs(clip.world_positions[:, clip.index("root")]).max() < 1e-9  # in place: the root only turns
     assert np.abs(pipeline.read(str(tmp_path / "walk.glb"))[0].joints - m.joints).max() < 1e-4  # root node and all
+
+
+def test_eval_directed_reports_every_measure_against_its_goal(dataset2_sample_dir, tmp_path):
+    """`posegen eval --protocol directed`'s measures (here two seeds per row, the data's measures
+    from the sample's dataset-2 clips): every kind of row, the paths and seams within their goals,
+    and a report written."""
+    from posegen import evaluate_directed
+
+    rows = evaluate_directed.measure(data=dataset2_sample_dir, seeds=2)
+    by_name = {r["benchmark"]: r for r in rows}
+    for kind in ("path walk, circle r 1.5 m", "path run, 90-degree corner", "60 s run", "loop walk in place",
+                 "wave-right-hand from and to CMU walk poses"):
+        assert any(name.startswith(kind) for name in by_name), kind
+    assert by_name["path walk, 90-degree corner: pelvis to path, mean / max over 2 seeds"]["value"] < 5
+    assert all(r["value"] < 1.5 for r in rows if "seam jump" in r["benchmark"])
+    assert all(r["ratio"] is None or r["ratio"] > 0 for r in rows)  # every data measure found
+    json_path, md_path = evaluate_directed.write_report(rows, str(tmp_path), None, "posegen eval --protocol directed", 2)
+    assert json.load(open(json_path))["rows"] == json.loads(json.dumps(rows))
+    assert open(md_path).read().count("\n| ") == len(rows) + 1  # a line per row, and the rule
