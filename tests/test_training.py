@@ -309,3 +309,20 @@ def test_training_on_a_folder_of_your_own_bvh_files_monitors_and_exports(tmp_pat
 
     (m,) = Generator.load(str(out / "model")).generate("jacks", frames=20)
     assert m.num_frames == 20 and np.isfinite(m.joints).all()
+
+
+def test_planted_steps_count_only_feet_that_move_where_the_datas_stand():
+    import torch
+    from posegen.train.trainer import FOOT_JOINTS, planted_steps
+
+    target = torch.zeros(2, 10, 24, 3)
+    target[1, :, :, 0] = torch.arange(10.0)[:, None] * 0.05  # the second sequence walks: nothing planted
+    still = torch.zeros_like(target)
+    sliding = still.clone()
+    sliding[:, :, list(FOOT_JOINTS), 2] = torch.arange(10.0)[None, :, None] * 0.01
+    assert planted_steps(still, target).item() == 0.0
+    # 4 feet x 9 steps of 1 cm, squared, over the first sequence only: mean over 2 x 4 feet x 9 steps, x 9
+    assert planted_steps(sliding, target).item() == pytest.approx(0.01 ** 2 / 2 * 9)
+    moving_arms = still.clone()
+    moving_arms[:, :, 20, 0] = torch.arange(10.0)[None] * 0.1
+    assert planted_steps(moving_arms, target).item() == 0.0

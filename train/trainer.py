@@ -49,6 +49,8 @@ class TrainConfig:
                                    # (Action2Motion's trainer); "frame": a coin per frame
     detach_feedback: bool = False  # cut the gradient through fed-back outputs (Action2Motion keeps it)
     lambda_vel: float = 1.0        # weight of the joint-velocity MSE (against jitter in free running)
+    lambda_contact: float = 0.0    # weight of the planted feet's steps (against feet that slide or shuffle
+                                   # where the data's stand still)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -167,16 +169,35 @@ def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainCon
     return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
 
 
+# The ankles and feet; a target foot moving less than PLANTED_STEP_M in a frame stands.
+FOOT_JOINTS = (7, 8, 10, 11)
+PLANTED_STEP_M = 0.005
+
+
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     """(total, mse, kl, kl_f, mse_vel): Action2Motion's loss (MSE on joints after forward
-    kinematics, prior KL), the IPG's L_f and the MSE of the joints' frame-to-frame steps."""
+    kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps and, with
+    lambda_contact, the squared steps of the feet where the data's stand (planted_steps)."""
     feats, cond, target, lengths, eps, own = batch
     pred, kl, kl_f = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback)
     joints = features_to_joints(pred, lengths)
     frames = feats.shape[1]
     mse = (joints - target).pow(2).mean() * frames  # summed over frames, as Action2Motion
     mse_vel = (joints.diff(dim=1) - target.diff(dim=1)).pow(2).mean() * (frames - 1)
-    return mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel, mse, kl, kl_f, mse_vel
+    total = mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel
+    if cfg.lambda_contact:
+        total = total + cfg.lambda_contact * planted_steps(joints, target)
+    return total, mse, kl, kl_f, mse_vel
+
+
+def planted_steps(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Squared horizontal steps (m^2, summed over frames, mean over sequences and feet) of the
+    predicted feet in the frames where the target's stand (step under PLANTED_STEP_M).
+    joints, target (B, T, 24, 3)."""
+    feet = list(FOOT_JOINTS)
+    step = joints[:, :, feet].diff(dim=1)[..., [0, 2]]
+    planted = (target[:, :, feet].diff(dim=1)[..., [0, 2]].norm(dim=-1) < PLANTED_STEP_M).float()
+    return (step.pow(2).sum(-1) * planted).mean() * (joints.shape[1] - 1)
 
 
 def _progress(it: int, total: int, started: float, first: int, msg: str) -> None:
