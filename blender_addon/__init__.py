@@ -36,7 +36,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
 
 import posegen.options as options  # noqa: E402
 
-from . import operations, props  # noqa: E402
+from . import fbx_io, operations, props  # noqa: E402
 
 # Blender keeps only references to dynamic enum strings: hold the lists here.
 _ITEMS: dict[str, list] = {}
@@ -325,7 +325,7 @@ class POSEGEN_OT_import_motion_file(bpy.types.Operator, ImportHelper):
     bl_idname = "posegen.import_motion_file"
     bl_label = "Motion file onto character"
 
-    filter_glob: StringProperty(default="*.bvh;*.glb;*.vrm;*.vrma;*.npz", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.bvh;*.glb;*.vrm;*.vrma;*.fbx;*.npz", options={"HIDDEN"})
 
     @classmethod
     def poll(cls, context):
@@ -400,8 +400,6 @@ class POSEGEN_OT_segment_remove(bpy.types.Operator):
 class _ExportOperator(bpy.types.Operator, ExportHelper):
     bl_options = {"REGISTER", "PRESET"}
 
-    naming: EnumProperty(name="Joint names", items=[("smpl", "SMPL", ""), ("mixamo", "Mixamo", "")])
-
     @classmethod
     def poll(cls, context):
         return context.active_object is not None
@@ -417,6 +415,24 @@ class _ExportOperator(bpy.types.Operator, ExportHelper):
             return {"CANCELLED"}
         self.report({"INFO"}, f"wrote {path}")
         return {"FINISHED"}
+
+
+props.declare(_ExportOperator, options.EXPORT)  # naming, as the batch script's --naming
+
+
+class POSEGEN_OT_export_fbx(_ExportOperator):
+    """Export the selected armatures (PoseGen rigs, with a root bone where generated with root motion,
+    or characters) and their animation as FBX for game engines, through Blender's FBX exporter: baked
+    on every frame, deform bones only, no leaf bones, Y-up"""
+    bl_idname = "posegen.export_fbx"
+    bl_label = "Export PoseGen FBX"
+
+    filename_ext = ".fbx"
+    filter_glob: StringProperty(default="*.fbx", options={"HIDDEN"})
+
+    def write(self, context, path):
+        chosen = [o for o in context.selected_objects if o.type == "ARMATURE"] or [context.active_object]
+        return fbx_io.export_fbx(context, chosen, bpy.path.ensure_ext(path, ".fbx"), naming=self.naming)
 
 
 class POSEGEN_OT_export_bvh(_ExportOperator):
@@ -500,6 +516,7 @@ def _import_menu(self, context):
 def _export_menu(self, context):
     self.layout.operator(POSEGEN_OT_export_bvh.bl_idname, text="PoseGen motion (.bvh)")
     self.layout.operator(POSEGEN_OT_export_glb.bl_idname, text="PoseGen motion (.glb)")
+    self.layout.operator(POSEGEN_OT_export_fbx.bl_idname, text="PoseGen motion (.fbx)")
     self.layout.operator(POSEGEN_OT_export_vrma.bl_idname, text="PoseGen VRM animation (.vrma)")
     self.layout.operator(POSEGEN_OT_export_guides.bl_idname, text="PoseGen pose guides (folder)")
 
@@ -582,6 +599,7 @@ class POSEGEN_PT_panel(bpy.types.Panel):
         row = box.row()
         row.operator(POSEGEN_OT_export_bvh.bl_idname, text="BVH")
         row.operator(POSEGEN_OT_export_glb.bl_idname, text="GLB")
+        row.operator(POSEGEN_OT_export_fbx.bl_idname, text="FBX")
         row.operator(POSEGEN_OT_export_vrma.bl_idname, text="VRMA")
         box.operator(POSEGEN_OT_export_guides.bl_idname, text="Pose guides")
 
@@ -591,7 +609,8 @@ CLASSES = (POSEGEN_PG_bone_pair, POSEGEN_PG_segment, POSEGEN_PG_settings, POSEGE
            POSEGEN_OT_import_motion_file,
            POSEGEN_UL_bone_map, POSEGEN_OT_interpolate,
            POSEGEN_OT_timeline, POSEGEN_OT_segment_add, POSEGEN_OT_segment_remove, POSEGEN_OT_export_bvh,
-           POSEGEN_OT_export_glb, POSEGEN_OT_export_vrma, POSEGEN_OT_export_guides, POSEGEN_UL_segments, POSEGEN_PT_panel)
+           POSEGEN_OT_export_glb, POSEGEN_OT_export_fbx, POSEGEN_OT_export_vrma, POSEGEN_OT_export_guides, POSEGEN_UL_segments,
+           POSEGEN_PT_panel)
 
 
 def register():

@@ -7,8 +7,10 @@ The generation flags are posegen generate's (posegen.options: --seconds, --path,
 --in-place, --from-pose, --to-pose, --foot-lock/--no-foot-lock, ...), with the same defaults.
 
 Builds one keyed PoseGen rig per sample (as the panel's Generate does), then writes each
-rig's motion as BVH (PoseGen's writer), all of them as one GLB, pose guides (openpose, with
-the command line's --guide-* flags) and the scene as a .blend.
+rig's motion as BVH (PoseGen's writer), all of them as one GLB and as one FBX (Blender's own
+exporter, as game engines take it: baked on every frame, deform bones only, no leaf bones, a
+root bone with --root-motion, bones named by --naming), pose guides (openpose, with the
+command line's --guide-* flags) and the scene as a .blend.
 Prints one progress line per step; bad flags print one error line and exit with status 2.
 """
 from __future__ import annotations
@@ -18,7 +20,8 @@ import os
 import sys
 import time
 
-FORMATS = ("glb", "bvh", "openpose", "blend")
+FORMATS = ("glb", "bvh", "fbx", "openpose", "blend")
+BLENDER_FORMATS = ("fbx", "blend")  # written from the scene by Blender itself
 
 
 def _import_addon():
@@ -30,7 +33,8 @@ def _import_addon():
     package = os.path.basename(here)
     import importlib
 
-    return importlib.import_module(package + ".operations"), importlib.import_module(package + ".rig")
+    return (importlib.import_module(package + ".operations"), importlib.import_module(package + ".rig"),
+            importlib.import_module(package + ".fbx_io"))
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -40,7 +44,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     import posegen.options as options
 
     p = argparse.ArgumentParser(prog="blender -b -P blender_addon/batch.py --", description=__doc__.split("\n\n")[0])
-    options.add_arguments(p, options.GENERATE)  # the generation options, as posegen generate declares them
+    options.add_arguments(p, options.GENERATE + options.EXPORT)  # as posegen generate declares them
     p.add_argument("--fps", type=float, default=0, help="scene frame rate (0: the model's)")
     p.add_argument("--model", default=None, help="model folder (default: the bundled model)")
     p.add_argument("--body", action="store_true", help="add the skinned body mesh to each rig and to the GLB")
@@ -60,8 +64,8 @@ def main(argv: list[str]) -> int:
         return 2
     import bpy
 
-    operations, rig = _import_addon()
-    from posegen.exporters.formats import write_motions
+    operations, rig, fbx_io = _import_addon()
+    from posegen.exporters.formats import BvhOptions, write_motions
     from posegen.exporters.guide_args import guide_options
 
     import posegen.options as options
@@ -82,8 +86,11 @@ def main(argv: list[str]) -> int:
         rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
         motions = [rig.motion_from_rig(o) for o in rigs]
         stem = args.action + (f"_{args.style}" if args.style else "")
-        for path in write_motions(motions, args.out, stem, [f for f in formats if f != "blend"], body=args.body,
-                                  guides=guides):
+        for path in write_motions(motions, args.out, stem, [f for f in formats if f not in BLENDER_FORMATS],
+                                  bvh=BvhOptions(naming=args.naming), body=args.body, guides=guides):
+            print(f"[posegen] {path}", flush=True)
+        if "fbx" in formats:  # every rig (and its body) in one file, through Blender's exporter
+            path = fbx_io.export_fbx(context, rigs, os.path.join(args.out, f"{stem}.fbx"), naming=args.naming)
             print(f"[posegen] {path}", flush=True)
         if "blend" in formats:
             path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from posegen.options import Option
 
@@ -15,6 +15,9 @@ def blender_property(option: Option):
     common = {"name": option.label, "description": option.help}
     if option.kind == "bool":
         return BoolProperty(default=option.default, **common)
+    if option.choices:
+        return EnumProperty(items=[(c, c.upper() if len(c) <= 4 else c.capitalize(), "") for c in option.choices],
+                            default=option.default, **common)
     limits = {k: v for k, v in (("min", option.minimum), ("max", option.maximum)) if v is not None}
     if option.kind == "int":
         return IntProperty(default=option.blender_default, **{k: int(v) for k, v in limits.items()}, **common)

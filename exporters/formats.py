@@ -13,10 +13,12 @@ from posegen_core.retarget import RetargetOptions
 
 from .openpose import GuideOptions
 
-# npz and bvh: one file per motion; glb: one file holding every motion; openpose: one folder
-# of pose guides per motion (keypoint JSON, DWPose images, optionally a video and body maps).
-FORMATS = ("npz", "bvh", "glb", "vrma", "openpose")
-FILE_EXTENSIONS = (".npz", ".bvh", ".glb", ".vrma")  # what convert writes
+# npz and bvh: one file per motion; glb and fbx: one file holding every motion (fbx through
+# Blender: exporters/fbx.py); openpose: one folder of pose guides per motion (keypoint JSON,
+# DWPose images, optionally a video and body maps).
+FORMATS = ("npz", "bvh", "glb", "fbx", "vrma", "openpose")
+ONE_FILE = ("glb", "fbx")  # formats whose one file holds every motion
+FILE_EXTENSIONS = (".npz", ".bvh", ".glb", ".fbx", ".vrma")  # what convert writes
 READ_EXTENSIONS = FILE_EXTENSIONS + (".vrm",)  # and reads: VRM avatars and animations are glb files
 
 
@@ -44,8 +46,8 @@ def output_paths(out_dir: str, stem: str, formats: Sequence[str], count: int, pr
     """The paths write_motions writes for `count` motions, in order (folders for openpose)."""
     paths = []
     for fmt in formats:
-        if fmt == "glb":
-            paths.append(os.path.join(out_dir, f"{stem}.glb"))
+        if fmt in ONE_FILE:
+            paths.append(os.path.join(out_dir, f"{stem}.{fmt}"))
         else:
             suffix = {"npz": ".npz", "bvh": ".bvh", "vrma": ".vrma", "openpose": "_openpose"}[fmt]
             paths += [os.path.join(out_dir, f"{stem}_{i:03d}{suffix}") for i in range(count)]
@@ -154,6 +156,10 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
     paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
     check_outputs(paths)
     check_bvh_options(bvh.order, bvh.units, bvh.naming)
+    if "fbx" in formats:
+        from . import fbx
+
+        fbx.check_available()  # no Blender: one line, before anything is written
     with _Claim(out_dir, stem):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(manifest_path(out_dir, stem))  # the set is about to change
@@ -161,6 +167,11 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
         for fmt in formats:
             if fmt == "glb":
                 write_glb(motions, next(targets), body=body, naming=bvh.naming)
+                continue
+            if fmt == "fbx":
+                from .fbx import write_fbx
+
+                write_fbx(motions, next(targets), naming=bvh.naming)
                 continue
             for m in motions:
                 path = next(targets)
@@ -188,8 +199,8 @@ def check_extension(path: str, valid: tuple[str, ...] = FILE_EXTENSIONS) -> str:
 
 
 def read_motions(path: str, options: RetargetOptions | None = None) -> list[Motion]:
-    """The motions in a .npz, .bvh or .glb (.vrm, .vrma) file (a .bvh or .glb of any skeleton
-    the retargeting knows; `options` for it)."""
+    """The motions in a .npz, .bvh, .glb (.vrm, .vrma) or .fbx file (a .bvh, .glb or .fbx of
+    any skeleton the retargeting knows; `options` for it; .fbx through Blender)."""
     ext = check_extension(path, READ_EXTENSIONS)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path}")
@@ -199,14 +210,18 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
         from posegen_core import bvh
 
         return [(options or RetargetOptions()).apply(bvh.read(path))]
+    if ext == ".fbx":
+        from .fbx import read_fbx
+
+        return read_fbx(path, options)
     from .gltf_reader import read_glb
 
     return read_glb(path, options)
 
 
 def write_file(motions: Sequence[Motion], dst: str, bvh: BvhOptions = BvhOptions(), body: bool = True) -> list[str]:
-    """Write motions into one file by its extension (.npz, .bvh, .glb, .vrma): a .glb holds
-    every motion; into .npz, .bvh or .vrma several motions go to DST_000.ext, DST_001.ext, ...
+    """Write motions into one file by its extension (.npz, .bvh, .glb, .fbx, .vrma): a .glb or
+    .fbx holds every motion; into .npz, .bvh or .vrma several motions go to DST_000.ext, DST_001.ext, ...
     with DST.manifest.json. Returns the paths written."""
     ext = check_extension(dst)
     folder = os.path.dirname(os.path.abspath(dst))
@@ -215,6 +230,10 @@ def write_file(motions: Sequence[Motion], dst: str, bvh: BvhOptions = BvhOptions
         from .gltf import write_glb
 
         return [write_glb(motions, dst, body=body, naming=bvh.naming)]
+    if ext == ".fbx":
+        from .fbx import write_fbx
+
+        return [write_fbx(motions, dst, naming=bvh.naming)]
     if len(motions) > 1:
         return write_motions(motions, folder, stem, [ext[1:]], bvh=bvh, body=body)
     from .bvh import write_bvh

@@ -23,7 +23,8 @@ FOOT_LOCK_DEFAULT = True
 class Option:
     """One option. kind: "bool", "int", "float", "str" or "file" (a path, with an optional
     :FRAME for poses). default None (numbers, files): unset; the panel shows it as 0 or empty.
-    label: the panel's name for it; minimum/maximum: the range of a number."""
+    label: the panel's name for it; minimum/maximum: the range of a number; choices: the
+    values a "str" option takes (a menu in the panel)."""
 
     name: str
     kind: str
@@ -33,6 +34,7 @@ class Option:
     minimum: float | None = None
     maximum: float | None = None
     metavar: str | None = None
+    choices: tuple[str, ...] | None = None
 
     @property
     def flag(self) -> str:
@@ -87,7 +89,13 @@ GENERATE = SAMPLING + LENGTH + DIRECTION
 # A timeline's segments carry their own lengths; the rest of the directed options apply to it whole.
 TIMELINE = SAMPLING[1:] + (Option("blend_frames", "int", 10, "frames over which each action blends in from the pose "
                                   "the one before ends in", "Blend frames", minimum=0, maximum=120),) + DIRECTION
-_BY_NAME = {o.name: o for o in GENERATE + TIMELINE}
+# How files name the joints: the batch script's flag and the panel's export operators' menu
+# (exporters.bvh.NAMINGS lists the same names).
+EXPORT = (
+    Option("naming", "str", "smpl", "joint (bone) names in BVH, glTF and FBX: SMPL's or Mixamo's", "Joint names",
+           choices=("smpl", "mixamo")),
+)
+_BY_NAME = {o.name: o for o in GENERATE + TIMELINE + EXPORT}
 
 
 def option(name: str) -> Option:
@@ -113,7 +121,7 @@ def add_arguments(parser, options: Sequence[Option], skip: Iterable[str] = ()) -
                                 help=o.help + (" (default: on)" if o.default else " (default: off)"))
         else:
             parser.add_argument(o.flag, type=types[o.kind], default=o.default, help=o.help + default_note,
-                                metavar=o.metavar)
+                                metavar=o.metavar, choices=o.choices)
 
 
 def values_of(namespace, options: Sequence[Option]) -> dict[str, Any]:

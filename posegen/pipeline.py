@@ -190,5 +190,8 @@ def convert(src: str, dst: str, bvh=None, body: bool = True, retarget=None, foot
     read, feet pinned if asked, written. bvh: exporters.formats.BvhOptions."""
     from posegen.exporters.formats import BvhOptions, check_extension, write_file
 
-    check_extension(dst)  # before the input is read: a bad target costs nothing
+    if check_extension(dst) == ".fbx":  # before the input is read: a bad target costs nothing
+        from posegen.exporters import fbx
+
+        fbx.check_available()
     return write_file(read(src, retarget, foot_lock), dst, bvh or BvhOptions(), body)

@@ -392,7 +392,7 @@ def test_pose_guide_folder(tmp_path, monkeypatch):
 
 def test_formats_and_convert_round_trip(tmp_path, sample_dir):
     assert parse_formats("bvh, GLB,bvh") == ["bvh", "glb"]
-    with pytest.raises(FormatError, match="valid: npz, bvh, glb, vrma, openpose"):
+    with pytest.raises(FormatError, match="valid: npz, bvh, glb, fbx, vrma, openpose"):
         parse_formats("bvh,fbx")
     src = os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")  # Bandai-Namco skeleton
     (glb,) = convert(src, str(tmp_path / "walk.glb"))
@@ -426,6 +426,6 @@ def test_cli_generate_every_format_and_errors(tmp_path, capsys):
     assert bvh.read(str(out / "wave-right-hand_001.bvh")).names[0] == "mixamorig:Hips"
     assert Image.open(out / "wave-right-hand_000_openpose" / "dwpose" / "frame_000011.png").size == (320, 240)
     assert main(["generate", "--action", "walk", "--format", "bvh,gif", "--out", str(tmp_path / "none")]) == 2
-    assert "valid: npz, bvh, glb, vrma, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    assert "valid: npz, bvh, glb, fbx, vrma, openpose" in capsys.readouterr().err and not (tmp_path / "none").exists()
     assert main(["convert", str(tmp_path / "missing.bvh"), str(tmp_path / "x.glb")]) == 2
     assert "no such file" in capsys.readouterr().err
