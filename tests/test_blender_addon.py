@@ -377,7 +377,7 @@ def test_batch_under_the_bpy_module_with_the_same_flags(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     assert "Blender 5.0" in r.stdout
     _check_batch_output(str(out), 2, 24)
-    for bad, message in ((["--frames", "0"], "frames must be"), (["--format", "fbx"], "unknown format"),
+    for bad, message in ((["--frames", "0"], "frames must be"), (["--format", "fbz"], "unknown format"),
                          (["--out", str(out / "walk.glb")], "")):
         r = subprocess.run([sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), "--action", "walk", "--out",
                             str(tmp_path / "bad"), *bad], capture_output=True, text=True, timeout=600)
