@@ -33,6 +33,7 @@ bl_info = {
 import bpy  # noqa: E402
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
 from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
+from posegen.exporters import guide_presets  # noqa: E402
 
 import posegen.options as options  # noqa: E402
 
@@ -496,11 +497,30 @@ class POSEGEN_OT_export_guides(_ExportOperator):
     normal: BoolProperty(name="Normal", default=False)
     semantic_map: BoolProperty(name="Body parts", default=False)
     mask: BoolProperty(name="Mask", default=False)
+    # The presets and alignments as the --guide-preset / --guide-align flags declare them
+    # (exporters/guide_presets.py): a preset sets the size, frame rate, layout and alignment.
+    preset: EnumProperty(name="Preset", description=guide_presets.PRESET_HELP,
+                         items=[("NONE", "General layout", "PoseGen's own layout, the size above")]
+                         + [(p.name, p.model, p.files) for p in guide_presets.PRESETS.values()])
+    align: EnumProperty(name="Alignment", description=guide_presets.ALIGN_HELP,
+                        items=[("PRESET", "The preset's", "")] + [(a, a.capitalize(), "") for a in guide_presets.ALIGNMENTS])
+    reference_pose: StringProperty(name="Reference pose", subtype="FILE_PATH",
+                                   description="the OpenPose/DWPose JSON of the reference image (--guide-reference)")
+    reference_image: StringProperty(name="Reference image", subtype="FILE_PATH",
+                                    description=guide_presets.REFERENCE_IMAGE_HELP)
 
     def write(self, context, path):
         from posegen.exporters.openpose import GuideOptions
 
         maps = tuple(m for m in ("depth", "normal", "semantic_map", "mask") if getattr(self, m))
+        if self.preset != "NONE":
+            options = GuideOptions(camera="fixed" if self.camera == "SCENE" else self.camera, preset=self.preset,
+                                   align=None if self.align == "PRESET" else self.align,
+                                   reference_pose=bpy.path.abspath(self.reference_pose) if self.reference_pose else None,
+                                   reference_image=bpy.path.abspath(self.reference_image) if self.reference_image else None)
+            if self.camera == "SCENE":
+                self.report({"INFO"}, "guide presets fit a camera to the model's canvas (the scene camera is not used)")
+            return operations.export_guides(context, context.active_object, path, options)
         scene_camera = self.camera == "SCENE" and context.scene.camera is not None
         if self.camera == "SCENE" and not scene_camera:  # no camera in the scene: one fitted to the motion
             self.report({"INFO"}, "the scene has no camera: the guides use one fitted to the motion")

@@ -6,6 +6,7 @@ import argparse
 
 from posegen_core.errors import PoseGenError
 
+from .guide_presets import ALIGN_HELP, ALIGNMENTS, PRESET_HELP, PRESET_NAMES, REFERENCE_IMAGE_HELP
 from .openpose import BODY_MAPS, CAMERA_MODES, GuideOptions, Reference
 
 
@@ -25,6 +26,9 @@ def add_guide_arguments(parser: argparse.ArgumentParser) -> None:
                        help="align the first frame to the person in this box of the reference image (--guide-size)")
     guide.add_argument("--guide-reference", default=None, metavar="POSE.json",
                        help="align the first frame to the person in this OpenPose/DWPose JSON of the reference image")
+    guide.add_argument("--guide-preset", default=None, choices=PRESET_NAMES, help=PRESET_HELP)
+    guide.add_argument("--guide-align", default=None, choices=ALIGNMENTS, help=ALIGN_HELP)
+    guide.add_argument("--guide-reference-image", default=None, metavar="IMAGE", help=REFERENCE_IMAGE_HELP)
 
 
 def _numbers(flag: str, text: str, count: int, sep: str) -> list[float]:
@@ -40,6 +44,21 @@ def _numbers(flag: str, text: str, count: int, sep: str) -> list[float]:
 
 def guide_options(args: argparse.Namespace) -> GuideOptions:
     """GuideOptions from the flags of add_guide_arguments; bad values raise PoseGenError."""
+    preset = getattr(args, "guide_preset", None)
+    if preset is not None:
+        if args.guide_box:
+            raise PoseGenError("with --guide-preset the reference is its pose: --guide-reference POSE.json "
+                               "(--guide-box is for the general layout)")
+        if args.guide_reference:  # read now, so a bad file stops before any work
+            from .guide_presets import ReferencePose
+
+            ReferencePose.from_json(args.guide_reference)
+        return GuideOptions(fov_deg=args.guide_fov, camera=args.guide_camera, orbit_degrees=args.guide_orbit,
+                            fps=args.guide_fps, preset=preset, align=args.guide_align,
+                            reference_pose=args.guide_reference, reference_image=args.guide_reference_image)
+    if getattr(args, "guide_align", None) or getattr(args, "guide_reference_image", None):
+        raise PoseGenError("--guide-align and --guide-reference-image go with --guide-preset; valid presets: "
+                           + ", ".join(PRESET_NAMES))
     width, height = (int(v) for v in _numbers("--guide-size", args.guide_size, 2, "x"))
     maps = BODY_MAPS if args.guide_maps == "all" else tuple(m.strip() for m in args.guide_maps.split(",") if m.strip())
     reference = None

@@ -309,7 +309,10 @@ class GuideOptions:
     """What write_pose_guides writes. width, height: the canvas (a reference's size replaces
     it); fov_deg: the fitted camera's field of view; camera: one of CAMERA_MODES
     (orbit_degrees for "orbit"); fps: resample the motion first (None: its own); video: an
-    H.264 dwpose.mp4 beside the images; maps: any of BODY_MAPS; reference: align to it."""
+    H.264 dwpose.mp4 beside the images; maps: any of BODY_MAPS; reference: align to it.
+    preset: a model's layout instead (guide_presets.PRESETS: its size and frame rate replace
+    width, height and fps), aligned by `align` (None: the preset's) to `reference_pose` (an
+    OpenPose JSON path), with `reference_image` copied where the model reads it."""
 
     width: int = 512
     height: int = 512
@@ -320,8 +323,19 @@ class GuideOptions:
     video: bool = False
     maps: tuple[str, ...] = ()
     reference: Reference | None = None
+    preset: str | None = None
+    align: str | None = None
+    reference_pose: str | None = None
+    reference_image: str | None = None
 
     def __post_init__(self) -> None:
+        if self.preset is not None or self.align is not None:
+            from .guide_presets import check_options
+
+            if self.preset is None:
+                raise PoseGuideError("--guide-align chooses a preset's alignment; give --guide-preset too "
+                                     "(without one, --guide-reference aligns the box)")
+            check_options(self)
         width, height = self.canvas
         if not _sides_ok(width, height) or not 1 <= self.fov_deg < 180:
             raise PoseGuideError(f"pose guides need sides of 1 to {MAX_GUIDE_SIDE} pixels and a field of view of "
@@ -356,8 +370,17 @@ def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = Guide
     options.video dwpose.mp4; with options.maps depth/, normal/, semantic_map/, mask/ images
     of the body; and camera.json (each frame's camera). The folder appears complete or not
     at all (built beside it, then renamed). `cameras` (one per frame, after any resampling)
-    replace the options' camera track and reference. Returns the folder."""
+    replace the options' camera track and reference. With options.preset, the layout of
+    that model instead (guide_presets.write_preset_guides). Returns the folder."""
     from .png import write_png
+
+    if options.preset is not None:
+        from .guide_presets import write_preset_guides
+
+        if cameras is not None:
+            raise PoseGuideError("guide presets fit their own camera to the model's canvas; "
+                                 "leave the scene camera out or the preset off")
+        return write_preset_guides(motion, folder, options)
     from .pose_drawing import draw_dwpose_body
 
     if options.fps is not None:

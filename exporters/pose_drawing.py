@@ -29,6 +29,11 @@ DWPOSE_COLOURS = ((255, 0, 0), (255, 85, 0), (255, 170, 0), (255, 255, 0), (170,
 STICK_WIDTH = 4
 DISC_RADIUS = 4
 LIMB_BRIGHTNESS = 0.6
+# UniAnimate's body with foot points (20 keypoints: OpenPose-18, then the left and the right
+# foot, each the mean of DWPose's big and small toe): two more limbs, ankle to foot, and two
+# more colours (ali-vilab/UniAnimate-DiT dwpose/util.py draw_body_and_foot, commit 884ac92).
+FEET_LIMBS = DWPOSE_LIMBS + ((13, 18), (10, 19))
+FEET_COLOURS = DWPOSE_COLOURS + ((170, 255, 255), (255, 255, 0))
 
 # (value * 0.6) truncated, as DWPose darkens its float canvas, for every uint8 value
 _DARKEN = (np.arange(256) * LIMB_BRIGHTNESS).astype(np.uint8)
@@ -142,13 +147,15 @@ def _disc_offsets(radius: int) -> np.ndarray:
 
 
 def draw_dwpose_body(keypoints: np.ndarray, width: int, height: int, confidence_weighted: bool = False,
-                     canvas: np.ndarray | None = None) -> np.ndarray:
+                     canvas: np.ndarray | None = None, feet: bool = False) -> np.ndarray:
     """One frame's OpenPose-18 keypoints (18, 3): x, y pixels and confidence (0: absent) ->
     an (height, width, 3) uint8 RGB image on black, or drawn onto `canvas` (then darkened
-    with it, as DWPose does)."""
+    with it, as DWPose does). feet: (20, 3) keypoints with UniAnimate's two foot points,
+    drawn with their limbs and colours (FEET_LIMBS, FEET_COLOURS)."""
+    limbs, colours = (FEET_LIMBS, FEET_COLOURS) if feet else (DWPOSE_LIMBS, DWPOSE_COLOURS)
     image = np.zeros((height, width, 3), np.uint8) if canvas is None else canvas
     kp = np.asarray(keypoints, np.float64)
-    for i, (a, b) in enumerate(DWPOSE_LIMBS):
+    for i, (a, b) in enumerate(limbs):
         conf = min(kp[a, 2], kp[b, 2])
         if conf <= 0:
             continue
@@ -156,7 +163,7 @@ def draw_dwpose_body(keypoints: np.ndarray, width: int, height: int, confidence_
         length = math.hypot(xa - xb, ya - yb)
         angle = math.degrees(math.atan2(ya - yb, xa - xb))
         centre = np.array([int((xa + xb) / 2), int((ya + yb) / 2)])
-        _paint(image, _limb_offsets(int(length / 2), int(angle)) + centre, _colour(DWPOSE_COLOURS[i], conf, confidence_weighted))
+        _paint(image, _limb_offsets(int(length / 2), int(angle)) + centre, _colour(colours[i], conf, confidence_weighted))
     if canvas is None:  # black stays black: darken only where limbs were drawn
         drawn = np.flatnonzero(image.any(axis=(1, 2)))
         if len(drawn):
@@ -164,10 +171,10 @@ def draw_dwpose_body(keypoints: np.ndarray, width: int, height: int, confidence_
             image[rows] = _DARKEN[image[rows]]
     else:
         image[:] = _DARKEN[image]
-    for k in range(len(DWPOSE_COLOURS)):
+    for k in range(len(colours)):
         if kp[k, 2] > 0:
             centre = np.array([int(kp[k, 0]), int(kp[k, 1])])
-            _paint(image, _disc_offsets(DISC_RADIUS) + centre, _colour(DWPOSE_COLOURS[k], kp[k, 2], confidence_weighted))
+            _paint(image, _disc_offsets(DISC_RADIUS) + centre, _colour(colours[k], kp[k, 2], confidence_weighted))
     return image
 
 
