@@ -404,6 +404,15 @@ def wan_canvas(width: int, height: int, area: int = 1280 * 720, divisor: int = 1
     return int(w // divisor) * divisor, int(h // divisor) * divisor
 
 
+def _pil():
+    try:
+        from PIL import Image
+    except ImportError:
+        raise PoseGuideError("--guide-reference-image needs Pillow (pip install pillow), which this Python lacks "
+                             "(Blender's); leave the image out and put it beside the guides yourself") from None
+    return Image
+
+
 def check_options(options: GuideOptions) -> Preset:
     """The preset of options, after the checks that need no file read: one error naming the
     problem and the choices."""
@@ -424,9 +433,7 @@ def check_options(options: GuideOptions) -> Preset:
 
 def preset_canvas(p: Preset, options: GuideOptions) -> tuple[int, int]:
     if p.name == "wan-animate" and options.reference_image:
-        from PIL import Image
-
-        with Image.open(options.reference_image) as im:
+        with _pil().open(options.reference_image) as im:
             return wan_canvas(*im.size)
     return p.width, p.height
 
@@ -504,17 +511,18 @@ def _write_layout(p: Preset, tmp: str, motion: Motion, cameras, points, body, fe
 
     def image_file(path: str, image: np.ndarray) -> None:
         if path.endswith(".jpg"):
-            from PIL import Image
+            try:
+                from PIL import Image
 
-            Image.fromarray(image).save(path, quality=95)  # OpenCV's imwrite JPEG quality
-        else:
-            write_png(path, image)
+                Image.fromarray(image).save(path, quality=95)  # OpenCV's imwrite JPEG quality
+                return
+            except ImportError:  # Blender's Python: PNG data under the .jpg name, which Pillow (the loader's) reads
+                pass
+        write_png(path, image)
 
     def reference_image(name: str) -> None:
         if options.reference_image:
-            from PIL import Image
-
-            with Image.open(options.reference_image) as im:
+            with _pil().open(options.reference_image) as im:
                 im.convert("RGB").save(os.path.join(tmp, name))
 
     ref_points = ref.points if ref is not None else points[0]  # no reference: the first frame's pose
