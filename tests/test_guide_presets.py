@@ -275,3 +275,21 @@ def test_cli_preset_end_to_end(tmp_path, walk):
                  "--guide-preset", "unianimate", "--guide-reference", ref]) == 0
     folder = out / "walk_000_openpose"
     assert (folder / "pose.jpg").is_file() and _manifest(str(folder))["preset"] == "unianimate"
+
+
+def test_presets_in_the_panel_and_the_batch_script():
+    """The panel's guide export with a preset (bpy 5.0.1 as a module) and the batch script's
+    --guide-preset / --guide-align flags (the same declarations as the CLI's)."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("bpy")
+    tool = os.path.join(os.path.dirname(__file__), "tools", "blender_guide_presets_check.py")
+    run = subprocess.run([sys.executable, tool], capture_output=True, text=True, timeout=300)
+    line = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert run.returncode == 0 and line, run.stderr[-2000:]
+    result = json.loads(line[0][7:])
+    assert result["stableanimator"] == {"finished": True, "canvas": [576, 1024], "files": [
+        "dwpose_keypoints.json", "faces", "posegen_guides.json", "poses"]}
+    assert result["controlnet"]["canvas"] == [512, 512] and "coco18" in result["controlnet"]["files"]
+    assert result["batch"] == {"preset": "mimicmotion", "align": "box"}
