@@ -393,7 +393,7 @@ def test_pose_guide_folder(tmp_path, monkeypatch):
 def test_formats_and_convert_round_trip(tmp_path, sample_dir):
     assert parse_formats("bvh, GLB,bvh") == ["bvh", "glb"]
     with pytest.raises(FormatError, match="valid: npz, bvh, glb, fbx, vrma, openpose"):
-        parse_formats("bvh,fbx")
+        parse_formats("bvh,fbz")
     src = os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh")  # Bandai-Namco skeleton
     (glb,) = convert(src, str(tmp_path / "walk.glb"))
     (npz,) = convert(glb, str(tmp_path / "walk.npz"))
@@ -402,8 +402,8 @@ def test_formats_and_convert_round_trip(tmp_path, sample_dir):
     for path in (glb, npz, back):
         (m,) = read_motions(path)
         assert m.num_frames == original.num_frames and np.abs(m.joints - original.joints).max() < 1e-4, path
-    with pytest.raises(FormatError, match="unknown file type '.fbx'"):
-        convert(src, str(tmp_path / "walk.fbx"))
+    with pytest.raises(FormatError, match="unknown file type '.fbz'"):
+        convert(src, str(tmp_path / "walk.fbz"))
     # A VRM animation holds one motion: several go to DST_000.vrma, DST_001.vrma and a manifest.
     from posegen_core.generator import Generator
 
