@@ -238,23 +238,28 @@ def generate_on_character_steps(context, obj, request: pipeline.Request, fps: fl
 
 
 def _on_character_ground(obj, request: pipeline.Request) -> pipeline.Request:
-    """The request with its path (scene ground points) and speed where the motion must go for
-    the character, wherever it stands, however it is turned and scaled and whatever its legs'
-    length, to walk the path in the scene (posegen_core.character.world_ground_to_motion)."""
-    from posegen_core.character import world_ground_to_motion
+    """The request with its path (scene ground points), speed and given poses (placed in the
+    scene) where the motion must go for the character, wherever it stands, however it is turned
+    and scaled and whatever its legs' length, to walk the path and start and end in the poses
+    in the scene (posegen_core.character.world_ground_to_motion, world_motion_to_character)."""
+    from posegen_core.character import world_ground_to_motion, world_motion_to_character
 
     from . import character
 
     v = request.values
-    if v.get("path") is None:
+    if all(v.get(k) is None for k in ("path", "from_pose", "to_pose")):
         return request
-    path = pipeline.read_waypoints(v["path"]) if isinstance(v["path"], str) else np.asarray(v["path"], np.float64)
-    points, metres = world_ground_to_motion(path, character.skeleton_of(obj), character.bone_map_of(obj),
-                                            pipeline.generator(request.model).rest_offsets,
-                                            character.armature_to_world(obj))
-    speed = v.get("speed")
-    return pipeline.Request({**v, "path": points, "speed": None if speed is None else speed / metres},
-                            request.model, request.segments)
+    skeleton, bone_map, to_world = character.skeleton_of(obj), character.bone_map_of(obj), character.armature_to_world(obj)
+    direction = request.direction()
+    poses = {k: None if pose is None else world_motion_to_character(pose, skeleton, bone_map, to_world)
+             for k, pose in (("from_pose", direction.from_pose), ("to_pose", direction.to_pose))}
+    changed: dict = {**poses, "path": None}
+    if direction.path is not None:
+        # The motion ends up on the start pose's skeleton if there is one, else on the model's.
+        rest = (direction.from_pose or direction.to_pose or pipeline.generator(request.model)).rest_offsets
+        changed["path"], metres = world_ground_to_motion(direction.path, skeleton, bone_map, rest, to_world)
+        changed["speed"] = None if v.get("speed") is None else v["speed"] / metres
+    return pipeline.Request({**v, **changed}, request.model, request.segments)
 
 
 def motion_file_on_character_steps(context, obj, path: str, fps: float | None = None, own_rate: bool = False,
@@ -437,6 +442,16 @@ def current_pose(context, obj) -> Motion:
     return pose
 
 
+def _in_character_frame(obj, motion: Motion) -> Motion:
+    """A motion placed in the scene, as the character's keys must hold it to stand there."""
+    from posegen_core.character import world_motion_to_character
+
+    from . import character
+
+    return world_motion_to_character(motion, character.skeleton_of(obj), character.bone_map_of(obj),
+                                     character.armature_to_world(obj))
+
+
 def key_span(obj, frame: int) -> tuple[int, int]:
     """The keyed frames of the armature's current action around `frame`: the last at or
     before it and the first after it."""
@@ -472,7 +487,9 @@ def fill_between_keys_steps(context, obj, request: pipeline.Request, span: tuple
     motion = Motion.from_rotations(motion.root_translation, motion.local_quat_wxyz, motion.rest_offsets,
                                    (frames - 1) * rate / (last - first), action=motion.action, metadata=motion.metadata)
     (motion,) = pipeline.at_rate([motion], rate)
-    outside = rig_mod.keys_outside(obj, first, last)
+    # The user's keys stay as they were, the two filled between included (on a character the
+    # retargeting would put the pelvis where the feet stand, a centimetre or so off the keyed pose).
+    outside = rig_mod.keys_outside(obj, first + 0.5, last - 0.5)
     name = f"{request.values['action']} between {first} and {last} (PoseGen)"
     with _undo_on_error(context):
         if rig_mod.is_posegen_rig(obj):
@@ -482,6 +499,7 @@ def fill_between_keys_steps(context, obj, request: pipeline.Request, span: tuple
             rig_mod.keep_current_action(obj)
             rig_mod.key_motion(obj, motion, start_frame=first, name=name)
         else:
-            yield from character.key_on_character(obj, motion, character.bone_map_of(obj), first, name)
+            yield from character.key_on_character(obj, _in_character_frame(obj, motion), character.bone_map_of(obj),
+                                                  first, name)
         rig_mod.add_keys(obj, outside)
     return f"{motion.num_frames - 2} frames of {request.values['action']} between keys {first} and {last} on {obj.name}"

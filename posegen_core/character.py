@@ -308,6 +308,30 @@ def world_ground_to_motion(points_xz: np.ndarray, skeleton: Skeleton, bone_map: 
     return travel[:, [0, 2]], float(scale * np.cbrt(abs(np.linalg.det(to_world[:3, :3]))))
 
 
+def world_motion_to_character(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str],
+                              to_world: np.ndarray) -> Motion:
+    """A motion placed in PoseGen's world (a pose read off the character, its rest the
+    character's as it stands in the world; a motion to key back between its keys) as
+    retarget_motion must receive it for the character to stand and face there: all of it,
+    rest included, turned by the inverse of the turn from the motion's frame into the world
+    (the armature's turn and character_frame), and its pelvis over world_ground_to_motion's
+    points. to_world as world_ground_to_motion takes it."""
+    from .directing import direction_to_heading, yaw_to_quat_wxyz
+
+    ground, _ = world_ground_to_motion(motion.root_translation[:, [0, 2]], skeleton, bone_map, motion.rest_offsets,
+                                       to_world)
+    forward = np.asarray(to_world, np.float64)[:3, :3] @ character_frame(skeleton, bone_map)[:, 2]  # the motion's +Z
+    turn = yaw_to_quat_wxyz(-direction_to_heading(forward[[0, 2]]))
+    # A change of frame, not a turn of the body on its rest: every rotation conjugated, the rest
+    # offsets and the root turned (so the rest faces +Z, as the retargeting takes a motion's rest).
+    quats = rot.quat_wxyz_multiply(rot.quat_wxyz_multiply(turn, motion.local_quat_wxyz), rot.quat_wxyz_conjugate(turn))
+    matrix = rot.quat_wxyz_to_matrix(turn)
+    root = motion.root_translation @ matrix.T
+    root[:, [0, 2]] = ground
+    return Motion.from_rotations(root, quats, motion.rest_offsets @ matrix.T, motion.fps, action=motion.action,
+                                 style=motion.style, metadata=motion.metadata)
+
+
 BLENDER_ROTATION_MODES = ("QUATERNION", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "AXIS_ANGLE")
 
 

@@ -743,6 +743,27 @@ def test_a_character_walks_a_curve_in_the_scene_wherever_it_stands_turned_and_sc
     assert np.linalg.norm(hips[0] - corner[0]) < 0.1 and np.linalg.norm(hips[-1] - corner[-1]) < 0.1
 
 
+def test_a_placed_character_starts_from_its_current_pose_and_fills_between_its_keys_where_it_stands(character_run):
+    """The same character (6 m away, turned 90 degrees, 1.6x): Start from current pose at frame
+    20 begins a run in that pose there, every bone; Fill between keys (the run's keys
+    between frames 10 and 30 deleted, filled with a run) keeps the two keyed poses and moves
+    smoothly between them (a motion keyed in the world's frame instead of the character's jumps
+    by metres)."""
+    rep = character_run[0]
+    assert rep["character_from_current"] == [True, ""]
+    start, pose = np.asarray(rep["character_from_current_first"]), np.asarray(rep["character_pose_at_20"])
+    # Every bone where it was relative to the hips, the hips over the same spot; their height is
+    # the retargeting's, from where the legs put the feet (1.3 cm higher here).
+    assert np.abs((start - start[:1]) - (pose - pose[:1])).max() < 2e-3
+    assert np.abs(start[0, :2] - pose[0, :2]).max() < 2e-3 and abs(start[0, 2] - pose[0, 2]) < 0.02
+    assert rep["character_fill"] == [True, ""]
+    filled = np.asarray(rep["character_fill_frames"])
+    before = np.asarray(rep["character_fill_before"])
+    assert np.abs(filled[[0, -1]] - before).max() < 2e-3
+    steps = np.linalg.norm(np.diff(filled, axis=0), axis=-1).max(axis=1)
+    assert steps.max() < 0.6, steps.round(3)  # a run's fastest joints (its feet: 0.46 m a frame), not a jump
+
+
 @pytest.mark.parametrize("which", ["mixamo_z", "mixamo_x", "mixamo_y", "mixamo_parented", "rigify_z"])
 def test_a_turned_character_gets_the_same_animation_turned(character_run, which):
     """The same walk on the same character with its object turned 90 degrees about Z (it was

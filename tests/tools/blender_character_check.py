@@ -310,6 +310,24 @@ for f in range(first, last + 1):
     scene.frame_set(f)
     report["path_character_hips"].append(list(walker.matrix_world @ walker.pose.bones["mixamorig:Hips"].head))
 s.path_curve = None
+# The same placed character: Start from current pose at frame 20 of that walk begins a run in
+# exactly that pose, where it stands; then two of the run's keys filled between.
+scene.frame_set(first + 20)
+report["character_pose_at_20"] = posed(walker, [first + 20])[0][0]
+select(walker)
+s.from_current, s.action = True, "run"
+report["character_from_current"] = try_op(bpy.ops.posegen.generate_on_character)
+s.from_current = False
+report["character_from_current_first"] = posed(walker, [scene.frame_start])[0][0]
+first, last = (int(round(f)) for f in walker.animation_data.action.frame_range)
+for fc in addon.rig.rig_fcurves(walker)[1]:
+    for kp in reversed([kp for kp in fc.keyframe_points if first + 10 < kp.co[0] < first + 30]):
+        fc.keyframe_points.remove(kp)
+report["character_fill_before"] = posed(walker, [first + 10, first + 30])[0]
+scene.frame_set(first + 20)
+report["character_fill"] = try_op(bpy.ops.posegen.fill_between_keys, foot_lock=False)
+report["character_fill_frames"] = posed(walker, range(first + 10, first + 31))[0]
+s.action = "walk"
 
 # An animator's own action, keyed in Euler (and axis-angle, and quaternion on one bone) on
 # every bone, then Generate on character: the bones keep their rotation modes, the walk is
