@@ -514,13 +514,14 @@ class POSEGEN_OT_export_guides(_ExportOperator):
 
         maps = tuple(m for m in ("depth", "normal", "semantic_map", "mask") if getattr(self, m))
         if self.preset != "NONE":
-            options = GuideOptions(camera="fixed" if self.camera == "SCENE" else self.camera, preset=self.preset,
-                                   align=None if self.align == "PRESET" else self.align,
-                                   reference_pose=bpy.path.abspath(self.reference_pose) if self.reference_pose else None,
-                                   reference_image=bpy.path.abspath(self.reference_image) if self.reference_image else None)
+            preset = guide_presets.PresetOptions(
+                camera="fixed" if self.camera == "SCENE" else self.camera, preset=self.preset,
+                align=None if self.align == "PRESET" else self.align,
+                reference_pose=bpy.path.abspath(self.reference_pose) if self.reference_pose else None,
+                reference_image=bpy.path.abspath(self.reference_image) if self.reference_image else None)
             if self.camera == "SCENE":
                 self.report({"INFO"}, "guide presets fit a camera to the model's canvas (the scene camera is not used)")
-            return operations.export_guides(context, context.active_object, path, options)
+            return operations.export_guides(context, context.active_object, path, preset)
         scene_camera = self.camera == "SCENE" and context.scene.camera is not None
         if self.camera == "SCENE" and not scene_camera:  # no camera in the scene: one fitted to the motion
             self.report({"INFO"}, "the scene has no camera: the guides use one fitted to the motion")

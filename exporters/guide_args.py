@@ -53,9 +53,11 @@ def guide_options(args: argparse.Namespace) -> GuideOptions:
             from .guide_presets import ReferencePose
 
             ReferencePose.from_json(args.guide_reference)
-        return GuideOptions(fov_deg=args.guide_fov, camera=args.guide_camera, orbit_degrees=args.guide_orbit,
-                            fps=args.guide_fps, preset=preset, align=args.guide_align,
-                            reference_pose=args.guide_reference, reference_image=args.guide_reference_image)
+        from .guide_presets import PresetOptions
+
+        return PresetOptions(fov_deg=args.guide_fov, camera=args.guide_camera, orbit_degrees=args.guide_orbit,
+                             fps=args.guide_fps, preset=preset, align=args.guide_align,
+                             reference_pose=args.guide_reference, reference_image=args.guide_reference_image)
     if getattr(args, "guide_align", None) or getattr(args, "guide_reference_image", None):
         raise PoseGenError("--guide-align and --guide-reference-image go with --guide-preset; valid presets: "
                            + ", ".join(PRESET_NAMES))

@@ -413,7 +413,29 @@ def _pil():
     return Image
 
 
-def check_options(options: GuideOptions) -> Preset:
+@dataclasses.dataclass(frozen=True)
+class PresetOptions(GuideOptions):
+    """GuideOptions for a model's layout: preset (PRESETS; its canvas and frame rate replace
+    width, height and fps), align (ALIGNMENTS; None: the preset's), reference_pose (the
+    reference image's OpenPose JSON), reference_image (copied where the model reads it)."""
+
+    preset: str = ""
+    align: str | None = None
+    reference_pose: str | None = None
+    reference_image: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_options(self)
+
+    def write_layout(self, motion: Motion, folder: str, cameras: list[PinholeCamera] | None) -> str | None:
+        if cameras is not None:
+            raise PoseGuideError("guide presets fit their own camera to the model's canvas; "
+                                 "leave the scene camera out or the preset off")
+        return write_preset_guides(motion, folder, self)
+
+
+def check_options(options: PresetOptions) -> Preset:
     """The preset of options, after the checks that need no file read: one error naming the
     problem and the choices."""
     p = preset(options.preset or "")
@@ -431,14 +453,14 @@ def check_options(options: GuideOptions) -> Preset:
     return p
 
 
-def preset_canvas(p: Preset, options: GuideOptions) -> tuple[int, int]:
+def preset_canvas(p: Preset, options: PresetOptions) -> tuple[int, int]:
     if p.name == "wan-animate" and options.reference_image:
         with _pil().open(options.reference_image) as im:
             return wan_canvas(*im.size)
     return p.width, p.height
 
 
-def write_preset_guides(motion: Motion, folder: str, options: GuideOptions) -> str:
+def write_preset_guides(motion: Motion, folder: str, options: PresetOptions) -> str:
     """Write `folder` in the layout of options.preset (PRESETS), with posegen_guides.json (the
     preset, canvas, frame rate, clips, alignment and sources) and dwpose_keypoints.json (each
     frame as DWPose's detector gives it, its notes on the feet and the absent hands and face).
@@ -505,7 +527,7 @@ def write_preset_guides(motion: Motion, folder: str, options: GuideOptions) -> s
     return folder
 
 
-def _write_layout(p: Preset, tmp: str, motion: Motion, cameras, points, body, feet, ref, options: GuideOptions,
+def _write_layout(p: Preset, tmp: str, motion: Motion, cameras, points, body, feet, ref, options: PresetOptions,
                   width: int, height: int) -> None:
     from .png import write_png
 

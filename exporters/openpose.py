@@ -310,9 +310,7 @@ class GuideOptions:
     it); fov_deg: the fitted camera's field of view; camera: one of CAMERA_MODES
     (orbit_degrees for "orbit"); fps: resample the motion first (None: its own); video: an
     H.264 dwpose.mp4 beside the images; maps: any of BODY_MAPS; reference: align to it.
-    preset: a model's layout instead (guide_presets.PRESETS: its size and frame rate replace
-    width, height and fps), aligned by `align` (None: the preset's) to `reference_pose` (an
-    OpenPose JSON path), with `reference_image` copied where the model reads it."""
+    A subclass may write another layout (write_layout: guide_presets.PresetOptions)."""
 
     width: int = 512
     height: int = 512
@@ -323,19 +321,8 @@ class GuideOptions:
     video: bool = False
     maps: tuple[str, ...] = ()
     reference: Reference | None = None
-    preset: str | None = None
-    align: str | None = None
-    reference_pose: str | None = None
-    reference_image: str | None = None
 
     def __post_init__(self) -> None:
-        if self.preset is not None or self.align is not None:
-            from .guide_presets import check_options
-
-            if self.preset is None:
-                raise PoseGuideError("--guide-align chooses a preset's alignment; give --guide-preset too "
-                                     "(without one, --guide-reference aligns the box)")
-            check_options(self)
         width, height = self.canvas
         if not _sides_ok(width, height) or not 1 <= self.fov_deg < 180:
             raise PoseGuideError(f"pose guides need sides of 1 to {MAX_GUIDE_SIDE} pixels and a field of view of "
@@ -356,6 +343,11 @@ class GuideOptions:
     def canvas(self) -> tuple[int, int]:
         return (self.reference.width, self.reference.height) if self.reference else (self.width, self.height)
 
+    def write_layout(self, motion: Motion, folder: str, cameras: list[PinholeCamera] | None) -> str | None:
+        """Write another layout than write_pose_guides' and return its folder; None: the
+        general layout (this class)."""
+        return None
+
 
 def guide_cameras(motion: Motion, options: GuideOptions) -> list[PinholeCamera]:
     """The per-frame cameras of the guides: the camera track, aligned to the reference."""
@@ -370,17 +362,13 @@ def write_pose_guides(motion: Motion, folder: str, options: GuideOptions = Guide
     options.video dwpose.mp4; with options.maps depth/, normal/, semantic_map/, mask/ images
     of the body; and camera.json (each frame's camera). The folder appears complete or not
     at all (built beside it, then renamed). `cameras` (one per frame, after any resampling)
-    replace the options' camera track and reference. With options.preset, the layout of
-    that model instead (guide_presets.write_preset_guides). Returns the folder."""
+    replace the options' camera track and reference. Options that write their own layout
+    (GuideOptions.write_layout) write that instead. Returns the folder."""
     from .png import write_png
 
-    if options.preset is not None:
-        from .guide_presets import write_preset_guides
-
-        if cameras is not None:
-            raise PoseGuideError("guide presets fit their own camera to the model's canvas; "
-                                 "leave the scene camera out or the preset off")
-        return write_preset_guides(motion, folder, options)
+    written = options.write_layout(motion, folder, cameras)
+    if written is not None:
+        return written
     from .pose_drawing import draw_dwpose_body
 
     if options.fps is not None:

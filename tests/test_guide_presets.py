@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 from posegen.exporters import guide_presets as gp
 from posegen.exporters import openpose
-from posegen.exporters.openpose import GuideOptions, PoseGuideError
+from posegen.exporters.openpose import PoseGuideError
 
 from posegen_core import bvh, retarget
 from posegen_core.generator import Generator
@@ -52,7 +52,7 @@ def _reference(tmp_path, motion, frame=5, width=600, height=900, feet=True, stre
 
 
 def _write(tmp_path, motion, name, **kw):
-    return openpose.write_pose_guides(motion, str(tmp_path / name), GuideOptions(preset=name, **kw))
+    return openpose.write_pose_guides(motion, str(tmp_path / name), gp.PresetOptions(preset=name, **kw))
 
 
 def _manifest(folder):
@@ -247,7 +247,7 @@ def test_bad_input_one_clear_error_and_nothing_written(tmp_path, walk):
     from posegen.cli import main
 
     with pytest.raises(PoseGuideError, match="valid: mimicmotion, unianimate"):
-        GuideOptions(preset="animatediff")
+        gp.PresetOptions(preset="animatediff")
     with pytest.raises(PoseGuideError, match="needs the reference's pose"):
         _write(tmp_path, walk, "unianimate")
     image = tmp_path / "me.png"
