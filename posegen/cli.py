@@ -58,6 +58,12 @@ def _segments(specs: list[str] | None) -> tuple[tuple[str, int], ...]:
     return tuple(out)
 
 
+def _cmd_batch(args) -> int:
+    from posegen import batch
+
+    return batch.main(args, _bvh_options, _guide_options)
+
+
 def _cmd_guides(args) -> int:
     from posegen import pipeline
     from posegen.exporters.formats import write_motions
@@ -312,6 +318,27 @@ def build_parser() -> argparse.ArgumentParser:
         _add_file_options(g, foot_lock=False)
         add_guide_arguments(g)
         g.set_defaults(func=_cmd_generate)
+
+    b = sub.add_parser("batch", help="many motions as one job (flags or --job FILE.json) on Ray: deterministic, "
+                                     "resumable shards and a manifest of every file (docs/batch.md)",
+                       description="--action and --style take comma-separated lists; --count and --seed are per "
+                                   "action and style (motion i's seed derives from --seed, the action, style and i).",
+                       epilog=labels, formatter_class=argparse.RawDescriptionHelpFormatter)
+    b.add_argument("--job", default=None, metavar="JOB.json",
+                   help="the job's fields by flag name ({\"action\": [\"walk\", \"run\"], \"count\": 1000, ...}); flags "
+                        "given here override it")
+    options.add_arguments(b, options.GENERATE)
+    b.add_argument("--model", default=None, help="model folder (default: bundled model)")
+    b.add_argument("--format", default="npz", help=f"comma-separated output formats ({', '.join(FORMATS)})")
+    b.add_argument("--out", default="out/batch", help="the job's folder (run the job again into it to resume)")
+    b.add_argument("--shard-size", type=int, default=16, help="motions per task")
+    b.add_argument("--workers", type=int, default=2,
+                   help="local Ray workers (0: in this process, without Ray); ignored with --address")
+    b.add_argument("--address", default=None, help="a running Ray cluster's address (ray start --head prints it)")
+    b.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_file_options(b, foot_lock=False)
+    add_guide_arguments(b)
+    b.set_defaults(func=_cmd_batch, _parser=b)
 
     c = sub.add_parser("convert", help="convert a motion file: .bvh, .glb (any known skeleton; .vrm, .vrma) or .npz to .bvh, .glb or .npz")
     c.add_argument("input")

@@ -24,7 +24,8 @@ ALLOWED = {
     "train": {"train", "posegen_core", "numpy", "torch", "matplotlib"},
     "pipeline": {"pipeline", "exporters", "posegen_core", "numpy"},
     "blender_addon": {"blender_addon", "pipeline", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
-    "posegen": {"posegen", "pipeline", "train", "exporters", "posegen_core", "numpy"},
+    # ray: posegen batch's engine (imported when a job runs on it); threadpoolctl: its shards on one BLAS thread
+    "posegen": {"posegen", "pipeline", "train", "exporters", "posegen_core", "numpy", "ray", "threadpoolctl"},
 }
 PIPELINE = ("posegen.pipeline", "posegen.options")
 
