@@ -14,10 +14,10 @@ $(VENV)/.run-installed: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e . 'numpy<2'
 	touch $@
 
-# Training, tests and lint on top: torch (the CPU build on this machine's disk), bpy (needs
+# Training, tests and lint on top: torch (the CPU build on this machine's disk), Ray (posegen batch), bpy (needs
 # numpy<2), the Node tools, and Debian's Blender 3.4.1 (with Xvfb for its GUI) for the tests' Blender runs.
 $(VENV)/.dev-installed: pyproject.toml tools/node/package-lock.json | $(VENV)/.run-installed
-	$(BIN)/pip install -q -e '.[train,video,test,lint]' 'numpy<2'
+	$(BIN)/pip install -q -e '.[train,video,test,lint,batch]' 'numpy<2'
 	$(BIN)/pip install -q --no-deps controlnet-aux==0.0.10
 	cd tools/node && npm ci --no-audit --no-fund --silent
 	(command -v blender && command -v xvfb-run) >/dev/null || \

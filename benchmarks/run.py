@@ -5,6 +5,7 @@ import sys
 
 import posegen_core  # noqa: F401  first: it picks OpenBLAS's kernel before numpy loads (see posegen_core/_blas.py)
 from benchmarks import (
+    bench_batch,
     bench_blender,
     bench_bvh_read,
     bench_directed,
@@ -16,7 +17,8 @@ from benchmarks import (
     bench_train_step,
 )
 
-BENCHMARKS = {"blender": bench_blender, "bvh_read": bench_bvh_read, "directed": bench_directed, "eval": bench_eval, "export": bench_export,
+BENCHMARKS = {"batch": bench_batch, "blender": bench_blender, "bvh_read": bench_bvh_read, "directed": bench_directed, "eval": bench_eval,
+              "export": bench_export,
               "guides": bench_guides, "sampler": bench_sampler, "styles": bench_styles, "train_step": bench_train_step}
 
 
