@@ -5,7 +5,9 @@ from __future__ import annotations
 import os
 import time
 
-from posegen_core import bvh, paths
+from posegen.train import paths
+
+from posegen_core import bvh
 
 
 def dataset2_files() -> list[str]:

@@ -1,4 +1,4 @@
-"""Directed motion (posegen_core.directing through posegen.pipeline) with the bundled model:
+"""Directed motion (posegen_core.motion.directing through posegen.pipeline) with the bundled model:
 what the options cost beside plain generate(), then the goals' measures of
 posegen/evaluate_directed.py (paths, long motions, loops, given poses; `posegen eval
 --protocol directed` writes those alone as a report). The data's measures come from the

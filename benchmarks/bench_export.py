@@ -14,7 +14,7 @@ from benchmarks.timing import best_of
 
 def long_motion(frames: int):
     from posegen_core import Motion
-    from posegen_core.skeleton import DEFAULT_REST_OFFSETS
+    from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS
 
     rng = np.random.default_rng(0)
     lie = np.cumsum(rng.normal(scale=0.02, size=(frames, 24, 3)), axis=0)

@@ -18,7 +18,7 @@ def run(frames: int = 120, width: int = 512, height: int = 768, repeats: int = 3
     from posegen.exporters import openpose, pose_drawing
     from posegen.exporters.video import write_mp4
 
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     motion = Generator.load().generate("walk", frames=frames, seed=0)[0]
     options = openpose.GuideOptions(width, height, video=True)

@@ -23,7 +23,7 @@ def batch(gen):
 
 
 def time_numpy_sampler() -> float:
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     gen = Generator.load()
     cond, eps, eps_init = batch(gen)
@@ -42,7 +42,7 @@ def run() -> list[dict]:
     import torch
     from posegen.train.evaluate import torch_generator
 
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     gen = Generator.load()
     torch.set_num_threads(2)

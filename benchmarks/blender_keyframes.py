@@ -16,8 +16,8 @@ import bpy  # noqa: E402
 import blender_addon  # noqa: E402
 from blender_addon import rig  # noqa: E402
 from posegen_core import Generator  # noqa: E402
-from posegen_core.kinematics import rest_joint_positions  # noqa: E402
-from posegen_core.skeleton import JOINT_NAMES  # noqa: E402
+from posegen_core.geometry.kinematics import rest_joint_positions  # noqa: E402
+from posegen_core.geometry.skeleton import JOINT_NAMES  # noqa: E402
 
 frames = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
 bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-import posegen_core  # noqa: F401  first: it picks OpenBLAS's kernel before numpy loads (see posegen_core/_blas.py)
+import posegen_core  # noqa: F401  first: it picks OpenBLAS's kernel before numpy loads (see posegen_core/sampler/_blas.py)
 from benchmarks import (
     bench_batch,
     bench_blender,

@@ -1,8 +1,8 @@
 """The Blender side of retargeting onto a user's character: read an armature's rest skeleton
-for posegen_core.character, keep its bone map on the object (obj.posegen_bones, saved with
+for posegen_core.motion.character, keep its bone map on the object (obj.posegen_bones, saved with
 the .blend and edited in the panel), key the retargeted pose bones, and read any mapped
 armature's animation back as a Motion for PoseGen's writers. The math is in
-posegen_core/character.py."""
+posegen_core/motion/character.py."""
 from __future__ import annotations
 
 import contextlib
@@ -12,7 +12,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from posegen_core.character import (
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion.character import (
     RIGIFY_FK_SWITCHES,
     CharacterError,
     Skeleton,
@@ -24,8 +25,7 @@ from posegen_core.character import (
     retarget_motion,
     rotation_mode_values,
 )
-from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion.motion import Motion
 
 from . import rig as rig_mod
 

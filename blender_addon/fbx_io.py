@@ -18,8 +18,8 @@ import bpy
 import numpy as np
 from posegen.exporters import fbx as fbx_format
 
-from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion.motion import Motion
 
 from . import rig as rig_mod
 

@@ -27,7 +27,7 @@ def main(argv: list[str]) -> int:
     from posegen.exporters import fbx
 
     from posegen_core.errors import PoseGenError
-    from posegen_core.motion import Motion
+    from posegen_core.motion.motion import Motion
 
     try:
         bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -16,8 +16,8 @@ from posegen.exporters.formats import FormatError
 
 import posegen.pipeline as pipeline
 from posegen_core.errors import PoseGenError
-from posegen_core.generator import Generator
-from posegen_core.motion import Motion
+from posegen_core.motion.motion import Motion
+from posegen_core.sampler.generator import Generator
 
 from . import rig as rig_mod
 
@@ -193,8 +193,8 @@ def timeline_steps(context, request: pipeline.Request, fps: float | None = None,
 
 def detect_bone_map(obj) -> str:
     """Detect the character's bone map from its bone names and keep it on the armature."""
-    from posegen_core.character import detect_bone_map as detect
-    from posegen_core.retarget import RetargetError
+    from posegen_core.motion.character import detect_bone_map as detect
+    from posegen_core.motion.retarget import RetargetError
 
     from . import character
 
@@ -241,8 +241,8 @@ def _on_character_ground(obj, request: pipeline.Request) -> pipeline.Request:
     """The request with its path (scene ground points), speed and given poses (placed in the
     scene) where the motion must go for the character, wherever it stands, however it is turned
     and scaled and whatever its legs' length, to walk the path and start and end in the poses
-    in the scene (posegen_core.character.world_ground_to_motion, world_motion_to_character)."""
-    from posegen_core.character import world_ground_to_motion, world_motion_to_character
+    in the scene (posegen_core.motion.character.world_ground_to_motion, world_motion_to_character)."""
+    from posegen_core.motion.character import world_ground_to_motion, world_motion_to_character
 
     from . import character
 
@@ -430,7 +430,7 @@ def _polyline_order(count: int, edges: np.ndarray) -> list[int]:
 def current_pose(context, obj) -> Motion:
     """The selected armature's pose at the scene's current frame, where it stands in the
     world (Y-up), as a one-frame Motion: a PoseGen rig's keys or a character's evaluated bones."""
-    from posegen_core import directing
+    from posegen_core.motion import directing
 
     motion, placed = motion_of(context, obj)
     frame = min(max(context.scene.frame_current - context.scene.frame_start, 0), motion.num_frames - 1)
@@ -444,7 +444,7 @@ def current_pose(context, obj) -> Motion:
 
 def _in_character_frame(obj, motion: Motion) -> Motion:
     """A motion placed in the scene, as the character's keys must hold it to stand there."""
-    from posegen_core.character import world_motion_to_character
+    from posegen_core.motion.character import world_motion_to_character
 
     from . import character
 
@@ -469,7 +469,7 @@ def fill_between_keys_steps(context, obj, request: pipeline.Request, span: tuple
     (posegen.pipeline with both poses given: their place and facing kept, the ends blended),
     keyed between the two. A PoseGen rig or a character (through its bone map); the keys
     outside the two stay as they were, the action as it was before stays on a muted NLA track."""
-    from posegen_core import directing
+    from posegen_core.motion import directing
 
     from . import character
 

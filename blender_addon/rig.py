@@ -15,12 +15,12 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
-from posegen_core.kinematics import bone_tails, bone_to_local_quat_wxyz, local_to_bone_quat_wxyz, rest_joint_positions
-from posegen_core.motion import Motion
-from posegen_core.rotations import quat_wxyz_multiply, quat_wxyz_to_matrix
-from posegen_core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.geometry.kinematics import bone_tails, bone_to_local_quat_wxyz, local_to_bone_quat_wxyz, rest_joint_positions
+from posegen_core.geometry.rotations import quat_wxyz_multiply, quat_wxyz_to_matrix
+from posegen_core.geometry.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.motion.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
+from posegen_core.motion.motion import Motion
 
 RIG_TAG = "posegen_rig"  # custom property that marks an armature as a PoseGen rig
 LINEAR = 1  # the enum value of 'LINEAR' in Keyframe.interpolation

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from posegen_core.errors import PoseGenError
-from posegen_core.kinematics import rest_joint_positions
-from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.geometry.kinematics import rest_joint_positions
+from posegen_core.geometry.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS
 
 _RADII = (("spine", 0.075), ("neck", 0.05), ("collar", 0.045), ("hip", 0.07), ("knee", 0.06),
           ("ankle", 0.05), ("foot", 0.04), ("shoulder", 0.05), ("elbow", 0.045), ("wrist", 0.04),

@@ -15,9 +15,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from posegen_core.kinematics import rig_world_matrices
-from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.geometry.kinematics import rig_world_matrices
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion.motion import Motion
 
 from .body import CAPSULE_RADIUS, CAPSULE_START, posed_capsules
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from posegen_core import rotations as rot
 from posegen_core._io import atomic_write
-from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
-from posegen_core.motion import Motion
-from posegen_core.retarget import MIXAMO_MAP
-from posegen_core.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
+from posegen_core.geometry import rotations as rot
+from posegen_core.geometry.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS
+from posegen_core.motion.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
+from posegen_core.motion.motion import Motion
+from posegen_core.motion.retarget import MIXAMO_MAP
 
 UNITS = {"m": 1.0, "cm": 100.0}
 NAMINGS = ("smpl", "mixamo")

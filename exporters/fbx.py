@@ -9,7 +9,7 @@ the POSEGEN_BLENDER environment variable.
 
 Reading: an armature whose bones carry PoseGen's 24 joint names (SMPL's or Mixamo's, each
 with its SMPL parent) reads as it stands, every joint at its bone's head in the world
-(posegen_core.character.character_to_motion); any other humanoid is retargeted as a BVH
+(posegen_core.motion.character.character_to_motion); any other humanoid is retargeted as a BVH
 skeleton is (retarget.to_smpl24 on its bones' world transforms: upright, metres, facing +Z,
 missing joints inferred).
 """
@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from posegen_core.character import Skeleton, character_to_motion
 from posegen_core.errors import PoseGenError
-from posegen_core.motion import Motion
-from posegen_core.retarget import PosedClip, RetargetOptions
-from posegen_core.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion.character import Skeleton, character_to_motion
+from posegen_core.motion.motion import Motion
+from posegen_core.motion.retarget import PosedClip, RetargetOptions
 
 BLENDER_ENV = "POSEGEN_BLENDER"
 BLENDER_TIMEOUT_S = 600

@@ -8,8 +8,8 @@ import os
 from collections.abc import Sequence
 
 from posegen_core.errors import PoseGenError
-from posegen_core.motion import Motion
-from posegen_core.retarget import RetargetOptions
+from posegen_core.motion.motion import Motion
+from posegen_core.motion.retarget import RetargetOptions
 
 from .openpose import GuideOptions
 

@@ -15,13 +15,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from posegen_core._io import atomic_write
-from posegen_core.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
 from posegen_core.errors import PoseGenError
-from posegen_core.kinematics import rest_joint_positions
-from posegen_core.motion import Motion
-from posegen_core.retarget import VRM_BONES
-from posegen_core.rotations import quat_wxyz_to_xyzw
-from posegen_core.skeleton import CHILDREN, DEFAULT_REST_OFFSETS, JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.geometry.kinematics import rest_joint_positions
+from posegen_core.geometry.rotations import quat_wxyz_to_xyzw
+from posegen_core.geometry.skeleton import CHILDREN, DEFAULT_REST_OFFSETS, JOINT_NAMES, NUM_JOINTS, PARENTS
+from posegen_core.motion.directing import ROOT_BONE, has_root_motion, pelvis_under_root, root_motion_track
+from posegen_core.motion.motion import Motion
+from posegen_core.motion.retarget import VRM_BONES
 
 from .body import body_mesh
 from .bvh import joint_names

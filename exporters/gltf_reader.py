@@ -16,10 +16,8 @@ import struct
 import numpy as np
 
 from posegen_core.bvh import MAX_ABS_VALUE
-from posegen_core.kinematics import local_to_world_matrices
-from posegen_core.motion import Motion
-from posegen_core.retarget import VRM_BONES, PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
-from posegen_core.rotations import (
+from posegen_core.geometry.kinematics import local_to_world_matrices
+from posegen_core.geometry.rotations import (
     matrix_to_quat_wxyz,
     quat_wxyz_sign_continuous,
     quat_wxyz_slerp,
@@ -27,7 +25,9 @@ from posegen_core.rotations import (
     quat_xyzw_to_matrix,
     quat_xyzw_to_wxyz,
 )
-from posegen_core.skeleton import CHILDREN
+from posegen_core.geometry.skeleton import CHILDREN
+from posegen_core.motion.motion import Motion
+from posegen_core.motion.retarget import VRM_BONES, PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
 
 from .bvh import joint_names
 from .gltf import FLOAT, UINT8, UINT16, UINT32, GltfError

@@ -20,8 +20,8 @@ import os
 import numpy as np
 
 from posegen_core._io import atomic_folder
-from posegen_core.kinematics import rig_world_matrices
-from posegen_core.motion import Motion
+from posegen_core.geometry.kinematics import rig_world_matrices
+from posegen_core.motion.motion import Motion
 
 from .openpose import (
     MAX_GUIDE_SIDE,

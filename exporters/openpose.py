@@ -18,9 +18,9 @@ import numpy as np
 
 from posegen_core._io import atomic_folder
 from posegen_core.errors import PoseGenError
-from posegen_core.kinematics import rig_world_matrices
-from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core.geometry.kinematics import rig_world_matrices
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion.motion import Motion
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 

@@ -8,8 +8,8 @@ from PIL import Image, ImageDraw
 
 from posegen_core._io import atomic_write
 from posegen_core.errors import PoseGenError
-from posegen_core.motion import Motion
-from posegen_core.skeleton import EDGES, JOINT_NAMES
+from posegen_core.geometry.skeleton import EDGES, JOINT_NAMES
+from posegen_core.motion.motion import Motion
 
 _LEFT, _RIGHT, _CENTRE = (40, 110, 220), (220, 60, 50), (60, 60, 60)
 

@@ -6,8 +6,8 @@ import os
 import signal
 import sys
 
+from posegen.train.paths import models_dir
 from posegen_core.errors import PoseGenError
-from posegen_core.paths import models_dir
 
 DEFAULT_CLASSIFIER = os.path.join(models_dir(), "classifier-bandai2")
 
@@ -78,7 +78,7 @@ def _cmd_guides(args) -> int:
 
 
 def _retarget_options(args):
-    from posegen_core.retarget import RetargetOptions
+    from posegen_core.motion.retarget import RetargetOptions
 
     return RetargetOptions.from_json_map(args.joint_map, scale=args.scale, up=args.up, keep_first_frame=args.keep_first_frame)
 
@@ -95,7 +95,7 @@ def _cmd_convert(args) -> int:
 def _cmd_preview(args) -> int:
     from posegen.exporters.formats import READ_EXTENSIONS, read_motions
     from posegen.exporters.preview import write_strip
-    from posegen_core import datasets
+    from posegen.train import datasets
 
     if args.input.lower().endswith(READ_EXTENSIONS):
         motions = read_motions(args.input, _retarget_options(args))
@@ -104,7 +104,7 @@ def _cmd_preview(args) -> int:
         motions = []
         for clip in clips:
             if args.clip is None or args.clip in clip.name:
-                from posegen_core.motion import Motion
+                from posegen_core.motion.motion import Motion
 
                 motions.append(Motion.from_joints(clip.joints, clip.fps, action=clip.action, style=clip.style))
                 break
@@ -118,7 +118,7 @@ def _cmd_preview(args) -> int:
 def _cmd_data_stats(args) -> int:
     from collections import Counter
 
-    from posegen_core import datasets
+    from posegen.train import datasets
 
     clips: Counter[tuple[str, str]] = Counter()
     frames: Counter[tuple[str, str]] = Counter()
@@ -189,7 +189,7 @@ def _cmd_eval(args) -> int:
     elif args.protocol == "humanact12":
         if not args.data:
             raise evaluate.EvaluationError("--protocol humanact12 needs --data PATH (a HumanAct12 folder or humanact12poses.pkl)")
-        from posegen_core.paths import shared_dir
+        from posegen.train.paths import shared_dir
 
         clf = args.classifier if args.classifier != DEFAULT_CLASSIFIER else os.path.join(
             shared_dir(), "models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
@@ -218,7 +218,7 @@ def _cmd_eval(args) -> int:
 
 def _cmd_interpolate(args) -> int:
     from posegen.exporters.preview import write_strip
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     formats = None
     if args.motions:  # everything checked before the first file is written
@@ -256,7 +256,7 @@ def _model_labels() -> str:
     """The bundled model's actions and styles, for --help (read from its card, no weights)."""
     import json
 
-    from posegen_core.generator import CARD_NAME, DEFAULT_MODEL_DIR
+    from posegen_core.sampler.generator import CARD_NAME, DEFAULT_MODEL_DIR
 
     try:
         with open(os.path.join(DEFAULT_MODEL_DIR, CARD_NAME), encoding="utf-8") as f:
@@ -269,7 +269,7 @@ def _model_labels() -> str:
 
 def _add_file_options(parser: argparse.ArgumentParser, foot_lock: bool = True) -> None:
     from posegen.exporters.bvh import NAMINGS, UNITS
-    from posegen_core.rotations import EULER_ORDERS
+    from posegen_core.geometry.rotations import EULER_ORDERS
 
     parser.add_argument("--units", default="m", choices=tuple(UNITS), help="BVH units")
     parser.add_argument("--euler", default="ZXY", choices=EULER_ORDERS, help="BVH rotation channel order")
@@ -281,7 +281,7 @@ def _add_file_options(parser: argparse.ArgumentParser, foot_lock: bool = True) -
 
 
 def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
-    from posegen_core.retarget import UP_AXES
+    from posegen_core.motion.retarget import UP_AXES
 
     g = parser.add_argument_group("BVH and glTF from other tools (default: decided from the file)")
     g.add_argument("--scale", type=float, default=None, help="metres per file unit (default: from the bone lengths)")
@@ -294,8 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     from posegen import options
     from posegen.exporters.formats import FORMATS
     from posegen.exporters.guide_args import add_guide_arguments
-    from posegen_core.generator import VARIANTS
-    from posegen_core.metrics import LABEL_MIXES
+    from posegen.train.metrics import LABEL_MIXES
+    from posegen_core.sampler.generator import VARIANTS
 
     p = argparse.ArgumentParser(prog="posegen", description="Generate human motion from an action label.")
     sub = p.add_subparsers(dest="subcommand", required=True)

@@ -14,8 +14,8 @@ import numpy as np
 from posegen import pipeline
 from posegen.exporters.formats import read_motions
 from posegen.train import data as data_mod
-from posegen.train import monitor
-from posegen_core import directing, metrics
+from posegen.train import metrics, monitor
+from posegen_core.motion import directing
 
 SEEDS = 8
 PATHS = {

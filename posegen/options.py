@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from posegen_core.generator import MAX_FRAMES
+from posegen_core.sampler.generator import MAX_FRAMES
 
 # Why foot lock is on by default: a generated walk's toes slide 0.33 m/s unlocked (0.08 locked),
 # and every directed option (paths, speeds, poses) moves the body under its feet; a user who

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from posegen_core import directing
 from posegen_core.errors import PoseGenError
-from posegen_core.motion import Motion
+from posegen_core.motion import directing
+from posegen_core.motion.motion import Motion
 
 from .options import GENERATE, MAX_FRAMES, TIMELINE, defaults
 
@@ -123,7 +123,7 @@ _generators: dict[str | None, Any] = {}
 
 def generator(model: str | None = None):
     """The Generator for a model folder (None: the bundled default), loaded once per process."""
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     if model not in _generators:
         _generators[model] = Generator.load(model)
@@ -167,7 +167,7 @@ def foot_locked(motions: Sequence[Motion], lock: bool) -> list[Motion]:
     """The motions with planted feet pinned (footlock.foot_lock), or as they are."""
     if not lock:
         return list(motions)
-    from posegen_core.footlock import foot_lock
+    from posegen_core.motion.footlock import foot_lock
 
     return [foot_lock(m) for m in motions]
 

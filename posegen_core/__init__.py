@@ -1,11 +1,17 @@
-"""PoseGen core: skeleton, rotations, the Lie pose representation, Motion, BVH in, and the
-numpy generator. Depends on numpy only, so it runs inside Blender's Python."""
-from ._blas import choose_openblas_kernel
+"""PoseGen core, numpy only, so it runs inside Blender's Python:
+
+    geometry/  the SMPL skeleton, rotations, forward kinematics (kinematics.py, the one place),
+               the Lie pose representation and the model's features
+    motion/    Motion (a clip on the rig), foot lock, retargeting other skeletons, characters'
+               armatures, directing (paths, loops, given poses, root motion)
+    sampler/   the numpy generator, its network layers, the BLAS kernel choice
+    models/    the bundled model
+"""
+from .sampler._blas import choose_openblas_kernel
 
 choose_openblas_kernel()  # before the first numpy import below: OpenBLAS reads it on load
 
-from . import bvh, lie, retarget, rotations, skeleton  # noqa: E402
-from .generator import Generator  # noqa: E402
-from .motion import Motion, MotionError  # noqa: E402
+from .motion.motion import Motion, MotionError  # noqa: E402
+from .sampler.generator import Generator  # noqa: E402
 
-__all__ = ["Generator", "Motion", "MotionError", "bvh", "lie", "retarget", "rotations", "skeleton"]
+__all__ = ["Generator", "Motion", "MotionError"]

@@ -14,9 +14,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import rotations as rot
 from .errors import PoseGenError
-from .kinematics import local_to_world
+from .geometry import rotations as rot
+from .geometry.kinematics import local_to_world
+from .motion.retarget import END_SITE, PosedClip
 
 _ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -83,6 +84,22 @@ class BvhClip:
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    def to_posed_clip(self) -> PosedClip:
+        """The clip's joints followed by "JOINT End Site" for each End Site (an End Site moves
+        with its joint), as world transforms."""
+        ends = sorted(self.end_sites)
+        names = tuple(self.names) + tuple(self.names[j] + END_SITE for j in ends)
+        parents = tuple(int(p) for p in self.parents) + tuple(ends)
+        positions, rotations, bones = self.world_positions, self.world_rotations, self.offsets
+        if ends:
+            offsets = np.stack([self.end_sites[j] for j in ends])
+            end_pos = self.world_positions[:, ends] + np.einsum("tjab,jb->tja", self.world_rotations[:, ends], offsets)
+            positions = np.concatenate([positions, end_pos], axis=1)
+            rotations = np.concatenate([rotations, self.world_rotations[:, ends]], axis=1)
+            bones = np.concatenate([bones, offsets])
+        root_placed = any(c.lower().endswith("position") for c in self.channels[0])
+        return PosedClip(self.path, names, positions, rotations, bones, self.fps, root_placed, parents)
 
 
 class _Tokens:

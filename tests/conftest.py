@@ -1,8 +1,7 @@
 import os
 
 import pytest
-
-from posegen_core import paths
+from posegen.train import paths
 
 SHARED = paths.shared_dir()
 SAMPLE = os.path.join(SHARED, "data", "bandai-namco", "sample")

@@ -1,9 +1,9 @@
-"""OpenBLAS kernel choice from the CPU flags (posegen_core/_blas.py)."""
+"""OpenBLAS kernel choice from the CPU flags (posegen_core/sampler/_blas.py)."""
 import os
 import subprocess
 import sys
 
-from posegen_core import _blas
+from posegen_core.sampler import _blas
 
 
 def test_kernel_follows_the_flags(tmp_path):

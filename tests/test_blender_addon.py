@@ -12,8 +12,9 @@ import pytest
 from posegen.exporters.gltf_reader import read_glb
 
 from posegen import pipeline
-from posegen_core import Generator, bvh, retarget
-from posegen_core.skeleton import JOINT_NAMES, PARENTS
+from posegen_core import Generator, bvh
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion import retarget
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 pytestmark = pytest.mark.slow
@@ -142,7 +143,7 @@ def test_generated_rigs_follow_the_generator(addon_run):
 def test_bones_run_from_joint_to_joint(addon_run):
     """Each bone's tail is its child joint (the spine's for the pelvis and spine3), so the
     skeleton reads in Pose mode; the joints above still follow the Generator exactly."""
-    from posegen_core.skeleton import BONE_CHILD
+    from posegen_core.geometry.skeleton import BONE_CHILD
 
     rep, _, _ = addon_run
     for j, child in BONE_CHILD.items():
@@ -214,7 +215,7 @@ def test_bad_input_gives_a_message_and_changes_nothing(addon_run):
 def test_generate_keeps_the_scene_rate_and_keys_whole_frames(addon_run):
     """At the scene's 25 fps (kept): a 40-frame walk at the model's 20 fps becomes 49 keys,
     one per whole frame, whose poses are the foot-locked motion resampled to 25 fps."""
-    from posegen_core.footlock import foot_lock
+    from posegen_core.motion.footlock import foot_lock
 
     rep, _, _ = addon_run
     assert rep["generate_scene_fps"] == [True, ""] and rep["scene_fps_kept"] == 25.0
@@ -387,7 +388,7 @@ def test_batch_under_the_bpy_module_with_the_same_flags(tmp_path):
 def test_blenders_own_z_up_bvh_reads_back_upright(addon_run):
     """Blender's BVH exporter writes Blender's Z-up axes: read with no option, the file comes
     back upright and on the rig's motion (which starts at the origin facing +Z)."""
-    from posegen_core import retarget
+    from posegen_core.motion import retarget
 
     _, out, expected = addon_run
     motion = retarget.to_smpl24(bvh.read(str(out / "blender.bvh")))
@@ -448,9 +449,10 @@ def test_generated_walk_retargets_onto_characters(character_run, which):
     """On the 159-bone metarig and the Mixamo-named armature (A-pose, random rolls, cm bones in
     a 0.01-scaled object turned 90 degrees): every mapped bone points where its SMPL joint's
     bone points in the generated walk (the goal: within 10 degrees; measured: under 0.01), the
-    posed bones are where posegen_core.character puts them, and the feet step and travel."""
-    from posegen_core import metrics
-    from posegen_core.character import Skeleton, posed_heads, retarget_motion
+    posed bones are where posegen_core.motion.character puts them, and the feet step and travel."""
+    from posegen.train import metrics
+
+    from posegen_core.motion.character import Skeleton, posed_heads, retarget_motion
 
     run = character_run[0]
     rep = run[which]
@@ -608,7 +610,7 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
     where the metarig keyed with the same walk puts it (it was 14 cm at the head); the feet
     travel and step. A body the rig deforms is left out of the solve's evaluations and deforms
     again after it (and after a cancel)."""
-    from posegen_core import metrics
+    from posegen.train import metrics
 
     rep = character_run[0]
     assert rep["rigify_generated_detect"] == rep["rigify_generated_generate"] == [True, ""]
@@ -674,8 +676,8 @@ def _implied_hips(rep, motion):
     the feet below the ankles as Blender posed them, the lowest foot point (each against its
     rest height) as high above its rest as the motion's feet are above where they stand
     (foot_clearance), scaled by the legs' lengths."""
-    from posegen_core.character import foot_clearance
-    from posegen_core.kinematics import rest_joint_positions
+    from posegen_core.geometry.kinematics import rest_joint_positions
+    from posegen_core.motion.character import foot_clearance
 
     names, heads, bone_map = rep["pose_bones"], np.asarray(rep["heads"]), rep["bone_map"]
     _, points, rest = _feet_above_rest(rep)

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from posegen_core.generator import DEFAULT_MODEL_DIR, Generator
-from posegen_core.skeleton import PARENTS
+from posegen_core.geometry.skeleton import PARENTS
+from posegen_core.sampler.generator import DEFAULT_MODEL_DIR, Generator
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def test_bundled_model_is_small_and_documented(gen):
 
 def test_generator_runs_without_torch():
     code = ("import sys; sys.modules['torch'] = None\n"
-            "from posegen_core.generator import Generator\n"
+            "from posegen_core.sampler.generator import Generator\n"
             "m = Generator.load().generate('walk', frames=30)[0]\nprint(m.num_frames)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "30"
@@ -65,7 +65,7 @@ def test_the_bundled_model_moves_like_the_data(gen):
     that `posegen eval --update-cards` recorded in the card: legs step and arms wave at >= 0.7x
     the data's rate and size, turns turn the right way by >= 60%, 200-frame walks still step,
     and samples of one action differ."""
-    from posegen_core import metrics
+    from posegen.train import metrics
 
     data = gen.card["metrics"]["table1"]["data_per_action"]
 
@@ -92,7 +92,7 @@ def test_the_new_actions_go_where_and_how_they_should(gen):
     """Dataset-1's actions, against the held-out data's measures in the card: walk-back travels
     backwards, the diagonal walks to their own side, dash faster than run, bow bends the trunk
     and bye/byebye raise a hand and wave."""
-    from posegen_core import metrics
+    from posegen.train import metrics
 
     data = gen.card["metrics"]["table1"]["data_per_action"]
 

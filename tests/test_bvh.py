@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from posegen_core import bvh
-from posegen_core import rotations as rot
 from posegen_core.bvh import BvhError
+from posegen_core.geometry import rotations as rot
 
 
 def small_bvh(order="ZXY", root_order="XYZ", frames=4, newline="\n", seed=0, fmt="{:.6f}"):
@@ -159,7 +159,8 @@ def test_fuzz_10000_mutated_files_never_crash_or_hang():
 
 @pytest.mark.slow
 def test_reads_all_of_dataset_2():
-    from posegen_core import paths
+    from posegen.train import paths
+
     from tests.conftest import require_shared
 
     require_shared("data", "bandai-namco", "bandai-namco-motiondataset-2.tar.xz")

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from posegen.exporters.bvh import motion_to_bvh_text, write_bvh
 
-from posegen_core import Motion, bvh, retarget
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
+from posegen_core import Motion, bvh
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
+from posegen_core.motion import retarget
 
 
 def some_motion(sample_dir=None):

@@ -1,10 +1,12 @@
-"""Retargeting onto a character's skeleton (posegen_core.character), without Blender: rest-pose
+"""Retargeting onto a character's skeleton (posegen_core.motion.character), without Blender: rest-pose
 and roll differences, other units and axes, bone maps."""
 import numpy as np
 import pytest
 
-from posegen_core import rotations as rot
-from posegen_core.character import (
+from posegen_core.geometry import rotations as rot
+from posegen_core.geometry.kinematics import rest_joint_positions
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion.character import (
     CharacterError,
     Skeleton,
     bone_directions,
@@ -16,10 +18,8 @@ from posegen_core.character import (
     retarget_motion,
     world_ground_to_motion,
 )
-from posegen_core.generator import Generator
-from posegen_core.kinematics import rest_joint_positions
-from posegen_core.retarget import MIXAMO_MAP
-from posegen_core.skeleton import JOINT_NAMES, PARENTS
+from posegen_core.motion.retarget import MIXAMO_MAP
+from posegen_core.sampler.generator import Generator
 
 Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # Y-up -> Z-up
 DIRECTION_CHILD = {0: 3, 9: 12} | {j: c for c in range(24) for j in [PARENTS[c]] if j >= 0 and j not in (0, 9)}
@@ -184,7 +184,7 @@ def test_bad_bone_maps_are_named(walk):
 
 
 def test_names_that_compare_equal_resolve_to_the_original_bone():
-    from posegen_core.retarget import RIGIFY_MAP, resolve_joint_map
+    from posegen_core.motion.retarget import RIGIFY_MAP, resolve_joint_map
 
     names = ["DEF-thigh.L", "thigh.L", "ORG-thigh.L", "DEF-shin.L"]
     resolved = resolve_joint_map(RIGIFY_MAP, names)
@@ -193,8 +193,8 @@ def test_names_that_compare_equal_resolve_to_the_original_bone():
 
 
 def test_rigify_controls_are_found_only_on_a_generated_rig():
-    from posegen_core.character import RIGIFY_CONTROLS, controls_of
-    from posegen_core.retarget import RIGIFY_MAP
+    from posegen_core.motion.character import RIGIFY_CONTROLS, controls_of
+    from posegen_core.motion.retarget import RIGIFY_MAP
 
     bone_map = {"pelvis": "ORG-spine", "left_hip": "ORG-thigh.L", "left_knee": "ORG-shin.L"}
     names = ["root", "torso", "thigh_fk.L", "ORG-spine", "ORG-thigh.L", "ORG-shin.L"]
@@ -213,7 +213,7 @@ def _random_pose(rng):
 
 @pytest.mark.parametrize("head", ["rigid", "kept", "follow"])
 def test_control_matrix_brings_a_rigidly_driven_bone_to_its_target(head):
-    from posegen_core.character import control_matrix
+    from posegen_core.motion.character import control_matrix
 
     rng = np.random.default_rng(3)
     control, offset, target = _random_pose(rng), _random_pose(rng), _random_pose(rng)
@@ -234,7 +234,7 @@ def test_control_matrix_brings_a_rigidly_driven_bone_to_its_target(head):
 def test_control_matrix_rest_turns_a_control_as_a_bone_it_does_not_move():
     """'rest': the control turns from its rest as the bone turns from its own (Rigify's chest
     FK control beside the tweak that carries the bone), whatever either stands at now."""
-    from posegen_core.character import control_matrix
+    from posegen_core.motion.character import control_matrix
 
     rng = np.random.default_rng(4)
     driven_rest, control_rest, target, driven_now, control_now = (_random_pose(rng) for _ in range(5))
@@ -246,7 +246,7 @@ def test_control_matrix_rest_turns_a_control_as_a_bone_it_does_not_move():
 
 
 def test_joint_targets_hang_heads_from_the_body_not_from_mechanism_bones(walk):
-    from posegen_core.character import joint_targets
+    from posegen_core.motion.character import joint_targets
 
     skeleton = character(walk)
     bone_map = detect_bone_map(skeleton)
@@ -281,7 +281,7 @@ def test_the_motion_is_laid_on_the_characters_own_axes(walk, axis):
     """character_frame reads the character's left and up from its hips and spine (a Z-up
     armature: Blender's axes), so the retargeted pose (bone-local rotations and the pelvis's
     location in its own axes) is the same whichever way the skeleton's space is turned."""
-    from posegen_core.character import character_frame
+    from posegen_core.motion.character import character_frame
 
     skeleton = character(walk)
     bone_map = detect_bone_map(skeleton)
@@ -343,7 +343,7 @@ def test_feet_stand_where_they_stand_at_rest_on_other_legs(action):
     the lowest foot point stays within 1 cm of its rest height in every frame (3-6 cm up with
     the root's height scaled as its travel); in a walk the standing foot within
     2 cm of the floor in 95% of the frames; a run's flight lifts it as the motion's does."""
-    from posegen_core.character import foot_clearance
+    from posegen_core.motion.character import foot_clearance
 
     motion = Generator.load().generate(action, frames=60, seed=3)[0]
     skeleton = _long_legged(motion)
@@ -372,8 +372,8 @@ def test_feet_stand_where_they_stand_at_rest_on_other_legs(action):
 
 
 def test_foot_clearance_is_nought_while_a_foot_stands_and_fades_in():
-    from posegen_core.character import foot_clearance
-    from posegen_core.footlock import toe_contacts
+    from posegen_core.motion.character import foot_clearance
+    from posegen_core.motion.footlock import toe_contacts
 
     motion = Generator.load().generate("run", frames=60, seed=3)[0]
     clearance = foot_clearance(motion)
@@ -390,7 +390,7 @@ def test_rotation_mode_values_key_the_same_turns_without_jumps(mode):
     """Keys in a bone's own rotation mode (Blender's: Euler "XYZ" turns about X first, R = Rz Ry
     Rx): the same rotations, and from frame to frame no jump (one and a half turns about the
     outer axis go on past pi instead of wrapping to -pi; the axis of an axis-angle stays on its side)."""
-    from posegen_core.character import rotation_mode_values
+    from posegen_core.motion.character import rotation_mode_values
 
     t = np.linspace(0.0, 1.0, 120)[:, None]
     outer = "XYZ".index(mode[2]) if mode[0] in "XYZ" else 2

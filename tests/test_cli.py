@@ -29,7 +29,7 @@ def test_preview_of_a_dataset_clip_and_a_motion_file(tmp_path, sample_dir):
     assert main(["preview", sample_dir, "--clip", "run_elderly", "--out", str(out)]) == 0
     assert out.stat().st_size > 1000
     joints = np.zeros((5, 24, 3))
-    from posegen_core.skeleton import DEFAULT_REST_OFFSETS, PARENTS
+    from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, PARENTS
 
     for j in range(1, 24):
         joints[:, j] = joints[:, PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
@@ -41,7 +41,7 @@ def test_preview_of_a_dataset_clip_and_a_motion_file(tmp_path, sample_dir):
 def test_preview_of_a_glb_draws_each_of_its_motions(tmp_path):
     from posegen.exporters.gltf import write_glb
 
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     path = write_glb(Generator.load().generate("walk", n=2, frames=16, seed=0), str(tmp_path / "w.glb"), body=False)
     one = write_glb(Generator.load().generate("walk", n=1, frames=16, seed=0), str(tmp_path / "one.glb"), body=False)

@@ -16,8 +16,9 @@ from posegen.exporters.bvh import write_bvh
 from posegen.exporters.gltf import write_glb
 from posegen.exporters.gltf_reader import read_glb
 
-from posegen_core import Generator, bvh, retarget
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core import Generator, bvh
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion import retarget
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NODE_TOOLS = os.path.join(ROOT, "tools", "node")
@@ -141,7 +142,7 @@ def test_vrma_plays_in_three_vrm_as_the_motion(tmp_path, generated):
     hips' translation its root, over the motion's duration; PoseGen reads it back by its map."""
     from posegen.exporters.gltf import write_vrma
 
-    from posegen_core.kinematics import rest_joint_positions
+    from posegen_core.geometry.kinematics import rest_joint_positions
 
     motion = generated[0]
     path = write_vrma(motion, str(tmp_path / "walk.vrma"))
@@ -166,7 +167,7 @@ def test_root_motion_reads_in_blender_three_and_the_validator(tmp_path, generate
     """--root-motion: a root joint on the floor under the pelvis, turning with the body, the
     pelvis animated relative to it; Blender's BVH and glTF importers and three.js find the
     root bone and the same joints, the Khronos validator no error or warning."""
-    from posegen_core import directing
+    from posegen_core.motion import directing
 
     motion = directing.with_root_motion(directing.follow_path(generated[0], directing.make_path([[0, 0], [0, 2], [2, 2]])))
     root_position, _ = directing.root_motion_track(motion)

@@ -1,4 +1,4 @@
-"""Directed motion (posegen_core.directing through posegen.pipeline and the CLI): paths, long
+"""Directed motion (posegen_core.motion.directing through posegen.pipeline and the CLI): paths, long
 motions, loops, in place, given poses, and bad input. The goals' full measurement, over more
 seeds and the data's own measures, is benchmarks/bench_directed.py."""
 import json
@@ -8,10 +8,11 @@ import sys
 
 import numpy as np
 import pytest
+from posegen.train import metrics
 
 from posegen import pipeline
-from posegen_core import directing, metrics
-from posegen_core.directing import DirectionError
+from posegen_core.motion import directing
+from posegen_core.motion.directing import DirectionError
 
 WILD = os.path.join(os.path.dirname(__file__), "data", "wild")
 CMU_WALK = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
@@ -215,7 +216,7 @@ def test_every_action_of_a_timeline_keeps_its_own_character_after_the_seams():
     """walk 60 -> wave-right-hand 60 -> run 60: each segment moves as the action does alone
     (speed over the ground, steps, waves: 0.7-1.3x over 12 seeds); one recurrent run through
     the three made the run shuffle at 0.66-1.07 m/s against 1.8-2.75 alone."""
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     gen = Generator.load()
     speed = lambda j: float(np.linalg.norm(np.diff(j[:, :, 0, [0, 2]], axis=1), axis=-1).mean() * gen.fps)
@@ -243,7 +244,7 @@ def test_cli_root_motion_writes_a_root_bone_in_bvh_and_glb(tmp_path):
     text = (tmp_path / "walk_000.bvh").read_text()
     assert text.startswith("HIERARCHY\nROOT root\n") and "\tJOINT pelvis\n" in text
     from posegen_core import bvh
-    from posegen_core.skeleton import JOINT_NAMES
+    from posegen_core.geometry.skeleton import JOINT_NAMES
 
     clip = bvh.read(str(tmp_path / "walk_000.bvh"))
     assert np.abs(clip.world_positions[:, [clip.index(n) for n in JOINT_NAMES]] - m.joints).max() < 1e-4

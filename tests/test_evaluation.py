@@ -7,10 +7,10 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from posegen.train import metrics
+from posegen.train.numpy_classifier import ActionClassifier
 
 from posegen.cli import main
-from posegen_core import metrics
-from posegen_core.classifier import ActionClassifier
 from tests.conftest import require_shared
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -70,7 +70,7 @@ def test_released_humanact12_classifier_loads_and_numpy_matches_torch():
     path = require_shared("models", "a2m-humanact12-classifier", "action_recognition_model_humanact12.tar")
     model = load_a2m_checkpoint(path)  # strict load: the architecture matches the saved weights
     assert model.recurrent.num_layers == 2 and model.recurrent.hidden_size == 128 and model.linear2.out_features == 12
-    from posegen_core import datasets
+    from posegen.train import datasets
 
     arrays = {k: v.detach().numpy() for k, v in model.state_dict().items()}
     numpy_clf = ActionClassifier({"labels": list(datasets.HUMANACT12_ACTIONS)}, arrays)
@@ -88,10 +88,11 @@ def test_our_classifier_is_committed_and_works(sample_dir):
     assert clf.card["test_accuracy_clips"] > 0.8 and clf.card["test_clips"] > 100
     model = MotionClassifier(len(clf.labels))
     model.load_state_dict({k: torch.from_numpy(v) for k, v in clf.w.arrays.items()})
-    from posegen_core import bvh, retarget
+    from posegen_core import bvh
+    from posegen_core.motion import retarget
 
     motion = retarget.to_smpl24(bvh.read(os.path.join(sample_dir, "dataset-2_run_normal_001.bvh")))
-    from posegen_core.datasets import resample
+    from posegen.train.datasets import resample
 
     joints = resample(motion.joints, motion.fps, 20.0)[None, :60].astype(np.float32)
     assert np.abs(clf.features(joints) - predict(model.eval(), joints)[0]).max() < 1e-5
@@ -137,7 +138,7 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
 
 
 def test_label_mixes():
-    from posegen_core.metrics import EvaluationError, sample_labels
+    from posegen.train.metrics import EvaluationError, sample_labels
 
     np.testing.assert_array_equal(sample_labels(np.array([0, 1]), 3, 7, "uniform"), [0, 0, 1, 1, 2, 2])
     windows = np.array([0] * 6 + [1] * 3 + [2] * 1)  # shares 0.6, 0.3, 0.1
@@ -196,7 +197,7 @@ def test_interpolate_command_draws_strips_and_writes_motions(tmp_path):
 def test_eval_rows_include_the_bundled_model_once(tmp_path):
     from posegen.train.evaluate import BUNDLED_ROW, with_bundled
 
-    from posegen_core.generator import DEFAULT_MODEL_DIR
+    from posegen_core.sampler.generator import DEFAULT_MODEL_DIR
 
     assert with_bundled({}) == {BUNDLED_ROW: DEFAULT_MODEL_DIR}
     shutil.copytree(DEFAULT_MODEL_DIR, tmp_path / "copy")

@@ -14,8 +14,9 @@ from posegen.exporters.gltf_reader import read_glb
 
 from posegen.cli import main
 from posegen.pipeline import convert
-from posegen_core import Motion, bvh, retarget
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
+from posegen_core import Motion, bvh
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
+from posegen_core.motion import retarget
 from tests.test_bvh_writer import some_motion
 
 
@@ -44,7 +45,7 @@ def test_body_mesh_moves_with_its_bones():
     joint it is bound to, in every frame."""
     from posegen.exporters.body import body_mesh
 
-    from posegen_core.kinematics import rest_joint_positions, rig_world_matrices
+    from posegen_core.geometry.kinematics import rest_joint_positions, rig_world_matrices
 
     motion = some_motion()
     verts, normals, faces, joint = body_mesh(motion.rest_offsets)
@@ -97,7 +98,7 @@ def unreal_named(gltf: dict) -> None:
 
 
 def _walk():
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     return Generator.load().generate("walk", frames=30, seed=2)[0]
 
@@ -105,7 +106,7 @@ def _walk():
 def test_glb_nodes_above_the_skeleton_place_it(tmp_path):
     """A skeleton under a turned, scaled and moved node (as an FBX import's armature reaches a
     glTF through Blender): its joints are where the whole node chain puts them."""
-    from posegen_core.rotations import axis_angle_to_matrix, matrix_to_quat_xyzw
+    from posegen_core.geometry.rotations import axis_angle_to_matrix, matrix_to_quat_xyzw
 
     motion = _walk()
     data = motions_to_glb(motion, body=False, naming="mixamo")
@@ -291,7 +292,7 @@ def test_vrma_of_a_motion_at_rest_in_an_a_pose_is_written_in_the_t_pose(tmp_path
     kept (to the fit's 1e-4 m)."""
     from posegen.exporters.gltf import is_t_pose, write_vrma
 
-    from posegen_core.rotations import axis_angle_to_matrix
+    from posegen_core.geometry.rotations import axis_angle_to_matrix
 
     walk = _walk()
     a_pose = walk.rest_offsets.copy()
@@ -405,7 +406,7 @@ def test_formats_and_convert_round_trip(tmp_path, sample_dir):
     with pytest.raises(FormatError, match="unknown file type '.fbz'"):
         convert(src, str(tmp_path / "walk.fbz"))
     # A VRM animation holds one motion: several go to DST_000.vrma, DST_001.vrma and a manifest.
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     two = write_glb(Generator.load().generate("run", n=2, frames=12, seed=0), str(tmp_path / "two.glb"), body=False)
     written = convert(two, str(tmp_path / "runs.vrma"))

@@ -125,8 +125,8 @@ Y_TO_Z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 def _dump_of(motion, names, placed=None):
     """What blender_addon.fbx_io.dump_armature reads of a rig built for the motion (bones with
     no rest rotation, heads on the joints; Blender's Z-up), placed by `placed`."""
-    from posegen_core.rotations import quat_wxyz_to_matrix
-    from posegen_core.skeleton import PARENTS
+    from posegen_core.geometry.rotations import quat_wxyz_to_matrix
+    from posegen_core.geometry.skeleton import PARENTS
 
     local = quat_wxyz_to_matrix(motion.local_quat_wxyz)
     world = local.copy()
@@ -135,7 +135,7 @@ def _dump_of(motion, names, placed=None):
     posed = np.tile(np.eye(4), (motion.num_frames, 24, 1, 1))
     posed[..., :3, :3] = Y_TO_Z @ world @ Y_TO_Z.T
     posed[..., :3, 3] = motion.joints @ Y_TO_Z.T
-    from posegen_core.kinematics import rest_joint_positions
+    from posegen_core.geometry.kinematics import rest_joint_positions
 
     rest_joints = rest_joint_positions(motion.rest_offsets) @ Y_TO_Z.T
     return {"name": "rig", "action": "walk", "names": list(names), "parents": np.array(PARENTS), "heads": rest_joints,
@@ -166,7 +166,7 @@ def test_an_armature_of_other_names_is_retargeted_as_bvh_skeletons_are(walk):
     retargeted as a BVH's, upright, facing +Z, every joint where the file's is."""
     from posegen.exporters import fbx
 
-    from posegen_core import retarget
+    from posegen_core.motion import retarget
 
     (m,) = fbx.motions_from_dumps([_dump_of(walk, [n.split(":")[-1] for n in fbx.bone_names("mixamo")])], "x.fbx")
     assert "retarget" in m.metadata and m.num_frames == walk.num_frames
@@ -238,7 +238,7 @@ def test_posegen_convert_to_fbx_and_back_through_debian_blender(tmp_path):
     assert dump["fps"] == 20.0
     r = _cli("convert", str(tmp_path / "walk.fbx"), str(tmp_path / "back.npz"))
     assert r.returncode == 0, r.stderr[-3000:]
-    from posegen_core.motion import Motion
+    from posegen_core.motion.motion import Motion
 
     back = Motion.load_npz(str(tmp_path / "back.npz"))
     assert back.fps == 20.0 and back.num_frames == 30 and np.abs(back.joints - motion.joints).max() < 1e-3

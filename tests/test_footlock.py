@@ -1,17 +1,17 @@
-"""Foot contact cleanup (posegen_core.footlock): the IK, the contacts, and the goals on real
+"""Foot contact cleanup (posegen_core.motion.footlock): the IK, the contacts, and the goals on real
 walks and on the bundled model's motion."""
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from posegen.train import datasets, metrics
 
-from posegen_core import datasets, metrics
-from posegen_core.footlock import LEGS, FootLockError, FootLockOptions, foot_lock, toe_contacts, toe_corrections, two_bone_knee
-from posegen_core.generator import Generator
-from posegen_core.kinematics import rig_world_matrices
-from posegen_core.motion import Motion
-from posegen_core.skeleton import PARENTS
+from posegen_core.geometry.kinematics import rig_world_matrices
+from posegen_core.geometry.skeleton import PARENTS
+from posegen_core.motion.footlock import LEGS, FootLockError, FootLockOptions, foot_lock, toe_contacts, toe_corrections, two_bone_knee
+from posegen_core.motion.motion import Motion
+from posegen_core.sampler.generator import Generator
 
 FPS = 20.0
 

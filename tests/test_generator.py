@@ -11,9 +11,9 @@ torch = pytest.importorskip("torch")
 from posegen.train.export import model_state_to_arrays, write_model  # noqa: E402
 from posegen.train.model import VARIANTS, ModelConfig, MotionVAE  # noqa: E402
 
-from posegen_core.features import FEATURE_DIM  # noqa: E402
-from posegen_core.generator import GenerationError, Generator, ModelFileError  # noqa: E402
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, PARENTS  # noqa: E402
+from posegen_core.geometry.features import FEATURE_DIM  # noqa: E402
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, PARENTS  # noqa: E402
+from posegen_core.sampler.generator import GenerationError, Generator, ModelFileError  # noqa: E402
 
 ACTIONS = ["walk", "run", "wave"]
 STYLES = ["normal", "elderly"]
@@ -145,7 +145,7 @@ def test_missing_corrupt_and_mismatched_model_files(tmp_path):
 
 
 def test_a_batch_split_over_threads_samples_what_one_part_does(monkeypatch):
-    from posegen_core import generator
+    from posegen_core.sampler import generator
 
     assert generator.threadpool_limits is not None, "threadpoolctl (a dependency) is missing"
     monkeypatch.setattr(generator.os, "cpu_count", lambda: 2)

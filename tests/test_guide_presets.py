@@ -16,8 +16,9 @@ from posegen.exporters import guide_presets as gp
 from posegen.exporters import openpose
 from posegen.exporters.openpose import PoseGuideError
 
-from posegen_core import bvh, retarget
-from posegen_core.generator import Generator
+from posegen_core import bvh
+from posegen_core.motion import retarget
+from posegen_core.sampler.generator import Generator
 from tests.tools import controlnet_aux_dwpose
 
 FRAMES = 12  # at the generator's 20 fps

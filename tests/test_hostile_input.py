@@ -14,8 +14,8 @@ from posegen.exporters.formats import read_motions
 from posegen.exporters.gltf import write_glb
 
 from posegen.cli import main
-from posegen_core.generator import DEFAULT_MODEL_DIR, Generator
-from posegen_core.motion import Motion
+from posegen_core.motion.motion import Motion
+from posegen_core.sampler.generator import DEFAULT_MODEL_DIR, Generator
 
 pytestmark = pytest.mark.slow
 

@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 
-from posegen_core import Motion, MotionError, bvh, kinematics, lie, retarget
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, NUM_JOINTS, PARENTS
+from posegen_core import Motion, MotionError, bvh
+from posegen_core.geometry import kinematics, lie
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, NUM_JOINTS, PARENTS
+from posegen_core.motion import retarget
 
 
 def test_real_clips_round_trip_through_lie_and_rig(sample_files):
@@ -108,8 +110,8 @@ def test_many_from_lie_equals_one_motion_at_a_time_across_chunks():
 
 
 def test_resampled_motion_keeps_the_frames_it_shares_and_interpolates_between():
-    from posegen_core.generator import Generator
-    from posegen_core.motion import MotionError
+    from posegen_core.motion.motion import MotionError
+    from posegen_core.sampler.generator import Generator
 
     m = Generator.load().generate("walk", frames=61, seed=5)[0]  # 3 s at 20 fps
     fast = m.resampled(60.0)

@@ -1,12 +1,12 @@
-"""The per-action motion measures (posegen_core.metrics) on signals with known answers, on
+"""The per-action motion measures (posegen.train.metrics) on signals with known answers, on
 real dataset-2 windows, and the free-running monitor's probes on a model."""
 import os
 
 import numpy as np
 import pytest
+from posegen.train import metrics
 
-from posegen_core import metrics
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -114,11 +114,9 @@ def test_the_monitor_takes_table_1(dataset2_sample_dir, tmp_path, monkeypatch):
     jitter of free-running samples, beside those of data windows at the same count, repeatably,
     and counts them in the score."""
     torch = pytest.importorskip("torch")
-    from posegen.train import data, monitor
+    from posegen.train import data, metrics, monitor
     from posegen.train.classifier import load_exported
     from posegen.train.model import ModelConfig, MotionVAE
-
-    from posegen_core import metrics
 
     monkeypatch.setenv("POSEGEN_CACHE", str(tmp_path / "cache"))
     windows = data.load_or_build(dataset2_sample_dir, log=None)

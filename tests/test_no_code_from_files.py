@@ -58,7 +58,7 @@ def test_pickles_given_on_the_command_line_run_no_code(command, tmp_path, capsys
 
 
 def test_the_restricted_unpickler_still_reads_arrays(tmp_path):
-    from posegen_core import datasets
+    from posegen.train import datasets
 
     data = {"joints3D": [np.zeros((12, 24, 3), np.float32)], "y": [np.int64(1)]}
     (tmp_path / "ok.pkl").write_bytes(pickle.dumps(data))

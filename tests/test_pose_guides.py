@@ -11,8 +11,9 @@ from posegen.exporters.body_maps import iter_body_maps
 from posegen.exporters.png import png_bytes
 from posegen.exporters.video import VideoError
 
-from posegen_core import bvh, retarget
-from posegen_core.generator import Generator
+from posegen_core import bvh
+from posegen_core.motion import retarget
+from posegen_core.sampler.generator import Generator
 from tests.tools import controlnet_aux_dwpose
 
 

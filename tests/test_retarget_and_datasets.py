@@ -4,9 +4,11 @@ import tarfile
 
 import numpy as np
 import pytest
+from posegen.train import datasets
 
-from posegen_core import bvh, datasets, retarget
-from posegen_core.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
+from posegen_core import bvh
+from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
+from posegen_core.motion import retarget
 
 
 def walk_file(sample_dir):
@@ -164,7 +166,8 @@ def test_every_clip_of_both_bandai_namco_datasets_is_read():
     skipped, among them) and 2902 in dataset-2, each with its content and style."""
     from collections import Counter
 
-    from posegen_core import paths
+    from posegen.train import paths
+
     from tests.conftest import require_shared
 
     require_shared("data", "bandai-namco", "bandai-namco-motiondataset-1.tar.xz")
@@ -189,7 +192,7 @@ def test_a_misnamed_clip_in_a_bandai_namco_folder_is_refused_by_name(tmp_path, s
 
 def _unpack_dataset_1(cache: str) -> str:
     os.environ["POSEGEN_CACHE"] = cache
-    from posegen_core import paths
+    from posegen.train import paths
 
     return paths.unpack_bandai_namco(1)
 

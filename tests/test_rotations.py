@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from posegen_core import rotations as rot
+from posegen_core.geometry import rotations as rot
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 vec3 = arrays(np.float64, 3, elements=finite).filter(lambda v: np.linalg.norm(v) > 1e-3)

@@ -61,7 +61,7 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     # The twists the swing-only Lie features never set are held fixed (dataset-2 adds two near-constant ones).
     assert {3, 6, 10, 36, 37, 38, 39, 42} <= set(card["training"]["fixed_features"])
     # The export runs in numpy: a Generator loads it and samples.
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     gen = Generator.load(unbroken / "model")
     assert gen.variant == "full" and "walk" in gen.actions and "elderly" in gen.styles
@@ -141,7 +141,7 @@ def test_training_step_is_fast_path_equivalent_to_reference_loop():
 def test_torch_forward_kinematics_matches_posegen_core():
     from posegen.train.model import features_to_joints
 
-    from posegen_core import features, lie
+    from posegen_core.geometry import features, lie
 
     rng = np.random.default_rng(0)
     feats = rng.normal(scale=0.8, size=(3, 7, 72))
@@ -305,7 +305,7 @@ def test_training_on_a_folder_of_your_own_bvh_files_monitors_and_exports(tmp_pat
     assert "hop (" in (out / "model" / "MODEL_CARD.md").read_text()
     monitor = json.loads((out / "monitor.json").read_text())
     assert set(monitor["rows"][-1]["actions"]) == set(monitor["data"]) == {"hop", "jacks", "stroll"}
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     (m,) = Generator.load(str(out / "model")).generate("jacks", frames=20)
     assert m.num_frames == 20 and np.isfinite(m.joints).all()

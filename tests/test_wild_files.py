@@ -7,12 +7,15 @@ import os
 import numpy as np
 import pytest
 from posegen.exporters.formats import read_motions
+from posegen.train import datasets
 
 from posegen.cli import main
-from posegen_core import bvh, datasets, kinematics, retarget
-from posegen_core.generator import Generator
-from posegen_core.motion import Motion
-from posegen_core.skeleton import JOINT_NAMES
+from posegen_core import bvh
+from posegen_core.geometry import kinematics
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion import retarget
+from posegen_core.motion.motion import Motion
+from posegen_core.sampler.generator import Generator
 
 WILD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "wild")
 CMU = os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh")
@@ -252,7 +255,7 @@ MAPPED_WITHIN = {CMU: 6e-3, CMU_ASF: 1.5e-2, FAIR_JUMP: 1e-3, ROKOKO: 1e-4, POSE
 
 def _file_joints(path: str, m: Motion) -> dict[str, np.ndarray]:
     """The file's own positions of the joints the Motion maps, in the Motion's axes and metres."""
-    clip = retarget.bvh_to_posed_clip(bvh.read(path))
+    clip = bvh.read(path).to_posed_clip()
     decided = m.metadata["retarget"]
     raw, _ = retarget.retarget_joints(clip, decided["joint_map"], decided["scale"], decided["up"])
     if decided["dropped_first_frame"]:

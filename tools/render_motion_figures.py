@@ -20,8 +20,8 @@ def main(argv: list[str]) -> int:
     from posegen.train import data as data_mod
 
     from posegen_core._io import atomic_write
-    from posegen_core.generator import Generator
-    from posegen_core.motion import Motion
+    from posegen_core.motion.motion import Motion
+    from posegen_core.sampler.generator import Generator
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default=None, help="model folder (default: the bundled model)")

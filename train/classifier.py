@@ -1,5 +1,5 @@
 """The evaluation classifier in torch: Action2Motion's architecture, trained on a dataset's
-training windows, tested on its held-out clips, exported for posegen_core.classifier; and
+training windows, tested on its held-out clips, exported for posegen.train.numpy_classifier; and
 the released HumanAct12 classifier loaded into the same model."""
 from __future__ import annotations
 
@@ -13,12 +13,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from posegen_core import metrics
 from posegen_core._io import atomic_write
-from posegen_core.classifier import CARD_NAME, WEIGHTS_NAME, classifier_input
-from posegen_core.nn import ModelFileError
+from posegen_core.sampler.nn import ModelFileError
 
 from . import data as data_mod
+from . import metrics
+from .numpy_classifier import CARD_NAME, WEIGHTS_NAME, classifier_input
 
 
 class MotionClassifier(nn.Module):
@@ -58,7 +58,7 @@ def load_a2m_checkpoint(path: str) -> MotionClassifier:
 
 def export_classifier(model: MotionClassifier, folder: str, card: dict) -> str:
     """Write classifier.npz and classifier.json (the card, with its "labels") for
-    posegen_core.classifier."""
+    posegen.train.numpy_classifier."""
     os.makedirs(folder, exist_ok=True)
     buf = io.BytesIO()
     np.savez_compressed(buf, **{k: v.detach().numpy().astype(np.float32) for k, v in model.state_dict().items()})
@@ -74,7 +74,7 @@ def export_classifier(model: MotionClassifier, folder: str, card: dict) -> str:
 def load_exported(folder: str):
     """A classifier folder written by export_classifier: the torch model (eval mode), and the
     numpy ActionClassifier (labels, card)."""
-    from posegen_core.classifier import ActionClassifier
+    from .numpy_classifier import ActionClassifier
 
     exported = ActionClassifier.load(folder)
     model = MotionClassifier(len(exported.labels))

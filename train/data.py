@@ -16,8 +16,11 @@ import zlib
 
 import numpy as np
 
-from posegen_core import datasets, lie, paths, retarget
-from posegen_core.features import FEATURE_DIM, lie_to_features
+from posegen_core.geometry import lie
+from posegen_core.geometry.features import FEATURE_DIM, lie_to_features
+from posegen_core.motion import retarget
+
+from . import datasets, paths
 
 CACHE_VERSION = 4
 
@@ -185,7 +188,7 @@ def build(clips, source: str, fps: float = 20.0, length: int = 60, stride: int =
 
 def load_or_build(spec: str, fps: float = 20.0, length: int = 60, stride: int = 5, log=print,
                   min_clips: int = 1) -> WindowSet:
-    """The cached WindowSet of a dataset spec (see posegen_core.datasets.open_dataset), with
+    """The cached WindowSet of a dataset spec (see posegen.train.datasets.open_dataset), with
     only the actions that have at least `min_clips` training clips (see WindowSet.restricted)."""
     windows = _load_or_build_all(spec, fps, length, stride, log)
     return windows.restricted(min_clips, log) if min_clips > 1 else windows

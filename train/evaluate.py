@@ -18,12 +18,12 @@ import time
 import numpy as np
 import torch
 
-from posegen_core import datasets, metrics
-from posegen_core.generator import Generator
-from posegen_core.metrics import EvaluationError
-from posegen_core.nn import ModelFileError
+from posegen_core.sampler.generator import Generator
+from posegen_core.sampler.nn import ModelFileError
 
+from . import datasets, metrics
 from .classifier import MotionClassifier, load_a2m_checkpoint, load_exported, predict, table1_measures
+from .metrics import EvaluationError
 from .model import ModelConfig, MotionVAE, flushing_denormals, sample_joints
 from .monitor import window_measures
 
@@ -52,7 +52,7 @@ BUNDLED_ROW = "bundled default"
 def with_bundled(found: dict[str, str]) -> dict[str, str]:
     """found plus the bundled default model (posegen_core/models/default) as its own row,
     unless one of them holds the same weights."""
-    from posegen_core.generator import CARD_NAME, DEFAULT_MODEL_DIR
+    from posegen_core.sampler.generator import CARD_NAME, DEFAULT_MODEL_DIR
 
     def sha(folder: str) -> str | None:
         try:

@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 from posegen_core._io import atomic_write
-from posegen_core.generator import CARD_NAME, FORMAT_VERSION, WEIGHTS_NAME
-from posegen_core.nn import flush_tiny
+from posegen_core.sampler.generator import CARD_NAME, FORMAT_VERSION, WEIGHTS_NAME
+from posegen_core.sampler.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
@@ -139,7 +139,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     arrays = model_state_to_arrays(model, windows.rest_offsets)
     write_model(folder, arrays, card)
     # Figures measured on the exported numpy model itself, then recorded in its card.
-    from posegen_core.generator import Generator
+    from posegen_core.sampler.generator import Generator
 
     card["metrics"] = {"root_speed": root_speed_table(Generator.load(folder), windows), **(metrics or {})}
     write_model(folder, arrays, card)

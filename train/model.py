@@ -15,9 +15,9 @@ import torch
 from torch import nn
 
 from posegen_core.errors import PoseGenError
-from posegen_core.features import FEATURE_DIM
-from posegen_core.generator import VARIANTS
-from posegen_core.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
+from posegen_core.geometry.features import FEATURE_DIM
+from posegen_core.geometry.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
+from posegen_core.sampler.generator import VARIANTS
 
 
 def flushing_denormals(fn):

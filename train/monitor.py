@@ -20,10 +20,10 @@ import math
 import numpy as np
 import torch
 
-from posegen_core import metrics
-from posegen_core.features import features_to_lie
-from posegen_core.motion import Motion
+from posegen_core.geometry.features import features_to_lie
+from posegen_core.motion.motion import Motion
 
+from . import metrics
 from .classifier import MotionClassifier, predict, table1_measures
 from .model import MotionVAE, make_condition, sample_joints
 

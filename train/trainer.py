@@ -340,7 +340,7 @@ BEST_NAME = "best.pt"
 def _table1_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.ndarray) -> monitor.Table1Probe | None:
     if not cfg.monitor_classifier:
         return None
-    from posegen_core.nn import ModelFileError
+    from posegen_core.sampler.nn import ModelFileError
 
     from .classifier import load_exported
 

@@ -27,8 +27,8 @@ else:  # the legacy zip, through Preferences' add-on installer
     bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True)
     bpy.ops.preferences.addon_enable(module="posegen")
 addon = next(m for name, m in sys.modules.items() if name.split(".")[-1] == "posegen" and hasattr(m, "operations"))
-from posegen_core.kinematics import rest_joint_positions  # noqa: E402  (the add-on put its packages on sys.path)
-from posegen_core.skeleton import JOINT_NAMES, PARENTS  # noqa: E402
+from posegen_core.geometry.kinematics import rest_joint_positions  # noqa: E402  (the add-on put its packages on sys.path)
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS  # noqa: E402
 
 scene = bpy.context.scene
 s = scene.posegen

@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-from .nn import ModelFileError, NamedWeights, load_card_and_weights
+from posegen_core.sampler.nn import ModelFileError, NamedWeights, load_card_and_weights
 
 CARD_NAME, WEIGHTS_NAME = "classifier.json", "classifier.npz"
 

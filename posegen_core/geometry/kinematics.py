@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import PoseGenError
 from . import rotations as rot
-from .errors import PoseGenError
 from .skeleton import BONE_CHILD, LEVELS, NUM_JOINTS, PARENTS
 
 

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from . import kinematics
-from . import lie as lie_mod
-from .errors import PoseGenError
-from .skeleton import JOINT_NAMES, NUM_JOINTS
+from ..errors import PoseGenError
+from ..geometry import kinematics
+from ..geometry import lie as lie_mod
+from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 
 
 def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +165,7 @@ class Motion:
     def resampled(self, fps: float) -> Motion:
         """The motion at another frame rate over the same duration (the last frame at or
         before the end): root translation interpolated linearly, rotations by slerp."""
-        from . import rotations as rot
+        from ..geometry import rotations as rot
 
         if not (np.isfinite(fps) and fps > 0):
             raise MotionError(f"cannot resample to {fps!r} fps; give a positive frame rate")
@@ -185,7 +185,7 @@ class Motion:
         """Write the motion to an .npz file (atomically)."""
         import json
 
-        from ._io import atomic_write
+        from .._io import atomic_write
 
         with atomic_write(path) as f:
             np.savez(

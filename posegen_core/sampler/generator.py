@@ -14,13 +14,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .errors import PoseGenError
-from .features import FEATURE_DIM, features_to_lie
-from .motion import Motion
+from ..errors import PoseGenError
+from ..geometry.features import FEATURE_DIM, features_to_lie
+from ..geometry.skeleton import NUM_JOINTS
+from ..motion.motion import Motion
 from .nn import ModelFileError, NamedWeights, load_card_and_weights
-from .skeleton import NUM_JOINTS
 
-DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models", "default")
+DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "default")
 CARD_NAME, WEIGHTS_NAME = "card.json", "weights.npz"
 FORMAT_VERSION = 1
 MAX_FRAMES = 10000
@@ -380,7 +380,7 @@ class Generator:
     def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None,
                  first_pose: np.ndarray | None = None) -> list[Motion]:
         """n Motions of `frames` frames for an action (and style; None: any). first_pose (72,):
-        the features of a pose to start from (posegen_core.directing.pose_features; the
+        the features of a pose to start from (posegen_core.motion.directing.pose_features; the
         directed generation in directing.generate_directed uses it)."""
         feats, labels = self.sample(action, n, frames, seed, style, first_pose)
         return self.features_to_motions(feats, labels)
@@ -411,7 +411,7 @@ class Generator:
         seam (one recurrent run through all of them let a run after a wave shuffle at a third
         of its speed). first_pose (72,): the features of the pose the first segment starts from.
         """
-        from . import directing
+        from ..motion import directing
 
         if not segments:
             raise GenerationError("timeline needs at least one (action, frames) segment")

@@ -30,12 +30,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import rotations as rot
-from .errors import PoseGenError
-from .kinematics import rest_joint_positions, rig_world_matrices
+from ..errors import PoseGenError
+from ..geometry import rotations as rot
+from ..geometry.kinematics import rest_joint_positions, rig_world_matrices
+from ..geometry.skeleton import BONE_CHILD, JOINT_NAMES, PARENTS
 from .motion import Motion
 from .retarget import LEG_CHAINS, OPTIONAL_JOINTS, chain_length, detect_joint_map, resolve_joint_map
-from .skeleton import BONE_CHILD, JOINT_NAMES, PARENTS
 
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
 

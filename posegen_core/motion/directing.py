@@ -8,7 +8,7 @@ what changes is where the body is and where it faces, frame by frame, and near g
 blend into them. Foot lock (footlock.py) afterwards plants the feet that the re-placing moves.
 
 Conventions: Y-up metres; headings are yaw angles about +Y, 0 facing +Z, positive turning
-towards +X (the body's left at rest), as metrics.heading measures them. A path is waypoints
+towards +X (the body's left at rest), as heading measures them. A path is waypoints
 (K, 2) of (x, z) on the ground.
 """
 from __future__ import annotations
@@ -17,13 +17,12 @@ import dataclasses
 
 import numpy as np
 
-from . import metrics
-from . import rotations as rot
-from .errors import PoseGenError
-from .features import features_to_lie
-from .lie import lie_to_joints
+from ..errors import PoseGenError
+from ..geometry import rotations as rot
+from ..geometry.features import features_to_lie
+from ..geometry.lie import lie_to_joints
+from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 from .motion import Motion
-from .skeleton import NUM_JOINTS
 
 MAX_COORDINATE_M = 10_000.0  # a waypoint beyond 10 km is a unit mistake, not a set
 CORNER_RADIUS_M = 0.25       # the path's corners are rounded over about this much of it
@@ -85,9 +84,18 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
 
 
+def heading(joints: np.ndarray) -> np.ndarray:
+    """(..., T, 24, 3) -> (..., T) the body's yaw about +Y (radians, unwrapped over frames) from
+    the hip line: 0 facing +Z, positive turning left (towards +X)."""
+    j = np.asarray(joints, np.float64)
+    left = j[..., JOINT_NAMES.index("left_hip"), :] - j[..., JOINT_NAMES.index("right_hip"), :]
+    # forward = left x up = (-left_z, 0, left_x)
+    return np.unwrap(np.arctan2(-left[..., 2], left[..., 0]), axis=-1)
+
+
 def facing(motion: Motion) -> np.ndarray:
     """(T,) the body's heading each frame (radians, unwrapped)."""
-    return metrics.heading(motion.joints)
+    return heading(motion.joints)
 
 
 def _rebuilt(motion: Motion, root: np.ndarray, quats: np.ndarray, **metadata) -> Motion:
@@ -275,7 +283,7 @@ def joints_to_body_frame(joints: np.ndarray) -> np.ndarray:
     """(..., T, 24, 3) joints -> the same relative to the pelvis on the ground (its x and z),
     turned so the body faces +Z each frame."""
     rel = joints - joints[..., :1, :] * np.array([1.0, 0.0, 1.0])
-    h = metrics.heading(joints)
+    h = heading(joints)
     xz = rotate_xz(rel[..., [0, 2]], -h[..., None])
     return np.stack([xz[..., 0], rel[..., 1], xz[..., 1]], axis=-1)
 
@@ -397,8 +405,8 @@ def pose_of(motion: Motion, frame: int, source: str = "motion") -> Motion:
 def pose_features(pose: Motion) -> np.ndarray:
     """(72,) the model's features of a pose's first frame, turned to face +Z over the origin
     as the training windows start: what Generator.generate(first_pose=...) starts from."""
-    from . import lie
-    from .features import lie_to_features
+    from ..geometry import lie
+    from ..geometry.features import lie_to_features
     from .retarget import canonical_facing
 
     root, lie_params = lie.joints_to_lie(canonical_facing(pose.joints[:1]))
@@ -415,7 +423,7 @@ def joints_to_skeleton(joints: np.ndarray, from_rest: np.ndarray, to_rest: np.nd
     """(..., T, 24, 3) joints of a skeleton with rest offsets from_rest -> the same pose on
     to_rest (24, 3): each bone keeps its world direction, with to_rest's lengths; the pelvis's
     height and travel scale with the legs."""
-    from .skeleton import LEVELS, PARENTS
+    from ..geometry.skeleton import LEVELS, PARENTS
 
     rest = np.asarray(to_rest, dtype=np.float64)
     scale = _leg_length(rest) / max(_leg_length(np.asarray(from_rest, dtype=np.float64)), 1e-9)

@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from .errors import PoseGenError
+from ..errors import PoseGenError
 
 
 class ModelFileError(PoseGenError):

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import PoseGenError
-from .skeleton import JOINT_NAMES
+from posegen_core.errors import PoseGenError
+from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.motion.directing import heading
 
 
 class EvaluationError(PoseGenError):
@@ -159,15 +160,6 @@ def relative_speed(joints: np.ndarray, joint: str, fps: float) -> float:
     j = np.asarray(joints, np.float64)
     rel = j[:, :, _J[joint]] - j[:, :, _J["pelvis"]]
     return float(np.linalg.norm(np.diff(rel, axis=1), axis=-1).mean() * fps)
-
-
-def heading(joints: np.ndarray) -> np.ndarray:
-    """(..., T, 24, 3) -> (..., T) the body's yaw about +Y (radians, unwrapped over frames) from
-    the hip line: 0 facing +Z, positive turning left (towards +X)."""
-    j = np.asarray(joints, np.float64)
-    left = j[..., _J["left_hip"], :] - j[..., _J["right_hip"], :]
-    # forward = left x up = (-left_z, 0, left_x)
-    return np.unwrap(np.arctan2(-left[..., 2], left[..., 0]), axis=-1)
 
 
 def heading_change_deg(joints: np.ndarray) -> float:

@@ -17,11 +17,11 @@ import dataclasses
 
 import numpy as np
 
-from . import rotations as rot
-from .errors import PoseGenError
-from .kinematics import rig_world_matrices
+from ..errors import PoseGenError
+from ..geometry import rotations as rot
+from ..geometry.kinematics import rig_world_matrices
+from ..geometry.skeleton import JOINT_NAMES
 from .motion import Motion
-from .skeleton import JOINT_NAMES
 
 _J = {name: i for i, name in enumerate(JOINT_NAMES)}
 LEGS = {side: (_J[f"{side}_hip"], _J[f"{side}_knee"], _J[f"{side}_ankle"], _J[f"{side}_foot"])

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
-from .bvh import BvhClip
-from .errors import PoseGenError
+from ..errors import PoseGenError
+from ..geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 from .motion import Motion
-from .skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 
 # The joints every character map must provide; spine3 and the hands may be made up.
 OPTIONAL_JOINTS = ("spine3", "left_hand", "right_hand")
@@ -265,7 +265,7 @@ class RetargetOptions:
             raise RetargetError(f"{path}: a joint map is a JSON object of names, {{\"pelvis\": \"Hips\", ...}}")
         return cls(joint_map=joint_map, **kw)
 
-    def apply(self, clip: BvhClip | PosedClip, **labels) -> Motion:
+    def apply(self, clip: PosedClip | Posable, **labels) -> Motion:
         return to_smpl24(clip, self.joint_map, self.scale, self.up, self.keep_first_frame, **labels)
 
 
@@ -490,31 +490,20 @@ class PosedClip:
         return int(self.world_positions.shape[0])
 
 
-def bvh_to_posed_clip(clip: BvhClip) -> PosedClip:
-    """The clip's joints followed by "JOINT End Site" for each End Site (an End Site moves
-    with its joint), as world transforms."""
-    ends = sorted(clip.end_sites)
-    names = tuple(clip.names) + tuple(clip.names[j] + END_SITE for j in ends)
-    parents = tuple(int(p) for p in clip.parents) + tuple(ends)
-    positions, rotations, bones = clip.world_positions, clip.world_rotations, clip.offsets
-    if ends:
-        offsets = np.stack([clip.end_sites[j] for j in ends])
-        end_pos = clip.world_positions[:, ends] + np.einsum("tjab,jb->tja", clip.world_rotations[:, ends], offsets)
-        positions = np.concatenate([positions, end_pos], axis=1)
-        rotations = np.concatenate([rotations, clip.world_rotations[:, ends]], axis=1)
-        bones = np.concatenate([bones, offsets])
-    root_placed = any(c.lower().endswith("position") for c in clip.channels[0])
-    return PosedClip(clip.path, names, positions, rotations, bones, clip.fps, root_placed, parents)
+class Posable(Protocol):
+    """A clip in a file format's own form (a BVH file's BvhClip) that becomes a PosedClip."""
+
+    def to_posed_clip(self) -> PosedClip: ...
 
 
-def to_smpl24_joints(clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None,
+def to_smpl24_joints(clip: PosedClip | Posable, joint_map: dict[str, str] | None = None, scale: float | None = None,
                      up: str = "auto", keep_first_frame: bool = False) -> np.ndarray:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0 (see retarget_joints)."""
     return retarget_joints(clip, joint_map, scale, up, keep_first_frame)[0]
 
 
 def retarget_joints(
-    clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    clip: PosedClip | Posable, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
     keep_first_frame: bool = False,
 ) -> tuple[np.ndarray, dict]:
     """(T, 24, 3) SMPL joint positions in Y-up metres, canonical facing at frame 0, and what was
@@ -528,8 +517,8 @@ def retarget_joints(
     up: the file's up axis (y, -y, z, -z, x, -x), "auto" to detect it from the pose.
     keep_first_frame: keep frame 0 even when it is a reference T-pose (dropped by default).
     """
-    if isinstance(clip, BvhClip):
-        clip = bvh_to_posed_clip(clip)
+    if not isinstance(clip, PosedClip):
+        clip = clip.to_posed_clip()
     names, pos = list(clip.names), clip.world_positions
     if joint_map is None:
         joint_map = _most_rigid_map(clip, detect_joint_map(names, clip.path, clip.parents, clip.world_positions))
@@ -581,11 +570,13 @@ def retarget_joints(
 
 
 def to_smpl24(
-    clip: BvhClip | PosedClip, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
+    clip: PosedClip | Posable, joint_map: dict[str, str] | None = None, scale: float | None = None, up: str = "auto",
     keep_first_frame: bool = False, **labels
 ) -> Motion:
     """A BVH or posed clip as a 24-joint SMPL Motion (Y-up metres, faces +Z at frame 0); the options as
     in retarget_joints, whose decisions go into the Motion's metadata ("retarget")."""
+    if not isinstance(clip, PosedClip):
+        clip = clip.to_posed_clip()
     joints, decided = retarget_joints(clip, joint_map, scale, up, keep_first_frame)
     metadata = dict(labels.pop("metadata", {}))
     metadata.setdefault("source", clip.path)

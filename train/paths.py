@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from .errors import PoseGenError
+from posegen_core.errors import PoseGenError
 
 _REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -18,10 +18,11 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from . import bvh, retarget
-from ._io import is_hidden
-from .errors import PoseGenError
-from .skeleton import NUM_JOINTS
+from posegen_core import bvh
+from posegen_core._io import is_hidden
+from posegen_core.errors import PoseGenError
+from posegen_core.geometry.skeleton import NUM_JOINTS
+from posegen_core.motion import retarget
 
 HUMANACT12_ACTIONS = (
     "warm_up", "walk", "run", "jump", "drink", "lift_dumbbell", "sit", "eat",
