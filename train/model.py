@@ -325,7 +325,9 @@ def _matmul_entries(m, n):
 
 
 def features_to_joints(features, bone_lengths):
-    """Torch FK: features (B, T, 72), bone_lengths (B, 24) -> joints (B, T, 24, 3)."""
+    """Torch FK: features (B, T, 72), bone_lengths (B, 24) -> joints (B, T, 24, 3). Training's
+    copy of posegen_core.geometry.lie.lie_to_joints (which calls the numpy forward kinematics,
+    geometry/kinematics.py): the loss needs its gradients."""
     steps = torch.cumsum(features[..., :3], dim=-2)
     root = (steps[..., 0], features[..., 1], steps[..., 2])
     local = [_rodrigues(v) for v in features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).unbind(-2)]

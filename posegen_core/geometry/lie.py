@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import rotations as rot
+from .kinematics import local_to_world
 from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, LEVELS, NUM_JOINTS, PARENTS, RAW_OFFSETS
 
 
@@ -59,14 +60,18 @@ def lie_to_joints(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: n
     lie = _check_joints(lie, "lie")
     lengths = np.asarray(bone_lengths, dtype=np.float64)
     local = rot.so3_exp(lie)
+    bones = np.broadcast_to(lengths[..., None] * RAW_OFFSETS, lie.shape)
     joints = np.zeros(lie.shape, dtype=np.float64)
     joints[..., 0, :] = root_translation
     for chain in KINEMATIC_CHAINS:
-        world = np.broadcast_to(np.eye(3), lie.shape[:-2] + (3, 3))
-        for parent, child in zip(chain[:-1], chain[1:]):
-            world = world @ local[..., child, :, :]
-            bone = lengths[..., child, None] * RAW_OFFSETS[child]
-            joints[..., child, :] = joints[..., parent, :] + np.einsum("...ij,...j->...i", world, bone)
+        # Each chain starts unturned at its first joint and a joint's rotation turns its own
+        # bone (from its parent), so along the chain node k carries joint k+1's rotation (the
+        # last node's turns nothing).
+        c = list(chain)
+        offsets = np.concatenate([joints[..., c[:1], :], bones[..., c[1:], :]], axis=-2)
+        turns = local[..., c[1:] + c[-1:], :, :]
+        positions = local_to_world(tuple(range(-1, len(c) - 1)), offsets, turns)[0]
+        joints[..., c[1:], :] = positions[..., 1:, :]
     return joints
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import PoseGenError
 from ..geometry import rotations as rot
-from ..geometry.kinematics import rest_joint_positions, rig_world_matrices
+from ..geometry.kinematics import local_to_world, rest_joint_positions, rig_world_matrices
 from ..geometry.skeleton import BONE_CHILD, JOINT_NAMES, PARENTS
 from .motion import Motion
 from .retarget import LEG_CHAINS, OPTIONAL_JOINTS, chain_length, detect_joint_map, resolve_joint_map
@@ -389,22 +389,17 @@ def posed_matrices(skeleton: Skeleton, pose_quat_wxyz: np.ndarray, location: np.
     (T, 3, in its rest axes; None: at rest) moves it and what hangs from it; its ancestors
     stay at rest."""
     pose = rot.quat_wxyz_to_matrix(pose_quat_wxyz)
-    frames, bones = pose.shape[:2]
-    turn = np.zeros((frames, bones, 3, 3))  # each bone's rotation from its rest, in armature space
-    heads = np.zeros((frames, bones, 3))
     rest = skeleton.rest
-    for b in range(bones):
-        p = skeleton.parents[b]
-        local = rest[b] @ pose[:, b] @ rest[b].T
-        if p < 0:
-            turn[:, b], heads[:, b] = local, skeleton.heads[b]
-        else:
-            turn[:, b] = turn[:, p] @ local
-            heads[:, b] = heads[:, p] + np.einsum("tij,j->ti", turn[:, p], skeleton.heads[b] - skeleton.heads[p])
-        if b == pelvis and location is not None:
-            heads[:, b] += location @ rest[b].T
-    out = np.zeros((frames, bones, 4, 4))
-    out[..., :3, :3] = turn @ rest
+    parents = skeleton.parents
+    # Each bone's rotation from its rest, in armature space, and its head's offset from its parent's.
+    turns = rest @ pose @ np.swapaxes(rest, -1, -2)
+    offsets = np.array([skeleton.heads[b] - (skeleton.heads[p] if p >= 0 else 0.0) for b, p in enumerate(parents)])
+    offsets = np.broadcast_to(offsets, pose.shape[:-1]).copy()
+    if location is not None:
+        offsets[:, pelvis] += location @ rest[pelvis].T
+    heads, turned = local_to_world(parents, offsets, turns)
+    out = np.zeros(pose.shape[:2] + (4, 4))
+    out[..., :3, :3] = turned @ rest
     out[..., :3, 3] = heads
     out[..., 3, 3] = 1.0
     return out

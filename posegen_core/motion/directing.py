@@ -423,19 +423,17 @@ def joints_to_skeleton(joints: np.ndarray, from_rest: np.ndarray, to_rest: np.nd
     """(..., T, 24, 3) joints of a skeleton with rest offsets from_rest -> the same pose on
     to_rest (24, 3): each bone keeps its world direction, with to_rest's lengths; the pelvis's
     height and travel scale with the legs."""
-    from ..geometry.skeleton import LEVELS, PARENTS
+    from ..geometry.kinematics import local_to_world
+    from ..geometry.skeleton import PARENTS
 
     rest = np.asarray(to_rest, dtype=np.float64)
     scale = _leg_length(rest) / max(_leg_length(np.asarray(from_rest, dtype=np.float64)), 1e-9)
     lengths = np.linalg.norm(rest, axis=-1)
-    out = np.zeros_like(joints)
-    out[..., 0, :] = joints[..., 0, :] * scale
-    for level in LEVELS[1:]:
-        parents = PARENTS[level]
-        bone = joints[..., level, :] - joints[..., parents, :]
-        unit = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-12)
-        out[..., level, :] = out[..., parents, :] + unit * lengths[level, None]
-    return out
+    offsets = np.zeros_like(joints)
+    offsets[..., 0, :] = joints[..., 0, :] * scale
+    bones = joints[..., 1:, :] - joints[..., PARENTS[1:], :]
+    offsets[..., 1:, :] = bones / np.maximum(np.linalg.norm(bones, axis=-1, keepdims=True), 1e-12) * lengths[1:, None]
+    return local_to_world(PARENTS, offsets)[0]
 
 
 def on_skeleton(motion: Motion, rest_offsets: np.ndarray) -> Motion:

@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from ..errors import PoseGenError
+from ..geometry.kinematics import rest_joint_positions
 from ..geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 from .motion import Motion
 
@@ -289,9 +290,7 @@ def chain_length(joints: np.ndarray, chain: tuple[str, ...]) -> float:
 def guess_scale(joints: np.ndarray) -> float:
     """Metres per file unit from the legs' and spine's bone lengths (T, 24, 3) against SMPL's:
     the nearest known unit (KNOWN_UNITS) when one is within 25%, otherwise the ratio itself."""
-    rest = np.zeros((1, len(JOINT_NAMES), 3))
-    for j in range(1, len(JOINT_NAMES)):
-        rest[0, j] = rest[0, PARENTS[j]] + DEFAULT_REST_OFFSETS[j]
+    rest = rest_joint_positions(DEFAULT_REST_OFFSETS)[None]
     ours = sum(chain_length(joints, c) for c in _BODY_CHAINS)
     if not ours > 0:
         raise RetargetError("the skeleton's legs and spine have no length; cannot tell its units (pass scale=)")
