@@ -5,9 +5,8 @@ from __future__ import annotations
 import os
 import time
 
+from posegen.exporters.bvh import reader as bvh
 from posegen.train import paths
-
-from posegen_core import bvh
 
 
 def dataset2_files() -> list[str]:

@@ -24,8 +24,8 @@ def long_motion(frames: int):
 
 
 def run(frames: int = 10_000, repeats: int = 3) -> list[dict]:
-    from posegen.exporters.bvh import write_bvh
-    from posegen.exporters.gltf import write_glb
+    from posegen.exporters.bvh.writer import write_bvh
+    from posegen.exporters.gltf.writer import write_glb
 
     motion = long_motion(frames)
     with tempfile.TemporaryDirectory() as tmp:

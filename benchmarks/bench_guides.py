@@ -15,8 +15,8 @@ from tests.tools import controlnet_aux_dwpose
 
 def run(frames: int = 120, width: int = 512, height: int = 768, repeats: int = 3) -> list[dict]:
     from PIL import Image
-    from posegen.exporters import openpose, pose_drawing
-    from posegen.exporters.video import write_mp4
+    from posegen.exporters.guides import openpose, pose_drawing
+    from posegen.exporters.guides.video import write_mp4
 
     from posegen_core.sampler.generator import Generator
 

@@ -33,7 +33,7 @@ bl_info = {
 import bpy  # noqa: E402
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty  # noqa: E402
 from bpy_extras.io_utils import ExportHelper, ImportHelper  # noqa: E402
-from posegen.exporters import guide_presets  # noqa: E402
+from posegen.exporters.guides import presets as guide_presets  # noqa: E402
 
 import posegen.options as options  # noqa: E402
 
@@ -498,7 +498,7 @@ class POSEGEN_OT_export_guides(_ExportOperator):
     semantic_map: BoolProperty(name="Body parts", default=False)
     mask: BoolProperty(name="Mask", default=False)
     # The presets and alignments as the --guide-preset / --guide-align flags declare them
-    # (exporters/guide_presets.py): a preset sets the size, frame rate, layout and alignment.
+    # (exporters/guides/presets.py): a preset sets the size, frame rate, layout and alignment.
     preset: EnumProperty(name="Preset", description=guide_presets.PRESET_HELP,
                          items=[("NONE", "General layout", "PoseGen's own layout, the size above")]
                          + [(p.name, p.model, p.files) for p in guide_presets.PRESETS.values()])
@@ -510,7 +510,7 @@ class POSEGEN_OT_export_guides(_ExportOperator):
                                     description=guide_presets.REFERENCE_IMAGE_HELP)
 
     def write(self, context, path):
-        from posegen.exporters.openpose import GuideOptions
+        from posegen.exporters.guides.openpose import GuideOptions
 
         maps = tuple(m for m in ("depth", "normal", "semantic_map", "mask") if getattr(self, m))
         if self.preset != "NONE":

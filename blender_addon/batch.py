@@ -39,7 +39,7 @@ def _import_addon():
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     _import_addon()  # puts the packages the add-on carries on sys.path
-    from posegen.exporters.guide_args import add_guide_arguments
+    from posegen.exporters.guides.guide_args import add_guide_arguments
 
     import posegen.options as options
 
@@ -65,11 +65,11 @@ def main(argv: list[str]) -> int:
     import bpy
 
     operations, rig, fbx_io = _import_addon()
-    from posegen.exporters.formats import BvhOptions, write_motions
-    from posegen.exporters.guide_args import guide_options
+    from posegen.exporters.guides.guide_args import guide_options
 
     import posegen.options as options
     import posegen.pipeline as pipeline
+    from posegen.formats import BvhOptions, write_motions
 
     started = time.perf_counter()
     try:

@@ -12,9 +12,9 @@ from typing import TypeVar
 import bpy
 import numpy as np
 from mathutils import Matrix
-from posegen.exporters.formats import FormatError
 
 import posegen.pipeline as pipeline
+from posegen.formats import FormatError
 from posegen_core.errors import PoseGenError
 from posegen_core.motion.motion import Motion
 from posegen_core.sampler.generator import Generator
@@ -316,7 +316,7 @@ def motion_of(context, obj) -> tuple[Motion, bool]:
 
 def export_bvh(context, obj, path: str, euler: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
     """Write the armature's current action as .bvh (the command line's options)."""
-    from posegen.exporters.bvh import write_bvh
+    from posegen.exporters.bvh.writer import write_bvh
 
     motion, _ = motion_of(context, obj)
     return write_bvh(motion, bpy.path.ensure_ext(path, ".bvh"), order=euler, units=units, naming=naming)
@@ -324,7 +324,7 @@ def export_bvh(context, obj, path: str, euler: str = "ZXY", units: str = "m", na
 
 def export_glb(context, obj, path: str, body: bool = True, naming: str = "smpl") -> str:
     """Write the armature's current action as .glb."""
-    from posegen.exporters.gltf import write_glb
+    from posegen.exporters.gltf.writer import write_glb
 
     motion, _ = motion_of(context, obj)
     return write_glb(motion, bpy.path.ensure_ext(path, ".glb"), body=body, naming=naming)
@@ -332,7 +332,7 @@ def export_glb(context, obj, path: str, body: bool = True, naming: str = "smpl")
 
 def export_vrma(context, obj, path: str, naming: str = "smpl") -> str:
     """Write the armature's current action as a VRM animation (.vrma)."""
-    from posegen.exporters.gltf import write_vrma
+    from posegen.exporters.gltf.writer import write_vrma
 
     motion, _ = motion_of(context, obj)
     return write_vrma(motion, bpy.path.ensure_ext(path, ".vrma"), naming=naming)
@@ -341,7 +341,7 @@ def export_vrma(context, obj, path: str, naming: str = "smpl") -> str:
 def scene_cameras(context, frames: int, width: int, height: int) -> list:
     """The scene's active camera at each of `frames` frames from the scene's start, as
     PinholeCameras (Y-up metres) with the camera's lens, sensor fit and shift."""
-    from posegen.exporters.openpose import camera_from_lens
+    from posegen.exporters.guides.openpose import camera_from_lens
 
     camera = context.scene.camera
     if camera is None or camera.type != "CAMERA":
@@ -366,9 +366,9 @@ def scene_cameras(context, frames: int, width: int, height: int) -> list:
 
 
 def export_guides(context, obj, folder: str, options, scene_camera: bool = False) -> str:
-    """Write the armature's current action as a pose-guide folder (exporters/openpose.py),
+    """Write the armature's current action as a pose-guide folder (exporters/guides/openpose.py),
     seen by the scene's camera or a camera fitted to the motion."""
-    from posegen.exporters.openpose import write_pose_guides
+    from posegen.exporters.guides.openpose import write_pose_guides
 
     motion, placed = motion_of(context, obj)
     if scene_camera:

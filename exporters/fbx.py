@@ -79,7 +79,7 @@ def check_available() -> None:
 
 def bone_names(naming: str) -> list[str]:
     """The 24 bone names of a naming (smpl, mixamo), in JOINT_NAMES order."""
-    from .bvh import joint_names
+    from .bvh.writer import joint_names
 
     return joint_names(naming)
 
@@ -172,7 +172,7 @@ def load_dumps(path: str) -> list[dict]:
 def _ours(names: Sequence[str], parents: np.ndarray) -> dict[str, str] | None:
     """{SMPL joint: bone} when the bones carry PoseGen's 24 names (SMPL's or Mixamo's), each
     bone the child of its SMPL parent's; None otherwise."""
-    from .bvh import NAMINGS
+    from .bvh.writer import NAMINGS
 
     index = {n: i for i, n in enumerate(names)}
     for naming in NAMINGS:

@@ -3,7 +3,7 @@ in shards that are deterministic, resumable and recorded in a manifest.
 
     job (flags or a JSON job file) -> shards, enumerated lazily -> each shard on a worker:
       per motion: pipeline.Request.make(...) -> pipeline.generate() -> the writers of
-      `posegen generate` (exporters.formats.write_motions) into a hidden temporary folder ->
+      `posegen generate` (posegen.formats.write_motions) into a hidden temporary folder ->
       each file moved into place (never over a file already there)
     -> the driver appends every file and its sha256 to batch.manifest.jsonl as shards finish.
 
@@ -62,7 +62,7 @@ def motion_seed(seed: int, action: str, style: str | None, index: int) -> int:
 class Job:
     """What a batch makes. values: the PER_MOTION options (files already read: path as
     waypoints, poses as Motions, so workers need not see the files); formats: write_motions'
-    names; bvh, guides: exporters.formats.BvhOptions and openpose.GuideOptions."""
+    names; bvh, guides: posegen.formats.BvhOptions and openpose.GuideOptions."""
 
     out: str
     actions: tuple[str, ...]
@@ -201,7 +201,7 @@ def _names(flag: str, text: str | None) -> list[str | None]:
 def make_job(args: argparse.Namespace, bvh: Any, guides: Any) -> Job:
     """The Job of parsed batch flags (job file merged); everything checked, nothing written.
     bvh, guides: the BvhOptions and GuideOptions the CLI made of the same flags."""
-    from posegen.exporters.formats import parse_formats
+    from posegen.formats import parse_formats
 
     formats = tuple(parse_formats(args.format))
     actions = [a for a in _names("--action", args.action) if a is not None]
@@ -279,7 +279,7 @@ def _place(src: str, dst: str) -> bool:
 
 def _suffix(fmt: str) -> str:
     """What write_motions puts after a one-motion set's stem, without its index: .npz, .glb, _openpose."""
-    from posegen.exporters.formats import output_paths
+    from posegen.formats import output_paths
 
     return output_paths("", "", [fmt], 1)[0].removeprefix("_000")
 
@@ -296,7 +296,7 @@ def run_shard(job: Job, shard: Shard) -> list[dict[str, str]]:
 
 
 def _run_shard(job: Job, shard: Shard) -> list[dict[str, str]]:
-    from posegen.exporters.formats import write_motions
+    from posegen.formats import write_motions
 
     records: list[dict[str, str]] = []
     for index in range(shard.start, shard.stop):

@@ -13,20 +13,20 @@ DEFAULT_CLASSIFIER = os.path.join(models_dir(), "classifier-bandai2")
 
 
 def _bvh_options(args):
-    from posegen.exporters.formats import BvhOptions
+    from posegen.formats import BvhOptions
 
     return BvhOptions(order=args.euler, units=args.units, naming=args.naming)
 
 
 def _guide_options(args):
-    from posegen.exporters.guide_args import guide_options
+    from posegen.exporters.guides.guide_args import guide_options
 
     return guide_options(args)
 
 
 def _cmd_generate(args) -> int:
     from posegen import options, pipeline
-    from posegen.exporters.formats import parse_formats, write_motions
+    from posegen.formats import parse_formats, write_motions
 
     formats = parse_formats(args.format)  # before any work, so a typo writes nothing
     bvh_options, guide_options = _bvh_options(args), _guide_options(args)
@@ -66,7 +66,7 @@ def _cmd_batch(args) -> int:
 
 def _cmd_guides(args) -> int:
     from posegen import pipeline
-    from posegen.exporters.formats import write_motions
+    from posegen.formats import write_motions
 
     guides = _guide_options(args)  # before any work, so a bad flag writes nothing
     motions = pipeline.read(args.input, _retarget_options(args), args.foot_lock)
@@ -93,8 +93,8 @@ def _cmd_convert(args) -> int:
 
 
 def _cmd_preview(args) -> int:
-    from posegen.exporters.formats import READ_EXTENSIONS, read_motions
     from posegen.exporters.preview import write_strip
+    from posegen.formats import READ_EXTENSIONS, read_motions
     from posegen.train import datasets
 
     if args.input.lower().endswith(READ_EXTENSIONS):
@@ -222,7 +222,7 @@ def _cmd_interpolate(args) -> int:
 
     formats = None
     if args.motions:  # everything checked before the first file is written
-        from posegen.exporters.formats import parse_formats
+        from posegen.formats import parse_formats
 
         formats = parse_formats(args.format)
     if args.every < 1:
@@ -236,7 +236,7 @@ def _cmd_interpolate(args) -> int:
                 titles=titles)
     print(args.out)
     if formats:
-        from posegen.exporters.formats import write_motions
+        from posegen.formats import write_motions
 
         os.makedirs(args.motions, exist_ok=True)
         stem = f"{args.from_action}-to-{args.to_action}"
@@ -268,7 +268,7 @@ def _model_labels() -> str:
 
 
 def _add_file_options(parser: argparse.ArgumentParser, foot_lock: bool = True) -> None:
-    from posegen.exporters.bvh import NAMINGS, UNITS
+    from posegen.exporters.bvh.writer import NAMINGS, UNITS
     from posegen_core.geometry.rotations import EULER_ORDERS
 
     parser.add_argument("--units", default="m", choices=tuple(UNITS), help="BVH units")
@@ -292,8 +292,8 @@ def _add_retarget_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from posegen import options
-    from posegen.exporters.formats import FORMATS
-    from posegen.exporters.guide_args import add_guide_arguments
+    from posegen.exporters.guides.guide_args import add_guide_arguments
+    from posegen.formats import FORMATS
     from posegen.train.metrics import LABEL_MIXES
     from posegen_core.sampler.generator import VARIANTS
 

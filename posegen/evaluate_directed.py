@@ -12,7 +12,7 @@ import os
 import numpy as np
 
 from posegen import pipeline
-from posegen.exporters.formats import read_motions
+from posegen.formats import read_motions
 from posegen.train import data as data_mod
 from posegen.train import metrics, monitor
 from posegen_core.motion import directing

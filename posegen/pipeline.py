@@ -57,7 +57,7 @@ _FRAME_SUFFIX = re.compile(r"^(?P<file>.+?):(?P<frame>-?\d+)$")
 def read_pose(spec: str, default_frame: int, retarget=None) -> Motion:
     """A one-frame Motion from 'FILE' or 'FILE:FRAME' (a BVH, glb, VRM animation or .npz that
     PoseGen reads, retargeted as usual; the frame of its first motion; negative from the end)."""
-    from posegen.exporters.formats import read_motions
+    from posegen.formats import read_motions
 
     m = _FRAME_SUFFIX.match(spec)
     path, frame = (m["file"], int(m["frame"])) if m and not os.path.exists(spec) else (spec, default_frame)
@@ -178,17 +178,17 @@ def at_rate(motions: Sequence[Motion], fps: float | None) -> list[Motion]:
 
 
 def read(path: str, retarget=None, foot_lock: bool = False) -> list[Motion]:
-    """The motions of a file (exporters.formats.read_motions), feet pinned if asked: the
+    """The motions of a file (posegen.formats.read_motions), feet pinned if asked: the
     pipeline's first step for convert, guides and Motion file on character."""
-    from posegen.exporters.formats import read_motions
+    from posegen.formats import read_motions
 
     return foot_locked(read_motions(path, retarget), foot_lock)
 
 
 def convert(src: str, dst: str, bvh=None, body: bool = True, retarget=None, foot_lock: bool = False) -> list[str]:
-    """A motion file into another format (exporters.formats.write_file by dst's extension):
-    read, feet pinned if asked, written. bvh: exporters.formats.BvhOptions."""
-    from posegen.exporters.formats import BvhOptions, check_extension, write_file
+    """A motion file into another format (posegen.formats.write_file by dst's extension):
+    read, feet pinned if asked, written. bvh: posegen.formats.BvhOptions."""
+    from posegen.formats import BvhOptions, check_extension, write_file
 
     if check_extension(dst) == ".fbx":  # before the input is read: a bad target costs nothing
         from posegen.exporters import fbx

@@ -9,10 +9,11 @@ import sys
 
 import numpy as np
 import pytest
-from posegen.exporters.gltf_reader import read_glb
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.gltf.reader import read_glb
 
 from posegen import pipeline
-from posegen_core import Generator, bvh
+from posegen_core import Generator
 from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
 from posegen_core.motion import retarget
 
@@ -173,7 +174,7 @@ def test_pose_guides_from_the_scene_camera_match_blenders_projection(addon_run):
     assert {"camera.json", "coco18", "body25", "dwpose", "mask"} <= set(rep["guides_files"])
     frame = json.load(open(out / "guides" / "body25" / "frame_000005_keypoints.json"))
     kp = np.asarray(frame["people"][0]["pose_keypoints_2d"]).reshape(25, 3)
-    from posegen.exporters.openpose import LAYOUTS
+    from posegen.exporters.guides.openpose import LAYOUTS
 
     knee = kp[LAYOUTS["body25"].index("left_knee")]
     assert knee[2] == 1 and np.abs(knee[:2] - rep["blender_knee_pixel"]).max() < 0.5, (knee, rep["blender_knee_pixel"])
@@ -482,7 +483,7 @@ def test_a_motion_file_keys_onto_a_character(character_run):
     Mixamo-named character through the same retargeting (every mapped bone within 0.01
     degrees of the file's, read as `posegen convert` reads it), the scene at the file's rate;
     a file that is not a motion is refused by name and changes nothing."""
-    from posegen.exporters.formats import read_motions
+    from posegen.formats import read_motions
 
     rep = character_run[0]
     assert rep["file_on_character"] == [True, ""]
@@ -556,9 +557,8 @@ def test_a_characters_animation_exports_through_posegens_writers(character_run):
     export operators: the BVH's joints are the character's evaluated bone heads in metres,
     Y-up (its A-pose kept as the rest); the GLB reads back as the same motion; the guides hold
     one pose per frame; the VRM animation, in the T-pose, holds the same joints."""
-    from posegen.exporters.gltf_reader import read_glb
-
-    from posegen_core import bvh
+    from posegen.exporters.bvh import reader as bvh
+    from posegen.exporters.gltf.reader import read_glb
 
     rep, out = character_run
     assert rep["mixamo_export_bvh"] == rep["mixamo_export_glb"] == rep["mixamo_export_guides"] == [True, ""]
@@ -585,8 +585,9 @@ def test_blenders_own_glb_exports_of_characters_read_as_they_stand(character_run
     evaluated bone heads in Y-up metres; the keyed Rigify metarig (159 bones, no skin) is
     retargeted to the same joints as Blender's BVH export of it read through PoseGen's BVH
     reader (to 1e-4 m; measured: 3e-6)."""
-    from posegen.exporters.formats import read_motions
-    from posegen.exporters.gltf_reader import read_glb
+    from posegen.exporters.gltf.reader import read_glb
+
+    from posegen.formats import read_motions
 
     rep, out = character_run
     heads, names, bone_map = np.asarray(rep["mixamo"]["heads"]), rep["mixamo"]["pose_bones"], rep["mixamo"]["bone_map"]

@@ -4,9 +4,9 @@ import time
 
 import numpy as np
 import pytest
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.bvh.reader import BvhError
 
-from posegen_core import bvh
-from posegen_core.bvh import BvhError
 from posegen_core.geometry import rotations as rot
 
 

@@ -2,9 +2,10 @@ import os
 
 import numpy as np
 import pytest
-from posegen.exporters.bvh import motion_to_bvh_text, write_bvh
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.bvh.writer import motion_to_bvh_text, write_bvh
 
-from posegen_core import Motion, bvh
+from posegen_core import Motion
 from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 from posegen_core.motion import retarget
 

@@ -39,7 +39,7 @@ def test_preview_of_a_dataset_clip_and_a_motion_file(tmp_path, sample_dir):
 
 
 def test_preview_of_a_glb_draws_each_of_its_motions(tmp_path):
-    from posegen.exporters.gltf import write_glb
+    from posegen.exporters.gltf.writer import write_glb
 
     from posegen_core.sampler.generator import Generator
 

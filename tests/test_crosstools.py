@@ -12,11 +12,12 @@ import sys
 
 import numpy as np
 import pytest
-from posegen.exporters.bvh import write_bvh
-from posegen.exporters.gltf import write_glb
-from posegen.exporters.gltf_reader import read_glb
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.bvh.writer import write_bvh
+from posegen.exporters.gltf.reader import read_glb
+from posegen.exporters.gltf.writer import write_glb
 
-from posegen_core import Generator, bvh
+from posegen_core import Generator
 from posegen_core.geometry.skeleton import JOINT_NAMES
 from posegen_core.motion import retarget
 
@@ -140,7 +141,7 @@ def test_vrma_plays_in_three_vrm_as_the_motion(tmp_path, generated):
     three-vrm's VRMAnimationLoaderPlugin reads 22 humanoid bones (all but SMPL's hand points)
     whose normalized rotations are the Motion's own (the file's rest is PoseGen's T-pose), the
     hips' translation its root, over the motion's duration; PoseGen reads it back by its map."""
-    from posegen.exporters.gltf import write_vrma
+    from posegen.exporters.gltf.writer import write_vrma
 
     from posegen_core.geometry.kinematics import rest_joint_positions
 

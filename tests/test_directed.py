@@ -243,7 +243,8 @@ def test_cli_root_motion_writes_a_root_bone_in_bvh_and_glb(tmp_path):
     assert m.metadata["root_motion"] and m.metadata["in_place"]
     text = (tmp_path / "walk_000.bvh").read_text()
     assert text.startswith("HIERARCHY\nROOT root\n") and "\tJOINT pelvis\n" in text
-    from posegen_core import bvh
+    from posegen.exporters.bvh import reader as bvh
+
     from posegen_core.geometry.skeleton import JOINT_NAMES
 
     clip = bvh.read(str(tmp_path / "walk_000.bvh"))

@@ -88,7 +88,8 @@ def test_our_classifier_is_committed_and_works(sample_dir):
     assert clf.card["test_accuracy_clips"] > 0.8 and clf.card["test_clips"] > 100
     model = MotionClassifier(len(clf.labels))
     model.load_state_dict({k: torch.from_numpy(v) for k, v in clf.w.arrays.items()})
-    from posegen_core import bvh
+    from posegen.exporters.bvh import reader as bvh
+
     from posegen_core.motion import retarget
 
     motion = retarget.to_smpl24(bvh.read(os.path.join(sample_dir, "dataset-2_run_normal_001.bvh")))

@@ -7,14 +7,15 @@ import struct
 import numpy as np
 import pytest
 from PIL import Image
-from posegen.exporters import openpose, pose_drawing
-from posegen.exporters.formats import FormatError, parse_formats, read_motions
-from posegen.exporters.gltf import GltfError, motions_to_glb, write_glb
-from posegen.exporters.gltf_reader import read_glb
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.gltf.reader import read_glb
+from posegen.exporters.gltf.writer import GltfError, motions_to_glb, write_glb
+from posegen.exporters.guides import openpose, pose_drawing
 
 from posegen.cli import main
+from posegen.formats import FormatError, parse_formats, read_motions
 from posegen.pipeline import convert
-from posegen_core import Motion, bvh
+from posegen_core import Motion
 from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES
 from posegen_core.motion import retarget
 from tests.test_bvh_writer import some_motion
@@ -178,7 +179,7 @@ def test_glb_samplers_interpolate_as_gltf_says():
     """LINEAR rotations by slerp (a quarter of the way through a 90-degree turn is 22.5
     degrees, where component-wise blending gives 20.7), STEP holds the key before, CUBICSPLINE
     is glTF's Hermite spline (it reproduces t^3 from its keys and tangents)."""
-    from posegen.exporters.gltf_reader import _sample
+    from posegen.exporters.gltf.reader import _sample
 
     times = np.array([0.0, 1.0, 2.0])
     turn = np.array([[[0.0, 0.0, 0.0, 1.0]], [[0.0, np.sin(np.pi / 4), 0.0, np.cos(np.pi / 4)]], [[0.0, 1.0, 0.0, 0.0]]])
@@ -290,7 +291,7 @@ def test_vrma_of_a_motion_at_rest_in_an_a_pose_is_written_in_the_t_pose(tmp_path
     """VRM reads a VRM animation's rotations against a T-pose rest: a motion whose rest holds
     the arms 45 degrees down (a character's A-pose) is fitted onto SMPL's T-pose, its joints
     kept (to the fit's 1e-4 m)."""
-    from posegen.exporters.gltf import is_t_pose, write_vrma
+    from posegen.exporters.gltf.writer import is_t_pose, write_vrma
 
     from posegen_core.geometry.rotations import axis_angle_to_matrix
 

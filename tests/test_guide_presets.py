@@ -1,4 +1,4 @@
-"""Guide presets (exporters/guide_presets.py) against what each model's own code reads.
+"""Guide presets (exporters/guides/presets.py) against what each model's own code reads.
 
 The models' repositories are not installable packages (their scripts import torch, diffusers
 and model weights at the top), so their loaders are not run here; each test names the file
@@ -12,11 +12,11 @@ import cv2
 import numpy as np
 import pytest
 from PIL import Image
-from posegen.exporters import guide_presets as gp
-from posegen.exporters import openpose
-from posegen.exporters.openpose import PoseGuideError
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.guides import openpose
+from posegen.exporters.guides import presets as gp
+from posegen.exporters.guides.openpose import PoseGuideError
 
-from posegen_core import bvh
 from posegen_core.motion import retarget
 from posegen_core.sampler.generator import Generator
 from tests.tools import controlnet_aux_dwpose
@@ -136,7 +136,7 @@ def test_unianimate_feet_drawing_as_opencv_draws_its_rule():
     of OpenPose-18, then ankle to foot, left and right) as cv2.ellipse2Poly/fillConvexPoly
     sticks of half-width 4, the canvas times 0.6, then 20 discs of radius 4; 20 colours."""
     rng = np.random.default_rng(1)
-    from posegen.exporters.pose_drawing import FEET_COLOURS, FEET_LIMBS, draw_dwpose_body
+    from posegen.exporters.guides.pose_drawing import FEET_COLOURS, FEET_LIMBS, draw_dwpose_body
 
     for _ in range(5):
         kp = np.concatenate([rng.uniform([20, 20], [300, 400], (20, 2)), (rng.random((20, 1)) > 0.1)], axis=1)

@@ -9,11 +9,11 @@ import struct
 
 import numpy as np
 import pytest
-from posegen.exporters.bvh import write_bvh
-from posegen.exporters.formats import read_motions
-from posegen.exporters.gltf import write_glb
+from posegen.exporters.bvh.writer import write_bvh
+from posegen.exporters.gltf.writer import write_glb
 
 from posegen.cli import main
+from posegen.formats import read_motions
 from posegen_core.motion.motion import Motion
 from posegen_core.sampler.generator import DEFAULT_MODEL_DIR, Generator
 
@@ -372,7 +372,7 @@ def test_sigkill_during_generate_leaves_nothing_a_reader_mistakes_for_output(tmp
     import sys
     import time
 
-    from posegen.exporters.formats import _sha256
+    from posegen.formats import _sha256
 
     out = tmp_path / "out"
     rng = np.random.default_rng(7)

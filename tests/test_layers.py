@@ -1,11 +1,13 @@
 """The import contract: each layer imports only the layers below it and its allowed
-third-party packages, and no module imports itself back through others (no cycles).
+third-party packages, inside posegen_core and exporters each sub-package only those below it,
+no module imports itself back through others (no cycles), and the Blender add-on's zip holds
+exactly the modules the add-on imports.
 
     posegen (the CLI)  ->  train (torch), pipeline  ->  exporters (file formats)  ->  posegen_core (numpy)
     blender_addon      ->  pipeline, exporters, posegen_core
 
-pipeline is the application layer every front end calls, posegen.pipeline and
-posegen.options (no argparse at import, no bpy): the add-on carries it.
+pipeline is the application layer every front end calls, posegen.pipeline, posegen.options
+and posegen.formats (no argparse at import, no bpy): the add-on carries it.
 
 train/ and exporters/ are imported as posegen.train and posegen.exporters; here they go by
 their folder names.
@@ -21,13 +23,29 @@ OURS = ("posegen", "posegen_core", "exporters", "train", "blender_addon")
 ALLOWED = {
     "posegen_core": {"posegen_core", "numpy", "threadpoolctl"},
     "exporters": {"exporters", "posegen_core", "numpy", "PIL", "trimesh", "av"},
-    "train": {"train", "posegen_core", "numpy", "torch", "matplotlib"},
+    "train": {"train", "exporters", "posegen_core", "numpy", "torch", "matplotlib"},
     "pipeline": {"pipeline", "exporters", "posegen_core", "numpy"},
     "blender_addon": {"blender_addon", "pipeline", "exporters", "posegen_core", "numpy", "bpy", "bpy_extras", "mathutils"},
     # ray: posegen batch's engine (imported when a job runs on it); threadpoolctl: its shards on one BLAS thread
     "posegen": {"posegen", "pipeline", "train", "exporters", "posegen_core", "numpy", "ray", "threadpoolctl"},
 }
-PIPELINE = ("posegen.pipeline", "posegen.options")
+PIPELINE = ("posegen.pipeline", "posegen.options", "posegen.formats")
+# Inside posegen_core and exporters: what each sub-package (or top module) may import of its own
+# package besides itself. posegen_core: geometry <- motion <- sampler, on errors and _io.
+# exporters: the formats side by side, glTF naming its joints as BVH does, both drawing the body.
+INSIDE = {
+    "posegen_core.errors": set(),
+    "posegen_core._io": set(),
+    "posegen_core.geometry": {"posegen_core.errors"},
+    "posegen_core.motion": {"posegen_core.geometry", "posegen_core.errors", "posegen_core._io"},
+    "posegen_core.sampler": {"posegen_core.motion", "posegen_core.geometry", "posegen_core.errors"},
+    "exporters.body": set(),
+    "exporters.preview": set(),
+    "exporters.bvh": set(),
+    "exporters.gltf": {"exporters.bvh", "exporters.body"},
+    "exporters.guides": {"exporters.body"},
+    "exporters.fbx": {"exporters.bvh"},
+}
 
 
 def layer_of(module: str) -> str:
@@ -73,14 +91,29 @@ def imports_of(name: str, path: str) -> set[str]:
                 base = package.split(".")
                 base = base[: len(base) - node.level + 1]
                 prefix = ".".join(base + ([node.module] if node.module else []))
-                # "from . import x" imports the submodule x
-                out.update(f"{prefix}.{a.name}" for a in node.names) if not node.module else out.add(prefix)
             else:
-                out.add(node.module)
+                prefix = node.module
+            # "from p import x": p, and p.x where x is a submodule (resolve() drops other names)
+            out.add(prefix)
+            out.update(f"{prefix}.{a.name}" for a in node.names)
     return {_folder_name(m) for m in out}
 
 
 GRAPH = {name: imports_of(name, path) for name, path in modules().items()}
+
+
+def resolve(target: str) -> str | None:
+    """The module of ours an imported name lives in (None: not ours)."""
+    while target and target not in GRAPH:
+        target = target.rpartition(".")[0]
+    return target or None
+
+
+def sub_package(module: str) -> str | None:
+    """posegen_core.motion.footlock -> posegen_core.motion; None for a package's own __init__
+    (which imports its sub-packages) and outside posegen_core and exporters."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] in ("posegen_core", "exporters") and len(parts) > 1 else None
 
 
 @pytest.mark.parametrize("layer", sorted(ALLOWED))
@@ -98,14 +131,62 @@ def test_each_layer_imports_only_what_it_may(layer):
     assert not bad, "\n".join(sorted(bad))
 
 
+def test_each_sub_package_imports_only_those_below_it():
+    found = {sub for name in GRAPH if (sub := sub_package(name))}
+    assert found == set(INSIDE), "sub-packages not in INSIDE (or gone): " + ", ".join(sorted(found ^ set(INSIDE)))
+    bad = []
+    for name, imported in GRAPH.items():
+        sub = sub_package(name)
+        if sub is None:
+            continue
+        for target in imported:
+            module = resolve(target)
+            if module is None or module.split(".")[0] != name.split(".")[0]:
+                continue
+            other = sub_package(module)
+            if other != sub and other not in INSIDE[sub]:
+                bad.append(f"{name} imports {module}")
+    assert not bad, "\n".join(sorted(bad))
+
+
+def addon_imports() -> set[str]:
+    """Our modules the add-on imports, at top level or inside functions, transitively from every
+    module of blender_addon/ (with the packages each lives in, which Python imports first)."""
+    seen: set[str] = set()
+    todo = [name for name in GRAPH if name.split(".")[0] == "blender_addon"]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        parts = name.split(".")
+        todo += [p for i in range(1, len(parts)) if (p := ".".join(parts[:i])) in GRAPH]
+        todo += [m for target in GRAPH[name] if (m := resolve(target))]
+    return seen
+
+
+def test_the_addon_zip_holds_exactly_what_blender_imports(tmp_path):
+    """tools/build_addon.py's staged folder (what both zips are made of): its modules of ours under
+    lib/ are those the add-on imports, no train-only or CLI module among them."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_addon", os.path.join(ROOT, "tools", "build_addon.py"))
+    build_addon = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_addon)
+    lib = os.path.join(build_addon.stage(str(tmp_path)), "lib")
+    shipped = set()
+    for package in ("posegen", "posegen_core"):
+        for folder, _, files in os.walk(os.path.join(lib, package)):
+            for f in files:
+                if f.endswith(".py"):
+                    rel = os.path.relpath(os.path.join(folder, f), lib)[:-3].replace(os.sep, ".")
+                    shipped.add(_folder_name(rel.removesuffix(".__init__")))
+    imported = {m for m in addon_imports() if m.split(".")[0] != "blender_addon"}
+    assert shipped == imported, f"shipped, not imported: {sorted(shipped - imported)}; imported, not shipped: {sorted(imported - shipped)}"
+
+
 def test_no_import_cycles():
     names = set(GRAPH)
-
-    def resolve(target: str) -> str | None:
-        while target and target not in names:
-            target = target.rpartition(".")[0]
-        return target or None
-
     edges = {n: {r for t in GRAPH[n] if (r := resolve(t)) and r != n} for n in names}
     # A package's __init__ importing its own submodules is not a cycle of the design.
     state: dict[str, int] = {}

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
+from posegen.exporters.bvh import reader as bvh
 
-from posegen_core import Motion, MotionError, bvh
+from posegen_core import Motion, MotionError
 from posegen_core.geometry import kinematics, lie
 from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, NUM_JOINTS, PARENTS
 from posegen_core.motion import retarget

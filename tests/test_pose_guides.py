@@ -6,12 +6,12 @@ import os
 import numpy as np
 import pytest
 from PIL import Image
-from posegen.exporters import openpose, pose_drawing
-from posegen.exporters.body_maps import iter_body_maps
-from posegen.exporters.png import png_bytes
-from posegen.exporters.video import VideoError
+from posegen.exporters.bvh import reader as bvh
+from posegen.exporters.guides import openpose, pose_drawing
+from posegen.exporters.guides.body_maps import iter_body_maps
+from posegen.exporters.guides.png import png_bytes
+from posegen.exporters.guides.video import VideoError
 
-from posegen_core import bvh
 from posegen_core.motion import retarget
 from posegen_core.sampler.generator import Generator
 from tests.tools import controlnet_aux_dwpose

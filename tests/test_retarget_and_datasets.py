@@ -4,9 +4,9 @@ import tarfile
 
 import numpy as np
 import pytest
+from posegen.exporters.bvh import reader as bvh
 from posegen.train import datasets
 
-from posegen_core import bvh
 from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, PARENTS
 from posegen_core.motion import retarget
 

@@ -6,11 +6,11 @@ import os
 
 import numpy as np
 import pytest
-from posegen.exporters.formats import read_motions
+from posegen.exporters.bvh import reader as bvh
 from posegen.train import datasets
 
 from posegen.cli import main
-from posegen_core import bvh
+from posegen.formats import read_motions
 from posegen_core.geometry import kinematics
 from posegen_core.geometry.skeleton import JOINT_NAMES
 from posegen_core.motion import retarget
@@ -80,7 +80,7 @@ def test_wild_files_round_trip_through_every_format(path, ext, tmp_path):
 def test_up_axis_is_detected_from_the_pose(up, tmp_path):
     """The CMU clip turned so that its up axis is another (as Blender's Z-up exporter writes
     it) reads back the same."""
-    from posegen.exporters.bvh import write_bvh
+    from posegen.exporters.bvh.writer import write_bvh
 
     (m,) = read_motions(CMU)
     to_file = retarget._TO_Y_UP[up].T  # Y-up -> the file's axes
@@ -95,7 +95,7 @@ def test_up_axis_is_detected_from_the_pose(up, tmp_path):
 @pytest.mark.parametrize("naming", ["unreal", "rigify", "lafan1", "rigify-generated", "mixamo-no-namespace", "daz-genesis"])
 def test_other_naming_schemes_are_recognised(naming, tmp_path):
     """A PoseGen BVH renamed to another tool's joint names maps back to the same joints."""
-    from posegen.exporters.bvh import motion_to_bvh_text
+    from posegen.exporters.bvh.writer import motion_to_bvh_text
 
     motion = Generator.load().generate("walk", n=1, frames=12, seed=3)[0]
     text = motion_to_bvh_text(motion)
@@ -116,8 +116,8 @@ def test_other_naming_schemes_are_recognised(naming, tmp_path):
 
 def test_every_reader_and_the_generator_make_self_consistent_motions(sample_dir, tmp_path):
     """Motion's invariant: rig FK of local_quat_wxyz gives joints (<= 1e-4 m), whatever made it."""
-    from posegen.exporters.gltf import write_glb
-    from posegen.exporters.gltf_reader import read_glb
+    from posegen.exporters.gltf.reader import read_glb
+    from posegen.exporters.gltf.writer import write_glb
 
     motions = {"cmu bvh": read_motions(CMU)[0],
                "bandai-namco bvh": read_motions(os.path.join(sample_dir, "dataset-2_walk_normal_001.bvh"))[0],

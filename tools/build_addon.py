@@ -16,7 +16,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
-PIPELINE_MODULES = ("options.py", "pipeline.py")
+PIPELINE_MODULES = ("options.py", "pipeline.py", "formats.py")
 
 
 def blender_ext() -> str:

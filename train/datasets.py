@@ -17,8 +17,8 @@ import zlib
 from collections.abc import Iterator
 
 import numpy as np
+from posegen.exporters.bvh import reader as bvh
 
-from posegen_core import bvh
 from posegen_core._io import is_hidden
 from posegen_core.errors import PoseGenError
 from posegen_core.geometry.skeleton import NUM_JOINTS

@@ -25,7 +25,7 @@ for preset in ("stableanimator", "controlnet"):
     finished = bpy.ops.posegen.export_guides(filepath=folder, preset=preset, camera="fixed") == {"FINISHED"}
     manifest = json.load(open(os.path.join(folder, "posegen_guides.json")))
     result[preset] = {"finished": finished, "canvas": manifest["canvas"], "files": sorted(os.listdir(folder))}
-from posegen.exporters.guide_args import guide_options  # noqa: E402
+from posegen.exporters.guides.guide_args import guide_options  # noqa: E402
 
 args = batch.parse_args(["--out", out, "--guide-preset", "mimicmotion", "--guide-align", "box"])
 result["batch"] = {"preset": guide_options(args).preset, "align": guide_options(args).align}

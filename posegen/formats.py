@@ -7,11 +7,10 @@ import dataclasses
 import os
 from collections.abc import Sequence
 
+from posegen.exporters.guides.openpose import GuideOptions
 from posegen_core.errors import PoseGenError
 from posegen_core.motion.motion import Motion
 from posegen_core.motion.retarget import RetargetOptions
-
-from .openpose import GuideOptions
 
 # npz and bvh: one file per motion; glb and fbx: one file holding every motion (fbx through
 # Blender: exporters/fbx.py); openpose: one folder of pose guides per motion (keypoint JSON,
@@ -149,15 +148,15 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
     """Write motions in each format into out_dir (which must exist), and with preview_title a
     stick-figure strip {stem}_preview.png; then {stem}.manifest.json. Every path is checked
     before the first is written; returns the paths (manifest last)."""
-    from .bvh import check_bvh_options, write_bvh
-    from .gltf import write_glb, write_vrma
-    from .openpose import write_pose_guides
+    from posegen.exporters.bvh.writer import check_bvh_options, write_bvh
+    from posegen.exporters.gltf.writer import write_glb, write_vrma
+    from posegen.exporters.guides.openpose import write_pose_guides
 
     paths = output_paths(out_dir, stem, formats, len(motions), preview=preview_title is not None)
     check_outputs(paths)
     check_bvh_options(bvh.order, bvh.units, bvh.naming)
     if "fbx" in formats:
-        from . import fbx
+        from posegen.exporters import fbx
 
         fbx.check_available()  # no Blender: one line, before anything is written
     with _Claim(out_dir, stem):
@@ -169,7 +168,7 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
                 write_glb(motions, next(targets), body=body, naming=bvh.naming)
                 continue
             if fmt == "fbx":
-                from .fbx import write_fbx
+                from posegen.exporters.fbx import write_fbx
 
                 write_fbx(motions, next(targets), naming=bvh.naming)
                 continue
@@ -184,7 +183,7 @@ def write_motions(motions: Sequence[Motion], out_dir: str, stem: str, formats: S
                 elif fmt == "openpose":
                     write_pose_guides(m, path, guides or GuideOptions())
         if preview_title is not None:
-            from .preview import write_strip  # pillow: not in Blender's Python, where no preview is asked for
+            from posegen.exporters.preview import write_strip  # pillow: not in Blender's Python, where no preview is asked for
 
             write_strip(motions, next(targets), every=max(1, motions[0].num_frames // 8), title=preview_title)
         return [*paths, write_manifest(out_dir, stem, paths)]
@@ -207,14 +206,14 @@ def read_motions(path: str, options: RetargetOptions | None = None) -> list[Moti
     if ext == ".npz":
         return [Motion.load_npz(path)]
     if ext == ".bvh":
-        from posegen_core import bvh
+        from posegen.exporters.bvh import reader as bvh
 
         return [(options or RetargetOptions()).apply(bvh.read(path))]
     if ext == ".fbx":
-        from .fbx import read_fbx
+        from posegen.exporters.fbx import read_fbx
 
         return read_fbx(path, options)
-    from .gltf_reader import read_glb
+    from posegen.exporters.gltf.reader import read_glb
 
     return read_glb(path, options)
 
@@ -227,22 +226,22 @@ def write_file(motions: Sequence[Motion], dst: str, bvh: BvhOptions = BvhOptions
     folder = os.path.dirname(os.path.abspath(dst))
     stem = os.path.splitext(os.path.basename(dst))[0]
     if ext == ".glb":
-        from .gltf import write_glb
+        from posegen.exporters.gltf.writer import write_glb
 
         return [write_glb(motions, dst, body=body, naming=bvh.naming)]
     if ext == ".fbx":
-        from .fbx import write_fbx
+        from posegen.exporters.fbx import write_fbx
 
         return [write_fbx(motions, dst, naming=bvh.naming)]
     if len(motions) > 1:
         return write_motions(motions, folder, stem, [ext[1:]], bvh=bvh, body=body)
-    from .bvh import write_bvh
+    from posegen.exporters.bvh.writer import write_bvh
 
     if ext == ".npz":
         motions[0].save_npz(dst)
         return [dst]
     if ext == ".vrma":
-        from .gltf import write_vrma
+        from posegen.exporters.gltf.writer import write_vrma
 
         return [write_vrma(motions[0], dst, naming=bvh.naming)]
     return [write_bvh(motions[0], dst, order=bvh.order, units=bvh.units, naming=bvh.naming)]

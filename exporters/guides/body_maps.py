@@ -19,7 +19,7 @@ from posegen_core.geometry.kinematics import rig_world_matrices
 from posegen_core.geometry.skeleton import JOINT_NAMES
 from posegen_core.motion.motion import Motion
 
-from .body import CAPSULE_RADIUS, CAPSULE_START, posed_capsules
+from ..body import CAPSULE_RADIUS, CAPSULE_START, posed_capsules
 
 # One colour per joint: the part of the body that the joint moves (evenly spaced hues).
 BODY_PART_COLOURS = np.array([[round(255 * c) for c in colorsys.hsv_to_rgb(i / len(JOINT_NAMES), 0.75, 1.0)]

@@ -23,8 +23,8 @@ from posegen_core.motion.directing import ROOT_BONE, has_root_motion, pelvis_und
 from posegen_core.motion.motion import Motion
 from posegen_core.motion.retarget import VRM_BONES
 
-from .body import body_mesh
-from .bvh import joint_names
+from ..body import body_mesh
+from ..bvh.writer import joint_names
 
 FLOAT, UINT8, UINT16, UINT32 = 5126, 5121, 5123, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963

@@ -15,7 +15,6 @@ import struct
 
 import numpy as np
 
-from posegen_core.bvh import MAX_ABS_VALUE
 from posegen_core.geometry.kinematics import local_to_world_matrices
 from posegen_core.geometry.rotations import (
     matrix_to_quat_wxyz,
@@ -29,8 +28,9 @@ from posegen_core.geometry.skeleton import CHILDREN
 from posegen_core.motion.motion import Motion
 from posegen_core.motion.retarget import VRM_BONES, PosedClip, RetargetOptions, detect_joint_map, resolve_joint_map
 
-from .bvh import joint_names
-from .gltf import FLOAT, UINT8, UINT16, UINT32, GltfError
+from ..bvh.reader import MAX_ABS_VALUE
+from ..bvh.writer import joint_names
+from .writer import FLOAT, UINT8, UINT16, UINT32, GltfError
 
 _COMPONENTS = {FLOAT: np.float32, UINT8: np.uint8, UINT16: np.uint16, UINT32: np.uint32}
 _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}

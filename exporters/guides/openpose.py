@@ -310,7 +310,7 @@ class GuideOptions:
     it); fov_deg: the fitted camera's field of view; camera: one of CAMERA_MODES
     (orbit_degrees for "orbit"); fps: resample the motion first (None: its own); video: an
     H.264 dwpose.mp4 beside the images; maps: any of BODY_MAPS; reference: align to it.
-    A subclass may write another layout (write_layout: guide_presets.PresetOptions)."""
+    A subclass may write another layout (write_layout: presets.PresetOptions)."""
 
     width: int = 512
     height: int = 512

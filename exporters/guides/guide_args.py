@@ -6,8 +6,8 @@ import argparse
 
 from posegen_core.errors import PoseGenError
 
-from .guide_presets import ALIGN_HELP, ALIGNMENTS, PRESET_HELP, PRESET_NAMES, REFERENCE_IMAGE_HELP
 from .openpose import BODY_MAPS, CAMERA_MODES, GuideOptions, Reference
+from .presets import ALIGN_HELP, ALIGNMENTS, PRESET_HELP, PRESET_NAMES, REFERENCE_IMAGE_HELP
 
 
 def add_guide_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +50,7 @@ def guide_options(args: argparse.Namespace) -> GuideOptions:
             raise PoseGenError("with --guide-preset the reference is its pose: --guide-reference POSE.json "
                                "(--guide-box is for the general layout)")
         if args.guide_reference:  # read now, so a bad file stops before any work
-            from .guide_presets import ReferencePose
+            from .presets import ReferencePose
 
             ReferencePose.from_json(args.guide_reference)
         from .guide_presets import PresetOptions

@@ -14,10 +14,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .errors import PoseGenError
-from .geometry import rotations as rot
-from .geometry.kinematics import local_to_world
-from .motion.retarget import END_SITE, PosedClip
+from posegen_core.errors import PoseGenError
+from posegen_core.geometry import rotations as rot
+from posegen_core.geometry.kinematics import local_to_world
+from posegen_core.motion.retarget import END_SITE, PosedClip
 
 _ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
