@@ -370,32 +370,26 @@ class POSEGEN_OT_timeline(_SampledOperator):
 _sampled(POSEGEN_OT_timeline, options.TIMELINE)
 
 
-class POSEGEN_OT_segment_add(bpy.types.Operator):
+class POSEGEN_OT_segment_add(_PoseGenOperator):
     """Add an action to the timeline"""
     bl_idname = "posegen.segment_add"
     bl_label = "Add segment"
-    bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context):
-        s = _settings(context)
+    def run(self, context, s):
         seg = s.segments.add()
         seg.action, seg.frames = s.action, s.frames
         s.segment_index = len(s.segments) - 1
-        return {"FINISHED"}
 
 
-class POSEGEN_OT_segment_remove(bpy.types.Operator):
+class POSEGEN_OT_segment_remove(_PoseGenOperator):
     """Remove the selected timeline segment"""
     bl_idname = "posegen.segment_remove"
     bl_label = "Remove segment"
-    bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context):
-        s = _settings(context)
+    def run(self, context, s):
         if 0 <= s.segment_index < len(s.segments):
             s.segments.remove(s.segment_index)
             s.segment_index = max(0, s.segment_index - 1)
-        return {"FINISHED"}
 
 
 class _ExportOperator(bpy.types.Operator, ExportHelper):

@@ -48,18 +48,17 @@ BANDAI_NAMCO_MAP = _sided(
      "collar": "Shoulder_{S}", "shoulder": "UpperArm_{S}", "elbow": "LowerArm_{S}", "wrist": "Hand_{S}"},
     "L", "R",
 )
+# The limbs of MotionBuilder's naming, which Mixamo, CMU's BVH conversion and LAFAN1 keep.
+_MOTIONBUILDER_LIMBS = {"hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "collar": "{S}Shoulder",
+                        "shoulder": "{S}Arm", "elbow": "{S}ForeArm", "wrist": "{S}Hand"}
 MIXAMO_MAP = _sided(
     {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head",
-     "hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "foot": "{S}ToeBase",
-     "collar": "{S}Shoulder", "shoulder": "{S}Arm", "elbow": "{S}ForeArm", "wrist": "{S}Hand",
-     "hand": "{S}HandMiddle1"},
+     **_MOTIONBUILDER_LIMBS, "foot": "{S}ToeBase", "hand": "{S}HandMiddle1"},
     "Left", "Right",
 )
 CMU_MAP = _sided(
     {"pelvis": "Hips", "spine1": "LowerBack", "spine2": "Spine", "spine3": "Spine1", "neck": "Neck", "head": "Head",
-     "hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "foot": "{S}ToeBase",
-     "collar": "{S}Shoulder", "shoulder": "{S}Arm", "elbow": "{S}ForeArm", "wrist": "{S}Hand",
-     "hand": "{S}FingerBase"},
+     **_MOTIONBUILDER_LIMBS, "foot": "{S}ToeBase", "hand": "{S}FingerBase"},
     "Left", "Right",
 )
 # CMU's capture in the naming of its ASF skeleton (as AnimatedDrawings ships it): the same bones
@@ -73,8 +72,7 @@ CMU_ASF_MAP = {
 }
 LAFAN1_MAP = _sided(
     {"pelvis": "Hips", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck", "head": "Head",
-     "hip": "{S}UpLeg", "knee": "{S}Leg", "ankle": "{S}Foot", "foot": "{S}Toe",
-     "collar": "{S}Shoulder", "shoulder": "{S}Arm", "elbow": "{S}ForeArm", "wrist": "{S}Hand"},
+     **_MOTIONBUILDER_LIMBS, "foot": "{S}Toe"},
     "Left", "Right",
 )
 UNREAL_MAP = _sided(  # the UE4/UE5 mannequin
