@@ -161,7 +161,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         joints = ours
     else:  # only the nodes the map takes are sampled (a skin may hold hundreds); the map is found once
         skeleton_names = [names[j] or f"node {j}" for j in skeleton]
-        wanted = retarget.joint_map or detect_joint_map(skeleton_names, path, _tree_of(skeleton, parents))
+        wanted = retarget.joint_map or detect_joint_map(skeleton_names, path, _skeleton_parents(skeleton, parents))
         found = resolve_joint_map(wanted, skeleton_names)
         retarget = dataclasses.replace(retarget, joint_map={**wanted, **found})  # a name not found: retargeting says so
         taken = set(found.values())
@@ -203,19 +203,6 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
-
-
-def _tree_of(skeleton: list[int], parents: list[int]) -> list[int]:
-    """Each skeleton node's nearest ancestor among the skeleton's nodes, as an index into
-    `skeleton` (-1 for none): the tree a skeleton that no known naming covers is mapped by."""
-    place = {j: k for k, j in enumerate(skeleton)}
-    out = []
-    for j in skeleton:
-        p = parents[j]
-        while p >= 0 and p not in place:
-            p = parents[p]
-        out.append(place.get(p, -1))
-    return out
 
 
 def _check_world(doc: _Doc, world: np.ndarray, joints: list[int], names: list[str], where: str) -> None:
@@ -325,7 +312,8 @@ def _our_joints(doc: _Doc, names: list[str]) -> list[int] | None:
 
 
 def _skeleton_parents(joints: list[int], parents: list[int]) -> list[int]:
-    """Each joint's nearest ancestor among the joints (its index there), -1 for none."""
+    """Each joint's nearest ancestor among the joints (its index there), -1 for none: also the
+    tree a skeleton that no known naming covers is mapped by."""
     place = {j: k for k, j in enumerate(joints)}
     out = []
     for j in joints:
