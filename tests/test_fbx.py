@@ -28,7 +28,7 @@ def fbx_run(_built, tmp_path_factory, request):  # noqa: F811  (the imported fix
 
 def _imported_joints(heads: np.ndarray, bones: list[str], naming: str) -> np.ndarray:
     """Bone heads of Blender's FBX import (Z-up) as the Motion's 24 joints (Y-up)."""
-    from posegen.exporters.bvh import joint_names
+    from posegen.exporters.bvh.writer import joint_names
 
     h = heads[:, [bones.index(n) for n in joint_names(naming)]]
     return np.stack([h[..., 0], h[..., 2], -h[..., 1]], -1)

@@ -32,7 +32,8 @@ ALLOWED = {
 PIPELINE = ("posegen.pipeline", "posegen.options", "posegen.formats")
 # Inside posegen_core and exporters: what each sub-package (or top module) may import of its own
 # package besides itself. posegen_core: geometry <- motion <- sampler, on errors and _io.
-# exporters: the formats side by side, glTF naming its joints as BVH does, both drawing the body.
+# exporters: the formats side by side, glTF and FBX naming joints as BVH does, glTF and the guides
+# drawing the same body.
 INSIDE = {
     "posegen_core.errors": set(),
     "posegen_core._io": set(),
