@@ -33,6 +33,7 @@ from typing import Any
 from posegen_core.errors import PoseGenError
 
 from . import options, pipeline
+from .formats import file_to_sha256
 
 JOB_NAME = "batch.job.json"
 MANIFEST_NAME = "batch.manifest.jsonl"
@@ -130,13 +131,7 @@ class Shard:
 def job_file_values(path: str, parser: argparse.ArgumentParser) -> dict[str, Any]:
     """{dest: value} of a JSON job file, each field checked against the batch flag of that name
     (its type and choices): BatchError naming the file, the field and what is valid."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
-    except FileNotFoundError:
-        raise BatchError(f"job file {path}: no such file") from None
-    except (OSError, ValueError) as e:
-        raise BatchError(f"job file {path}: not readable JSON ({e})") from None
+    data = pipeline.json_file_to_data(path, "job file", BatchError)
     if not isinstance(data, dict):
         raise BatchError(f"job file {path}: must hold a JSON object of fields (as the flags: action, count, format, ...)")
     actions = {a.dest: a for a in parser._actions if a.dest not in ("help", *RUN_FLAGS) and a.option_strings}
@@ -237,23 +232,15 @@ def make_job(args: argparse.Namespace, bvh: Any, guides: Any) -> Job:
 
 # ------------------------------------------------------------------ one shard (on a worker)
 
-def _sha256(path: str) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _hashes(path: str, rel: str) -> dict[str, str]:
     """{relative path: sha256} of a file, or of every file in a folder (the pose guides)."""
     if not os.path.isdir(path):
-        return {rel: _sha256(path)}
+        return {rel: file_to_sha256(path)}
     out = {}
     for root, _, files in os.walk(path):
         for f in files:
             full = os.path.join(root, f)
-            out[os.path.join(rel, os.path.relpath(full, path))] = _sha256(full)
+            out[os.path.join(rel, os.path.relpath(full, path))] = file_to_sha256(full)
     return dict(sorted(out.items()))
 
 

@@ -71,7 +71,8 @@ def check_outputs(paths: Sequence[str]) -> None:
             raise FormatError(f"{path} is a folder; cannot write a file there")
 
 
-def _sha256(path: str) -> str:
+def file_to_sha256(path: str) -> str:
+    """The hex sha256 of a file's bytes, read a MiB at a time."""
     import hashlib
 
     digest = hashlib.sha256()
@@ -96,7 +97,7 @@ def write_manifest(out_dir: str, stem: str, paths: Sequence[str]) -> str:
     for path in paths:
         inner = [os.path.join(r, f) for r, _, fs in os.walk(path) for f in fs] if os.path.isdir(path) else [path]
         for f in sorted(inner):
-            files[os.path.relpath(f, out_dir)] = _sha256(f)
+            files[os.path.relpath(f, out_dir)] = file_to_sha256(f)
     target = manifest_path(out_dir, stem)
     with atomic_write(target) as out:
         out.write((json.dumps({"files": files}, indent=1) + "\n").encode())

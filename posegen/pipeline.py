@@ -36,16 +36,21 @@ def _check_count(name: str, value, minimum: int, maximum: int | None = None) -> 
     return int(value)
 
 
+def json_file_to_data(path: str, what: str, error: type[PoseGenError]) -> Any:
+    """The JSON a file holds; `error` naming it ("{what} {path}: ...") where it is missing or not JSON."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise error(f"{what} {path}: no such file") from None
+    except (OSError, ValueError) as e:
+        raise error(f"{what} {path}: not readable JSON ({e})") from None
+
+
 def read_waypoints(path: str) -> np.ndarray:
     """(K, 2) waypoints of a path file: JSON [[x, z], ...] (or {"waypoints": [...]}) in metres
     on the ground, Y-up. RequestError / DirectionError naming the file otherwise."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
-    except FileNotFoundError:
-        raise RequestError(f"path file {path}: no such file") from None
-    except (OSError, ValueError) as e:
-        raise RequestError(f"path file {path}: not readable JSON ({e})") from None
+    data = json_file_to_data(path, "path file", RequestError)
     if isinstance(data, dict):
         data = data.get("waypoints")
     return directing.check_waypoints(data, source=f"path file {path}")

@@ -372,7 +372,7 @@ def test_sigkill_during_generate_leaves_nothing_a_reader_mistakes_for_output(tmp
     import sys
     import time
 
-    from posegen.formats import _sha256
+    from posegen.formats import file_to_sha256
 
     out = tmp_path / "out"
     rng = np.random.default_rng(7)
@@ -393,7 +393,7 @@ def test_sigkill_during_generate_leaves_nothing_a_reader_mistakes_for_output(tmp
         manifest = out / "walk.manifest.json"
         if manifest.exists():
             for rel, digest in json.loads(manifest.read_text())["files"].items():
-                assert _sha256(str(out / rel)) == digest, rel
+                assert file_to_sha256(str(out / rel)) == digest, rel
     assert finished < 20, "no run was killed before it finished"
 
 

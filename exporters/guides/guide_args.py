@@ -53,7 +53,7 @@ def guide_options(args: argparse.Namespace) -> GuideOptions:
             from .presets import ReferencePose
 
             ReferencePose.from_json(args.guide_reference)
-        from .guide_presets import PresetOptions
+        from .presets import PresetOptions
 
         return PresetOptions(fov_deg=args.guide_fov, camera=args.guide_camera, orbit_degrees=args.guide_orbit,
                              fps=args.guide_fps, preset=preset, align=args.guide_align,
