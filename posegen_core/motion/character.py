@@ -265,15 +265,23 @@ def retarget_motion(motion: Motion, skeleton: Skeleton, bone_map: dict[str, str]
     up = to_sk[:, 1] / np.linalg.norm(to_sk[:, 1])
     # The feet's points (heads and tails of the ankle and foot bones) with the pelvis at rest:
     # down each leg, a bone's head hangs from its SMPL parent's bone and turns with it.
+    heads, tails = skeleton.heads, skeleton.tails
     lowest = np.full(frames, np.inf)
     for side in ("left", "right"):
-        chain = [index[j] for j in ("pelvis", f"{side}_hip", f"{side}_knee", f"{side}_ankle", f"{side}_foot")]
-        head = np.broadcast_to(skeleton.heads[chain[0]], (frames, 3))
-        for a, b in zip(chain, chain[1:]):
-            head = head + np.einsum("tij,j->ti", world[:, slot[a]], skeleton.heads[b] - skeleton.heads[a])
-            if b in chain[3:]:
-                tail = head + np.einsum("tij,j->ti", world[:, slot[b]], skeleton.tails[b] - skeleton.heads[b])
-                lowest = np.minimum(lowest, np.minimum((head - skeleton.heads[b]) @ up, (tail - skeleton.tails[b]) @ up))
+        pelvis_b, hip, knee, ankle, foot = (index[j] for j in ("pelvis", f"{side}_hip", f"{side}_knee", f"{side}_ankle",
+                                                                f"{side}_foot"))
+        # points: the five heads down the leg, then the ankle's and the foot's tails; each offset
+        # from its parent point turned by the bone it hangs from
+        hung = [(pelvis_b, heads[hip] - heads[pelvis_b]), (hip, heads[knee] - heads[hip]),
+                (knee, heads[ankle] - heads[knee]), (ankle, heads[foot] - heads[ankle]),
+                (ankle, tails[ankle] - heads[ankle]), (foot, tails[foot] - heads[foot])]
+        offsets = np.zeros((frames, 1 + len(hung), 3))
+        offsets[:, 0] = heads[pelvis_b]
+        for k, (bone, offset) in enumerate(hung, start=1):
+            offsets[:, k] = world[:, slot[bone]] @ offset
+        points, _ = local_to_world((-1, 0, 1, 2, 3, 3, 4), offsets)
+        rest_points = np.stack([heads[ankle], heads[foot], tails[ankle], tails[foot]])
+        lowest = np.minimum(lowest, ((points[:, 3:] - rest_points) @ up).min(axis=1))
     lift = scale * foot_clearance(motion) - lowest  # (T,) the pelvis up from its rest
     location = (travel @ to_sk.T * scale + lift[:, None] * up) @ rest[pelvis]  # into the pelvis bone's rest axes
     return quats, location
