@@ -66,8 +66,9 @@ def run() -> list[dict]:
         {"benchmark": "the same, split over the cores (threads, BLAS on one thread)", "value": ours, "unit": "s",
          "baseline": "the whole batch in one thread (BLAS on its own threads)", "baseline_value": unsplit,
          "ratio": unsplit / ours, "goal": "-"},
-        {"benchmark": f"numpy sampler, {N} x {FRAMES} frames to Motions", "value": motions, "unit": "s",
-         "baseline": "-", "baseline_value": None, "ratio": None, "goal": "-"},
+        {"benchmark": f"numpy sampler, {N} x {FRAMES} frames to Motions (features, then the Motions)", "value": motions,
+         "unit": "s", "baseline": "the features alone (first row)", "baseline_value": ours, "ratio": motions / ours,
+         "goal": "<= 1.5x"},
         {"benchmark": "generate() one 60-frame Motion", "value": one * 1000, "unit": "ms",
          "baseline": "-", "baseline_value": None, "ratio": None, "goal": "<= 20 ms"},
     ]

@@ -35,9 +35,18 @@ def axis_angle_to_matrix(axis_angle: np.ndarray) -> np.ndarray:
     safe_t = np.where(small, 1.0, t)
     a = np.where(small, 1.0 - t2 / 6.0, np.sin(safe_t) / safe_t)
     b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(safe_t)) / (safe_t * safe_t))
-    k = _skew(aa)
-    eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    # Rodrigues, entry by entry: K^2 = v v^T - |v|^2 I, so R = (1 - b t^2) I + a K + b v v^T
+    # (the batched 3x3 products of K @ K cost more than the whole formula).
+    x, y, z = aa[..., 0], aa[..., 1], aa[..., 2]
+    diag = 1.0 - b * t2
+    out = np.empty(aa.shape[:-1] + (3, 3))
+    out[..., 0, 0], out[..., 1, 1], out[..., 2, 2] = diag + b * x * x, diag + b * y * y, diag + b * z * z
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    out[..., 0, 1], out[..., 1, 0] = bxy - az, bxy + az
+    out[..., 0, 2], out[..., 2, 0] = bxz + ay, bxz - ay
+    out[..., 1, 2], out[..., 2, 1] = byz - ax, byz + ax
+    return out
 
 
 so3_exp = axis_angle_to_matrix
@@ -54,20 +63,18 @@ def matrix_to_quat_wxyz(matrix: np.ndarray) -> np.ndarray:
     # 4 * q_i^2 for each component, from the diagonal.
     cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
     best = np.argmax(cand, axis=-1)
-    r = np.sqrt(np.maximum(np.take_along_axis(cand, best[..., None], -1)[..., 0], _SMALL))
-    s = 0.5 / r
     d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
     s21, s02, s10 = m[..., 2, 1] + m[..., 1, 2], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 0] + m[..., 0, 1]
-    q = np.stack(
-        [
-            np.stack([0.5 * r, d21 * s, d02 * s, d10 * s], -1),
-            np.stack([d21 * s, 0.5 * r, s10 * s, s02 * s], -1),
-            np.stack([d02 * s, s10 * s, 0.5 * r, s21 * s], -1),
-            np.stack([d10 * s, s02 * s, s21 * s, 0.5 * r], -1),
-        ],
-        -2,
-    )
-    q = np.take_along_axis(q, best[..., None, None], -2)[..., 0, :]
+    # Each element by its own formula, computed where it is chosen only.
+    rows = {0: (None, d21, d02, d10), 1: (d21, None, s10, s02), 2: (d02, s10, None, s21), 3: (d10, s02, s21, None)}
+    q = np.empty(m.shape[:-2] + (4,))
+    for c, terms in rows.items():
+        chosen = best == c
+        if not chosen.any():
+            continue
+        r = np.sqrt(np.maximum(cand[..., c][chosen], _SMALL))
+        s = 0.5 / r
+        q[chosen] = np.stack([0.5 * r if t is None else t[chosen] * s for t in terms], -1)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return quat_wxyz_standardize(q)
 
@@ -91,14 +98,12 @@ def quat_wxyz_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(quat_wxyz, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    out = np.empty(q.shape[:-1] + (3, 3))  # entry by entry: stacking nine arrays costs more than the products
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return out
 
 
 def quat_wxyz_to_xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
