@@ -94,8 +94,8 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     rest = np.asarray(rest_offsets, dtype=np.float64)
     lead = joints.shape[:-2]
     world = np.zeros(lead + (NUM_JOINTS, 3, 3))
-    local = np.zeros(lead + (NUM_JOINTS, 3, 3))
-    local[..., :, :, :] = np.eye(3)  # leaves keep the identity
+    local = np.zeros(lead + (NUM_JOINTS, 4))
+    local[..., 0] = 1.0  # leaves keep the identity
     for level in LEVELS:
         # One array operation for the level's single-child joints; branch joints one by one.
         single = [j for j in level if j not in BRANCH_FRAMES and CHILDREN[j]]
@@ -106,10 +106,10 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
                 now = _branch_frame(offset[..., 0, :], offset[..., 1, :], offset[..., 2, :])
                 at_rest = _branch_frame(rest[left], rest[right], rest[up])
                 world[..., j, :, :] = now @ at_rest.T
+                turn = world[..., j, :, :]
                 if PARENTS[j] >= 0:
-                    local[..., j, :, :] = np.swapaxes(world[..., PARENTS[j], :, :], -1, -2) @ world[..., j, :, :]
-                else:
-                    local[..., j, :, :] = world[..., j, :, :]
+                    turn = np.swapaxes(world[..., PARENTS[j], :, :], -1, -2) @ turn
+                local[..., j, :] = rot.matrix_to_quat_wxyz(turn)
             elif not CHILDREN[j]:
                 world[..., j, :, :] = world[..., PARENTS[j], :, :]
         if single:
@@ -117,9 +117,10 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
             kids = np.array([CHILDREN[j][0] for j in single])
             parent_world = world[..., PARENTS[js], :, :]
             d_parent = np.einsum("...ji,...j->...i", parent_world, joints[..., kids, :] - joints[..., js, :])
-            local[..., js, :, :] = rot.rotation_between(np.broadcast_to(rest[kids], d_parent.shape), d_parent)
-            world[..., js, :, :] = parent_world @ local[..., js, :, :]
-    return joints[..., 0, :].copy(), rot.matrix_to_quat_wxyz(local)
+            # Kept as quaternions (the rig's output): no matrix to convert back at the end.
+            local[..., js, :] = rot.rotation_between_quat_wxyz(np.broadcast_to(rest[kids], d_parent.shape), d_parent)
+            world[..., js, :, :] = parent_world @ rot.quat_wxyz_to_matrix(local[..., js, :])
+    return joints[..., 0, :].copy(), local
 
 
 def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:

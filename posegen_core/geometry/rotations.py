@@ -258,6 +258,11 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
     Neither needs to be unit length. For opposite directions the axis is any perpendicular.
     """
+    return quat_wxyz_to_matrix(rotation_between_quat_wxyz(u, v))
+
+
+def rotation_between_quat_wxyz(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """rotation_between as unit quaternions (..., 4) (w, x, y, z), w >= 0."""
     u = np.asarray(u, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-12)
@@ -273,4 +278,4 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         perp = np.cross(u, basis)
         perp = perp / np.linalg.norm(perp, axis=-1, keepdims=True)
         q = np.where(opposite[..., None], np.concatenate([np.zeros_like(dot)[..., None], perp], -1), q)
-    return quat_wxyz_to_matrix(q)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
