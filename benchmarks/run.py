@@ -8,6 +8,7 @@ from benchmarks import (
     bench_batch,
     bench_blender,
     bench_bvh_read,
+    bench_convert_memory,
     bench_directed,
     bench_eval,
     bench_export,
@@ -18,7 +19,7 @@ from benchmarks import (
 )
 
 BENCHMARKS = {"batch": bench_batch, "blender": bench_blender, "bvh_read": bench_bvh_read, "directed": bench_directed, "eval": bench_eval,
-              "export": bench_export,
+              "convert_memory": bench_convert_memory, "export": bench_export,
               "guides": bench_guides, "sampler": bench_sampler, "styles": bench_styles, "train_step": bench_train_step}
 
 

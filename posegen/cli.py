@@ -84,10 +84,10 @@ def _retarget_options(args):
 
 
 def _cmd_convert(args) -> int:
-    from posegen import pipeline
+    from posegen import streaming  # pipeline.convert, a big BVH in chunks
 
-    for p in pipeline.convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
-                              retarget=_retarget_options(args), foot_lock=args.foot_lock):
+    for p in streaming.convert(args.input, args.output, bvh=_bvh_options(args), body=not args.no_body,
+                               retarget=_retarget_options(args), foot_lock=args.foot_lock):
         print(p)
     return 0
 

@@ -6,6 +6,7 @@ its OFFSET, as Blender and bvhio do), End Sites, CRLF and tabs, exponent floats.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import os
@@ -411,3 +412,108 @@ def _motion_from_bytes(path: str, numbers: bytes, frames: int, per_frame: int, f
     rows = numbers.count(b"\n") + (not numbers.endswith(b"\n"))
     return _check_motion(path, _fromstring(numbers), frames, per_frame, rows, lambda: _decode(numbers).splitlines(),
                          first_line)
+
+
+class BvhFrames:
+    """A BVH file read for chunked work (posegen.streaming): the HIERARCHY and MOTION header
+    parsed once, the MOTION numbers parsed a block of lines at a time and kept as float64 in
+    a temporary file (`spill`, removed by close()), so memory holds one block, not the file.
+    Frames come back as PosedClips of any range (`posed`) or list of frames (`posed_frames`),
+    the same values BvhClip.to_posed_clip gives for those frames."""
+
+    def __init__(self, path: str, skeleton, frame_time: float, frames: int, spill: str):
+        names, parents, offsets, channels, end_sites = skeleton
+        self.path, self.frame_time, self.num_frames, self.spill = path, frame_time, frames, spill
+        self.names, self.channels, self.end_sites = tuple(names), tuple(channels), end_sites
+        self.parents = np.array(parents, dtype=np.int64)
+        self.offsets = np.array(offsets, dtype=np.float64)
+        self.per_frame = sum(len(c) for c in self.channels)
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    def motion(self, start: int, stop: int) -> np.ndarray:
+        stop = min(stop, self.num_frames)
+        with open(self.spill, "rb") as f:
+            data = np.fromfile(f, dtype="<f8", count=(stop - start) * self.per_frame, offset=start * self.per_frame * 8)
+        return data.reshape(stop - start, self.per_frame)
+
+    def _clip(self, data: np.ndarray) -> BvhClip:
+        return BvhClip(path=self.path, names=self.names, parents=self.parents, offsets=self.offsets,
+                       end_sites=self.end_sites, channels=self.channels, frame_time=self.frame_time, motion=data,
+                       world_positions=_world_positions(self.parents, self.offsets, self.channels, data))
+
+    def posed(self, start: int, stop: int) -> PosedClip:
+        return self._clip(self.motion(start, stop)).to_posed_clip()
+
+    def posed_frames(self, frames: Sequence[int]) -> PosedClip:
+        return self._clip(np.concatenate([self.motion(t, t + 1) for t in frames])).to_posed_clip()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            os.unlink(self.spill)
+
+
+def read_frames(path: str | os.PathLike, spill_dir: str, block_bytes: int = 8 << 20) -> BvhFrames:
+    """Read a .bvh file for chunked work (BvhFrames): the MOTION section `block_bytes` of lines
+    at a time, each block checked as read() checks the whole (errors name the file and line;
+    the same messages), its numbers spilled into a temporary file in `spill_dir`."""
+    import tempfile
+
+    path = os.fspath(path)
+    fd, spill = tempfile.mkstemp(prefix=".posegen-frames.", suffix=".partial", dir=spill_dir)
+    try:
+        with open(path, "rb") as f, os.fdopen(fd, "wb") as out:
+            start = f.read(1 << 16)
+            if b"\r" in start and b"\n" not in start:  # old Mac line endings: read whole, as read() does
+                clip = parse(_decode(start + f.read()).replace("\r", "\n"), path)
+                out.write(np.ascontiguousarray(clip.motion, dtype="<f8").tobytes())
+                skeleton = (clip.names, clip.parents.tolist(), clip.offsets.tolist(), clip.channels, clip.end_sites)
+                return BvhFrames(path, skeleton, clip.frame_time, clip.num_frames, spill)
+            f.seek(0)
+            head: list[bytes] = []
+            after_motion = -1
+            while after_motion < 2:
+                line = f.readline()
+                if not line:
+                    break
+                head.append(line)
+                if after_motion >= 0 and line.strip():
+                    after_motion += 1
+                elif after_motion < 0 and line.strip().upper() == b"MOTION":
+                    after_motion = 0
+            lines = _decode(b"".join(head)).splitlines()
+            skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
+            per_frame = sum(len(c) for c in skeleton[3])
+            line_no, held = data_at + 1, 0  # the block's first line, the frames read so far
+            while True:
+                block = f.readlines(block_bytes)
+                if not block:
+                    break
+                numbers = b"".join(block)
+                values = _fromstring(numbers)
+                rows = sum(1 for ln in block if ln.strip())
+                if not (values.size == rows * per_frame
+                        and (values.size == 0 or -MAX_ABS_VALUE <= values.min() and values.max() <= MAX_ABS_VALUE)):
+                    text = _decode(numbers).splitlines()
+                    bad = _find_bad_line(path, text, line_no, per_frame)
+                    if bad.line is not None:
+                        raise bad
+                    raise BvhError(path, line_no, "malformed MOTION data")
+                held += rows
+                if held <= frames:
+                    out.write(values.astype("<f8", copy=False).tobytes())
+                line_no += len(block)
+            if held != frames:
+                raise BvhError(path, line_no - 1,
+                               f"Frames: {frames} declared but the file holds {held} frames of {per_frame} values")
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.unlink(spill)
+        raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(spill)
+        raise
+    return BvhFrames(path, skeleton, frame_time, frames, spill)

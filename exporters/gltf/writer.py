@@ -110,6 +110,23 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
     """The .glb bytes of one or several motions that share a rest skeleton. vrm_animation: a
     VRM animation (.vrma) of one motion, without a body: the skeleton's humanoid bones named
     in the VRMC_vrm_animation extension (PoseGen's rest is the T-pose VRM expects)."""
+    gltf, binary = gltf_and_binary(motions, body, naming, vrm_animation)
+    return b"".join(glb_head(gltf, len(binary)) + [binary])
+
+
+def glb_head(gltf: dict, binary_length: int) -> list[bytes]:
+    """The GLB header, JSON chunk and BIN chunk header of a binary chunk of binary_length bytes
+    (a multiple of 4): what goes before the binary (posegen.streaming writes it after)."""
+    text = json.dumps(gltf, separators=(",", ":")).encode()
+    text += b" " * ((-len(text)) % 4)
+    total = 12 + 8 + len(text) + 8 + binary_length
+    return [struct.pack("<4sII", b"glTF", 2, total), struct.pack("<I4s", len(text), b"JSON"), text,
+            struct.pack("<I4s", binary_length, b"BIN\0")]
+
+
+def gltf_and_binary(motions: Motion | Sequence[Motion], body: bool = True, naming: str = "smpl",
+                    vrm_animation: bool = False) -> tuple[dict, bytes]:
+    """motions_to_glb's glTF JSON (as a dict) and binary chunk."""
     motions = [motions] if isinstance(motions, Motion) else list(motions)
     if vrm_animation and (len(motions) != 1 or body):
         raise GltfError("a VRM animation holds one motion and no body")
@@ -203,15 +220,7 @@ def motions_to_glb(motions: Motion | Sequence[Motion], body: bool = True, naming
     gltf["bufferViews"] = buf.views
     binary = buf.blob()
     gltf["buffers"] = [{"byteLength": len(binary)}]
-
-    text = json.dumps(gltf, separators=(",", ":")).encode()
-    text += b" " * ((-len(text)) % 4)
-    total = 12 + 8 + len(text) + 8 + len(binary)
-    return b"".join([
-        struct.pack("<4sII", b"glTF", 2, total),
-        struct.pack("<I4s", len(text), b"JSON"), text,
-        struct.pack("<I4s", len(binary), b"BIN\0"), binary,
-    ])
+    return gltf, binary
 
 
 def write_glb(motions: Motion | Sequence[Motion], path: str, body: bool = True, naming: str = "smpl") -> str:
