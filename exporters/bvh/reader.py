@@ -385,20 +385,7 @@ def read(path: str | os.PathLike) -> BvhClip:
             start = f.read(1 << 16)
             if b"\r" in start and b"\n" not in start:  # old Mac line endings (CR only): no line to read by
                 return parse(_decode(start + f.read()).replace("\r", "\n"), path)
-            f.seek(0)
-            head: list[bytes] = []
-            after_motion = -1  # non-blank lines seen since MOTION
-            while after_motion < 2:
-                line = f.readline()
-                if not line:
-                    break
-                head.append(line)
-                if after_motion >= 0 and line.strip():
-                    after_motion += 1
-                elif after_motion < 0 and line.strip().upper() == b"MOTION":
-                    after_motion = 0
-            lines = _decode(b"".join(head)).splitlines()
-            skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
+            skeleton, frames, frame_time, data_at = _read_head(path, f)
             per_frame = sum(len(c) for c in skeleton[3])
             # The MOTION data only, as bytes (no decoded copy, no list of lines), parsed and dropped
             # before the kinematics: the peak stays near the text's size plus the clip's arrays.
@@ -406,6 +393,24 @@ def read(path: str | os.PathLike) -> BvhClip:
     except OSError as e:
         raise BvhError(path, None, f"cannot open: {e.strerror or e}") from None
     return _clip(path, skeleton, frame_time, data)
+
+
+def _read_head(path: str, f) -> tuple[tuple, int, float, int]:
+    """The skeleton and MOTION header of an open .bvh, read from its start a line at a time up
+    to the header's last line (Frames, Frame Time); f is left at the first data line."""
+    f.seek(0)
+    head: list[bytes] = []
+    after_motion = -1  # non-blank lines seen since MOTION
+    while after_motion < 2:
+        line = f.readline()
+        if not line:
+            break
+        head.append(line)
+        if after_motion >= 0 and line.strip():
+            after_motion += 1
+        elif after_motion < 0 and line.strip().upper() == b"MOTION":
+            after_motion = 0
+    return _hierarchy_and_header(path, _decode(b"".join(head)).splitlines())
 
 
 def _motion_from_bytes(path: str, numbers: bytes, frames: int, per_frame: int, first_line: int) -> np.ndarray:
@@ -471,20 +476,7 @@ def read_frames(path: str | os.PathLike, spill_dir: str, block_bytes: int = 8 <<
                 out.write(np.ascontiguousarray(clip.motion, dtype="<f8").tobytes())
                 skeleton = (clip.names, clip.parents.tolist(), clip.offsets.tolist(), clip.channels, clip.end_sites)
                 return BvhFrames(path, skeleton, clip.frame_time, clip.num_frames, spill)
-            f.seek(0)
-            head: list[bytes] = []
-            after_motion = -1
-            while after_motion < 2:
-                line = f.readline()
-                if not line:
-                    break
-                head.append(line)
-                if after_motion >= 0 and line.strip():
-                    after_motion += 1
-                elif after_motion < 0 and line.strip().upper() == b"MOTION":
-                    after_motion = 0
-            lines = _decode(b"".join(head)).splitlines()
-            skeleton, frames, frame_time, data_at = _hierarchy_and_header(path, lines)
+            skeleton, frames, frame_time, data_at = _read_head(path, f)
             per_frame = sum(len(c) for c in skeleton[3])
             line_no, held = data_at + 1, 0  # the block's first line, the frames read so far
             while True:
