@@ -2,8 +2,8 @@
 at a time into a temporary file (exporters.bvh.reader.read_frames), the retargeting in passes
 over chunks of frames (posegen.retarget_chunks: the decisions that look at every
 frame, such as the up axis, the floor and the scale, are made from whole passes, not from a
-chunk), and the .npz or .glb written chunk by chunk into temporary files that are then
-assembled into the target through a temporary file renamed into place (never a half-written
+chunk), and the .npz, .glb or .bvh written chunk by chunk (into temporary files that are then
+assembled into the target, for .npz and .glb) through a temporary file renamed into place (never a half-written
 file). The result equals the in-memory convert to float rounding (tests/test_streaming.py);
 peak memory is measured in benchmarks/bench_convert_memory.py.
 """
@@ -24,11 +24,11 @@ from posegen_core.geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 # Files at least this big convert in chunks (smaller ones in memory, as before).
 STREAM_ABOVE_BYTES = 32 << 20
 CHUNK_FRAMES = 4096  # frames per chunk of the retargeting
-STREAM_TARGETS = (".npz", ".glb")
+STREAM_TARGETS = (".npz", ".glb", ".bvh")
 
 
 def streams(src: str, dst: str, foot_lock: bool = False, chunk_frames: int | None = None) -> bool:
-    """Whether convert takes the chunked path for src -> dst: a .bvh into .npz or .glb, without
+    """Whether convert takes the chunked path for src -> dst: a .bvh into .npz, .glb or .bvh, without
     foot locking (which looks at whole contacts), big (STREAM_ABOVE_BYTES) or asked for."""
     if foot_lock or not src.lower().endswith(".bvh") or os.path.splitext(dst)[1].lower() not in STREAM_TARGETS:
         return False
@@ -43,7 +43,7 @@ def streams(src: str, dst: str, foot_lock: bool = False, chunk_frames: int | Non
 def convert(src: str, dst: str, bvh=None, body: bool = True, retarget=None, foot_lock: bool = False,
             chunk_frames: int | None = None) -> list[str]:
     """What `posegen convert` runs: pipeline.convert, except that a big .bvh (or any .bvh with
-    chunk_frames) into .npz or .glb converts in chunks (convert_chunked)."""
+    chunk_frames) into .npz, .glb or .bvh converts in chunks (convert_chunked)."""
     from posegen import pipeline
     from posegen.formats import BvhOptions, check_extension
 
@@ -54,7 +54,7 @@ def convert(src: str, dst: str, bvh=None, body: bool = True, retarget=None, foot
     bvh = bvh or BvhOptions()
     check_extension(dst)
     check_bvh_options(bvh.order, bvh.units, bvh.naming)
-    return convert_chunked(src, dst, retarget, body=body, naming=bvh.naming, chunk_frames=chunk_frames)
+    return convert_chunked(src, dst, retarget, body=body, naming=bvh.naming, chunk_frames=chunk_frames, bvh_options=bvh)
 
 
 def _copy(src_path: str, out: IO[bytes]) -> None:
@@ -63,9 +63,11 @@ def _copy(src_path: str, out: IO[bytes]) -> None:
 
 
 def convert_chunked(src: str, dst: str, retarget=None, body: bool = True, naming: str = "smpl",
-                    chunk_frames: int | None = None) -> list[str]:
-    """A .bvh into .npz or .glb, chunk by chunk (see the module); returns [dst]."""
+                    chunk_frames: int | None = None, bvh_options=None) -> list[str]:
+    """A .bvh into .npz, .glb or .bvh (bvh_options: posegen.formats.BvhOptions), chunk by chunk
+    (see the module); returns [dst]."""
     from posegen.exporters.bvh.reader import read_frames
+    from posegen.formats import BvhOptions
     from posegen.retarget_chunks import ChunkedMotion
 
     ext = os.path.splitext(dst)[1].lower()
@@ -81,6 +83,13 @@ def convert_chunked(src: str, dst: str, retarget=None, body: bool = True, naming
             motion = ChunkedMotion(frames, retarget, chunk_frames or CHUNK_FRAMES)
             if ext == ".npz":
                 _write_npz(motion, dst, work)
+            elif ext == ".bvh":
+                from posegen.exporters.bvh.writer import write_bvh_chunks
+
+                bvh = bvh_options or BvhOptions()
+                write_bvh_chunks(dst, motion.rest_offsets, motion.fps, motion.num_frames,
+                                 ((c.root_translation, c.local_quat_wxyz) for c in motion.chunks()),
+                                 order=bvh.order, units=bvh.units, naming=bvh.naming)
             else:
                 _write_glb(motion, dst, work, body, naming)
         finally:

@@ -98,6 +98,26 @@ def test_chunked_glb_equals_in_memory(tmp_path, name, body):
     np.testing.assert_allclose(np.frombuffer(bb[anim_start:], "<f4"), np.frombuffer(ba[anim_start:], "<f4"), atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["cmu_07_01_walk_excerpt.bvh", "fair_jumping_excerpt.bvh"])
+@pytest.mark.parametrize("units,order", [("m", "ZXY"), ("cm", "XYZ")])
+def test_chunked_bvh_equals_in_memory(tmp_path, name, units, order):
+    from posegen.exporters.bvh import reader
+
+    from posegen.formats import BvhOptions
+
+    src = os.path.join(WILD, name)
+    opts = BvhOptions(order=order, units=units)
+    streaming.convert(src, str(tmp_path / "a.bvh"), bvh=opts)
+    streaming.convert(src, str(tmp_path / "b.bvh"), bvh=opts, chunk_frames=9)
+    a, b = (tmp_path / "a.bvh").read_text().splitlines(), (tmp_path / "b.bvh").read_text().splitlines()
+    assert len(a) == len(b) and a.index("MOTION") == b.index("MOTION")
+    # The same file up to the 6th decimal's rounding of values equal to 1e-15.
+    ca, cb = reader.read(str(tmp_path / "a.bvh")), reader.read(str(tmp_path / "b.bvh"))
+    assert ca.names == cb.names and ca.frame_time == cb.frame_time
+    np.testing.assert_allclose(cb.offsets, ca.offsets, atol=1.5e-6)
+    np.testing.assert_allclose(cb.motion, ca.motion, atol=1.5e-6 * (100 if units == "cm" else 1) + 1e-4)
+
+
 def test_few_mb_file_small_chunks(tmp_path):
     src = _repeated(os.path.join(WILD, "cmu_07_01_walk_excerpt.bvh"), str(tmp_path / "long.bvh"), 120)
     assert os.path.getsize(src) > 2e6
@@ -110,7 +130,8 @@ def test_small_files_convert_in_memory_big_ones_in_chunks(tmp_path, monkeypatch)
     src = os.path.join(WILD, "pybvh_xsens_test2.bvh")
     assert not streaming.streams(src, "x.npz")
     assert streaming.streams(src, "x.npz", chunk_frames=10)
-    assert not streaming.streams(src, "x.bvh", chunk_frames=10)  # BVH out: in memory
+    assert streaming.streams(src, "x.bvh", chunk_frames=10)
+    assert not streaming.streams(os.path.join(WILD, "..", "x.npz"), "x.bvh", chunk_frames=10)  # BVH in only
     assert not streaming.streams(src, "x.npz", foot_lock=True, chunk_frames=10)
     monkeypatch.setattr(streaming, "STREAM_ABOVE_BYTES", 1000)
     assert streaming.streams(src, "x.glb")

@@ -87,14 +87,43 @@ def motion_to_bvh_text(motion: Motion, order: str = "ZXY", units: str = "m", nam
         root_position, root_quat = root_motion_track(motion)
         pelvis, quats[:, 0] = pelvis_under_root(motion, root_position, root_quat)
         leading = [root_position * scale, np.rad2deg(rot.matrix_to_euler(rot.quat_wxyz_to_matrix(root_quat), order))]
+    lines += _motion_header(motion.num_frames, motion.fps)
+    lines += _frame_lines(pelvis, quats, file_order, order, scale, leading)
+    return "\n".join(lines) + "\n"
+
+
+def _motion_header(frames: int, fps: float) -> list[str]:
+    # repr-exact frame time: a fixed 8 decimals would write 1e-300 s (or any rate over 2e8 fps) as 0
+    return ["MOTION", f"Frames: {frames}", f"Frame Time: {1.0 / fps!r}"]
+
+
+def _frame_lines(pelvis: np.ndarray, quats: np.ndarray, file_order: list[int], order: str, scale: float,
+                 leading: list[np.ndarray] | None = None) -> list[str]:
+    """The MOTION rows of frames: pelvis (T, 3) metres, rig rotations (T, 24, 4), after `leading` columns."""
     angles = np.rad2deg(rot.matrix_to_euler(rot.quat_wxyz_to_matrix(quats[:, file_order]), order))  # (T, 24, 3), file order
-    rows = [*leading, pelvis * scale, angles[:, 0], angles[:, 1:].reshape(motion.num_frames, 3 * (NUM_JOINTS - 1))]
+    rows = [*(leading or []), pelvis * scale, angles[:, 0], angles[:, 1:].reshape(len(pelvis), 3 * (NUM_JOINTS - 1))]
     data = np.concatenate(rows, axis=1)
     row = " ".join(["%.6f"] * data.shape[1])
-    # repr-exact frame time: a fixed 8 decimals would write 1e-300 s (or any rate over 2e8 fps) as 0
-    lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {1.0 / motion.fps!r}"]
-    lines += [row % tuple(r) for r in data.tolist()]
-    return "\n".join(lines) + "\n"
+    return [row % tuple(r) for r in data.tolist()]
+
+
+def write_bvh_chunks(path: str, rest_offsets: np.ndarray, fps: float, frames: int, chunks, order: str = "ZXY",
+                     units: str = "m", naming: str = "smpl") -> str:
+    """write_bvh of a motion without root motion that comes in chunks of frames (posegen.streaming):
+    `chunks` yields (root_translation (n, 3), local_quat_wxyz (n, 24, 4)) for `frames` frames in
+    all; the text is written a chunk at a time into the temporary file renamed into place."""
+    order = check_bvh_options(order, units, naming)
+    scale = UNITS[units]
+    lines, file_order = _hierarchy(joint_names(naming), rest_offsets * scale, order)
+    written = 0
+    with atomic_write(path) as f:
+        f.write(("\n".join(lines + _motion_header(frames, fps)) + "\n").encode())
+        for root, quats in chunks:
+            f.write(("\n".join(_frame_lines(root, quats, file_order, order, scale)) + "\n").encode())
+            written += len(root)
+        if written != frames:
+            raise PoseGenError(f"{path}: {written} frames came for the {frames} declared")
+    return path
 
 
 def write_bvh(motion: Motion, path: str, order: str = "ZXY", units: str = "m", naming: str = "smpl") -> str:
