@@ -31,7 +31,7 @@ def run(frames: int = 1000) -> list[dict]:
         {"benchmark": f"retarget {res['rig_frames']} frames onto Rigify's generated rig ({res['generated_bones']} bones), "
                       "keyed on its controls", "value": res["generated_s"], "unit": "s",
          "baseline": "the same frames keyed on the metarig", "baseline_value": res["metarig_short_s"],
-         "ratio": res["generated_s"] / res["metarig_short_s"], "goal": "-"},
+         "ratio": res["generated_s"] / res["metarig_short_s"], "goal": "<= 10x"},
         {"benchmark": "the same, the rig deforming a subdivided 130k-vertex body", "value": res["generated_body_s"],
          "unit": "s", "baseline": "the bare rig", "baseline_value": res["generated_s"],
          "ratio": res["generated_body_s"] / res["generated_s"], "goal": "<= 1.5x"},

@@ -65,8 +65,8 @@ for _ in range(3):
     started = time.perf_counter()
     operations.run_steps(character.key_on_character(metarig, motion, bone_map, 1, "walk (PoseGen)"))
     retargets.append(time.perf_counter() - started)
-# Rigify's generated rig: keyed on its controls, solved by letting Blender evaluate the rig; the
-# same frames keyed directly on the metarig are the baseline.
+# Rigify's generated rig: keyed on its controls, solved from the rig's mechanism (checked by
+# Blender at three frames); the same frames keyed directly on the metarig are the baseline.
 rig_frames = min(frames, 100)
 bpy.ops.object.armature_human_metarig_add()
 bpy.ops.pose.rigify_generate()

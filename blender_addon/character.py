@@ -12,10 +12,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from posegen_core.geometry import rotations as rot
 from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
 from posegen_core.motion.character import (
     RIGIFY_FK_SWITCHES,
     CharacterError,
+    MechanismBone,
+    MechanismUnsupported,
     Skeleton,
     character_to_motion,
     control_matrix,
@@ -24,6 +27,7 @@ from posegen_core.motion.character import (
     joint_targets,
     retarget_motion,
     rotation_mode_values,
+    solve_controls,
 )
 from posegen_core.motion.motion import Motion
 
@@ -87,12 +91,15 @@ def key_on_character(obj, motion: Motion, bone_map: dict[str, str], start_frame:
     rig_mod.keep_current_action(obj)
     if controls:
         targets = joint_targets(skeleton, bone_map, quats, location)
-        channels = yield from _control_channels(obj, skeleton, bone_map, controls, targets, frames)
+        channels, note = yield from _control_channels(obj, skeleton, bone_map, controls, targets, frames)
     else:
+        note = ""
         modes = [obj.pose.bones[bone].rotation_mode for bone in skeleton.names]
         channels = _bone_channels(skeleton, bone_map, quats, location, frames, modes)
     action = rig_mod.key_channels(obj, name, channels)
     action["posegen_fps"] = float(motion.fps)
+    if note:
+        action["posegen_control_solve"] = note
     return action
 
 
@@ -140,13 +147,16 @@ def _bone_channels(skeleton: Skeleton, bone_map: dict[str, str], quats: np.ndarr
 
 
 def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], controls: list[tuple[str, str, str]],
-                      targets: np.ndarray, frames: np.ndarray) -> Generator[tuple[int, int], None, list]:
+                      targets: np.ndarray, frames: np.ndarray) -> Generator[tuple[int, int], None, tuple[list, str]]:
     """Keys of the controls (controls_of) that bring each mapped bone to its target (T, B, 4,
-    4), found by letting Blender evaluate the rig: frame by frame, joint depth by joint depth
+    4): all frames at once from the rig's mechanism (solve_controls, read at rest and checked
+    by Blender at three frames: _solve_from_mechanism), or where that model does not hold,
+    found by letting Blender evaluate the rig: frame by frame, joint depth by joint depth
     (a control's constraints and parents may hang on the ones above), each control turned by
     the rotation its bone still lacks and moved as its head mode says. Limbs keyed on FK. The
     controls are solved in quaternions and keyed in their own rotation modes, which they keep.
-    Yields after each frame; returns the channels."""
+    Yields once the mechanism's solve is checked, or after each frame stepped; returns the
+    channels and how they were solved ("mechanism" or "frame by frame: why")."""
     depth = [0] * len(JOINT_NAMES)
     for j in range(1, len(JOINT_NAMES)):
         depth[j] = depth[PARENTS[j]] + 1
@@ -177,7 +187,18 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
         rotations = np.zeros((len(frames), len(keyed), 4))
         locations = np.zeros((len(frames), len(keyed), 3))
         with _deformed_meshes_paused(obj):
-            for t in range(len(frames)):
+            for pb in keyed:
+                pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+            order = [row for level in sorted(levels) for row in levels[level]]
+            solved = _solve_from_mechanism(obj, skeleton, order, targets, keyed)
+            if isinstance(solved, str):
+                note = f"frame by frame: {solved}"
+                print(f"[posegen] {obj.name}: {solved}; solving the controls frame by frame")
+            else:
+                note = "mechanism"
+                rotations, locations = solved
+                yield len(frames), len(frames)
+            for t in range(len(frames) if isinstance(solved, str) else 0):
                 for pb in keyed:  # each frame solved from the rest pose, whatever the frame before left
                     pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
                 for level in sorted(levels):
@@ -209,7 +230,87 @@ def _control_channels(obj, skeleton: Skeleton, bone_map: dict[str, str], control
     channels += [(f'pose.bones["{pb.name}"].location', i, pb.name, np.stack([frames, locations[:, k, i]], 1))
                  for k, pb in enumerate(keyed) if pb.name in located for i in range(3)]
     channels += [(f'pose.bones["{bone}"]["{prop}"]', 0, bone, np.array([[frames[0], value]])) for bone, prop, value in switches]
-    return channels
+    return channels, note
+
+
+def _mechanism_of(obj, names: list[str]) -> dict[str, MechanismBone]:
+    """The bones named, every bone their parents and constraints hang on, as the rig stands
+    now (evaluated): solve_controls' view of the rig's mechanism."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).pose.bones
+    bones: dict[str, MechanismBone] = {}
+    todo = list(names)
+    while todo:
+        name = todo.pop()
+        if name in bones:
+            continue
+        pb = obj.pose.bones[name]
+        constraints = []
+        for con, con_eval in zip(pb.constraints, evaluated[name].constraints):
+            if con.mute:
+                continue
+            target = getattr(con, "subtarget", "") if getattr(con, "target", None) == obj else ""
+            spaces = (con.owner_space, getattr(con, "target_space", "WORLD"))
+            kind = con.type
+            modelled = (target and getattr(con, "head_tail", 0.0) == 0.0 and getattr(con, "mix_mode", "REPLACE") == "REPLACE"
+                        and not getattr(con, "use_offset", False) and not getattr(con, "use_bbone_shape", False)
+                        and all(getattr(con, f"use_{a}", True) and not getattr(con, f"invert_{a}", False) for a in "xyz"))
+            if kind == "COPY_SCALE":  # modelled as taking the target's scale: all are 1 here (checked below)
+                modelled = bool(target)
+            if kind == "COPY_TRANSFORMS" and spaces == ("LOCAL", "LOCAL"):
+                kind = "COPY_TRANSFORMS_LOCAL"
+            elif spaces != ("WORLD", "WORLD"):
+                modelled = False
+            if kind not in ("COPY_TRANSFORMS", "COPY_TRANSFORMS_LOCAL", "COPY_ROTATION", "COPY_SCALE") or not modelled:
+                kind = f"{con.type} ({con.name})"
+            constraints.append((kind, target, float(con_eval.influence)))
+            if target:
+                todo.append(target)
+        bone = pb.bone
+        bones[name] = MechanismBone(
+            parent=pb.parent.name if pb.parent else None, rest=np.array(bone.matrix_local), rest_pose=np.array(pb.matrix),
+            basis=np.array(pb.matrix_basis), constraints=tuple(constraints),
+            inherit_rotation=bool(bone.use_inherit_rotation))
+        if pb.parent is not None:
+            todo.append(pb.parent.name)
+    return bones
+
+
+def _solve_from_mechanism(obj, skeleton: Skeleton, order: list, targets: np.ndarray, keyed: list):
+    """Every frame's controls at once from the rig's mechanism (solve_controls), read with the
+    controls at rest; then Blender evaluates the rig at the first, middle and last frames to
+    check that each control and the bone it moves land where the model puts them (within
+    1e-4 of the rig's size and 1e-4 of a turn's matrix entries). (rotations (T, K, 4) WXYZ,
+    locations (T, K, 3)) of the keyed controls, or why not (the rig is then stepped)."""
+    view_layer = bpy.context.view_layer
+    view_layer.update()
+    rows = [(skeleton.names[b], control.name, head) for b, _, control, head in order]
+    try:
+        bones = _mechanism_of(obj, [name for row in rows for name in row[:2]])
+        basis, expected = solve_controls(bones, rows, {driven: targets[:, skeleton.index(driven)] for driven, _, _ in rows})
+    except MechanismUnsupported as e:
+        return f"its mechanism is not modelled ({e})"
+    frames = len(targets)
+    rotations = np.zeros((frames, len(keyed), 4))
+    locations = np.zeros((frames, len(keyed), 3))
+    for k, pb in enumerate(keyed):
+        m = basis[pb.name]
+        turns = m[:, :3, :3] / np.linalg.norm(m[:, :3, :3], axis=-2, keepdims=True)
+        rotations[:, k] = rot.quat_wxyz_sign_continuous(rot.matrix_to_quat_wxyz(turns))
+        locations[:, k] = m[:, :3, 3]
+    size = float(np.ptp(skeleton.heads, axis=0).max()) or 1.0
+    checked = sorted({0, frames // 2, frames - 1})
+    for t in checked:
+        for k, pb in enumerate(keyed):
+            pb.rotation_quaternion, pb.location = rotations[t, k].tolist(), locations[t, k].tolist()
+        view_layer.update()
+        for name, want in expected.items():
+            got = np.array(obj.pose.bones[name].matrix)
+            off_head = np.abs(got[:3, 3] - want[t, :3, 3]).max() / size
+            off_turn = np.abs(got[:3, :3] - want[t, :3, :3]).max()
+            if off_head > 1e-4 or off_turn > 1e-4:
+                return (f"the model's {name!r} is off what Blender evaluates at frame {t} ({off_head * size:.2g} of the "
+                        f"rig's units, {off_turn:.2g} in its axes)")
+    return rotations, locations
 
 
 def check_target(obj) -> None:

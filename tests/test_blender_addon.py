@@ -615,11 +615,14 @@ def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run
 
     rep = character_run[0]
     assert rep["rigify_generated_detect"] == rep["rigify_generated_generate"] == [True, ""]
-    # Cancelled part-way first: it had stepped frame by frame, and left the rig as it was.
-    assert rep["rigify_cancel_progress"] == [[i, 40] for i in range(1, 6)]
+    # Cancelled part-way first, and left the rig as it was: once the controls of all 40 frames
+    # were solved from the rig's mechanism, and part-way through the frame-by-frame fallback.
+    assert rep["rigify_cancel_progress"] == [[40, 40]]
+    assert rep["rigify_cancel_stepped_progress"] == [[i, 40] for i in range(1, 6)]
     assert rep["rigify_cancelled"] == {"actions_added": 0, "action": None, "ik_fk": 0.0, "shoulder_mode": "YXZ",
                                        "thigh_rotation": [1.0, 0.0, 0.0, 0.0], "body_deformed": True}
     run = rep["rigify_generated"]
+    assert run["control_solve"] == "mechanism"  # solved from the rig's mechanism, not stepped
     assert run["switches"] == {"thigh_parent.L": 1.0, "upper_arm_parent.R": 1.0}
     assert run["body_deformed"]  # the body the rig deforms, left out of the solve, deforms again
     bone_map, names = run["bone_map"], run["pose_bones"]

@@ -421,3 +421,57 @@ def test_rotation_mode_values_key_the_same_turns_without_jumps(mode):
     assert steps.max() < 0.15, steps.max()
     with pytest.raises(CharacterError, match="unknown rotation mode 'QUAT'"):
         rotation_mode_values(quats, "QUAT")
+
+
+def _mechanism_rig(constraints=(("COPY_ROTATION", "root", 0.5),)):
+    """A small control rig: a torso control carrying an ORG bone, and an FK control on a
+    mechanism bone under the torso that half copies the (still) root's rotation, carrying the
+    second ORG bone; all at rest with the identity turn."""
+    from posegen_core.motion.character import MechanismBone
+
+    def placed(z):
+        m = np.eye(4)
+        m[2, 3] = z
+        return m
+
+    rests = {"root": (None, placed(0.0)), "torso": (None, placed(1.0)), "org_a": ("torso", placed(1.0)),
+             "mch": ("torso", placed(1.5)), "fk_b": ("mch", placed(1.5)), "org_b": ("fk_b", placed(1.5))}
+    return {name: MechanismBone(parent, rest, rest, np.eye(4), tuple(constraints) if name == "mch" else ())
+            for name, (parent, rest) in rests.items()}
+
+
+def test_solve_controls_from_a_mechanism():
+    """Every frame's controls at once from a rig's mechanism: the torso carries its ORG bone
+    onto the target, head and turn; the FK control under a bone that half copies another's
+    rotation turns its ORG bone to the target's turn, and the pose it is given is the one
+    that, under that mechanism bone, puts it where the solve says."""
+    from posegen_core.motion.character import solve_controls
+
+    rng = np.random.default_rng(0)
+    frames = 5
+    quats = rng.normal(size=(2, frames, 4))
+    turns = rot.quat_wxyz_to_matrix(quats / np.linalg.norm(quats, axis=-1, keepdims=True))
+    targets = {name: np.tile(np.eye(4), (frames, 1, 1)) for name in ("org_a", "org_b")}
+    for k, name in enumerate(targets):
+        targets[name][:, :3, :3] = turns[k]
+    targets["org_a"][:, :3, 3] = rng.normal(size=(frames, 3))
+    bones = _mechanism_rig()
+    basis, expected = solve_controls(bones, [("org_a", "torso", "rigid"), ("org_b", "fk_b", "kept")], targets)
+    np.testing.assert_allclose(expected["org_a"], targets["org_a"], atol=1e-12)
+    np.testing.assert_allclose(expected["org_b"][:, :3, :3], turns[1], atol=1e-12)
+    mch = expected["torso"] @ np.linalg.inv(bones["torso"].rest) @ bones["mch"].rest
+    half = rot.quat_wxyz_slerp(rot.matrix_to_quat_wxyz(mch[:, :3, :3]), np.array([1.0, 0.0, 0.0, 0.0]), np.full(frames, 0.5))
+    mch[:, :3, :3] = rot.quat_wxyz_to_matrix(half)
+    np.testing.assert_allclose(mch @ basis["fk_b"], expected["fk_b"], atol=1e-12)
+    np.testing.assert_allclose(expected["org_b"][:, :3, 3], mch[:, :3, 3], atol=1e-12)  # its head kept
+
+
+def test_solve_controls_refuses_what_it_does_not_model():
+    from posegen_core.motion.character import MechanismUnsupported, solve_controls
+
+    targets = {name: np.tile(np.eye(4), (2, 1, 1)) for name in ("org_a", "org_b")}
+    rows = [("org_a", "torso", "rigid"), ("org_b", "fk_b", "kept")]
+    with pytest.raises(MechanismUnsupported, match="IK"):
+        solve_controls(_mechanism_rig((("IK (IK)", "root", 1.0),)), rows, targets)
+    with pytest.raises(MechanismUnsupported, match="solved after"):
+        solve_controls(_mechanism_rig((("COPY_ROTATION", "fk_b", 1.0),)), rows, targets)

@@ -123,6 +123,144 @@ def control_matrix(target: np.ndarray, driven_now: np.ndarray, control_now: np.n
     return out
 
 
+class MechanismUnsupported(CharacterError):
+    """A control rig's mechanism holds a link solve_controls does not model (the controls are
+    then solved by letting Blender evaluate the rig)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MechanismBone:
+    """One bone of a control rig as solve_controls models it: its parent (None: none), its rest
+    (4, 4) in armature space (Blender's bone.matrix_local), its pose matrix (4, 4) as Blender
+    evaluates it with every control at rest (pose_bone.matrix), its own pose (4, 4,
+    pose_bone.matrix_basis) and its constraints in order, each (kind, target bone, influence):
+    kind "COPY_TRANSFORMS" (world to world), "COPY_TRANSFORMS_LOCAL" (local to local),
+    "COPY_ROTATION" or "COPY_SCALE" (world to world, every axis, replacing), any other kind
+    not modelled. inherit_rotation: the bone turns with its parent (else only its head is
+    carried, its axes stay those of its rest; scales are taken as 1)."""
+
+    parent: str | None
+    rest: np.ndarray
+    rest_pose: np.ndarray
+    basis: np.ndarray
+    constraints: tuple[tuple[str, str, float], ...] = ()
+    inherit_rotation: bool = True
+
+
+def _blend(a: np.ndarray, b: np.ndarray, weight: float) -> np.ndarray:
+    """Rigid matrices (..., 4, 4) a towards b by weight, as Blender mixes a constraint in by
+    its influence: the rotations along the shorter arc, the heads in a line."""
+    if weight <= 0.0:
+        return a
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)
+    if weight >= 1.0:
+        return np.array(b)
+    out = np.array(a)
+    q = rot.quat_wxyz_slerp(rot.matrix_to_quat_wxyz(_unscaled(a)), rot.matrix_to_quat_wxyz(_unscaled(b)), np.asarray(weight))
+    scale = (1.0 - weight) * np.linalg.norm(a[..., :3, :3], axis=-2) + weight * np.linalg.norm(b[..., :3, :3], axis=-2)
+    out[..., :3, :3] = rot.quat_wxyz_to_matrix(q) * scale[..., None, :]
+    out[..., :3, 3] = (1.0 - weight) * a[..., :3, 3] + weight * b[..., :3, 3]
+    return out
+
+
+def _unscaled(m: np.ndarray) -> np.ndarray:
+    return m[..., :3, :3] / np.linalg.norm(m[..., :3, :3], axis=-2, keepdims=True)
+
+
+def solve_controls(bones: dict[str, MechanismBone], controls: Sequence[tuple[str, str, str]],
+                   targets: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The poses of a control rig's controls for every frame at once, from the rig's
+    mechanism read at rest (bones: MechanismBone of every control, every bone they move and
+    every bone their parents and constraints hang on), without evaluating the rig again.
+
+    controls: [(driven bone, control, head mode)] in the order they are solved (parents
+    first, as controls_of and control_matrix take them); targets: {driven bone: (T, 4, 4)}.
+    Each control is placed by control_matrix from where its parent chain puts it (the chain
+    posed at rest, each bone's constraints applied from the controls solved before it), and
+    each driven bone follows the control that moves it rigidly, as it does at rest. Returns
+    ({control: (T, 4, 4) its pose, as matrix_basis}, {control or driven bone: (T, 4, 4) the
+    armature-space matrix Blender should evaluate for it}, the second for checking).
+    Raises MechanismUnsupported where the chain holds what is not modelled (another constraint,
+    a control with constraints, a control hanging on one solved after it)."""
+    frames = len(next(iter(targets.values())))
+    keyed = {control for _, control, _ in controls}
+    mover = {driven: control for driven, control, head in controls if head != "rest"}
+    solved: dict[str, np.ndarray] = {}
+    depends_memo: dict[str, bool] = {}
+    matrix_memo: dict[str, np.ndarray] = {}
+
+    def bone(name: str) -> MechanismBone:
+        if name not in bones:
+            raise MechanismUnsupported(f"the rig's mechanism was not read for {name!r}")
+        return bones[name]
+
+    def depends(name: str) -> bool:  # moved by any control
+        if name not in depends_memo:
+            depends_memo[name] = True  # a cycle counts as moving (and fails below)
+            b = bone(name)
+            depends_memo[name] = (name in keyed or name in mover or (b.parent is not None and depends(b.parent))
+                                  or any(target and depends(target) for _, target, _ in b.constraints))
+        return depends_memo[name]
+
+    def hung(name: str) -> np.ndarray:  # before its constraints: where its parent puts it, in its own pose
+        b = bone(name)
+        if b.parent is None:
+            return b.rest @ b.basis
+        out = matrix(b.parent) @ np.linalg.inv(bone(b.parent).rest) @ b.rest
+        if not b.inherit_rotation:  # its head carried by the parent, its axes those of its rest
+            out = np.array(out)
+            out[..., :3, :3] = b.rest[:3, :3]
+        return out @ b.basis
+
+    def matrix(name: str) -> np.ndarray:
+        if name in solved:
+            return solved[name]
+        if name in keyed:
+            raise MechanismUnsupported(f"a control hangs on {name!r}, solved after it")
+        if name in mover:
+            m = mover[name]
+            return matrix(m) @ np.linalg.inv(bone(m).rest_pose) @ bone(name).rest_pose
+        if not depends(name):
+            return bone(name).rest_pose
+        if name in matrix_memo:
+            return matrix_memo[name]
+        b = bone(name)
+        out = hung(name)
+        for kind, target, influence in b.constraints:
+            if influence <= 0.0:
+                continue
+            if kind == "COPY_TRANSFORMS":
+                new = matrix(target)
+            elif kind == "COPY_TRANSFORMS_LOCAL":
+                t = bone(target)
+                if target in keyed or target in mover or t.constraints:
+                    raise MechanismUnsupported(f"{name!r} copies the local transform of {target!r}, which moves")
+                new = (matrix(b.parent) @ np.linalg.inv(bone(b.parent).rest) if b.parent else np.eye(4)) @ b.rest @ t.basis
+            elif kind in ("COPY_ROTATION", "COPY_SCALE"):
+                source = matrix(target)
+                new = np.array(np.broadcast_to(out, np.broadcast_shapes(out.shape, source.shape)))
+                turn, size = (source, out) if kind == "COPY_ROTATION" else (out, source)
+                new[..., :3, :3] = _unscaled(turn) * np.linalg.norm(size[..., :3, :3], axis=-2)[..., None, :]
+            else:
+                raise MechanismUnsupported(f"{name!r} has a {kind} constraint")
+            out = _blend(out, new, influence)
+        matrix_memo[name] = out
+        return out
+
+    basis: dict[str, np.ndarray] = {}
+    for driven, control, head in controls:
+        if bone(control).constraints:
+            raise MechanismUnsupported(f"the control {control!r} has constraints")
+        placed = np.broadcast_to(hung(control) @ np.linalg.inv(bone(control).basis), (frames, 4, 4))
+        now = placed @ np.linalg.inv(bone(control).rest_pose) @ bone(driven).rest_pose
+        new = control_matrix(targets[driven], now, placed, head, bone(driven).rest, bone(control).rest)
+        solved[control] = new
+        basis[control] = np.linalg.inv(placed) @ new
+    expected = {name: np.broadcast_to(matrix(name), (frames, 4, 4)) for name in list(keyed) + list(mover)}
+    return basis, expected
+
+
 def detect_bone_map(skeleton: Skeleton, where: str = "the armature") -> dict[str, str]:
     """{SMPL joint: bone} for a skeleton whose names a known map matches (Rigify, Mixamo,
     Unreal, ...), spelled as the skeleton spells them."""

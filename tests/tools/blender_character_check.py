@@ -102,12 +102,21 @@ body.modifiers.new("Armature", "ARMATURE").object = generated
 body.vertex_groups.new(name="DEF-spine.001").add(list(range(len(body.data.vertices))), 1.0, "REPLACE")
 select(generated)
 report["rigify_generated_detect"] = try_op(bpy.ops.posegen.detect_bone_map)
-# Cancelled after 5 of 40 frames (as Esc closes the modal operator's steps): nothing changed.
+# Cancelled after the controls are solved and before they are keyed (as Esc closes the modal
+# operator's steps): nothing changed. Then cancelled part-way through the frame-by-frame solve
+# (the fallback where the rig's mechanism is not modelled), after 5 of 40 frames.
 steps = addon.operations.generate_on_character_steps(bpy.context, generated, addon.operations.pipeline.Request.make(
     action="walk", frames=40, seed=3, foot_lock=False))
 actions_before = len(bpy.data.actions)
-report["rigify_cancel_progress"] = [next(steps) for _ in range(5)]
+report["rigify_cancel_progress"] = [next(steps)]
 steps.close()
+solve_from_mechanism = addon.character._solve_from_mechanism
+addon.character._solve_from_mechanism = lambda *args: "not modelled (the test)"
+steps = addon.operations.generate_on_character_steps(bpy.context, generated, addon.operations.pipeline.Request.make(
+    action="walk", frames=40, seed=3, foot_lock=False))
+report["rigify_cancel_stepped_progress"] = [next(steps) for _ in range(5)]
+steps.close()
+addon.character._solve_from_mechanism = solve_from_mechanism
 animation = generated.animation_data
 report["rigify_cancelled"] = {"actions_added": len(bpy.data.actions) - actions_before,
                               "action": animation.action.name if animation and animation.action else None,
@@ -121,6 +130,7 @@ report["rigify_generated_seconds"] = time.perf_counter() - started
 report["rigify_generated"] = character_report(generated)
 report["rigify_generated"]["switches"] = {n: generated.pose.bones[n]["IK_FK"] for n in ("thigh_parent.L", "upper_arm_parent.R")}
 report["rigify_generated"]["body_deformed"] = body.modifiers["Armature"].show_viewport
+report["rigify_generated"]["control_solve"] = generated.animation_data.action.get("posegen_control_solve")
 
 # A Mixamo-named character as an FBX import leaves it.
 # The generator's own proportions (so the walk can land joint on joint), in centimetres, Y-up.
