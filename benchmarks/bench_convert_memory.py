@@ -1,5 +1,5 @@
 """Peak memory of `posegen convert` of a big BVH (issue 28: at most 3x the file's size, to .npz
-and to .glb), as the ratio of the process's peak resident set to the file's size. The file is
+and to .glb; .bvh beside them), as the ratio of the process's peak resident set to the file's size. The file is
 made in a temporary folder by repeating the frames of a real capture (CMU's walk in
 tests/data/wild, the densest text per frame there: 96 channels); each convert runs as its own
 `python -m posegen convert` process, whose peak RSS comes from os.wait4. The baseline row runs
@@ -52,7 +52,7 @@ def run(sizes_mb: tuple[float, ...] = (100.0,), baseline: bool = True) -> list[d
         for mb in sizes_mb:
             src = os.path.join(tmp, "big.bvh")
             size = make_bvh(src, mb * 1e6)
-            for ext in (".npz", ".glb"):
+            for ext in (".npz", ".glb", ".bvh"):
                 dst = os.path.join(tmp, "out" + ext)
                 peak, seconds = peak_rss([sys.executable, "-m", "posegen", "convert", src, dst])
                 rows.append({"benchmark": f"posegen convert {size / 1e6:.0f} MB BVH to {ext} peak RSS (x file size; {seconds:.0f} s)",
