@@ -268,12 +268,13 @@ def _model_labels() -> str:
 
 
 def _add_file_options(parser: argparse.ArgumentParser, foot_lock: bool = True) -> None:
-    from posegen.exporters.bvh.writer import NAMINGS, UNITS
+    from posegen import options
+    from posegen.exporters.bvh.writer import UNITS
     from posegen_core.geometry.rotations import EULER_ORDERS
 
     parser.add_argument("--units", default="m", choices=tuple(UNITS), help="BVH units")
     parser.add_argument("--euler", default="ZXY", choices=EULER_ORDERS, help="BVH rotation channel order")
-    parser.add_argument("--naming", default="smpl", choices=NAMINGS, help="joint names in BVH and glTF")
+    options.add_arguments(parser, options.EXPORT)
     parser.add_argument("--no-body", action="store_true", help="glTF: skeleton only, no skinned body mesh")
     if foot_lock:  # a file from another tool is kept as it is unless asked
         parser.add_argument("--foot-lock", action="store_true",

@@ -11,6 +11,7 @@ import dataclasses
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from posegen.exporters.bvh.writer import NAMINGS
 from posegen_core.sampler.generator import MAX_FRAMES
 
 # Why foot lock is on by default: a generated walk's toes slide 0.33 m/s unlocked (0.08 locked),
@@ -89,11 +90,11 @@ GENERATE = SAMPLING + LENGTH + DIRECTION
 # A timeline's segments carry their own lengths; the rest of the directed options apply to it whole.
 TIMELINE = SAMPLING[1:] + (Option("blend_frames", "int", 10, "frames over which each action blends in from the pose "
                                   "the one before ends in", "Blend frames", minimum=0, maximum=120),) + DIRECTION
-# How files name the joints: the batch script's flag and the panel's export operators' menu
-# (exporters.bvh.NAMINGS lists the same names).
+# How files name the joints: the command line's and the batch script's flag and the panel's
+# export operators' menu.
 EXPORT = (
     Option("naming", "str", "smpl", "joint (bone) names in BVH, glTF and FBX: SMPL's or Mixamo's", "Joint names",
-           choices=("smpl", "mixamo")),
+           choices=NAMINGS),
 )
 _BY_NAME = {o.name: o for o in GENERATE + TIMELINE + EXPORT}
 

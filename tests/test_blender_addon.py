@@ -339,6 +339,9 @@ def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
                 got = rep[holder][o.name]
                 assert got == pytest.approx(o.blender_default) if o.kind == "float" else got == o.blender_default, (holder, o.name)
     assert options.option("foot_lock").default is True and rep["settings"]["foot_lock"] is True
+    for o in options.EXPORT:  # the file options: the command line's and the batch script's flags
+        for args in (cli.parse_args(["convert", "a.npz", "b.bvh"]), batch_args):
+            assert getattr(args, o.name) == o.default, o.name
 
 
 def _check_batch_output(out, count, frames):
