@@ -69,7 +69,7 @@ def main(argv: list[str]) -> int:
 
     import posegen.options as options
     import posegen.pipeline as pipeline
-    from posegen.formats import BvhOptions, write_motions
+    from posegen.formats import BvhOptions, write_manifest, write_motions
 
     started = time.perf_counter()
     try:
@@ -86,15 +86,17 @@ def main(argv: list[str]) -> int:
         rigs = [o for o in context.scene.objects if rig.is_posegen_rig(o)]
         motions = [rig.motion_from_rig(o) for o in rigs]
         stem = args.action + (f"_{args.style}" if args.style else "")
-        for path in write_motions(motions, args.out, stem, [f for f in formats if f not in BLENDER_FORMATS],
-                                  bvh=BvhOptions(naming=args.naming), body=args.body, guides=guides):
-            print(f"[posegen] {path}", flush=True)
+        *written, manifest = write_motions(motions, args.out, stem, [f for f in formats if f not in BLENDER_FORMATS],
+                                           bvh=BvhOptions(naming=args.naming), body=args.body, guides=guides)
+        if any(f in BLENDER_FORMATS for f in formats):
+            os.unlink(manifest)  # the set is not complete until Blender has written its files
         if "fbx" in formats:  # every rig (and its body) in one file, through Blender's exporter
-            path = fbx_io.export_fbx(context, rigs, os.path.join(args.out, f"{stem}.fbx"), naming=args.naming)
-            print(f"[posegen] {path}", flush=True)
+            written.append(fbx_io.export_fbx(context, rigs, os.path.join(args.out, f"{stem}.fbx"), naming=args.naming))
         if "blend" in formats:
-            path = os.path.abspath(os.path.join(args.out, f"{stem}.blend"))
-            bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False)
+            written.append(os.path.abspath(os.path.join(args.out, f"{stem}.blend")))
+            bpy.ops.wm.save_as_mainfile(filepath=written[-1], check_existing=False)
+        # The manifest again, last, so that it lists the files Blender wrote too.
+        for path in [*written, write_manifest(args.out, stem, written)]:
             print(f"[posegen] {path}", flush=True)
     except operations.USER_ERRORS as e:
         print(f"posegen batch: error: {e}", file=sys.stderr)

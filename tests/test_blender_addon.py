@@ -347,6 +347,8 @@ def test_cli_batch_and_panel_take_the_same_declared_options(addon_run):
 def _check_batch_output(out, count, frames):
     names = sorted(os.listdir(out))
     assert names == ["walk.blend", "walk.glb", "walk.manifest.json"] + [f"walk_{i:03d}.bvh" for i in range(count)]
+    with open(os.path.join(out, "walk.manifest.json")) as f:  # written last: Blender's .blend in it too
+        assert sorted(json.load(f)["files"]) == [n for n in names if n != "walk.manifest.json"]
     # The batch generates through the pipeline with the declared defaults (foot lock on).
     expected = pipeline.generate(pipeline.Request.make(action="walk", count=count, frames=frames, seed=2))
     motions = read_glb(os.path.join(out, "walk.glb"))

@@ -2,6 +2,7 @@
 PoseGen motion (.fbx), the batch script's --format fbx and `posegen convert` to and from .fbx,
 each re-imported by Blender's own FBX importer in bpy 5.0.1 and Debian's Blender 3.4.1; a
 missing Blender is one line. The dump-to-Motion math runs without Blender."""
+import json
 import os
 import shutil
 import subprocess
@@ -96,6 +97,8 @@ def test_batch_writes_fbx_with_root_motion_and_naming(_built, tmp_path, runner):
     r = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert sorted(n for n in os.listdir(out) if n.endswith(".fbx")) == ["walk.fbx"]
+    with open(out / "walk.manifest.json") as f:  # written last, Blender's FBX in it too
+        assert "walk.fbx" in json.load(f)["files"]
     dumps = fbx.load_dumps(_fbx_dump(str(out / "walk.fbx"), tmp_path))
     assert [d["names"][0] for d in dumps] == ["root", "root"] and "mixamorig:Hips" in dumps[0]["names"]
     assert [(d["frame_start"], d["frame_end"], d["fps"]) for d in dumps] == [(1, 24, 20.0)] * 2
