@@ -170,7 +170,9 @@ def test_a_timeline_takes_the_same_direction():
     (m,) = pipeline.generate(request)
     assert m.num_frames == 80 and np.linalg.norm(m.root_translation[-1, [0, 2]] - [0, 8]) < 0.1
     clip = pipeline.read(CMU_WALK)[0]
-    assert directing.pose_distance(m, 0, clip, -1) < 1e-6  # its pose, taken to the path's start and turned along it
+    body = directing.joints_to_body_frame  # facing and place do not count
+    # its pose, taken to the path's start and turned along it
+    assert np.linalg.norm(body(m.joints[:1]) - body(clip.joints[-1:]), axis=-1).mean() < 1e-6
 
 
 # ---------------------------------------------------------------- the command line

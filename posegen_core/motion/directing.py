@@ -274,11 +274,6 @@ def in_place(motion: Motion) -> Motion:
     return _rebuilt(motion, root, motion.local_quat_wxyz, in_place=True, **extra)
 
 
-def _body_frame_pose(motion: Motion) -> np.ndarray:
-    """(T, 24, 3) joints relative to the pelvis on the ground, turned so the body faces +Z."""
-    return joints_to_body_frame(motion.joints)
-
-
 def joints_to_body_frame(joints: np.ndarray) -> np.ndarray:
     """(..., T, 24, 3) joints -> the same relative to the pelvis on the ground (its x and z),
     turned so the body faces +Z each frame."""
@@ -543,14 +538,6 @@ def _moved_to_pose(motion: Motion, pose: Motion) -> Motion:
                             pose.root_translation[0, [0, 2]])
 
 
-def pose_distance(a: Motion, frame_a: int, b: Motion, frame_b: int) -> float:
-    """Mean distance (m) between two frames' joints relative to the pelvis, in the body's own
-    frame (facing and place do not count)."""
-    pa = _body_frame_pose(pose_of(a, frame_a))[0]
-    pb = _body_frame_pose(pose_of(b, frame_b))[0]
-    return float(np.linalg.norm(pa - pb, axis=-1).mean())
-
-
 # ------------------------------------------------------------------ all of it
 
 TO_POSE_CANDIDATES = 4  # samples drawn per motion that must end in a pose; the closest is kept
@@ -627,7 +614,7 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
         ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
-        gap = np.linalg.norm(joints_to_body_frame(ends[:, None]) - _body_frame_pose(direction.to_pose)[:1], axis=-1)
+        gap = np.linalg.norm(joints_to_body_frame(ends[:, None]) - joints_to_body_frame(direction.to_pose.joints[:1]), axis=-1)
         keep = np.arange(n) * draws + gap.mean(axis=(1, 2)).reshape(n, draws).argmin(axis=1)
         feats, labels = feats[keep], [labels[k] for k in keep]
     if direction.from_pose is None:
