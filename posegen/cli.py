@@ -144,7 +144,7 @@ def _cmd_train(args) -> int:
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
-                      lambda_contact=args.lambda_contact,
+                      lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -390,6 +390,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-vel", type=float, default=1.0, help="weight of the joint-velocity MSE (against jitter)")
     t.add_argument("--lambda-contact", type=float, default=0.0,
                    help="weight of the feet's steps where the data's stand (against sliding and shuffling feet)")
+    t.add_argument("--lambda-free", type=float, default=0.0,
+                   help="weight of a free-running rollout's speeds and accelerations per joint against its data "
+                        "window's (against restless legs and jitter under the prior's noise); a quarter of each "
+                        "batch is rolled out")
     t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")
     t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
                    help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")

@@ -326,3 +326,40 @@ def test_planted_steps_count_only_feet_that_move_where_the_datas_stand():
     moving_arms = still.clone()
     moving_arms[:, :, 20, 0] = torch.arange(10.0)[None] * 0.1
     assert planted_steps(moving_arms, target).item() == 0.0
+
+
+def test_free_running_gap_counts_motion_where_the_data_is_still_not_motion_it_has():
+    import torch
+    from posegen.train.trainer import free_running_gap
+
+    t = torch.arange(30.0)
+    target = torch.zeros(2, 30, 24, 3)
+    target[:, :, 20, 1] = 0.1 * torch.sin(t / 3)  # the data waves its left wrist, legs still
+    assert free_running_gap(target, target).item() == 0.0
+    other_phase = target.clone()
+    other_phase[:, :, 20, 1] = 0.1 * torch.sin(t / 3 + 1.0)  # the same wave at another time: levels alike
+    restless = target.clone()
+    restless[:, :, [7, 8, 10, 11], 0] = 0.01 * torch.sin(t / 2)[None, :, None]  # feet that shuffle by a centimetre
+    jittery = target.clone()
+    jittery[:, :, [7, 8, 10, 11], 0] = 0.003 * (-1.0) ** t[None, :, None]  # feet that shake by 3 mm
+    assert free_running_gap(other_phase, target).item() < 0.02
+    assert free_running_gap(restless, target).item() > 10 * free_running_gap(other_phase, target).item()
+    assert free_running_gap(jittery, target).item() > free_running_gap(restless, target).item()
+
+
+def test_rollout_is_the_sampler_with_gradients_into_the_decoder_not_the_prior():
+    import torch
+    from posegen.train.model import ModelConfig, MotionVAE, make_condition
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
+    eps = torch.randn(2, 8, cfg.dim_z)
+    rolled = model.rollout(cond, eps, eps[:, 0])
+    torch.testing.assert_close(rolled.detach(), model.sample(cond, eps, eps[:, 0]))
+    rolled.pow(2).sum().backward()
+    prior = [p.grad for n, p in model.named_parameters() if n.startswith("prior_")]
+    decoder = [p.grad for n, p in model.named_parameters() if n.startswith(("dec_", "pose_head"))]
+    assert all(g is None for g in prior) and prior
+    assert all(g is not None and g.abs().sum() > 0 for g in decoder)

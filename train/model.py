@@ -262,6 +262,14 @@ class MotionVAE(nn.Module):
     def sample(self, cond, eps, eps_init=None):
         """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z) for the IPG.
         Returns features (B, T, 72)."""
+        return self.rollout(cond, eps, eps_init)
+
+    def rollout(self, cond, eps, eps_init=None):
+        """Free running as at generation (each step fed the last output, z from the prior), with
+        gradients through the decoder: cond (B, T, C), eps (B, T, Z), eps_init (B, Z) for the IPG.
+        The prior is run without gradients, so that a loss on the rollout teaches the
+        decoder what to make of the prior's noise and cannot buy calm by shrinking the noise.
+        Returns features (B, T, 72)."""
         bsz, frames, _ = cond.shape
         prev = cond.new_zeros(bsz, FEATURE_DIM)
         h_prior = cond.new_zeros(bsz, self.cfg.hidden)
@@ -272,8 +280,9 @@ class MotionVAE(nn.Module):
                 z = eps_init
                 prev = self.init_decoder(z)
             else:
-                h_prior = self.prior_gru(self.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
-                mu, logvar = self.prior_head(h_prior)
+                with torch.no_grad():
+                    h_prior = self.prior_gru(self.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
+                    mu, logvar = self.prior_head(h_prior)
                 z = mu + torch.exp(0.5 * logvar) * eps[:, t]
             out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z], 1)), states)
             outputs.append(out)

@@ -51,6 +51,8 @@ class TrainConfig:
     lambda_vel: float = 1.0        # weight of the joint-velocity MSE (against jitter in free running)
     lambda_contact: float = 0.0    # weight of the planted feet's steps (against feet that slide or shuffle
                                    # where the data's stand still)
+    lambda_free: float = 0.0       # weight of the free-running rollout's motion levels against the data's
+                                   # (free_running_gap: restless legs, sliding feet, jitter under the prior's noise)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -175,9 +177,11 @@ PLANTED_STEP_M = 0.005
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
-    """(total, mse, kl, kl_f, mse_vel): Action2Motion's loss (MSE on joints after forward
-    kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps and, with
-    lambda_contact, the squared steps of the feet where the data's stand (planted_steps)."""
+    """(total, mse, kl, kl_f, mse_vel, free): Action2Motion's loss (MSE on joints after forward
+    kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps, with
+    lambda_contact the squared steps of the feet where the data's stand (planted_steps), and
+    with lambda_free the free-running rollout's gap to the data's motion levels
+    (free_running_gap; 0 without)."""
     feats, cond, target, lengths, eps, own = batch
     pred, kl, kl_f = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback)
     joints = features_to_joints(pred, lengths)
@@ -187,7 +191,45 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     total = mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel
     if cfg.lambda_contact:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
-    return total, mse, kl, kl_f, mse_vel
+    free = feats.new_zeros(())
+    if cfg.lambda_free:
+        n = max(1, int(len(feats) * FREE_SHARE))
+        # The rollouts take the noise of the batch's last sequences, drawn independently of the
+        # first sequences' own posterior noise (n <= half the batch).
+        noise = eps.flip(0)[:n]
+        rolled = unwrap(model).rollout(cond[:n], noise, noise[:, 0])
+        free = free_running_gap(features_to_joints(rolled, lengths[:n]), target[:n])
+        total = total + cfg.lambda_free * free
+    return total, mse, kl, kl_f, mse_vel, free
+
+
+def unwrap(model: torch.nn.Module) -> torch.nn.Module:
+    """The MotionVAE inside a DistributedDataParallel wrapper (or the model itself)."""
+    return getattr(model, "module", model)
+
+
+# The share of each batch also rolled out freely for lambda_free, and the floors (m per frame,
+# m per frame^2) under which a joint counts as still: 1 cm/s and 0.2 m/s^2 at 20 fps.
+FREE_SHARE = 0.25
+STILL_SPEED_M = 5e-4
+STILL_ACCEL_M = 5e-4
+
+
+def free_running_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """How far a free-running rollout's motion levels are from its data window's: per joint, the
+    squared log ratio of the mean speed and of the mean acceleration (each floored at STILL_*),
+    averaged. joints (B, T, 24, 3) rolled out under the window's condition, target (B, T, 24, 3).
+    No frame of the rollout matches a frame of the window, so only levels are compared: legs
+    that swing where the data's stand, feet that slide and joints that jitter all raise it,
+    on the joints where MSE barely notices them (a few millimetres)."""
+    def levels(j):
+        speed = j.diff(dim=1).norm(dim=-1).mean(dim=1)
+        accel = j.diff(dim=1).diff(dim=1).norm(dim=-1).mean(dim=1)
+        return speed, accel
+    (speed, accel), (speed_t, accel_t) = levels(joints), levels(target)
+    gap_speed = torch.log((speed + STILL_SPEED_M) / (speed_t + STILL_SPEED_M)).pow(2)
+    gap_accel = torch.log((accel + STILL_ACCEL_M) / (accel_t + STILL_ACCEL_M)).pow(2)
+    return (gap_speed + gap_accel).mean()
 
 
 def planted_steps(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -248,7 +290,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     """Train (or resume) into out_dir; returns the model (its weight average if one is kept).
 
     Under torchrun each of the W processes takes every W-th sample of the batch and DDP
-    averages the gradients, which equals the single-process step on the whole batch.
+    averages the gradients, which equals the single-process step on the whole batch (with
+    lambda_free, each process rolls out a quarter of its own share instead).
     """
     torch.set_num_threads(cfg.threads)
     rank, world = _distributed()
@@ -305,20 +348,21 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f, mse_vel = loss_terms(net, batch, cfg)
+        total, mse, kl, kl_f, mse_vel, free = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
         if average is not None:
             average.update(model)
-        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item()])
+        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
             row = history[-1]
             _progress(it + 1, cfg.iterations, started, start,
-                      f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}")
+                      f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
+                      + (f" free {row[6]:.3f}" if cfg.lambda_free else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
@@ -407,7 +451,7 @@ def plot_losses(history: list, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    h = np.asarray(history)
+    h = np.asarray([row[:4] for row in history])  # rows from before the free-running term have 6 entries
     if len(h) == 0:
         return
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
