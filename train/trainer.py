@@ -203,7 +203,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     return total, mse, kl, kl_f, mse_vel, free
 
 
-def unwrap(model: torch.nn.Module) -> torch.nn.Module:
+def unwrap(model: torch.nn.Module) -> MotionVAE:
     """The MotionVAE inside a DistributedDataParallel wrapper (or the model itself)."""
     return getattr(model, "module", model)
 
