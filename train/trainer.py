@@ -205,7 +205,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
     """The MotionVAE inside a DistributedDataParallel wrapper (or the model itself)."""
-    return getattr(model, "module", model)
+    inner = getattr(model, "module", model)
+    assert isinstance(inner, MotionVAE)
+    return inner
 
 
 # The share of each batch also rolled out freely for lambda_free, and the floors (m per frame,
