@@ -12,7 +12,7 @@ from posegen.train import datasets
 from posegen.cli import main
 from posegen.formats import read_motions
 from posegen_core.geometry import kinematics
-from posegen_core.geometry.skeleton import JOINT_NAMES
+from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
 from posegen_core.motion import retarget
 from posegen_core.motion.motion import Motion
 from posegen_core.sampler.generator import Generator
@@ -24,6 +24,7 @@ ROKOKO = os.path.join(WILD, "rokoko_jesse_dance_excerpt.bvh")
 FAIR_JUMP = os.path.join(WILD, "fair_jumping_excerpt.bvh")
 CMU_ASF = os.path.join(WILD, "cmu_asf_jumping_jacks_excerpt.bvh")
 VRMA = os.path.join(WILD, "threevrm_test.vrma")
+CESIUM = os.path.join(WILD, "khronos_cesium_man.glb")
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 
@@ -65,8 +66,8 @@ def test_cmu_reference_pose_is_kept_when_asked_and_options_reach_the_cli(tmp_pat
 
 
 @pytest.mark.parametrize("ext", [".bvh", ".glb", ".npz"])
-@pytest.mark.parametrize("path", [CMU, POSER, ROKOKO, FAIR_JUMP, CMU_ASF],
-                         ids=["cmu", "poser", "rokoko", "fair-z-up", "cmu-asf"])
+@pytest.mark.parametrize("path", [CMU, POSER, ROKOKO, FAIR_JUMP, CMU_ASF, CESIUM],
+                         ids=["cmu", "poser", "rokoko", "fair-z-up", "cmu-asf", "cesium-man-glb"])
 def test_wild_files_round_trip_through_every_format(path, ext, tmp_path):
     (original,) = read_motions(path)
     out = str(tmp_path / f"converted{ext}")
@@ -321,3 +322,64 @@ def test_a_skeleton_with_more_spine_joints_than_smpl_maps_the_rigid_ones():
     decided = m.metadata["retarget"]
     assert decided["joint_map"]["spine3"] == "Chest4" and decided["joint_map"]["left_hand"] == "LeftWrist End Site"
     assert decided["inferred"] == [] and m.metadata["fit_error_m"] < 1e-4
+
+
+def test_cesium_man_glb_with_19_joints_converts_with_no_option(monkeypatch, tmp_path):
+    """Khronos's Cesium Man (COLLADA2GLTF; 19 joints named by side and chain only: leg_joint_L_1,
+    _2, _3, _5, Skeleton_arm_joint_L__4_, __3_, __2_, torso and neck joints; a walk in place,
+    48 keys at 24 fps): its limbs split by their bone lengths, read in glTF's metres (the
+    character is 1.5 m tall, shorter-legged than SMPL), upright, left at +X, feet on the floor,
+    its hips travelling as the file's do; every mapped joint where the file puts it (the file's
+    bones keep their lengths: a rig follows them), the collars, spine2 and hands inferred and
+    listed; `posegen convert` to .npz and .bvh with no option."""
+    clips = []
+    to_smpl24 = retarget.to_smpl24
+
+    def recording(clip, *args, **kwargs):
+        clips.append(clip)
+        return to_smpl24(clip, *args, **kwargs)
+
+    monkeypatch.setattr(retarget, "to_smpl24", recording)
+    (m,) = read_motions(CESIUM)
+    (clip,) = clips
+    decided = m.metadata["retarget"]
+    assert len(clip.names) == 19 and m.fps == 24.0 and m.num_frames == 48
+    jm = decided["joint_map"]
+    assert (jm["left_hip"], jm["left_knee"], jm["left_ankle"], jm["left_foot"]) == (
+        "leg_joint_L_1", "leg_joint_L_2", "leg_joint_L_3", "leg_joint_L_5")
+    assert (jm["left_shoulder"], jm["left_elbow"], jm["left_wrist"]) == (
+        "Skeleton_arm_joint_L__4_", "Skeleton_arm_joint_L__3_", "Skeleton_arm_joint_L__2_")
+    assert (jm["right_shoulder"], jm["right_wrist"]) == ("Skeleton_arm_joint_R", "Skeleton_arm_joint_R__3_")
+    assert (jm["pelvis"], jm["spine3"], jm["neck"], jm["head"]) == (
+        "Skeleton_torso_joint_1", "torso_joint_3", "Skeleton_neck_joint_1", "Skeleton_neck_joint_2")
+    assert decided["inferred"] == ["spine2", "left_collar", "right_collar", "left_hand", "right_hand"]
+    assert set(decided["inferred"]) == set(JOINT_NAMES) - set(jm)
+    assert decided["scale"] == 1.0 and decided["up"] == "y"  # glTF's metres, not SMPL's leg length (x1.38)
+    j = m.joints
+    assert ((j[:, J["head"], 1] - j[:, J["pelvis"], 1]) > 0.45).all()  # upright
+    span = j[:, J["head"], 1] - j[:, :, 1].min(axis=1)
+    assert 1.1 < span[0] < 1.2 and span.max() < 1.2  # the head joint 1.14 m above the toes at frame 0
+    feet = j[:, [J["left_ankle"], J["right_ankle"], J["left_foot"], J["right_foot"]], 1]
+    assert 0 < feet.min(axis=1)[0] < 0.02 and feet.min() > 0  # on the floor, never below it
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()
+    assert np.ptp(j[:, J["left_ankle"], 2] - j[:, J["right_ankle"], 2]) > 1.0  # the feet swing past each other
+    # The file's own joints (world transforms, same axes and canonical facing): its bones rigid.
+    raw, _ = retarget.retarget_joints(clip, jm, decided["scale"], decided["up"], keep_first_frame=True)
+    index = {n: clip.names.index(v) for n, v in jm.items()}
+    for c in range(1, len(JOINT_NAMES)):
+        a, b = JOINT_NAMES[PARENTS[c]], JOINT_NAMES[c]
+        if a in index and b in index:
+            lengths = np.linalg.norm(clip.world_positions[:, index[a]] - clip.world_positions[:, index[b]], axis=-1)
+            assert np.ptp(lengths) < 1e-5, (a, b)
+    worst = max(float(np.linalg.norm(j[:, J[n]] - raw[:, J[n]], axis=-1).max()) for n in jm)
+    assert worst < 1e-4 and fk_error(m) < 1e-4
+    # A walk in place: the hips travel 2 cm in 2 s in the file, and as much here.
+    ours = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=-1).sum()
+    theirs = np.linalg.norm(np.diff(raw[:, 0, [0, 2]], axis=0), axis=-1).sum()
+    assert theirs < 0.05 and ours == pytest.approx(theirs, rel=0.2)
+    for ext in (".npz", ".bvh"):
+        out = str(tmp_path / f"cesium{ext}")
+        assert main(["convert", CESIUM, out]) == 0
+        (back,) = read_motions(out)
+        assert back.num_frames == 48 and np.abs(back.joints - j).max() < 1e-4
+    assert Motion.load_npz(str(tmp_path / "cesium.npz")).metadata["retarget"]["inferred"] == decided["inferred"]

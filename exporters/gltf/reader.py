@@ -161,7 +161,8 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         joints = ours
     else:  # only the nodes the map takes are sampled (a skin may hold hundreds); the map is found once
         skeleton_names = [names[j] or f"node {j}" for j in skeleton]
-        wanted = retarget.joint_map or detect_joint_map(skeleton_names, path, _skeleton_parents(skeleton, parents))
+        wanted = retarget.joint_map or detect_joint_map(skeleton_names, path, _skeleton_parents(skeleton, parents),
+                                                        _rest_positions(doc, nodes, parents, depth, skeleton)[None])
         found = resolve_joint_map(wanted, skeleton_names)
         retarget = dataclasses.replace(retarget, joint_map={**wanted, **found})  # a name not found: retargeting says so
         taken = set(found.values())
@@ -198,11 +199,26 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         if ours is not None:
             motions.append(_our_motion(world, local[:, rows], rest[rows], tracks, rows, fps, meta))
         else:
-            clip = PosedClip(path, tuple(joint_names), world[..., :3, 3], _unscaled(world), rest_bones, fps)
+            clip = PosedClip(path, tuple(joint_names), world[..., :3, 3], _unscaled(world), rest_bones, fps, unit=1.0)
             motions.append(retarget.apply(clip, metadata=meta))
     if not motions:
         raise GltfError(f"{path}: no animation drives the skeleton")
     return motions
+
+
+def _rest_positions(doc: _Doc, nodes: list, parents: list[int], depth: list[int], joints: list[int]) -> np.ndarray:
+    """(J, 3) the joints' places in the scene at rest (what an unknown skeleton's limbs are
+    split by: skeleton_roles.structural_map)."""
+    needed: set[int] = set()
+    for j in joints:
+        while j >= 0 and j not in needed:
+            needed.add(j)
+            j = parents[j]
+    order = sorted(needed, key=lambda i: (depth[i], i))
+    place = {i: k for k, i in enumerate(order)}
+    rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
+    world = local_to_world_matrices([place[parents[i]] if parents[i] >= 0 else -1 for i in order], rest)
+    return world[[place[j] for j in joints], :3, 3]
 
 
 def _check_world(doc: _Doc, world: np.ndarray, joints: list[int], names: list[str], where: str) -> None:

@@ -285,14 +285,21 @@ def chain_length(joints: np.ndarray, chain: tuple[str, ...]) -> float:
     return float(sum(np.linalg.norm(joints[:, b] - joints[:, a], axis=-1).mean() for a, b in zip(idx, idx[1:])))
 
 
-def guess_scale(joints: np.ndarray) -> float:
+def guess_scale(joints: np.ndarray, declared: Sequence[float] = ()) -> float:
     """Metres per file unit from the legs' and spine's bone lengths (T, 24, 3) against SMPL's:
-    the nearest known unit (KNOWN_UNITS) when one is within 25%, otherwise the ratio itself."""
+    of the units the file can only be in (`declared`: glTF's metres; metres or centimetres for
+    a file in SMPL's names, as PoseGen writes them), the nearest to that ratio when within a
+    factor of 2 of it (a child, a stylised character such as Cesium Man, 1.5 m tall with short
+    legs); else the nearest known unit (KNOWN_UNITS) when one is within 25%, otherwise the ratio
+    itself."""
     rest = rest_joint_positions(DEFAULT_REST_OFFSETS)[None]
     ours = sum(chain_length(joints, c) for c in _BODY_CHAINS)
     if not ours > 0:
         raise RetargetError("the skeleton's legs and spine have no length; cannot tell its units (pass scale=)")
     ratio = sum(chain_length(rest, c) for c in _BODY_CHAINS) / ours
+    near = min(declared, key=lambda u: abs(np.log(u / ratio)), default=None)
+    if near is not None and abs(np.log(near / ratio)) < np.log(2.0):
+        return near
     unit = min(KNOWN_UNITS.values(), key=lambda u: abs(np.log(u / ratio)))
     return unit if abs(np.log(unit / ratio)) < np.log(1.25) else ratio
 
@@ -471,6 +478,9 @@ class PosedClip:
     not: such a clip is stood on its lowest point).
     parents: each joint's parent index (-1 for a root), when known: lets a skeleton that no
     known naming covers be mapped by its tree (detect_joint_map).
+    unit: metres per unit where the format fixes the unit (glTF's metres), None where it does
+    not (BVH): the scale unless the bone lengths say otherwise by more than a factor of 2
+    (guess_scale).
     """
 
     path: str
@@ -481,6 +491,7 @@ class PosedClip:
     fps: float
     root_placed: bool = True
     parents: tuple[int, ...] | None = None
+    unit: float | None = None
 
     @property
     def num_frames(self) -> int:
@@ -517,8 +528,11 @@ def retarget_joints(
     if not isinstance(clip, PosedClip):
         clip = clip.to_posed_clip()
     names, pos = list(clip.names), clip.world_positions
+    units: tuple[float, ...] = () if clip.unit is None else (clip.unit,)
     if joint_map is None:
         joint_map = _most_rigid_map(clip, detect_joint_map(names, clip.path, clip.parents, clip.world_positions))
+        if joint_map is SMPL_MAP and not units:  # PoseGen's own BVH (or an SMPL tool's): what --units writes
+            units = (KNOWN_UNITS["m"], KNOWN_UNITS["cm"])
     joint_map = dict(joint_map)
     unknown = sorted(set(joint_map) - set(JOINT_NAMES))
     if unknown:
@@ -553,7 +567,7 @@ def retarget_joints(
             file_up = detect_up(out)
     out = out @ _TO_Y_UP[file_up].T
     if scale is None:
-        scale = guess_scale(out)
+        scale = guess_scale(out, units)
     out = canonical_facing(out * scale)
     lifted = 0.0
     if not clip.root_placed:

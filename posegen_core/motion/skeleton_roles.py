@@ -8,6 +8,13 @@ wrist, neck, head) are read from the words of its name; the tree then settles wh
 open: the pelvis is where the legs meet, spine3 is where the arms and the neck branch off, the
 spine joints are those between, the knee is the nearest shin-named joint above the ankle, ...
 
+Where the names give a side but no role along a limb (Cesium Man's leg_joint_R_1, _2, _3, _5 and
+Skeleton_arm_joint_R, _R__2_, _R__3_), the side's joints named "leg" (or "arm") form a chain
+down the limb: with the joints' rest positions, the two longest bones in a row are the thigh and
+shin (upper arm and forearm), the joint after them the toe (the hand end); without, the chain's
+first three joints. A neck without a head-named joint ends in the head: its End Site (Poser) or
+the last joint of the chain above it.
+
 What cannot be found (toes, hand ends, collars, spine segments, a neck) is left out of the map;
 the retargeting infers it from the neighbours (retarget._infer_missing).
 """
@@ -19,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-_PREFIXES = ("mixamorig_", "mixamorig", "bip01 ", "bip01_", "bip001 ", "def-", "org-", "cc_base_", "jnt_")
+_PREFIXES = ("mixamorig_", "mixamorig", "bip01 ", "bip01_", "bip001 ", "def-", "org-", "cc_base_", "jnt_", "skeleton_")
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
 
 # Role -> how the name (its side word removed, the rest lower case and run together) begins.
@@ -94,7 +101,9 @@ def structural_map(names: Sequence[str], parents: Sequence[int],
     a sentence naming what could not be found). `parents[i]` is the index of joint i's parent
     (-1 for a root); names may include "JOINT End Site" leaves. With the joints' positions
     (T, J, 3), a spine of more joints than SMPL's three maps the two lower SMPL joints to the
-    file joints whose distances (pelvis, spine1, spine2, spine3) change least over the clip."""
+    file joints whose distances (pelvis, spine1, spine2, spine3) change least over the clip
+    (given more than one frame), and a limb named only by its side and "leg" or "arm" is split
+    by its bone lengths at the first frame (see the module's doc)."""
     n = len(names)
     children: list[list[int]] = [[] for _ in range(n)]
     for i, p in enumerate(parents):
@@ -126,33 +135,60 @@ def structural_map(names: Sequence[str], parents: Sequence[int],
     def nearest_above(i: int, role: str) -> int | None:
         return next((a for a in ancestors(i) if role in roles[a]), None)
 
+    def limb(side: str, word: str) -> list[int] | None:
+        """The side's joints named `word` ('leg', 'arm') with no role along a limb, as (first,
+        second, third, the joint after them or -1) down the chain they make; None if they make
+        no chain of three."""
+        chain = sorted((i for i in range(n) if info[i][0] == side and word in words(names[i])
+                        and not names[i].endswith(" End Site") and not roles[i] - {"upperarm", "collar"}),
+                       key=lambda i: depth[i])
+        if len(chain) < 3 or any(parents[b] != a for a, b in zip(chain, chain[1:])):
+            return None
+        k = 0
+        if positions is not None:
+            bones = np.linalg.norm(positions[0, chain[1:]] - positions[0, chain[:-1]], axis=-1)
+            k = int(np.argmax(bones[:-1] + bones[1:]))
+        return [*chain[k:k + 3], chain[k + 3] if k + 3 < len(chain) else -1]
+
     out: dict[int, str] = {}
     missing = []
     for side in ("left", "right"):
         ankle, wrist = first("ankle", side), first("wrist", side)
+        leg = limb(side, "leg") if ankle is None else None
+        arm = limb(side, "arm") if wrist is None else None
+        if leg is not None:
+            ankle = leg[2]
+        if arm is not None:
+            wrist = arm[2]
         if ankle is None:
             missing.append(f"{side} foot or ankle")
         if wrist is None:
             missing.append(f"{side} hand or wrist")
         if ankle is None or wrist is None:
             continue
-        knee = nearest_above(ankle, "knee")
-        knee = parents[ankle] if knee is None else knee
-        thigh = nearest_above(knee, "thigh") if knee >= 0 else None
-        thigh = parents[knee] if thigh is None and knee >= 0 else thigh
-        forearm = nearest_above(wrist, "forearm")
-        forearm = parents[wrist] if forearm is None else forearm
-        upper = nearest_above(forearm, "upperarm") if forearm >= 0 else None
-        upper = parents[forearm] if upper is None and forearm >= 0 else upper
-        if thigh is None or thigh < 0 or upper is None or upper < 0:
+        if leg is not None:
+            thigh, knee = leg[0], leg[1]
+        else:
+            knee = _or_parent(nearest_above(ankle, "knee"), ankle, parents)
+            thigh = _or_parent(nearest_above(knee, "thigh"), knee, parents) if knee >= 0 else -1
+        if arm is not None:
+            upper, forearm = arm[0], arm[1]
+        else:
+            forearm = _or_parent(nearest_above(wrist, "forearm"), wrist, parents)
+            upper = _or_parent(nearest_above(forearm, "upperarm"), forearm, parents) if forearm >= 0 else -1
+        if thigh < 0 or upper < 0:
             missing.append(f"{side} thigh and upper arm")
             continue
         out.update({thigh: f"{side}_hip", knee: f"{side}_knee", ankle: f"{side}_ankle",
                     upper: f"{side}_shoulder", forearm: f"{side}_elbow", wrist: f"{side}_wrist"})
         toe = next((c for c in _descendants(ankle, children) if "toe" in roles[c]), None)
+        if toe is None and leg is not None and leg[3] >= 0:
+            toe = leg[3]
         if toe is not None:
             out[toe] = f"{side}_foot"
         hand = next((c for c in children[wrist] if info[c][1].startswith(_HAND_ENDS)), None)
+        if hand is None and arm is not None and arm[3] >= 0:
+            hand = arm[3]
         if hand is None:
             hand = next((c for c in children[wrist] if names[c].endswith(" End Site")), None)
         if hand is not None:
@@ -170,9 +206,14 @@ def structural_map(names: Sequence[str], parents: Sequence[int],
         if len(path) >= 2:
             out[path[0]] = f"{side}_collar"
     head = first("head", None, under=chest)
-    if head is None:  # Poser-style: the neck's End Site is the head's top
+    if head is None:  # Poser-style: the neck's End Site is the head's top; else the chain above the neck ends in it
         neck = first("neck", None, under=chest)
         end = next((c for c in children[neck] if names[c].endswith(" End Site")), None) if neck is not None else None
+        if end is None and neck is not None and len(children[neck]) == 1:
+            end = children[neck][0]
+            while len(children[end]) == 1:
+                end = children[end][0]
+            end = end if not children[end] else None
         if end is None:
             return {}, "cannot find the neck or head"
         head = end
@@ -183,7 +224,7 @@ def structural_map(names: Sequence[str], parents: Sequence[int],
     spine = _path_down(pelvis, chest, parents)  # ends with the chest
     slots = {1: ("spine3",), 2: ("spine1", "spine3")}.get(len(spine), ("spine1", "spine2", "spine3"))
     picks = spine if len(spine) <= 2 else [spine[0], spine[-2], spine[-1]]
-    if len(spine) > 3 and positions is not None:
+    if len(spine) > 3 and positions is not None and len(positions) > 1:
         def wobble(pair: tuple[int, int]) -> float:
             chain = [pelvis, *pair, spine[-1]]
             d = np.linalg.norm(positions[:, chain[1:]] - positions[:, chain[:-1]], axis=-1)
@@ -191,6 +232,11 @@ def structural_map(names: Sequence[str], parents: Sequence[int],
         picks = [*min(itertools.combinations(spine[:-1], 2), key=wobble), spine[-1]]
     out.update(dict(zip(picks, slots)))
     return {smpl: names[i] for i, smpl in out.items()}, None
+
+
+def _or_parent(found: int | None, below: int, parents: Sequence[int]) -> int:
+    """The joint a name found, else the parent of `below` (-1 for none)."""
+    return parents[below] if found is None else found
 
 
 def _descendants(i: int, children: list[list[int]]) -> list[int]:
