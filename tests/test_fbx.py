@@ -107,15 +107,19 @@ def test_batch_writes_fbx_with_root_motion_and_naming(_built, tmp_path, runner):
         assert np.abs(m.joints - e.joints - [1.0 * i, 0.0, 0.0]).max() < 1e-3
 
 
-def _fbx_dump(path: str, tmp) -> str:
-    """Blender's own importer (Debian's 3.4.1) on an FBX: its armatures' bones frame by frame."""
-    blender = shutil.which("blender")
-    if blender is None:
-        pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+def _fbx_dump(path: str, tmp, runner: str = "blender-3.4.1") -> str:
+    """Blender's own importer (Debian's 3.4.1, or the bpy 5.0.1 module) on an FBX: its
+    armatures' bones frame by frame."""
+    job = os.path.join(ROOT, "blender_addon", "fbx_job.py")
     dump = str(tmp / "dump.npz")
-    r = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
-                        os.path.join(ROOT, "blender_addon", "fbx_job.py"), "--", "read", path, dump],
-                       capture_output=True, text=True, timeout=600)
+    if runner == "bpy-5.0.1":
+        command = [sys.executable, job, "read", path, dump]
+    else:
+        blender = shutil.which("blender")
+        if blender is None:
+            pytest.fail("Debian's blender is missing: run `make install` (apt-get install blender python3-numpy)")
+        command = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", job, "--", "read", path, dump]
+    r = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return dump
 
@@ -249,3 +253,71 @@ def test_posegen_convert_to_fbx_and_back_through_debian_blender(tmp_path):
     r = _cli("convert", str(tmp_path / "broken.fbx"), str(tmp_path / "broken.npz"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "broken.fbx" in r.stderr, r.stderr
     assert not (tmp_path / "broken.npz").exists()
+
+
+KENNEY = os.path.join(ROOT, "tests", "data", "wild", "ufbx_maya_kenney_character_7700_binary.fbx")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", ["blender-3.4.1", "bpy-5.0.1"])
+def test_a_maya_fbx_walk_from_ufbx_converts_with_no_option(runner, monkeypatch, tmp_path):
+    """ufbx's Maya 2023 export of a Kenney character (tests/data/wild/SOURCE.md): 58 bones, IK
+    controls among them, Mixamo-like names (Hips, Spine, Chest, UpperChest, LeftArm, LeftUpLeg,
+    LeftToes; no middle finger), a 17-frame walk in place at 24 fps, 3.7 m tall in Blender.
+    Through Blender's importer (Debian's 3.4.1 and bpy 5.0.1) with no option: human-sized
+    (the unit from the bone lengths), upright, left at +X, a foot on the floor, the hips
+    travelling as the file's do, every mapped joint where the file puts it (its bones keep their
+    lengths: a rig follows them), the hands inferred and listed; `posegen convert` to .npz."""
+    from posegen.exporters import fbx
+
+    from posegen_core.geometry.skeleton import JOINT_NAMES, PARENTS
+    from posegen_core.motion import retarget
+
+    (dump,) = fbx.load_dumps(_fbx_dump(KENNEY, tmp_path, runner))
+    assert len(dump["names"]) == 58 and (dump["frame_start"], dump["frame_end"], dump["fps"]) == (1, 17, 24.0)
+    clips = []
+    to_smpl24 = retarget.to_smpl24
+
+    def recording(clip, *args, **kwargs):
+        clips.append(clip)
+        return to_smpl24(clip, *args, **kwargs)
+
+    monkeypatch.setattr(retarget, "to_smpl24", recording)
+    (m,) = fbx.motions_from_dumps([dump], KENNEY)
+    (clip,) = clips
+    decided = m.metadata["retarget"]
+    jm = decided["joint_map"]
+    assert (jm["pelvis"], jm["spine3"], jm["left_collar"], jm["left_shoulder"], jm["left_hip"], jm["left_foot"]) == (
+        "Hips", "UpperChest", "LeftShoulder", "LeftArm", "LeftUpLeg", "LeftToes")
+    assert decided["inferred"] == ["left_hand", "right_hand"] and set(decided["inferred"]) == set(JOINT_NAMES) - set(jm)
+    assert 0.55 < decided["scale"] < 0.65 and decided["up"] == "y"  # 0.589: no known unit, SMPL's bone lengths
+    J = {n: i for i, n in enumerate(JOINT_NAMES)}
+    j = m.joints
+    assert m.num_frames == 17 and m.fps == 24.0
+    assert ((j[:, J["head"], 1] - j[:, J["pelvis"], 1]) > 0.6).all()  # upright
+    span = j[:, J["head"], 1] - j[:, :, 1].min(axis=1)
+    assert 1.35 < span[0] < 1.5 and span.max() < 1.55  # the head joint 1.42 m above the lowest joint at frame 0
+    feet = j[:, [J["left_ankle"], J["right_ankle"], J["left_foot"], J["right_foot"]], 1].min(axis=1)
+    assert 0 < feet.min() < 0.02 and (feet < 0.02).sum() >= 5  # a planted foot on the floor, never below it
+    assert (j[:, J["left_hip"], 0] > j[:, J["right_hip"], 0]).all()
+    assert np.ptp(j[:, J["left_ankle"], 2] - j[:, J["right_ankle"], 2]) > 1.0  # the feet swing past each other
+    raw, _ = retarget.retarget_joints(clip, jm, decided["scale"], decided["up"], keep_first_frame=True)
+    index = {n: clip.names.index(v) for n, v in jm.items()}
+    for c in range(1, len(JOINT_NAMES)):
+        a, b = JOINT_NAMES[PARENTS[c]], JOINT_NAMES[c]
+        if a in index and b in index:
+            lengths = np.linalg.norm(clip.world_positions[:, index[a]] - clip.world_positions[:, index[b]], axis=-1)
+            assert np.ptp(lengths) * decided["scale"] < 1e-5, (a, b)
+    worst = max(float(np.linalg.norm(j[:, J[n]] - raw[:, J[n]], axis=-1).max()) for n in jm)
+    assert worst < 1e-4 and m.metadata["fit_error_m"] < 1e-4  # measured 1.2e-6 m in both Blenders
+    ours = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=-1).sum()
+    theirs = np.linalg.norm(np.diff(raw[:, 0, [0, 2]], axis=0), axis=-1).sum()
+    assert theirs < 0.05 and ours == pytest.approx(theirs, rel=0.2)  # in place: 1.9 cm in 0.7 s
+    if runner == "blender-3.4.1":  # `posegen convert` runs the blender on PATH
+        r = _cli("convert", KENNEY, str(tmp_path / "walk.npz"))
+        assert r.returncode == 0, r.stderr[-3000:]
+        from posegen_core.motion.motion import Motion
+
+        back = Motion.load_npz(str(tmp_path / "walk.npz"))
+        assert back.num_frames == 17 and np.abs(back.joints - j).max() < 1e-6
+        assert back.metadata["retarget"]["inferred"] == ["left_hand", "right_hand"]
