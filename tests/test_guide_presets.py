@@ -19,6 +19,7 @@ from posegen.exporters.guides.openpose import PoseGuideError
 
 from posegen_core.motion import retarget
 from posegen_core.sampler.generator import Generator
+from tests.test_blender_addon import built as _built  # noqa: F401  (the add-on zip fixture)
 from tests.tools import controlnet_aux_dwpose
 
 FRAMES = 12  # at the generator's 20 fps
@@ -278,19 +279,40 @@ def test_cli_preset_end_to_end(tmp_path, walk):
     assert (folder / "pose.jpg").is_file() and _manifest(str(folder))["preset"] == "unianimate"
 
 
-def test_presets_in_the_panel_and_the_batch_script():
-    """The panel's guide export with a preset (bpy 5.0.1 as a module) and the batch script's
-    --guide-preset / --guide-align flags (the same declarations as the CLI's)."""
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", ["bpy-5.0.1", "blender-3.4.1"])
+def test_presets_in_the_panel_and_the_batch_script(_built, runner, tmp_path):  # noqa: F811
+    """The installed add-on's guide export with a preset (bpy 5.0.1's extension, Debian's
+    Blender 3.4.1's legacy add-on): the Preset and Alignment choices hold every preset and
+    alignment, a preset sets the canvas and the layout, one not among them is Blender's own
+    error; and the batch script's --guide-preset / --guide-align flags (the CLI's declarations)
+    in the same Blender write that preset's folder."""
+    import shutil
     import subprocess
     import sys
 
-    pytest.importorskip("bpy")
-    tool = os.path.join(os.path.dirname(__file__), "tools", "blender_guide_presets_check.py")
-    run = subprocess.run([sys.executable, tool], capture_output=True, text=True, timeout=300)
-    line = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert run.returncode == 0 and line, run.stderr[-2000:]
-    result = json.loads(line[0][7:])
-    assert result["stableanimator"] == {"finished": True, "canvas": [576, 1024], "files": [
+    from tests.test_blender_addon import ROOT, _run_check
+
+    debian = runner == "blender-3.4.1"
+    (tmp_path / "panel").mkdir()
+    result, _ = _run_check("blender_guide_presets_check.py", _built[0], tmp_path / "panel", debian_blender=debian)
+    assert result["blender"].startswith("3.4.1" if debian else "5.0") and result["generate"]
+    assert result["preset_items"] == ["NONE", *gp.PRESETS] and result["align_items"] == ["PRESET", *gp.ALIGNMENTS]
+    assert result["stableanimator"] == {"finished": True, "canvas": [576, 1024], "preset": "stableanimator", "files": [
         "dwpose_keypoints.json", "faces", "posegen_guides.json", "poses"]}
     assert result["controlnet"]["canvas"] == [512, 512] and "coco18" in result["controlnet"]["files"]
-    assert result["batch"] == {"preset": "mimicmotion", "align": "box"}
+    assert result["bad_preset"] is True
+    flags = ["--action", "walk", "--count", "1", "--frames", "12", "--format", "openpose",
+             "--guide-preset", "unianimate", "--guide-align", "box", "--out", str(tmp_path / "batch")]
+    if debian:
+        blender = shutil.which("blender")
+        assert blender is not None, "Debian's blender is missing: run `make install`"
+        command = [blender, "-b", "--factory-startup", "-P", os.path.join(_built[1], "batch.py"), "--", *flags]
+    else:
+        command = [sys.executable, os.path.join(ROOT, "blender_addon", "batch.py"), *flags]
+    r = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    manifest = _manifest(str(tmp_path / "batch" / "walk_000_openpose"))
+    # UniAnimate aligns by its limbs; the flag asks for the box (no reference needed)
+    assert (manifest["preset"], manifest["canvas"], manifest["alignment"]["method"]) == ("unianimate", [512, 768], "box")
+    assert (tmp_path / "batch" / "walk_000_openpose" / "0000.jpg").is_file()

@@ -1,32 +1,43 @@
-"""The guide presets in Blender (bpy as a module): the panel's guide export with a preset, and
-the batch script's --guide-preset flags. Prints one JSON line; run by tests/test_guide_presets.py."""
+"""The guide presets in the installed add-on, in bpy 5.0.1 or Debian's Blender 3.4.1: the panel's
+File > Export > PoseGen pose guides with a preset (the Preset and Alignment choices' items, the
+export of a generated walk, a preset not among them). Prints REPORT {json}; run by
+tests/test_guide_presets.py (which runs the batch script's --guide-preset itself).
+
+python blender_guide_presets_check.py ZIP OUT_DIR   (bpy 5.0.1)
+blender -b --factory-startup -P blender_guide_presets_check.py -- LEGACY_ZIP OUT_DIR   (Debian's Blender 3.4.1)
+"""
 import json
 import os
 import sys
-import tempfile
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, ROOT)
+import bpy
 
-import bpy  # noqa: E402
+zip_path, out = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:3]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+if bpy.app.version >= (4, 2):
+    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
+else:
+    bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True)
+    bpy.ops.preferences.addon_enable(module="posegen")
+addon = next(m for name, m in sys.modules.items() if name.split(".")[-1] == "posegen" and hasattr(m, "operations"))
 
-import blender_addon  # noqa: E402
-import posegen.pipeline as pipeline  # noqa: E402
-from blender_addon import batch, operations, rig  # noqa: E402
-
-blender_addon.register()
-context = bpy.context
-operations.generate(context, pipeline.Request.make(action="walk", frames=12), 20, body=False)
-context.view_layer.objects.active = next(o for o in context.scene.objects if rig.is_posegen_rig(o))
-out = tempfile.mkdtemp()
-result = {}
+scene = bpy.context.scene
+scene.posegen.frames, scene.posegen.seed, scene.posegen.count = 12, 4, 1
+report = {"blender": bpy.app.version_string, "generate": "FINISHED" in bpy.ops.posegen.generate()}
+rna = bpy.ops.posegen.export_guides.get_rna_type()
+report["preset_items"] = [item.identifier for item in rna.properties["preset"].enum_items]
+report["align_items"] = [item.identifier for item in rna.properties["align"].enum_items]
 for preset in ("stableanimator", "controlnet"):
     folder = os.path.join(out, preset)
     finished = bpy.ops.posegen.export_guides(filepath=folder, preset=preset, camera="fixed") == {"FINISHED"}
-    manifest = json.load(open(os.path.join(folder, "posegen_guides.json")))
-    result[preset] = {"finished": finished, "canvas": manifest["canvas"], "files": sorted(os.listdir(folder))}
-from posegen.exporters.guides.guide_args import guide_options  # noqa: E402
+    with open(os.path.join(folder, "posegen_guides.json")) as f:
+        manifest = json.load(f)
+    report[preset] = {"finished": finished, "canvas": manifest["canvas"], "preset": manifest.get("preset"),
+                      "files": sorted(os.listdir(folder))}
+try:  # a preset the enum does not hold: Blender's own TypeError, nothing written
+    bpy.ops.posegen.export_guides(filepath=os.path.join(out, "bad"), preset="no-such-model")
+    report["bad_preset"] = "accepted"
+except TypeError as e:
+    report["bad_preset"] = "no-such-model" in str(e) and not os.path.exists(os.path.join(out, "bad"))
 
-args = batch.parse_args(["--out", out, "--guide-preset", "mimicmotion", "--guide-align", "box"])
-result["batch"] = {"preset": guide_options(args).preset, "align": guide_options(args).align}
-print("RESULT " + json.dumps(result))
+print("REPORT" + json.dumps(report), flush=True)
