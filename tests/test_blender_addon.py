@@ -588,8 +588,10 @@ def test_blenders_own_glb_exports_of_characters_read_as_they_stand(character_run
     """Blender's own glTF exporter (each Blender's), as other tools' glbs come: the Mixamo-named
     character (its object turned and scaled 0.01, so on the armature's node) reads as its
     evaluated bone heads in Y-up metres; the keyed Rigify metarig (159 bones, no skin) is
-    retargeted to the same joints as Blender's BVH export of it read through PoseGen's BVH
-    reader (to 1e-4 m; measured: 3e-6)."""
+    retargeted in glTF's metres to the same joints as Blender's BVH export of it read through
+    PoseGen's BVH reader in metres (to 1e-4 m; measured: 3e-6): a BVH says no unit, and read
+    with none it is scaled to SMPL's bone lengths (x0.80, the metarig's legs and spine being
+    longer)."""
     from posegen.exporters.gltf.reader import read_glb
 
     from posegen.formats import read_motions
@@ -601,9 +603,11 @@ def test_blenders_own_glb_exports_of_characters_read_as_they_stand(character_run
     (motion,) = [m for m in read_glb(str(out / "mixamo_blender.glb")) if m.metadata["animation"] == rep["mixamo"]["action"]]
     assert motion.num_frames == 40 and np.abs(motion.joints - want).max() < 1e-4
     (walk,) = [m for m in read_glb(str(out / "metarig.glb")) if m.metadata["animation"] == rep["rigify"]["action"]]
-    (from_bvh,) = read_motions(str(out / "metarig.bvh"))
+    (from_bvh,) = read_motions(str(out / "metarig.bvh"), retarget.RetargetOptions(scale=1.0))
     assert walk.metadata["retarget"]["joint_map"]["left_knee"] == "shin.L" and walk.fps == from_bvh.fps == 20.0
     assert walk.num_frames == from_bvh.num_frames == 40 and np.abs(walk.joints - from_bvh.joints).max() < 1e-4
+    assert walk.metadata["retarget"]["scale"] == 1.0
+    assert read_motions(str(out / "metarig.bvh"))[0].metadata["retarget"]["scale"] == pytest.approx(0.80, abs=0.02)
 
 
 def test_generated_walk_keys_rigifys_generated_rig_on_its_controls(character_run):
