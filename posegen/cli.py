@@ -140,7 +140,8 @@ def _cmd_data_stats(args) -> int:
 def _cmd_train(args) -> int:
     from posegen.train.trainer import TrainConfig, train
 
-    cfg = TrainConfig(data=args.data, variant=args.variant, iterations=args.iterations, batch_size=args.batch_size,
+    cfg = TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, iterations=args.iterations,
+                      batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
@@ -375,6 +376,10 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a model (needs the train extra: torch)")
     t.add_argument("--data", default="bandai2", help="bandai (datasets 1 and 2), bandai2, bandai1 or a path")
     t.add_argument("--variant", default="full", choices=VARIANTS)
+    t.add_argument("--gcn-global", action="store_true",
+                   help="gcn and full: add a linear path from the decoder state to the root step and the first bone of "
+                        "each kinematic chain (the body's heading), beside the GCN's per-joint outputs (the paper's head "
+                        "has none; docs/EXPERIMENTS.md, \"Why the GCN decoder loses turns\")")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -108,7 +108,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     tail = history[-100:] if len(history) else np.zeros((1, 5))
     card = {
         "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",
-        "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")},
+        "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")}
+                 | ({"gcn_global": True} if mcfg.get("gcn_global") else {}),
         "actions": windows.actions,
         "styles": windows.styles if tcfg["use_styles"] else [],
         "fps": windows.fps,
@@ -126,7 +127,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "monitor": row,
             "fixed_features": [int(i) for i in np.flatnonzero(~model.get_buffer("feature_active").numpy())],
             "started_from": state.get("lineage", []),
-            "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']} "
+            "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']}"
+                                  f"{' --gcn-global' if tcfg.get('gcn_global') else ''} "
                                   f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
                                   f"--seed {tcfg['seed']} --out {run_dir}",
             "final_loss_mean_last_100": {"total": float(tail[:, 1].mean()), "mse": float(tail[:, 2].mean()),
@@ -172,7 +174,8 @@ def model_card_markdown(card: dict) -> str:
     loss = t["final_loss_mean_last_100"]
     variant = card["model"]["variant"]
     parts = ("Action2Motion-style temporal VAE" + (" + initial pose generator" if variant in ("ipg", "full") else "")
-             + (" + multi-scale GCN decoder" if variant in ("gcn", "full") else ""))
+             + (" + multi-scale GCN decoder" if variant in ("gcn", "full") else "")
+             + (" with a global path to the root and heading" if card["model"].get("gcn_global") else ""))
     final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
     return f"""# Model card: {card['name']}
 

@@ -17,7 +17,7 @@ from torch import nn
 from posegen_core.errors import PoseGenError
 from posegen_core.geometry.features import FEATURE_DIM
 from posegen_core.geometry.skeleton import EDGES, KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
-from posegen_core.sampler.generator import VARIANTS
+from posegen_core.sampler.generator import GCN_GLOBAL_JOINTS, VARIANTS
 
 
 def flushing_denormals(fn):
@@ -45,10 +45,14 @@ class ModelConfig:
     gcn_channels: int = 32
     gcn_scales: int = 3
     gcn_layers: int = 3
+    gcn_global: bool = False  # GCN head: also a linear path from the decoder state to the root and the
+                              # first bone of each kinematic chain (the body's heading); see PoseHead
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise PoseGenError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
+        if self.gcn_global and not self.uses_gcn:
+            raise PoseGenError(f"gcn_global is a path of the GCN decoder head; the {self.variant} variant has none")
 
     @property
     def uses_ipg(self) -> bool:
@@ -124,7 +128,15 @@ class MSGCNLayer(nn.Module):
 
 
 class PoseHead(nn.Module):
-    """Decoder output: GRU state (B, H) -> features (B, 72): root linear, bones pi * tanh."""
+    """Decoder output: GRU state (B, H) -> features (B, 72): root linear, bones pi * tanh.
+
+    The GCN head (the paper's) reads every joint's output off its own graph node. With
+    cfg.gcn_global a linear map of the GRU state is added to the node outputs (before the
+    tanh) of GCN_GLOBAL_JOINTS: one shared path, as the a2m head has, for the root step and the
+    heading that the hips and collars must agree on, which the trained GCN models leave unturned
+    (docs/EXPERIMENTS.md, "Why the GCN decoder loses turns"; whether the path mends that is not yet
+    measured). It starts at zero: a fresh head then computes the paper's.
+    """
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -138,6 +150,11 @@ class PoseHead(nn.Module):
             bound = 1.0 / math.sqrt(e)
             self.joint_weight = nn.Parameter(torch.empty(NUM_JOINTS, e, 3).uniform_(-bound, bound))
             self.joint_bias = nn.Parameter(torch.zeros(NUM_JOINTS, 3))
+            if cfg.gcn_global:
+                self.global_out = nn.Linear(cfg.hidden, 3 * len(GCN_GLOBAL_JOINTS))
+                nn.init.zeros_(self.global_out.weight)
+                nn.init.zeros_(self.global_out.bias)
+                self.register_buffer("global_joints", torch.tensor(GCN_GLOBAL_JOINTS), persistent=False)
         else:
             self.out = nn.Linear(cfg.hidden, FEATURE_DIM)
             self.bone_fc = nn.Linear(bones, bones)
@@ -148,6 +165,8 @@ class PoseHead(nn.Module):
             for layer in self.gcn:
                 x = layer(x)
             y = torch.einsum("bjc,jcd->bjd", x, self.joint_weight) + self.joint_bias
+            if self.cfg.gcn_global:
+                y = y.index_add(1, self.global_joints, self.global_out(h).view(h.shape[0], len(GCN_GLOBAL_JOINTS), 3))
             return torch.cat([y[:, 0], math.pi * torch.tanh(y[:, 1:].flatten(1))], dim=1)
         y = self.out(h)
         return torch.cat([y[:, :3], math.pi * torch.tanh(self.bone_fc(torch.tanh(y[:, 3:])))], dim=1)

@@ -38,6 +38,8 @@ class TrainingError(PoseGenError):
 class TrainConfig:
     data: str = "bandai2"
     variant: str = "full"
+    gcn_global: bool = False       # gcn/full: the decoder head's global path to the root and the chains' first
+                                   # bones (the body's heading; ModelConfig.gcn_global)
     iterations: int = 3000
     batch_size: int = 128
     lr: float = 1e-3               # Action2Motion: 2e-4 over 50k iterations; we train ~15x shorter
@@ -269,7 +271,7 @@ def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, 
 
 def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVAE, ModelConfig]:
     mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
-                       num_styles=len(windows.styles) if cfg.use_styles else 0)
+                       num_styles=len(windows.styles) if cfg.use_styles else 0, gcn_global=cfg.gcn_global)
     torch.manual_seed(cfg.seed)
     active = data_mod.active_features(windows.features[windows.subset("train")])
     return MotionVAE(mcfg, windows.feature_mean, windows.feature_std, active), mcfg
@@ -441,7 +443,7 @@ def _load_init(path: str, mcfg: ModelConfig) -> dict:
         run = load_checkpoint(run_checkpoint, "checkpoint (--init-from)")
         state = {**{k: run[k] for k in ("model_config", "train_config", "lineage") if k in run},
                  "model": state["model"], "iteration": state["iteration"]}
-    if state["model_config"] != dataclasses.asdict(mcfg):
+    if {**dataclasses.asdict(ModelConfig()), **state["model_config"]} != dataclasses.asdict(mcfg):  # fields added since: defaults
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import PoseGenError
 from ..geometry.features import FEATURE_DIM, features_to_lie
-from ..geometry.skeleton import NUM_JOINTS
+from ..geometry.skeleton import KINEMATIC_CHAINS, NUM_JOINTS
 from ..motion.motion import Motion
 from .nn import ModelFileError, NamedWeights, load_card_and_weights
 
@@ -28,6 +28,10 @@ MAX_FRAMES = 10000
 # arrays), so the cap keeps a call under ~1.5 GB.
 MAX_TOTAL_FRAMES = 1_000_000
 VARIANTS = ("a2m", "ipg", "gcn", "full")
+# The joints a GCN head's optional global path (card model.gcn_global) writes: the root's step and
+# height (joint 0) and the first bone of each kinematic chain (1, 2, 3, 13, 14), an absolute world
+# rotation that carries the body's heading (the bones below hold swings relative to it).
+GCN_GLOBAL_JOINTS: tuple[int, ...] = (0,) + tuple(sorted({chain[1] for chain in KINEMATIC_CHAINS}))
 # Batches of at least this many sequences per core are split over the cores (see sample_features).
 SPLIT_ROWS = 64
 # A given first pose (sample_features' first_pose) has its features held within this many
@@ -68,6 +72,8 @@ def check_card(card: dict, path: str) -> None:
     for key in needed:
         if not positive_int(model.get(key)):
             raise bad(f"model.{key}", "a positive integer")
+    if not isinstance(model.get("gcn_global", False), bool) or (model.get("gcn_global") and model["variant"] not in ("gcn", "full")):
+        raise bad("model.gcn_global", "true or false (true only for the gcn and full variants)")
     for key in ("actions", "styles"):
         value = card.get(key)
         if not (isinstance(value, list) and all(isinstance(a, str) for a in value)) or (key == "actions" and not value):
@@ -101,6 +107,8 @@ class Generator:
         self.decoder_layers: int = int(cfg["decoder_layers"])
         self.gcn_channels: int = int(cfg.get("gcn_channels", 0))
         self.gcn_layers: int = int(cfg.get("gcn_layers", 0))
+        # Models exported before 2026-12-18 have no global path (nor the card field).
+        self.gcn_global: bool = bool(cfg.get("gcn_global", False))
         self.actions: tuple[str, ...] = tuple(card["actions"])
         self.styles: tuple[str, ...] = tuple(card["styles"])
         self.fps: float = float(card["fps"])
@@ -187,6 +195,8 @@ class Generator:
                 scales = self.w[pre + ".adjacency"].shape[0] if self.w[pre + ".adjacency"].ndim == 3 else -1
                 want.update({pre + ".adjacency": (scales, NUM_JOINTS, NUM_JOINTS), **linear(pre + ".mix", scales * e, e),
                              pre + ".norm.weight": (e,), pre + ".norm.bias": (e,)})
+            if self.gcn_global:
+                want.update(linear("pose_head.global_out", h, 3 * len(GCN_GLOBAL_JOINTS)))
         else:
             want.update({**linear("pose_head.out", h, p), **linear("pose_head.bone_fc", p - 3, p - 3)})
         for name, shape in want.items():
@@ -266,6 +276,8 @@ class Generator:
                 y += layer["norm_bias"]
                 x = np.maximum(y, 0.0, out=y).reshape(joints, bsz, -1)
             y = np.matmul(x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"][:, None, :]  # (24, B, 3)
+            if self.gcn_global:
+                y[list(GCN_GLOBAL_JOINTS)] += w.linear("pose_head.global_out", h).reshape(bsz, -1, 3).transpose(1, 0, 2)
             return np.concatenate([y[0], np.pi * np.tanh(y[1:].transpose(1, 0, 2).reshape(bsz, -1))], axis=1)
         y = w.linear("pose_head.out", h)
         return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
