@@ -292,10 +292,11 @@ def test_training_on_a_folder_of_your_own_bvh_files_monitors_and_exports(tmp_pat
             shutil.copy(os.path.join(wild, name), folder / f"{action}_{n}.bvh")
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "posegen.cli", "train", "--data", str(folder), "--variant", "ipg",
-                        "--iterations", "4", "--batch-size", "4", "--monitor-every", "2", "--out", str(out)],
-                       env=env, capture_output=True, text=True)
+                        "--iterations", "4", "--batch-size", "4", "--monitor-every", "2", "--lambda-free", "0.03",
+                        "--out", str(out)], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "read 6 clips from" in r.stdout and "hop 2, jacks 2, stroll 2" in r.stdout
+    assert " free " in r.stderr  # the free-running term is trained and shown
     import json
 
     card = json.loads((out / "model" / "card.json").read_text())
