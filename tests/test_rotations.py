@@ -123,3 +123,11 @@ def test_batched_leading_dimensions():
     np.testing.assert_allclose(m[2, 3], rot.so3_exp(aa[2, 3]))
     assert rot.matrix_to_quat_wxyz(m).shape == (4, 5, 4)
     assert rot.matrix_to_euler(m, "ZXY").shape == (4, 5, 3)
+
+
+def test_rotation_between_nearly_opposite_directions_is_exact():
+    # Opposite but for 2e-8: the half-way quaternion (1 + u.v, u x v) is all rounding there.
+    u, v = np.array([2.10299948e-08, 1.0, 0.0]), np.array([0.0, -1.0, 0.0])
+    q = rot.rotation_between_quat_wxyz(u, v)
+    assert q[0] >= 0
+    np.testing.assert_allclose(rot.quat_wxyz_to_matrix(q) @ (u / np.linalg.norm(u)), v, atol=1e-14)

@@ -273,9 +273,15 @@ def rotation_between_quat_wxyz(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     q = np.concatenate([(1.0 + dot)[..., None], cross], -1)
     opposite = (1.0 + dot) < 1e-10
     if np.any(opposite):
-        # Any axis perpendicular to u, by crossing with the least aligned basis vector.
+        # Half a turn about any axis perpendicular to u (crossing it with its least aligned basis
+        # vector) takes u to -u; then the short, well-conditioned turn from -u to v, which the
+        # half-way formula alone loses when u and v are opposite but for a few 1e-8.
         basis = np.eye(3)[np.argmin(np.abs(u), axis=-1)]
         perp = np.cross(u, basis)
         perp = perp / np.linalg.norm(perp, axis=-1, keepdims=True)
-        q = np.where(opposite[..., None], np.concatenate([np.zeros_like(dot)[..., None], perp], -1), q)
+        half_turn = np.concatenate([np.zeros_like(dot)[..., None], perp], -1)
+        rest = np.concatenate([(1.0 - dot)[..., None], np.cross(-u, v)], -1)
+        rest = rest / np.linalg.norm(rest, axis=-1, keepdims=True)
+        turned = quat_wxyz_multiply(rest, half_turn)
+        q = np.where(opposite[..., None], np.where(turned[..., :1] < 0, -turned, turned), q)  # w >= 0
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
