@@ -36,3 +36,20 @@ def dataset2_sample_dir(sample_dir, tmp_path) -> str:
         if f.startswith("dataset-2_"):
             os.symlink(os.path.join(sample_dir, f), folder / f)
     return str(folder)
+
+
+@pytest.fixture
+def retargeted_clips(monkeypatch) -> list:
+    """The PosedClips that retarget.to_smpl24 is given while the test runs (what a reader made of
+    the file before retargeting), in call order."""
+    from posegen_core.motion import retarget
+
+    clips: list = []
+    to_smpl24 = retarget.to_smpl24
+
+    def recording(clip, *args, **kwargs):
+        clips.append(clip)
+        return to_smpl24(clip, *args, **kwargs)
+
+    monkeypatch.setattr(retarget, "to_smpl24", recording)
+    return clips

@@ -260,7 +260,7 @@ KENNEY = os.path.join(ROOT, "tests", "data", "wild", "ufbx_maya_kenney_character
 
 @pytest.mark.slow
 @pytest.mark.parametrize("runner", ["blender-3.4.1", "bpy-5.0.1"])
-def test_a_maya_fbx_walk_from_ufbx_converts_with_no_option(runner, monkeypatch, tmp_path):
+def test_a_maya_fbx_walk_from_ufbx_converts_with_no_option(runner, retargeted_clips, tmp_path):
     """ufbx's Maya 2023 export of a Kenney character (tests/data/wild/SOURCE.md): 58 bones, IK
     controls among them, Mixamo-like names (Hips, Spine, Chest, UpperChest, LeftArm, LeftUpLeg,
     LeftToes; no middle finger), a 17-frame walk in place at 24 fps, 3.7 m tall in Blender.
@@ -275,14 +275,7 @@ def test_a_maya_fbx_walk_from_ufbx_converts_with_no_option(runner, monkeypatch, 
 
     (dump,) = fbx.load_dumps(_fbx_dump(KENNEY, tmp_path, runner))
     assert len(dump["names"]) == 58 and (dump["frame_start"], dump["frame_end"], dump["fps"]) == (1, 17, 24.0)
-    clips = []
-    to_smpl24 = retarget.to_smpl24
-
-    def recording(clip, *args, **kwargs):
-        clips.append(clip)
-        return to_smpl24(clip, *args, **kwargs)
-
-    monkeypatch.setattr(retarget, "to_smpl24", recording)
+    clips = retargeted_clips
     (m,) = fbx.motions_from_dumps([dump], KENNEY)
     (clip,) = clips
     decided = m.metadata["retarget"]

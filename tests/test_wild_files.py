@@ -324,7 +324,7 @@ def test_a_skeleton_with_more_spine_joints_than_smpl_maps_the_rigid_ones():
     assert decided["inferred"] == [] and m.metadata["fit_error_m"] < 1e-4
 
 
-def test_cesium_man_glb_with_19_joints_converts_with_no_option(monkeypatch, tmp_path):
+def test_cesium_man_glb_with_19_joints_converts_with_no_option(retargeted_clips, tmp_path):
     """Khronos's Cesium Man (COLLADA2GLTF; 19 joints named by side and chain only: leg_joint_L_1,
     _2, _3, _5, Skeleton_arm_joint_L__4_, __3_, __2_, torso and neck joints; a walk in place,
     48 keys at 24 fps): its limbs split by their bone lengths, read in glTF's metres (the
@@ -332,14 +332,7 @@ def test_cesium_man_glb_with_19_joints_converts_with_no_option(monkeypatch, tmp_
     its hips travelling as the file's do; every mapped joint where the file puts it (the file's
     bones keep their lengths: a rig follows them), the collars, spine2 and hands inferred and
     listed; `posegen convert` to .npz and .bvh with no option."""
-    clips = []
-    to_smpl24 = retarget.to_smpl24
-
-    def recording(clip, *args, **kwargs):
-        clips.append(clip)
-        return to_smpl24(clip, *args, **kwargs)
-
-    monkeypatch.setattr(retarget, "to_smpl24", recording)
+    clips = retargeted_clips
     (m,) = read_motions(CESIUM)
     (clip,) = clips
     decided = m.metadata["retarget"]

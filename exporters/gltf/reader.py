@@ -168,17 +168,7 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
         taken = set(found.values())
         joints = [j for j, name in zip(skeleton, skeleton_names) if name in taken]
     joint_names = [names[j] or f"node {j}" for j in joints]
-    # The joints and every node above them, parents before children.
-    needed: set[int] = set()
-    for j in joints:
-        while j >= 0 and j not in needed:
-            needed.add(j)
-            j = parents[j]
-    order = sorted(needed, key=lambda i: (depth[i], i))
-    place = {i: k for k, i in enumerate(order)}
-    rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
-    sub_parents = [place[parents[i]] if parents[i] >= 0 else -1 for i in order]
-    rows = [place[j] for j in joints]
+    order, place, rest, sub_parents, rows = _rest_subtree(doc, nodes, parents, depth, joints)
     joints_rest = local_to_world_matrices(sub_parents, rest)[rows]
     _check_world(doc, joints_rest[None], joints, names, "the rest pose")
     rest_bones = _rest_bones(joints_rest, _skeleton_parents(joints, parents))  # what the retargeting reads
@@ -206,9 +196,10 @@ def read_glb(path: str, options: RetargetOptions | None = None) -> list[Motion]:
     return motions
 
 
-def _rest_positions(doc: _Doc, nodes: list, parents: list[int], depth: list[int], joints: list[int]) -> np.ndarray:
-    """(J, 3) the joints' places in the scene at rest (what an unknown skeleton's limbs are
-    split by: skeleton_roles.structural_map)."""
+def _rest_subtree(doc: _Doc, nodes: list, parents: list[int], depth: list[int], joints: list[int]):
+    """The joints and every node above them, parents before children: (order: their node indices,
+    place: {node: position in order}, rest (N, 4, 4) local rest matrices, sub_parents (N,) in
+    order's positions, rows: the joints' positions in order)."""
     needed: set[int] = set()
     for j in joints:
         while j >= 0 and j not in needed:
@@ -217,8 +208,15 @@ def _rest_positions(doc: _Doc, nodes: list, parents: list[int], depth: list[int]
     order = sorted(needed, key=lambda i: (depth[i], i))
     place = {i: k for k, i in enumerate(order)}
     rest = np.stack([_rest_matrix(doc, nodes, i) for i in order])
-    world = local_to_world_matrices([place[parents[i]] if parents[i] >= 0 else -1 for i in order], rest)
-    return world[[place[j] for j in joints], :3, 3]
+    sub_parents = [place[parents[i]] if parents[i] >= 0 else -1 for i in order]
+    return order, place, rest, sub_parents, [place[j] for j in joints]
+
+
+def _rest_positions(doc: _Doc, nodes: list, parents: list[int], depth: list[int], joints: list[int]) -> np.ndarray:
+    """(J, 3) the joints' places in the scene at rest (what an unknown skeleton's limbs are
+    split by: skeleton_roles.structural_map)."""
+    _, _, rest, sub_parents, rows = _rest_subtree(doc, nodes, parents, depth, joints)
+    return local_to_world_matrices(sub_parents, rest)[rows, :3, 3]
 
 
 def _check_world(doc: _Doc, world: np.ndarray, joints: list[int], names: list[str], where: str) -> None:

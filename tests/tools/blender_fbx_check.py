@@ -15,14 +15,10 @@ import sys
 import bpy
 import numpy as np
 
-zip_path, out = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:3]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-if bpy.app.version >= (4, 2):
-    bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
-else:
-    bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True)
-    bpy.ops.preferences.addon_enable(module="posegen")
-addon = next(m for name, m in sys.modules.items() if name.split(".")[-1] == "posegen" and hasattr(m, "operations"))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the shared install step beside this script
+from blender_install import install_addon  # noqa: E402
+
+addon, zip_path, out = install_addon()
 
 scene = bpy.context.scene
 s = scene.posegen
