@@ -348,6 +348,28 @@ def test_free_running_gap_counts_motion_where_the_data_is_still_not_motion_it_ha
     assert free_running_gap(jittery, target).item() > free_running_gap(restless, target).item()
 
 
+def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():
+    import torch
+    from posegen.train.trainer import heading_gap, heading_turn
+
+    from posegen_core.geometry.kinematics import rest_joint_positions
+    from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS
+
+    rest = torch.from_numpy(rest_joint_positions(DEFAULT_REST_OFFSETS)).float()  # (24, 3), facing +Z
+    angles = torch.linspace(0.0, 3.5, 40)  # a left turn of 200 degrees, 5 per frame
+    c, s = torch.cos(angles), torch.sin(angles)
+    about_y = torch.zeros(40, 3, 3)
+    about_y[:, 0, 0], about_y[:, 0, 2], about_y[:, 1, 1], about_y[:, 2, 0], about_y[:, 2, 2] = c, s, 1, -s, c
+    forward = torch.arange(40.0)[:, None, None] * torch.tensor([0.0, 0.0, 0.02])  # walking on as it turns
+    turning = (torch.einsum("tij,kj->tki", about_y, rest) + forward)[None]
+    torch.testing.assert_close(heading_turn(turning)[0], angles, atol=1e-5, rtol=0)
+    still = rest.expand(1, 40, 24, 3)
+    walking = still + torch.linspace(0, 1.5, 40)[None, :, None, None] * torch.tensor([0.0, 0.0, 1.0])
+    assert heading_gap(walking, still).item() < 1e-10  # going somewhere without turning costs nothing
+    assert abs(heading_gap(turning, still, whole_window=True).item() - 3.5 ** 2) < 1e-4
+    assert heading_gap(turning, still).item() > 1.0
+
+
 def test_rollout_is_the_sampler_with_gradients_into_the_decoder_not_the_prior():
     import torch
     from posegen.train.model import ModelConfig, MotionVAE, make_condition

@@ -55,6 +55,8 @@ class TrainConfig:
                                    # where the data's stand still)
     lambda_free: float = 0.0       # weight of the free-running rollout's motion levels against the data's
                                    # (free_running_gap: restless legs, sliding feet, jitter under the prior's noise)
+    lambda_heading: float = 0.0    # weight of the body's turn (hips' and shoulders' line, heading_turn) against
+                                   # the data's: frame by frame in the batch, the whole window's in the rollouts
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -179,11 +181,11 @@ PLANTED_STEP_M = 0.005
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
-    """(total, mse, kl, kl_f, mse_vel, free): Action2Motion's loss (MSE on joints after forward
-    kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps, with
-    lambda_contact the squared steps of the feet where the data's stand (planted_steps), and
-    with lambda_free the free-running rollout's gap to the data's motion levels
-    (free_running_gap; 0 without)."""
+    """(total, mse, kl, kl_f, mse_vel, free, heading): Action2Motion's loss (MSE on joints after
+    forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps, with
+    lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
+    lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap) and
+    with lambda_heading the body's turn against the data's (heading_gap); 0 for those left off."""
     feats, cond, target, lengths, eps, own = batch
     pred, kl, kl_f = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback)
     joints = features_to_joints(pred, lengths)
@@ -194,15 +196,21 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     if cfg.lambda_contact:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
-    if cfg.lambda_free:
+    heading = feats.new_zeros(())
+    if cfg.lambda_heading:
+        heading = heading_gap(joints, target)
+    if cfg.lambda_free or cfg.lambda_heading:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
         noise = eps.flip(0)[:n]
-        rolled = unwrap(model).rollout(cond[:n], noise, noise[:, 0])
-        free = free_running_gap(features_to_joints(rolled, lengths[:n]), target[:n])
+        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0]), lengths[:n])
+        free = free_running_gap(rolled, target[:n])
+        if cfg.lambda_heading:
+            heading = heading + heading_gap(rolled, target[:n], whole_window=True)
         total = total + cfg.lambda_free * free
-    return total, mse, kl, kl_f, mse_vel, free
+    total = total + cfg.lambda_heading * heading
+    return total, mse, kl, kl_f, mse_vel, free, heading
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -234,6 +242,34 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor
     gap_speed = torch.log((speed + STILL_SPEED_M) / (speed_t + STILL_SPEED_M)).pow(2)
     gap_accel = torch.log((accel + STILL_ACCEL_M) / (accel_t + STILL_ACCEL_M)).pow(2)
     return (gap_speed + gap_accel).mean()
+
+
+# The joint pairs whose line across the body gives its facing: the hips and the shoulders.
+HEADING_PAIRS = ((1, 2), (16, 17))
+
+
+def heading_turn(joints: torch.Tensor) -> torch.Tensor:
+    """Radians the body has turned about the vertical since the first frame, (B, T) from joints
+    (B, T, 24, 3) in Y-up: the summed line across hips and shoulders, its frame-to-frame signed
+    angles added up (so a turn past half a circle keeps counting); positive to the left, as
+    posegen's turn_deg."""
+    across = sum(joints[:, :, b] - joints[:, :, a] for a, b in HEADING_PAIRS)[..., [0, 2]]
+    before, after = across[:, :-1], across[:, 1:]
+    cross = before[..., 1] * after[..., 0] - before[..., 0] * after[..., 1]
+    step = torch.atan2(cross, (before * after).sum(-1))
+    return torch.cat([step.new_zeros(step.shape[0], 1), step.cumsum(1)], 1)
+
+
+def heading_gap(joints: torch.Tensor, target: torch.Tensor, whole_window: bool = False) -> torch.Tensor:
+    """Squared radians between the body's turn (heading_turn) and the target's: frame by frame
+    (a reconstruction) or, whole_window, only the window's net turn (a free-running rollout, whose
+    frames match none of the window's). joints, target (B, T, 24, 3). The joints' MSE sees a
+    heading error only through the few centimetres it moves the hips and shoulders, 38x less
+    than the root's path in a GCN run, so a body could walk a curve without turning."""
+    turn, turn_t = heading_turn(joints), heading_turn(target)
+    if whole_window:
+        turn, turn_t = turn[:, -1], turn_t[:, -1]
+    return (turn - turn_t).pow(2).mean()
 
 
 def planted_steps(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -352,21 +388,23 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f, mse_vel, free = loss_terms(net, batch, cfg)
+        total, mse, kl, kl_f, mse_vel, free, heading = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
         if average is not None:
             average.update(model)
-        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item()])
+        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item(),
+                        heading.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
             row = history[-1]
             _progress(it + 1, cfg.iterations, started, start,
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
-                      + (f" free {row[6]:.3f}" if cfg.lambda_free else ""))
+                      + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
+                      + (f" heading {row[7]:.3f}" if cfg.lambda_heading else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
