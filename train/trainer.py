@@ -253,7 +253,8 @@ def heading_turn(joints: torch.Tensor) -> torch.Tensor:
     (B, T, 24, 3) in Y-up: the summed line across hips and shoulders, its frame-to-frame signed
     angles added up (so a turn past half a circle keeps counting); positive to the left, as
     posegen's turn_deg."""
-    across = sum(joints[:, :, b] - joints[:, :, a] for a, b in HEADING_PAIRS)[..., [0, 2]]
+    (a0, b0), (a1, b1) = HEADING_PAIRS
+    across = (joints[:, :, b0] - joints[:, :, a0] + joints[:, :, b1] - joints[:, :, a1])[..., [0, 2]]
     before, after = across[:, :-1], across[:, 1:]
     cross = before[..., 1] * after[..., 0] - before[..., 0] * after[..., 1]
     step = torch.atan2(cross, (before * after).sum(-1))
