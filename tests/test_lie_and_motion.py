@@ -125,3 +125,23 @@ def test_resampled_motion_keeps_the_frames_it_shares_and_interpolates_between():
     assert m.resampled(20.0) is m
     with pytest.raises(MotionError, match="positive frame rate"):
         m.resampled(0.0)
+
+
+def test_many_from_lie_shares_read_only_batch_arrays_and_still_names_a_bad_motion():
+    pairs = [random_lie(frames=10, seed=s) for s in range(4)]
+    roots, params = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+    labels = [{"action": "walk", "metadata": {"sample": i}} for i in range(4)]
+    batch = Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels, chunk=4)
+    assert batch[0].joints.base is batch[3].joints.base  # one chunk's array, not four copies
+    for m in batch:
+        assert not m.joints.flags.writeable and not m.local_quat_wxyz.flags.writeable
+        with pytest.raises(ValueError):
+            m.joints.setflags(write=True)  # a view of a read-only array stays read-only
+        np.testing.assert_array_equal(m.root_translation, m.joints[:, 0])
+    labels[0]["metadata"]["sample"] = 99
+    assert batch[0].metadata == {"sample": 0}  # the labels are the Motion's own
+    params[2, 7, 5, 1] = np.nan
+    with pytest.raises(MotionError, match=r"Motion.joints has a non-finite value at index \(7, "):
+        Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels, chunk=4)
+    with pytest.raises(TypeError, match="colour"):
+        Motion.many_from_lie(roots[:1], params[:1], DEFAULT_REST_OFFSETS, 20, [{"colour": "red"}])

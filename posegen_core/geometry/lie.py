@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _rows as rows
 from . import rotations as rot
-from .kinematics import local_to_world
-from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, LEVELS, NUM_JOINTS, PARENTS, RAW_OFFSETS
+from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, NUM_JOINTS, PARENTS, RAW_OFFSETS
 
 
 def _check_joints(joints: np.ndarray, name: str = "joints") -> np.ndarray:
@@ -58,20 +58,34 @@ def lie_to_joints(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: n
     -> joints (..., 24, 3).
     """
     lie = _check_joints(lie, "lie")
+    lead = lie.shape[:-2]
+    return rows.from_rows(_chain_joint_rows(root_translation, lie, bone_lengths), lead)
+
+
+def _length_rows(bone_lengths: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """(24,) -> (24, 1); (..., 24) -> (24, N): bone lengths broadcasting along the rows."""
     lengths = np.asarray(bone_lengths, dtype=np.float64)
-    local = rot.so3_exp(lie)
-    bones = np.broadcast_to(lengths[..., None] * RAW_OFFSETS, lie.shape)
-    joints = np.zeros(lie.shape, dtype=np.float64)
-    joints[..., 0, :] = root_translation
+    if lengths.ndim == 1:
+        return lengths[:, None]
+    return np.ascontiguousarray(np.broadcast_to(lengths, (*lead, NUM_JOINTS)).reshape(-1, NUM_JOINTS).T)
+
+
+def _chain_joint_rows(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
+    """lie_to_joints on rows: root (..., 3), lie (..., 24, 3) -> joint rows (3, 24, N)."""
+    lead = lie.shape[:-2]
+    lengths = _length_rows(bone_lengths, lead)
+    turn = rows.axis_angle_to_quat(rows.to_rows(lie))  # (4, 24, N)
+    joints = np.empty((3, NUM_JOINTS, turn.shape[-1]))
+    joints[:, 0] = np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3)).reshape(-1, 3).T
     for chain in KINEMATIC_CHAINS:
         # Each chain starts unturned at its first joint and a joint's rotation turns its own
-        # bone (from its parent), so along the chain node k carries joint k+1's rotation (the
-        # last node's turns nothing).
-        c = list(chain)
-        offsets = np.concatenate([joints[..., c[:1], :], bones[..., c[1:], :]], axis=-2)
-        turns = local[..., c[1:] + c[-1:], :, :]
-        positions = local_to_world(tuple(range(-1, len(c) - 1)), offsets, turns)[0]
-        joints[..., c[1:], :] = positions[..., 1:, :]
+        # bone (from its parent): bone k is turned by the rotations of joints 1..k.
+        world = turn[:, chain[1]]
+        for k in range(1, len(chain)):
+            j = chain[k]
+            if k > 1:
+                world = rows.quat_multiply(world, turn[:, j])
+            joints[:, j] = joints[:, chain[k - 1]] + lengths[j] * rows.quat_rotate(world, RAW_OFFSETS[j])
     return joints
 
 
@@ -91,36 +105,54 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     Returns root_translation (..., 3) and local_quat_wxyz (..., 24, 4).
     """
     joints = _check_joints(joints)
+    local, _ = _rig_rows(rows.to_rows(joints), np.asarray(rest_offsets, dtype=np.float64))
+    return joints[..., 0, :].copy(), rows.from_rows(local, joints.shape[:-2])
+
+
+def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Action2Motion's pose on the rig: the chains' joints (lie_to_joints with the rest bone
+    lengths), their rig rotations (joints_to_rig) and the rig's own forward kinematics, in one
+    pass on rows. root_translation (..., 3), lie (..., 24, 3), rest_offsets (24, 3)
+    -> joints (..., 24, 3) (the rig's FK, so that rotations and joints agree), local_quat_wxyz
+    (..., 24, 4)."""
+    lie = _check_joints(lie, "lie")
     rest = np.asarray(rest_offsets, dtype=np.float64)
-    lead = joints.shape[:-2]
-    world = np.zeros(lead + (NUM_JOINTS, 3, 3))
-    local = np.zeros(lead + (NUM_JOINTS, 4))
-    local[..., 0] = 1.0  # leaves keep the identity
-    for level in LEVELS:
-        # One array operation for the level's single-child joints; branch joints one by one.
-        single = [j for j in level if j not in BRANCH_FRAMES and CHILDREN[j]]
-        for j in level:
-            if j in BRANCH_FRAMES:
-                left, right, up = BRANCH_FRAMES[j]
-                offset = joints[..., (left, right, up), :] - joints[..., j, None, :]
-                now = _branch_frame(offset[..., 0, :], offset[..., 1, :], offset[..., 2, :])
-                at_rest = _branch_frame(rest[left], rest[right], rest[up])
-                world[..., j, :, :] = now @ at_rest.T
-                turn = world[..., j, :, :]
-                if PARENTS[j] >= 0:
-                    turn = np.swapaxes(world[..., PARENTS[j], :, :], -1, -2) @ turn
-                local[..., j, :] = rot.matrix_to_quat_wxyz(turn)
-            elif not CHILDREN[j]:
-                world[..., j, :, :] = world[..., PARENTS[j], :, :]
-        if single:
-            js = np.array(single)
-            kids = np.array([CHILDREN[j][0] for j in single])
-            parent_world = world[..., PARENTS[js], :, :]
-            d_parent = np.einsum("...ji,...j->...i", parent_world, joints[..., kids, :] - joints[..., js, :])
-            # Kept as quaternions (the rig's output): no matrix to convert back at the end.
-            local[..., js, :] = rot.rotation_between_quat_wxyz(np.broadcast_to(rest[kids], d_parent.shape), d_parent)
-            world[..., js, :, :] = parent_world @ rot.quat_wxyz_to_matrix(local[..., js, :])
-    return joints[..., 0, :].copy(), local
+    chain = _chain_joint_rows(root_translation, lie, np.linalg.norm(rest, axis=-1))
+    local, rig = _rig_rows(chain, rest)
+    return rows.from_rows(rig, lie.shape[:-2]), rows.from_rows(local, lie.shape[:-2])
+
+
+def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """joints_to_rig on rows: joint rows (3, 24, N), rest offsets (24, 3) -> the rig's local
+    rotations (4, 24, N) and the joints of its forward kinematics (3, 24, N)."""
+    n = joints.shape[-1]
+    world = np.empty((4, NUM_JOINTS, n))
+    local = np.zeros((4, NUM_JOINTS, n))
+    local[0] = 1.0  # leaves keep the identity
+    rig = np.empty((3, NUM_JOINTS, n))
+    rig[:, 0] = joints[:, 0]
+    for j in range(NUM_JOINTS):  # parents come before their children
+        parent = PARENTS[j]
+        if j in BRANCH_FRAMES:
+            left, right, up = BRANCH_FRAMES[j]
+            offset = (joints[:, (left, right, up)] - joints[:, j, None]).transpose(1, 2, 0)
+            now = _branch_frame(offset[0], offset[1], offset[2])
+            world[:, j] = rot.matrix_to_quat_wxyz(now @ _branch_frame(rest[left], rest[right], rest[up]).T).T
+            turn = world[:, j] if parent < 0 else rows.quat_multiply(rows.quat_conjugate(world[:, parent]), world[:, j])
+            local[:, j] = np.where(turn[0] < 0, -turn, turn)
+            for child in CHILDREN[j]:
+                rig[:, child] = rig[:, j] + rows.quat_rotate(world[:, j], rest[child])
+        elif CHILDREN[j]:  # leaves turn nothing (identity) and no bone hangs from them
+            kid = CHILDREN[j][0]
+            bone = joints[:, kid] - joints[:, j]
+            direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
+            seen = rows.quat_rotate(rows.quat_conjugate(world[:, parent]), direction)  # in the parent's frame
+            local[:, j] = rows.rotation_between_quat(rest[kid] / np.linalg.norm(rest[kid]), seen)
+            world[:, j] = rows.quat_multiply(world[:, parent], local[:, j])
+            # The rotation takes the rest bone onto the joints' direction exactly, so the rig's
+            # FK places the child along it at the rest length.
+            rig[:, kid] = rig[:, j] + np.linalg.norm(rest[kid]) * direction
+    return local, rig
 
 
 def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:

@@ -146,23 +146,20 @@ class Motion:
         labels: Sequence[dict[str, Any]], chunk: int = 64,
     ) -> list[Motion]:
         """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
-        labels per motion. The kinematics run on `chunk` motions at a time (one array
-        operation per tree level for all of them, memory bounded), the chunks in threads, one
-        per core (numpy's array work runs outside the GIL: 1.6x on two cores)."""
+        labels per motion. The kinematics run on `chunk` motions at a time (lie.lie_to_rig:
+        element-wise operations on rows of all their frames, memory bounded), the chunks in
+        threads, one per core (numpy's array work runs outside the GIL), and each chunk's
+        Motions share its arrays (_sharing)."""
         root_translation, lie = np.asarray(root_translation), np.asarray(lie)
         if not (root_translation.shape[0] == lie.shape[0] == len(labels)):
             raise MotionError(f"many_from_lie: {root_translation.shape[0]} roots, {lie.shape[0]} Lie sequences and "
                               f"{len(labels)} label dicts; they must be one per motion")
         rest = np.asarray(rest_offsets, dtype=np.float64)
-        lengths = np.linalg.norm(rest, axis=-1)
 
         def convert(start: int) -> list[Motion]:
             part = slice(start, start + chunk)
-            chain_joints = lie_mod.lie_to_joints(root_translation[part], lie[part], lengths)
-            root, quats = lie_mod.joints_to_rig(chain_joints, rest)
-            q, joints = _unit_rig(quats, root, rest)
-            return [cls(fps=fps, joints=joints[i], root_translation=joints[i, :, 0], local_quat_wxyz=q[i],
-                        rest_offsets=rest, **labels[start + i]) for i in range(len(q))]
+            joints, quats = lie_mod.lie_to_rig(root_translation[part], lie[part], rest)
+            return cls._sharing(fps, joints, quats, rest, labels[part])
 
         starts = range(0, len(labels), chunk)
         workers = min(os.cpu_count() or 1, len(starts))
@@ -170,6 +167,36 @@ class Motion:
             return [m for start in starts for m in convert(start)]
         with ThreadPoolExecutor(workers) as pool:
             return [m for part in pool.map(convert, starts) for m in part]
+
+    @classmethod
+    def _sharing(cls, fps: float, joints: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray,
+                 labels: Sequence[dict[str, Any]]) -> list[Motion]:
+        """Motions that are views of one batch's arrays, joints (B, T, 24, 3) and local_quat_wxyz
+        (B, T, 24, 4) from rig FK (lie.lie_to_rig), made read-only: the checks and copies
+        __post_init__ makes per motion (a third of the conversion's time), made once for the
+        batch. A batch that fails them is built motion by motion, so that the error names its
+        motion's frame and joint as always."""
+        quats = np.asarray(local_quat_wxyz, dtype=np.float64)
+        norms_ok = np.all(np.abs((quats * quats).sum(-1) - 1.0) < 1e-6)
+        fields = {f.name for f in dataclasses.fields(cls)}
+        if not (norms_ok and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
+                and all(set(label) <= fields for label in labels)):
+            return [cls(fps=fps, joints=joints[i], root_translation=joints[i, :, 0], local_quat_wxyz=quats[i],
+                        rest_offsets=rest_offsets, **labels[i]) for i in range(len(labels))]
+        root = joints[:, :, 0].copy()
+        rest = np.array(rest_offsets, dtype=np.float64)
+        for a in (joints, root, quats, rest):
+            a.setflags(write=False)  # views of a read-only array cannot be made writeable
+        motions = []
+        for i, label in enumerate(labels):
+            m = object.__new__(cls)
+            for name, value in (("fps", float(fps)), ("joints", joints[i]), ("root_translation", root[i]),
+                                ("local_quat_wxyz", quats[i]), ("rest_offsets", rest),
+                                ("action", label.get("action")), ("style", label.get("style")),
+                                ("metadata", dict(label.get("metadata", {})))):
+                object.__setattr__(m, name, value)
+            motions.append(m)
+        return motions
 
     def resampled(self, fps: float) -> Motion:
         """The motion at another frame rate over the same duration (the last frame at or

@@ -1,0 +1,83 @@
+"""Rotations on component rows: the layout the batch kinematics in lie.py run in.
+
+A batch of J joints' vectors or quaternions over N frames (any leading dimensions flattened) is
+held as an array (C, J, N): component c of joint j is one contiguous row of N numbers, so that a
+quaternion product or a rotated vector is a few element-wise operations on long rows. numpy's
+stacked products of small (..., 3, 3) or (..., 4) blocks cost several times more per element
+(lie_to_rig: 7x on 64 motions of 60 frames).
+
+Quaternions are (w, x, y, z) rows (4, ...); vectors (3, ...); a constant vector may be given
+as a (3,) array, broadcast along the rows.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def to_rows(a: np.ndarray) -> np.ndarray:
+    """(..., J, C) -> (C, J, N), N the product of the leading dimensions (a copy)."""
+    a = np.asarray(a, dtype=np.float64)
+    return np.ascontiguousarray(a.reshape(-1, *a.shape[-2:]).transpose(2, 1, 0))
+
+
+def from_rows(rows: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """(C, J, N) -> (*lead, J, C), the inverse of to_rows: a new array that owns its data."""
+    out = np.empty((*lead, *rows.shape[1::-1]))
+    out.reshape(-1, *rows.shape[1::-1])[...] = rows.transpose(2, 1, 0)
+    return out
+
+
+def _column(v: np.ndarray) -> np.ndarray:
+    """A constant (3,) vector as a (3, 1) column broadcasting along rows; rows unchanged."""
+    return v[:, None] if v.ndim == 1 else v
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, ...) x (3, ...) -> (3, ...)."""
+    a, b = _column(a), _column(b)
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a b of (4, ...) rows."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """(4, ...) -> (4, ...) the inverse rotation of unit quaternions."""
+    return np.stack([q[0], -q[1], -q[2], -q[3]])
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Unit quaternions (4, ...) applied to vectors (3, ...) or one (3,) vector -> (3, ...)."""
+    u = q[1:]
+    t = 2.0 * cross(u, v)
+    return _column(v) + q[0] * t + cross(u, t)
+
+
+def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
+    """so(3) exp map on rows: (3, ...) axis-angle -> (4, ...) unit quaternions, with the Taylor
+    series of sin(t/2)/t near t = 0."""
+    t2 = (aa * aa).sum(0)
+    small = t2 < 1e-8
+    t = np.sqrt(np.where(small, 1.0, t2))
+    half = 0.5 * t
+    s = np.where(small, 0.5 - t2 / 48.0, np.sin(half) / t)
+    return np.concatenate([np.where(small, 1.0 - t2 / 8.0, np.cos(half))[None], s * aa])
+
+
+def rotation_between_quat(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Shortest rotation taking one unit direction u (3,) to unit directions v (3, ...) as
+    unit quaternions (4, ...), w >= 0. Near-opposite directions go to
+    rotations.rotation_between_quat_wxyz, which handles them."""
+    dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    q = np.concatenate([(1.0 + dot)[None], cross(u, v)])
+    opposite = (1.0 + dot) < 1e-10
+    if np.any(opposite):
+        from .rotations import rotation_between_quat_wxyz
+
+        q[:, opposite] = rotation_between_quat_wxyz(np.broadcast_to(u, (int(opposite.sum()), 3)), v[:, opposite].T).T
+    return q / np.sqrt((q * q).sum(0))
