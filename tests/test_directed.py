@@ -155,6 +155,19 @@ def test_from_and_to_given_poses_is_in_betweening_without_a_pop():
         assert np.abs(m.joints[:15, 0, 1] - clip.joints[-1, 0, 1]).max() < 0.05  # a walk's own bob is 2-3 cm
 
 
+def test_the_sampler_starts_in_the_given_pose_and_does_not_drop_out_of_it():
+    """Before any blending: the first frame is the pose's features, and the pelvis stays near
+    its height (fed to the decoder's first step, a pose from CMU's walk dropped it 35 cm)."""
+    gen = pipeline.generator()
+    pose = directing.pose_features(pipeline.read_pose(CMU_WALK, -1))
+    held = np.clip(pose, gen.feature_mean - 4 * gen.feature_std, gen.feature_mean + 4 * gen.feature_std)
+    held[gen.fixed_features] = gen.feature_mean[gen.fixed_features]  # what the model never moves
+    for action in ("walk", "run", "wave-right-hand"):
+        feats, _ = gen.sample(action, n=16, frames=40, seed=0, first_pose=pose)
+        np.testing.assert_allclose(feats[:, 0], np.broadcast_to(held, feats[:, 0].shape), atol=1e-6)
+        assert (pose[1] - feats[:, :15, 1]).max() < 0.12, action
+
+
 def test_a_pose_alone_places_the_motion():
     clip = pipeline.read(CMU_WALK)[0]
     (start,) = generate(action="walk", from_pose=CMU_WALK, foot_lock=False)  # its last frame by default

@@ -301,8 +301,9 @@ class Generator:
                         first_pose: np.ndarray | None = None) -> np.ndarray:
         """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32.
         eps_init None: the initial pose generator starts from its latent's mean (zeros).
-        first_pose (B, 72) or (72,): features of a given pose that the motion starts from, in
-        place of the initial pose generator's (or, for a2m, of the model's "no pose" start).
+        first_pose (B, 72) or (72,): features of a given pose that the motion starts from: its
+        first frame, in place of the one the model makes from the initial pose generator's pose
+        (or, for a2m, from its "no pose" start).
 
         Large batches run as one part per core in threads, with BLAS held to one thread
         meanwhile: the per-frame products are too small for BLAS to spread well, and numpy's
@@ -342,11 +343,13 @@ class Generator:
         given = None
         if first_pose is not None:
             # A pose from outside the data is held within the range the model saw (its features
-            # within FIRST_POSE_SPREAD standard deviations of their mean). From it the decoder's
-            # first steps dip the pelvis (a cold state expects the initial pose generator's
-            # pose); directing's cross-fade into the exact pose covers that. Warming the state up
-            # on the held pose removed the dip but also the momentum: a run from a standing pose
-            # then shuffled at 1 m/s.
+            # within FIRST_POSE_SPREAD standard deviations of their mean). The first step runs as
+            # always and its output is replaced by the pose, which the second step reads: as in
+            # training, where step 0 always reads the initial pose generator's pose and the later
+            # steps the data's frames. Fed to step 0 in place of that pose (which the trained
+            # decoder there ignores), a pose from CMU's walk made the pelvis drop 35 cm in the
+            # first frames; now 6-8 cm. Warming the state up on the held pose for several steps
+            # removed the dip but also the momentum (a run from a standing pose shuffled at 1 m/s).
             spread = FIRST_POSE_SPREAD * self.feature_std
             given = np.clip(np.array(first_pose, np.float32), self.feature_mean - spread, self.feature_mean + spread)
             given[:, self.fixed_features] = self.feature_mean[self.fixed_features]
@@ -356,8 +359,6 @@ class Generator:
                 z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init.astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
-            if t == 0 and given is not None:
-                prev = given
             from_pose = prev @ self._pose_gates
             if not from_ipg:
                 h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
@@ -368,6 +369,8 @@ class Generator:
                 states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
             prev = self._pose_head(x)
             prev[:, self.fixed_features] = self.feature_mean[self.fixed_features]
+            if t == 0 and given is not None:
+                prev = given
             out[:, t] = prev
         return out
 
