@@ -38,6 +38,22 @@ def time_in_subprocess(coretype: str) -> float:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def conversion_stages(gen, feats: np.ndarray) -> dict[str, float]:
+    """Seconds of each stage of features_to_motions on the whole batch in this thread: the
+    features' split into root and Lie parameters, the kinematics (lie_to_rig) and the Motion
+    objects."""
+    from posegen_core.geometry.features import features_to_lie
+    from posegen_core.geometry.lie import lie_to_rig
+    from posegen_core.motion.motion import Motion
+
+    root, lie = features_to_lie(feats)
+    joints, quats = lie_to_rig(root, lie, gen.rest_offsets)
+    return {"features to root and Lie parameters": best_of(lambda: features_to_lie(feats)),
+            "Lie parameters to the rig (lie_to_rig)": best_of(lambda: lie_to_rig(root, lie, gen.rest_offsets)),
+            "Motion objects (shared arrays)": best_of(
+                lambda: Motion._sharing(gen.fps, joints, quats, gen.rest_offsets, [{}] * N))}
+
+
 def run() -> list[dict]:
     import torch
     from posegen.train.evaluate import torch_generator
@@ -54,6 +70,8 @@ def run() -> list[dict]:
     theirs = best_of(lambda: model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)))
     generic = time_in_subprocess("Prescott")
     motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * N), repeats=1)
+    feats = gen.sample_features(cond, eps, eps_init)
+    stages = conversion_stages(gen, feats)
     one = best_of(lambda: gen.generate(gen.actions[0], n=1, frames=60), repeats=5)
     kernel = os.environ.get("OPENBLAS_CORETYPE", "OpenBLAS's own choice")
     return [
@@ -69,6 +87,9 @@ def run() -> list[dict]:
         {"benchmark": f"numpy sampler, {N} x {FRAMES} frames to Motions (features, then the Motions)", "value": motions,
          "unit": "s", "baseline": "the features alone (first row)", "baseline_value": ours, "ratio": motions / ours,
          "goal": "<= 1.5x"},
+        *({"benchmark": f"  stage: {name} ({N} motions, one thread)", "value": seconds, "unit": "s",
+           "baseline": "the features (first row)", "baseline_value": ours, "ratio": seconds / ours, "goal": "-"}
+          for name, seconds in stages.items()),
         {"benchmark": "generate() one 60-frame Motion", "value": one * 1000, "unit": "ms",
          "baseline": "-", "baseline_value": None, "ratio": None, "goal": "<= 20 ms"},
     ]

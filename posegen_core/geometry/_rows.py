@@ -58,6 +58,17 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _column(v) + q[0] * t + cross(u, t)
 
 
+def quat_axis(q: np.ndarray, axis: int) -> np.ndarray:
+    """Unit quaternions (4, ...) applied to the unit vector along `axis` (0, 1, 2): that column
+    of their rotation matrix, (3, ...), in a third of quat_rotate's operations."""
+    w, x, y, z = q
+    if axis == 0:
+        return np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)])
+    if axis == 1:
+        return np.stack([2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)])
+    return np.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+
+
 def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
     """so(3) exp map on rows: (3, ...) axis-angle -> (4, ...) unit quaternions, with the Taylor
     series of sin(t/2)/t near t = 0."""

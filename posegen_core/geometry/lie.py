@@ -85,7 +85,8 @@ def _chain_joint_rows(root_translation: np.ndarray, lie: np.ndarray, bone_length
             j = chain[k]
             if k > 1:
                 world = rows.quat_multiply(world, turn[:, j])
-            joints[:, j] = joints[:, chain[k - 1]] + lengths[j] * rows.quat_rotate(world, RAW_OFFSETS[j])
+            axis = int(np.argmax(np.abs(RAW_OFFSETS[j])))  # the raw offsets are signed unit axes
+            joints[:, j] = joints[:, chain[k - 1]] + (lengths[j] * RAW_OFFSETS[j, axis]) * rows.quat_axis(world, axis)
     return joints
 
 
@@ -148,7 +149,8 @@ def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndar
             direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
             seen = rows.quat_rotate(rows.quat_conjugate(world[:, parent]), direction)  # in the parent's frame
             local[:, j] = rows.rotation_between_quat(rest[kid] / np.linalg.norm(rest[kid]), seen)
-            world[:, j] = rows.quat_multiply(world[:, parent], local[:, j])
+            if CHILDREN[kid]:  # a leaf's own rotation is the identity: it needs no world rotation above it
+                world[:, j] = rows.quat_multiply(world[:, parent], local[:, j])
             # The rotation takes the rest bone onto the joints' direction exactly, so the rig's
             # FK places the child along it at the rest length.
             rig[:, kid] = rig[:, j] + np.linalg.norm(rest[kid]) * direction

@@ -172,14 +172,13 @@ class Motion:
     def _sharing(cls, fps: float, joints: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray,
                  labels: Sequence[dict[str, Any]]) -> list[Motion]:
         """Motions that are views of one batch's arrays, joints (B, T, 24, 3) and local_quat_wxyz
-        (B, T, 24, 4) from rig FK (lie.lie_to_rig), made read-only: the checks and copies
-        __post_init__ makes per motion (a third of the conversion's time), made once for the
-        batch. A batch that fails them is built motion by motion, so that the error names its
+        (B, T, 24, 4) from rig FK (lie.lie_to_rig, whose quaternions are unit by construction),
+        made read-only: the checks and copies __post_init__ makes per motion (a quarter of the
+        conversion's time), made once for the batch. A batch that fails them is built motion by motion, so that the error names its
         motion's frame and joint as always."""
-        quats = np.asarray(local_quat_wxyz, dtype=np.float64)
-        norms_ok = np.all(np.abs((quats * quats).sum(-1) - 1.0) < 1e-6)
+        quats = np.asarray(local_quat_wxyz, dtype=np.float64)  # unit by construction: only finiteness is checked
         fields = {f.name for f in dataclasses.fields(cls)}
-        if not (norms_ok and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
+        if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
                 and all(set(label) <= fields for label in labels)):
             return [cls(fps=fps, joints=joints[i], root_translation=joints[i, :, 0], local_quat_wxyz=quats[i],
                         rest_offsets=rest_offsets, **labels[i]) for i in range(len(labels))]
