@@ -145,3 +145,15 @@ def test_many_from_lie_shares_read_only_batch_arrays_and_still_names_a_bad_motio
         Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels, chunk=4)
     with pytest.raises(TypeError, match="colour"):
         Motion.many_from_lie(roots[:1], params[:1], DEFAULT_REST_OFFSETS, 20, [{"colour": "red"}])
+
+
+def test_joints_to_rig_folds_a_bone_back_onto_its_parent():
+    """A forearm folded straight back (its direction opposite the rest's) is a half turn, which
+    the shortest-rotation formula cannot give: the rig still reproduces the joints."""
+    rest = DEFAULT_REST_OFFSETS
+    joints = kinematics.rest_joint_positions(rest)[None].repeat(2, 0)
+    elbow, wrist, hand = 18, 20, 22  # the left arm
+    joints[1, [wrist, hand]] = joints[1, elbow] - (joints[1, [wrist, hand]] - joints[1, elbow])
+    root, q = lie.joints_to_rig(joints, rest)
+    np.testing.assert_allclose(kinematics.rig_to_joints(root, q, rest), joints, atol=1e-9)
+    assert abs(q[1, elbow, 0]) < 1e-9  # w = cos(half a turn / 2)
