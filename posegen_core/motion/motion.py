@@ -174,8 +174,8 @@ class Motion:
         """Motions that are views of one batch's arrays, joints (B, T, 24, 3) and local_quat_wxyz
         (B, T, 24, 4) from rig FK (lie.lie_to_rig, whose quaternions are unit by construction),
         made read-only: the checks and copies __post_init__ makes per motion (a quarter of the
-        conversion's time), made once for the batch. A batch that fails them is built motion by motion, so that the error names its
-        motion's frame and joint as always."""
+        conversion's time), made once for the batch. A batch that fails them is built motion by
+        motion, so that the error names its motion's frame and joint as always."""
         quats = np.asarray(local_quat_wxyz, dtype=np.float64)  # unit by construction: only finiteness is checked
         fields = {f.name for f in dataclasses.fields(cls)}
         if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
