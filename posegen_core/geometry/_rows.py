@@ -4,7 +4,7 @@ A batch of J joints' vectors or quaternions over N frames (any leading dimension
 held as an array (C, J, N): component c of joint j is one contiguous row of N numbers, so that a
 quaternion product or a rotated vector is a few element-wise operations on long rows. numpy's
 stacked products of small (..., 3, 3) or (..., 4) blocks cost several times more per element
-(lie_to_rig: 7x on 64 motions of 60 frames).
+(lie_to_rig: 5x on 64 motions of 60 frames).
 
 Quaternions are (w, x, y, z) rows (4, ...); vectors (3, ...); a constant vector may be given
 as a (3,) array, broadcast along the rows.
@@ -12,6 +12,8 @@ as a (3,) array, broadcast along the rows.
 from __future__ import annotations
 
 import numpy as np
+
+from .rotations import rotation_between_quat_wxyz
 
 
 def to_rows(a: np.ndarray) -> np.ndarray:
@@ -88,7 +90,5 @@ def rotation_between_quat(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     q = np.concatenate([(1.0 + dot)[None], cross(u, v)])
     opposite = (1.0 + dot) < 1e-10
     if np.any(opposite):
-        from .rotations import rotation_between_quat_wxyz
-
         q[:, opposite] = rotation_between_quat_wxyz(np.broadcast_to(u, (int(opposite.sum()), 3)), v[:, opposite].T).T
     return q / np.sqrt((q * q).sum(0))
