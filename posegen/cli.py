@@ -146,7 +146,7 @@ def _cmd_train(args) -> int:
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
-                      lambda_heading=args.lambda_heading,
+                      lambda_heading=args.lambda_heading, free_split=args.free_split,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -400,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="weight of a free-running rollout's speeds and accelerations per joint against its data "
                         "window's (against restless legs and jitter under the prior's noise); a quarter of each "
                         "batch is rolled out")
+    t.add_argument("--free-split", action="store_true",
+                   help="with --lambda-free: average its gap over the joints the data moves and those it holds still "
+                        "apart, then add the two (a waving wrist then weighs as much as the still legs)")
     t.add_argument("--lambda-heading", type=float, default=0.0,
                    help="weight of the body's turn (the hips' and shoulders' line about the vertical) against the "
                         "data's: frame by frame, and over the whole window in free-running rollouts (against "

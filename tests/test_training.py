@@ -348,6 +348,23 @@ def test_free_running_gap_counts_motion_where_the_data_is_still_not_motion_it_ha
     assert free_running_gap(jittery, target).item() > free_running_gap(restless, target).item()
 
 
+def test_split_free_running_gap_weighs_the_few_moving_joints_as_much_as_the_still_ones():
+    import torch
+    from posegen.train.trainer import free_running_gap
+
+    t = torch.arange(30.0)
+    target = torch.zeros(2, 30, 24, 3)
+    target[:, :, 20, 1] = 0.1 * torch.sin(t / 3)  # one waving wrist, 23 joints still
+    slow = target.clone()
+    slow[:, :, 20, 1] *= 0.5  # the wave at half its speed
+    restless = target.clone()
+    restless[:, :, [7, 8, 10, 11], 0] = 0.01 * torch.sin(t / 2)[None, :, None]
+    assert free_running_gap(target, target, split=True).item() == 0.0
+    # The slow wrist is 1 of 24 joints in the plain mean, the whole moving group in the split one.
+    assert free_running_gap(slow, target, split=True).item() > 20 * free_running_gap(slow, target).item()
+    assert free_running_gap(restless, target, split=True).item() > free_running_gap(restless, target).item()
+
+
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():
     import torch
     from posegen.train.trainer import heading_gap, heading_turn

@@ -55,6 +55,8 @@ class TrainConfig:
                                    # where the data's stand still)
     lambda_free: float = 0.0       # weight of the free-running rollout's motion levels against the data's
                                    # (free_running_gap: restless legs, sliding feet, jitter under the prior's noise)
+    free_split: bool = False       # lambda_free's gap averaged over the data's moving and its still joints
+                                   # apart (then summed), so a waving wrist counts as much as the still legs
     lambda_heading: float = 0.0    # weight of the body's turn (hips' and shoulders' line, heading_turn) against
                                    # the data's: frame by frame in the batch, the whole window's in the rollouts
     lambda_kld: float = 1e-3
@@ -205,7 +207,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         # first sequences' own posterior noise (n <= half the batch).
         noise = eps.flip(0)[:n]
         rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0]), lengths[:n])
-        free = free_running_gap(rolled, target[:n])
+        free = free_running_gap(rolled, target[:n], split=cfg.free_split)
         if cfg.lambda_heading:
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
         total = total + cfg.lambda_free * free
@@ -225,15 +227,21 @@ def unwrap(model: torch.nn.Module) -> MotionVAE:
 FREE_SHARE = 0.25
 STILL_SPEED_M = 5e-4
 STILL_ACCEL_M = 5e-4
+# free_running_gap(split=True): a joint the data moves faster than this (m per frame: 10 cm/s at
+# 20 fps) is a moving one.
+MOVING_SPEED_M = 5e-3
 
 
-def free_running_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def free_running_gap(joints: torch.Tensor, target: torch.Tensor, split: bool = False) -> torch.Tensor:
     """How far a free-running rollout's motion levels are from its data window's: per joint, the
     squared log ratio of the mean speed and of the mean acceleration (each floored at STILL_*),
     averaged. joints (B, T, 24, 3) rolled out under the window's condition, target (B, T, 24, 3).
     No frame of the rollout matches a frame of the window, so only levels are compared: legs
     that swing where the data's stand, feet that slide and joints that jitter all raise it,
-    on the joints where MSE barely notices them (a few millimetres)."""
+    on the joints where MSE barely notices them (a few millimetres). split: the joints the data
+    moves (mean speed over MOVING_SPEED_M) and those it holds still are averaged apart and the
+    two means added, so that in an arm action the few moving joints (a waving wrist too slow)
+    weigh as much as the many still ones (legs that swing)."""
     def levels(j):
         speed = j.diff(dim=1).norm(dim=-1).mean(dim=1)
         accel = j.diff(dim=1).diff(dim=1).norm(dim=-1).mean(dim=1)
@@ -241,7 +249,14 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor
     (speed, accel), (speed_t, accel_t) = levels(joints), levels(target)
     gap_speed = torch.log((speed + STILL_SPEED_M) / (speed_t + STILL_SPEED_M)).pow(2)
     gap_accel = torch.log((accel + STILL_ACCEL_M) / (accel_t + STILL_ACCEL_M)).pow(2)
-    return (gap_speed + gap_accel).mean()
+    gap = gap_speed + gap_accel  # (B, 24)
+    if not split:
+        return gap.mean()
+    moving = (speed_t > MOVING_SPEED_M).float()
+    still = 1.0 - moving
+    per_group = ((gap * moving).sum(1) / moving.sum(1).clamp(min=1.0)
+                 + (gap * still).sum(1) / still.sum(1).clamp(min=1.0))
+    return per_group.mean()
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
