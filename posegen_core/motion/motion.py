@@ -143,7 +143,7 @@ class Motion:
     @classmethod
     def many_from_lie(
         cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float,
-        labels: Sequence[dict[str, Any]], chunk: int = 64,
+        labels: Sequence[dict[str, Any]], chunk: int = 128,
     ) -> list[Motion]:
         """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
         labels per motion. The kinematics run on `chunk` motions at a time (lie.lie_to_rig:
