@@ -50,13 +50,15 @@ demo: install-run
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
 
 # The paper's Table 1 on dataset-2 for every model in models/ (the ablation), and on both datasets
-# for the bundled model -> reports/ (and each model card); the bundled model's directed motion.
+# for the bundled model -> reports/ (and each model card); the bundled model's directed motion; the
+# README's per-action table from the report.
 eval: install
 	$(BIN)/posegen eval --models models --report reports --update-cards
 	$(BIN)/posegen eval --models models --report reports --update-cards --labels data
 	$(BIN)/posegen eval --data bandai --models posegen_core/models --report reports --update-cards
 	$(BIN)/posegen eval --data bandai --models posegen_core/models --report reports --update-cards --labels data
 	$(BIN)/posegen eval --protocol directed --report reports
+	$(BIN)/python tools/readme_tables.py
 
 # The Blender add-on zip, built and validated by Blender's own extension tool.
 addon: install
