@@ -60,17 +60,6 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _column(v) + q[0] * t + cross(u, t)
 
 
-def quat_axis(q: np.ndarray, axis: int) -> np.ndarray:
-    """Unit quaternions (4, ...) applied to the unit vector along `axis` (0, 1, 2): that column
-    of their rotation matrix, (3, ...), in a third of quat_rotate's operations."""
-    w, x, y, z = q
-    if axis == 0:
-        return np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)])
-    if axis == 1:
-        return np.stack([2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)])
-    return np.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
-
-
 def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
     """so(3) exp map on rows: (3, ...) axis-angle -> (4, ...) unit quaternions, with the Taylor
     series of sin(t/2)/t near t = 0."""
@@ -83,12 +72,13 @@ def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
 
 
 def rotation_between_quat(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Shortest rotation taking one unit direction u (3,) to unit directions v (3, ...) as
-    unit quaternions (4, ...), w >= 0. Near-opposite directions go to
+    """Shortest rotation taking unit directions u, one (3,) or per joint (3, J, 1), to unit
+    directions v (3, ...) as unit quaternions (4, ...), w >= 0. Near-opposite directions go to
     rotations.rotation_between_quat_wxyz, which handles them."""
+    u = _column(u)
     dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
     q = np.concatenate([(1.0 + dot)[None], cross(u, v)])
     opposite = (1.0 + dot) < 1e-10
     if np.any(opposite):
-        q[:, opposite] = rotation_between_quat_wxyz(np.broadcast_to(u, (int(opposite.sum()), 3)), v[:, opposite].T).T
+        q[:, opposite] = rotation_between_quat_wxyz(np.broadcast_to(u, v.shape)[:, opposite].T, v[:, opposite].T).T
     return q / np.sqrt((q * q).sum(0))

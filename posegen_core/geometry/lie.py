@@ -16,7 +16,7 @@ import numpy as np
 
 from . import _rows as rows
 from . import rotations as rot
-from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, NUM_JOINTS, PARENTS, RAW_OFFSETS
+from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, LEVELS, NUM_JOINTS, PARENTS, RAW_OFFSETS
 
 
 def _check_joints(joints: np.ndarray, name: str = "joints") -> np.ndarray:
@@ -75,18 +75,20 @@ def _chain_joint_rows(root_translation: np.ndarray, lie: np.ndarray, bone_length
     lead = lie.shape[:-2]
     lengths = _length_rows(bone_lengths, lead)
     turn = rows.axis_angle_to_quat(rows.to_rows(lie))  # (4, 24, N)
-    joints = np.empty((3, NUM_JOINTS, turn.shape[-1]))
+    bones = np.empty((3, NUM_JOINTS, turn.shape[-1]))
+    # Each chain starts unturned at its first joint and a joint's rotation turns its own bone
+    # (from its parent): bone k is turned by the rotations of joints 1..k. The chains turn
+    # independently, so link k of every chain is one operation (few operations, each on many
+    # numbers: the Python between them holds the GIL that the conversion's threads share).
+    world = turn[:, CHAIN_LINKS[0][0]]
+    for k, (links, chains) in enumerate(CHAIN_LINKS):
+        if k:
+            world = rows.quat_multiply(world[:, chains], turn[:, links])
+        bones[:, links] = lengths[links] * rows.quat_rotate(world, RAW_OFFSETS[links].T[:, :, None])
+    joints = np.empty_like(bones)
     joints[:, 0] = np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3)).reshape(-1, 3).T
-    for chain in KINEMATIC_CHAINS:
-        # Each chain starts unturned at its first joint and a joint's rotation turns its own
-        # bone (from its parent): bone k is turned by the rotations of joints 1..k.
-        world = turn[:, chain[1]]
-        for k in range(1, len(chain)):
-            j = chain[k]
-            if k > 1:
-                world = rows.quat_multiply(world, turn[:, j])
-            axis = int(np.argmax(np.abs(RAW_OFFSETS[j])))  # the raw offsets are signed unit axes
-            joints[:, j] = joints[:, chain[k - 1]] + (lengths[j] * RAW_OFFSETS[j, axis]) * rows.quat_axis(world, axis)
+    for level in LEVELS[1:]:
+        joints[:, level] = joints[:, PARENTS[level]] + bones[:, level]
     return joints
 
 
@@ -132,29 +134,63 @@ def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndar
     local[0] = 1.0  # leaves keep the identity
     rig = np.empty((3, NUM_JOINTS, n))
     rig[:, 0] = joints[:, 0]
-    for j in range(NUM_JOINTS):  # parents come before their children
-        parent = PARENTS[j]
-        if j in BRANCH_FRAMES:
+    rest_length = np.linalg.norm(rest, axis=-1)
+    rest_direction = (rest / np.maximum(rest_length, 1e-12)[:, None]).T[:, :, None]  # (3, 24, 1)
+    for level, single, kids, above_leaf in RIG_LEVELS:
+        for j in level:
+            if j not in BRANCH_FRAMES:
+                continue
             left, right, up = BRANCH_FRAMES[j]
             offset = (joints[:, (left, right, up)] - joints[:, j, None]).transpose(1, 2, 0)
             now = _branch_frame(offset[0], offset[1], offset[2])
             world[:, j] = rot.matrix_to_quat_wxyz(now @ _branch_frame(rest[left], rest[right], rest[up]).T).T
+            parent = PARENTS[j]
             turn = world[:, j] if parent < 0 else rows.quat_multiply(rows.quat_conjugate(world[:, parent]), world[:, j])
             local[:, j] = np.where(turn[0] < 0, -turn, turn)
             for child in CHILDREN[j]:
                 rig[:, child] = rig[:, j] + rows.quat_rotate(world[:, j], rest[child])
-        elif CHILDREN[j]:  # leaves turn nothing (identity) and no bone hangs from them
-            kid = CHILDREN[j][0]
-            bone = joints[:, kid] - joints[:, j]
-            direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
-            seen = rows.quat_rotate(rows.quat_conjugate(world[:, parent]), direction)  # in the parent's frame
-            local[:, j] = rows.rotation_between_quat(rest[kid] / np.linalg.norm(rest[kid]), seen)
-            if CHILDREN[kid]:  # a leaf's own rotation is the identity: it needs no world rotation above it
-                world[:, j] = rows.quat_multiply(world[:, parent], local[:, j])
-            # The rotation takes the rest bone onto the joints' direction exactly, so the rig's
-            # FK places the child along it at the rest length.
-            rig[:, kid] = rig[:, j] + np.linalg.norm(rest[kid]) * direction
+        if not len(single):
+            continue
+        # The level's joints with one child, at once (leaves turn nothing: the identity).
+        bone = joints[:, kids] - joints[:, single]
+        direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
+        parent_world = world[:, PARENTS[single]]
+        seen = rows.quat_rotate(rows.quat_conjugate(parent_world), direction)  # in the parent's frame
+        turn = rows.rotation_between_quat(rest_direction[:, kids], seen)
+        local[:, single] = turn
+        keep = ~above_leaf  # a leaf's rotation is the identity: no world rotation is needed above it
+        world[:, single[keep]] = rows.quat_multiply(parent_world[:, keep], turn[:, keep])
+        # The rotation takes the rest bone onto the joints' direction exactly, so the rig's FK
+        # places the child along it at the rest length.
+        rig[:, kids] = rig[:, single] + rest_length[kids][:, None] * direction
     return local, rig
+
+
+def _rig_levels() -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], ...]:
+    """Per tree level: its joints, those with one child (not branching), their children, and
+    which of those children are leaves."""
+    out = []
+    for level in LEVELS:
+        single = np.array([j for j in level if j not in BRANCH_FRAMES and CHILDREN[j]], dtype=np.int64)
+        kids = np.array([CHILDREN[j][0] for j in single], dtype=np.int64)
+        out.append((level, single, kids, np.array([not CHILDREN[k] for k in kids], dtype=bool)))
+    return tuple(out)
+
+
+def _chain_links() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Per link k = 1, 2, ...: the joints at link k of the chains that have one, and where each
+    of those chains sits among the chains of link k - 1."""
+    out = []
+    previous = list(range(len(KINEMATIC_CHAINS)))
+    for k in range(1, max(len(c) for c in KINEMATIC_CHAINS)):
+        chains = [i for i, c in enumerate(KINEMATIC_CHAINS) if len(c) > k]
+        out.append((np.array([KINEMATIC_CHAINS[i][k] for i in chains]), np.array([previous.index(i) for i in chains])))
+        previous = chains
+    return tuple(out)
+
+
+RIG_LEVELS = _rig_levels()
+CHAIN_LINKS = _chain_links()
 
 
 def rest_offsets_from_joints(joints: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:

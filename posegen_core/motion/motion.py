@@ -22,6 +22,12 @@ def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarr
     return q, kinematics.rig_to_joints(root_translation, q, rest_offsets)
 
 
+# Motions converted per array pass in many_from_lie: bigger chunks mean fewer numpy calls, whose
+# Python (holding the GIL) is what keeps the conversion's threads from running side by side;
+# 256 x 60 frames is ~30 MB of temporaries.
+MAX_CHUNK = 256
+
+
 class MotionError(PoseGenError):
     """A Motion was built from arrays of the wrong shape or with bad values."""
 
@@ -143,26 +149,29 @@ class Motion:
     @classmethod
     def many_from_lie(
         cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float,
-        labels: Sequence[dict[str, Any]], chunk: int = 128,
+        labels: Sequence[dict[str, Any]], chunk: int | None = None,
     ) -> list[Motion]:
         """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
         labels per motion. The kinematics run on `chunk` motions at a time (lie.lie_to_rig:
-        element-wise operations on rows of all their frames, memory bounded), the chunks in
-        threads, one per core (numpy's array work runs outside the GIL), and each chunk's
-        Motions share its arrays (_sharing)."""
+        element-wise operations on rows of all their frames; default: the batch split evenly
+        over the cores, at most MAX_CHUNK motions, so memory stays bounded), the chunks in
+        threads, one per core (numpy's array work runs outside the GIL: 1.6x on two cores for
+        chunks of 250), and each chunk's Motions share its arrays (_sharing)."""
         root_translation, lie = np.asarray(root_translation), np.asarray(lie)
         if not (root_translation.shape[0] == lie.shape[0] == len(labels)):
             raise MotionError(f"many_from_lie: {root_translation.shape[0]} roots, {lie.shape[0]} Lie sequences and "
                               f"{len(labels)} label dicts; they must be one per motion")
         rest = np.asarray(rest_offsets, dtype=np.float64)
+        cores = os.cpu_count() or 1
+        size = max(1, min(MAX_CHUNK, -(-len(labels) // cores))) if chunk is None else chunk
 
         def convert(start: int) -> list[Motion]:
-            part = slice(start, start + chunk)
+            part = slice(start, start + size)
             joints, quats = lie_mod.lie_to_rig(root_translation[part], lie[part], rest)
             return cls._sharing(fps, joints, quats, rest, labels[part])
 
-        starts = range(0, len(labels), chunk)
-        workers = min(os.cpu_count() or 1, len(starts))
+        starts = range(0, len(labels), size)
+        workers = min(cores, len(starts))
         if workers < 2:
             return [m for start in starts for m in convert(start)]
         with ThreadPoolExecutor(workers) as pool:
