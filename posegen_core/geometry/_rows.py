@@ -24,8 +24,8 @@ def to_rows(a: np.ndarray) -> np.ndarray:
 
 def from_rows(rows: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
     """(C, J, N) -> (*lead, J, C), the inverse of to_rows: a new array that owns its data."""
-    out = np.empty((*lead, *rows.shape[1::-1]))
-    out.reshape(-1, *rows.shape[1::-1])[...] = rows.transpose(2, 1, 0)
+    out = np.stack([c.T for c in rows], -1)  # component by component: faster than one transposed copy
+    out.shape = (*lead, *rows.shape[1::-1])  # in place: no view of another array
     return out
 
 
@@ -53,22 +53,28 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.stack([q[0], -q[1], -q[2], -q[3]])
 
 
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Unit quaternions (4, ...) applied to vectors (3, ...) or one (3,) vector -> (3, ...)."""
+def quat_rotate(q: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """Unit quaternions (4, ...) applied to vectors (3, ...) or one (3,) vector -> (3, ...);
+    inverse: their inverse rotations (the conjugates'), without building the conjugates."""
     u = q[1:]
     t = 2.0 * cross(u, v)
-    return _column(v) + q[0] * t + cross(u, t)
+    return (_column(v) - q[0] * t if inverse else _column(v) + q[0] * t) + cross(u, t)
 
 
 def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
-    """so(3) exp map on rows: (3, ...) axis-angle -> (4, ...) unit quaternions, with the Taylor
-    series of sin(t/2)/t near t = 0."""
-    t2 = (aa * aa).sum(0)
-    small = t2 < 1e-8
-    t = np.sqrt(np.where(small, 1.0, t2))
+    """so(3) exp map on rows: (3, ...) axis-angle -> (4, ...) unit quaternions. Under an angle
+    of 1e-4, sin(t/2)/t is taken as 1/2 (its error there, t^2/48, is under 2e-10)."""
+    t2 = aa[0] * aa[0] + aa[1] * aa[1] + aa[2] * aa[2]
+    t = np.sqrt(t2)
     half = 0.5 * t
-    s = np.where(small, 0.5 - t2 / 48.0, np.sin(half) / t)
-    return np.concatenate([np.where(small, 1.0 - t2 / 8.0, np.cos(half))[None], s * aa])
+    out = np.empty((4, *t.shape))
+    np.cos(half, out=out[0])
+    scale = np.sin(half)
+    turned = t2 >= 1e-8
+    np.divide(scale, t, out=scale, where=turned)
+    scale[~turned] = 0.5
+    np.multiply(scale, aa, out=out[1:])
+    return out
 
 
 def rotation_between_quat(u: np.ndarray, v: np.ndarray) -> np.ndarray:

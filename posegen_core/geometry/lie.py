@@ -155,7 +155,7 @@ def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndar
         bone = joints[:, kids] - joints[:, single]
         direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
         parent_world = world[:, PARENTS[single]]
-        seen = rows.quat_rotate(rows.quat_conjugate(parent_world), direction)  # in the parent's frame
+        seen = rows.quat_rotate(parent_world, direction, inverse=True)  # in the parent's frame
         turn = rows.rotation_between_quat(rest_direction[:, kids], seen)
         local[:, single] = turn
         keep = ~above_leaf  # a leaf's rotation is the identity: no world rotation is needed above it
