@@ -71,7 +71,7 @@ def run() -> list[dict]:
     unsplit = best_of(lambda: gen._sample_part(cond, eps, eps_init))
     theirs = best_of(lambda: model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)))
     generic = time_in_subprocess("Prescott")
-    motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * N), repeats=1)
+    motions = best_of(lambda: gen.features_to_motions(gen.sample_features(cond, eps, eps_init), [{}] * N))
     feats = gen.sample_features(cond, eps, eps_init)
     stages = conversion_stages(gen, feats)
     one = best_of(lambda: gen.generate(gen.actions[0], n=1, frames=60), repeats=5)

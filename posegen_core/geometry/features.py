@@ -28,11 +28,12 @@ def features_to_lie(features: np.ndarray, start_xz: np.ndarray | None = None) ->
 
     The horizontal steps are summed from `start_xz` ((..., 2), default the origin).
     """
-    f = np.asarray(features, dtype=np.float64)
-    root = np.cumsum(f[..., :3], axis=-2)
+    f = np.asarray(features)  # float32 from the sampler: each part is cast once, where it is copied
+    root = np.cumsum(f[..., :3], axis=-2, dtype=np.float64)
     root[..., 1] = f[..., 1]
     if start_xz is not None:
         root[..., [0, 2]] += np.asarray(start_xz)[..., None, :]
-    lie = np.zeros(f.shape[:-1] + (NUM_JOINTS, 3))
+    lie = np.empty(f.shape[:-1] + (NUM_JOINTS, 3))
+    lie[..., 0, :] = 0.0
     lie[..., 1:, :] = f[..., 3:].reshape(f.shape[:-1] + (NUM_JOINTS - 1, 3))
     return root, lie

@@ -59,7 +59,17 @@ def lie_to_joints(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: n
     """
     lie = _check_joints(lie, "lie")
     lead = lie.shape[:-2]
-    return rows.from_rows(_chain_joint_rows(root_translation, lie, bone_lengths), lead)
+    bones = _chain_bone_rows(lie, bone_lengths)
+    joints = np.empty_like(bones)
+    joints[:, 0] = _root_rows(root_translation, lead)
+    for level in LEVELS[1:]:
+        joints[:, level] = joints[:, PARENTS[level]] + bones[:, level]
+    return rows.from_rows(joints, lead)
+
+
+def _root_rows(root_translation: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """(..., 3) -> (3, N)."""
+    return np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3)).reshape(-1, 3).T
 
 
 def _length_rows(bone_lengths: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
@@ -70,12 +80,13 @@ def _length_rows(bone_lengths: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(lengths, (*lead, NUM_JOINTS)).reshape(-1, NUM_JOINTS).T)
 
 
-def _chain_joint_rows(root_translation: np.ndarray, lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
-    """lie_to_joints on rows: root (..., 3), lie (..., 24, 3) -> joint rows (3, 24, N)."""
-    lead = lie.shape[:-2]
-    lengths = _length_rows(bone_lengths, lead)
+def _chain_bone_rows(lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
+    """The chains' bones on rows: lie (..., 24, 3) -> bone rows (3, 24, N), joint j's bone the
+    vector from its parent to it (the pelvis's: zero)."""
+    lengths = _length_rows(bone_lengths, lie.shape[:-2])
     turn = rows.axis_angle_to_quat(rows.to_rows(lie))  # (4, 24, N)
     bones = np.empty((3, NUM_JOINTS, turn.shape[-1]))
+    bones[:, 0] = 0.0
     # Each chain starts unturned at its first joint and a joint's rotation turns its own bone
     # (from its parent): bone k is turned by the rotations of joints 1..k. The chains turn
     # independently, so link k of every chain is one operation (few operations, each on many
@@ -85,11 +96,7 @@ def _chain_joint_rows(root_translation: np.ndarray, lie: np.ndarray, bone_length
         if k:
             world = rows.quat_multiply(world[:, chains], turn[:, links])
         bones[:, links] = lengths[links] * rows.quat_rotate(world, RAW_OFFSETS[links].T[:, :, None])
-    joints = np.empty_like(bones)
-    joints[:, 0] = np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3)).reshape(-1, 3).T
-    for level in LEVELS[1:]:
-        joints[:, level] = joints[:, PARENTS[level]] + bones[:, level]
-    return joints
+    return bones
 
 
 def _branch_frame(left: np.ndarray, right: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -108,40 +115,44 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     Returns root_translation (..., 3) and local_quat_wxyz (..., 24, 4).
     """
     joints = _check_joints(joints)
-    local, _ = _rig_rows(rows.to_rows(joints), np.asarray(rest_offsets, dtype=np.float64))
+    at = rows.to_rows(joints)
+    bones = at - at[:, PARENTS.clip(min=0)]
+    local, _ = _rig_rows(at[:, 0], bones, np.asarray(rest_offsets, dtype=np.float64))
     return joints[..., 0, :].copy(), rows.from_rows(local, joints.shape[:-2])
 
 
 def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Action2Motion's pose on the rig: the chains' joints (lie_to_joints with the rest bone
+    """Action2Motion's pose on the rig: the chains' bones (lie_to_joints with the rest bone
     lengths), their rig rotations (joints_to_rig) and the rig's own forward kinematics, in one
     pass on rows. root_translation (..., 3), lie (..., 24, 3), rest_offsets (24, 3)
     -> joints (..., 24, 3) (the rig's FK, so that rotations and joints agree), local_quat_wxyz
     (..., 24, 4)."""
     lie = _check_joints(lie, "lie")
     rest = np.asarray(rest_offsets, dtype=np.float64)
-    chain = _chain_joint_rows(root_translation, lie, np.linalg.norm(rest, axis=-1))
-    local, rig = _rig_rows(chain, rest)
-    return rows.from_rows(rig, lie.shape[:-2]), rows.from_rows(local, lie.shape[:-2])
+    lead = lie.shape[:-2]
+    bones = _chain_bone_rows(lie, np.linalg.norm(rest, axis=-1))
+    local, rig = _rig_rows(_root_rows(root_translation, lead), bones, rest)
+    return rows.from_rows(rig, lead), rows.from_rows(local, lead)
 
 
-def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """joints_to_rig on rows: joint rows (3, 24, N), rest offsets (24, 3) -> the rig's local
-    rotations (4, 24, N) and the joints of its forward kinematics (3, 24, N)."""
-    n = joints.shape[-1]
+def _rig_rows(root: np.ndarray, bones: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """joints_to_rig on rows: the root's rows (3, N) and each joint's bone from its parent
+    (3, 24, N), rest offsets (24, 3) -> the rig's local rotations (4, 24, N) and the joints of
+    its forward kinematics (3, 24, N)."""
+    n = bones.shape[-1]
     world = np.empty((4, NUM_JOINTS, n))
     local = np.zeros((4, NUM_JOINTS, n))
     local[0] = 1.0  # leaves keep the identity
     rig = np.empty((3, NUM_JOINTS, n))
-    rig[:, 0] = joints[:, 0]
+    rig[:, 0] = root
     rest_length = np.linalg.norm(rest, axis=-1)
     rest_direction = (rest / np.maximum(rest_length, 1e-12)[:, None]).T[:, :, None]  # (3, 24, 1)
     for level, single, kids, above_leaf in RIG_LEVELS:
         for j in level:
             if j not in BRANCH_FRAMES:
                 continue
-            left, right, up = BRANCH_FRAMES[j]
-            offset = (joints[:, (left, right, up)] - joints[:, j, None]).transpose(1, 2, 0)
+            left, right, up = BRANCH_FRAMES[j]  # children of j: their bones are their offsets from it
+            offset = bones[:, (left, right, up)].transpose(1, 2, 0)
             now = _branch_frame(offset[0], offset[1], offset[2])
             world[:, j] = rot.matrix_to_quat_wxyz(now @ _branch_frame(rest[left], rest[right], rest[up]).T).T
             parent = PARENTS[j]
@@ -152,7 +163,7 @@ def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndar
         if not len(single):
             continue
         # The level's joints with one child, at once (leaves turn nothing: the identity).
-        bone = joints[:, kids] - joints[:, single]
+        bone = bones[:, kids]
         direction = bone / np.maximum(np.sqrt((bone * bone).sum(0)), 1e-12)
         parent_world = world[:, PARENTS[single]]
         seen = rows.quat_rotate(parent_world, direction, inverse=True)  # in the parent's frame
@@ -160,7 +171,7 @@ def _rig_rows(joints: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndar
         local[:, single] = turn
         keep = ~above_leaf  # a leaf's rotation is the identity: no world rotation is needed above it
         world[:, single[keep]] = rows.quat_multiply(parent_world[:, keep], turn[:, keep])
-        # The rotation takes the rest bone onto the joints' direction exactly, so the rig's FK
+        # The rotation takes the rest bone onto the bone's direction exactly, so the rig's FK
         # places the child along it at the rest length.
         rig[:, kids] = rig[:, single] + rest_length[kids][:, None] * direction
     return local, rig
