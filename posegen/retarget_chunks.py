@@ -30,7 +30,6 @@ import numpy as np
 from posegen_core.geometry import lie as lie_mod
 from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS, JOINT_NAMES, NUM_JOINTS, PARENTS
 from posegen_core.motion import retarget as rt
-from posegen_core.motion.motion import _unit_rig
 
 J = {n: k for k, n in enumerate(JOINT_NAMES)}
 
@@ -414,8 +413,7 @@ class ChunkedMotion:
         """Pass 6: the rig, as Motion.from_joints fits it, chunk by chunk."""
         self.fit_error = 0.0
         for joints in self.retarget.joints():
-            root, quats = lie_mod.joints_to_rig(joints, self.rest_offsets)
-            quats, fitted = _unit_rig(quats, root, self.rest_offsets)
+            quats, fitted = lie_mod.fit_rig(joints, self.rest_offsets)
             self.fit_error = max(self.fit_error, float(np.linalg.norm(fitted - joints, axis=-1).max()))
             yield RigChunk(fitted[:, 0].copy(), quats, fitted)
         self.metadata["fit_error_m"] = self.fit_error

@@ -51,6 +51,10 @@ def test_joints_to_rig_inverts_rig_fk_for_any_rotations():
     joints = kinematics.rig_to_joints(root, q, DEFAULT_REST_OFFSETS)
     root2, q2 = lie.joints_to_rig(joints, DEFAULT_REST_OFFSETS)
     np.testing.assert_allclose(kinematics.rig_to_joints(root2, q2, DEFAULT_REST_OFFSETS), joints, atol=1e-9)
+    q3, fitted = lie.fit_rig(joints + [0.0, 0.0, 0.01] * (np.arange(NUM_JOINTS) == 7)[:, None], DEFAULT_REST_OFFSETS)
+    # fit_rig's joints are the rig's FK of its rotations, here off the input where one ankle moved
+    np.testing.assert_allclose(fitted, kinematics.rig_to_joints(root2, q3, DEFAULT_REST_OFFSETS), atol=1e-9)
+    assert np.abs(fitted - joints).max() > 1e-3
 
 
 def test_lie_is_batched_over_leading_dimensions():

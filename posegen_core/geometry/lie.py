@@ -115,10 +115,25 @@ def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndar
     Returns root_translation (..., 3) and local_quat_wxyz (..., 24, 4).
     """
     joints = _check_joints(joints)
+    local, _ = _rig_rows_of_joints(joints, rest_offsets)
+    return joints[..., 0, :].copy(), rows.from_rows(local, joints.shape[:-2])
+
+
+def fit_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """joints_to_rig together with the joints its rotations give on the rig (the rig's FK,
+    which the fit computes on the way): joints (..., 24, 3), rest_offsets (24, 3) ->
+    local_quat_wxyz (..., 24, 4), rig joints (..., 24, 3). They equal the input where its
+    bones keep the rest lengths and its branches move rigidly; elsewhere they show the fit's error."""
+    joints = _check_joints(joints)
+    local, rig = _rig_rows_of_joints(joints, rest_offsets)
+    return rows.from_rows(local, joints.shape[:-2]), rows.from_rows(rig, joints.shape[:-2])
+
+
+def _rig_rows_of_joints(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """_rig_rows of joint positions (..., 24, 3)."""
     at = rows.to_rows(joints)
     bones = at - at[:, PARENTS.clip(min=0)]
-    local, _ = _rig_rows(at[:, 0], bones, np.asarray(rest_offsets, dtype=np.float64))
-    return joints[..., 0, :].copy(), rows.from_rows(local, joints.shape[:-2])
+    return _rig_rows(at[:, 0], bones, np.asarray(rest_offsets, dtype=np.float64))
 
 
 def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,14 +14,6 @@ from ..geometry import kinematics
 from ..geometry import lie as lie_mod
 from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 
-
-def _unit_rig(local_quat_wxyz, root_translation, rest_offsets) -> tuple[np.ndarray, np.ndarray]:
-    """(..., T, 24, 4) rig rotations made unit, and the joints (..., T, 24, 3) of their FK."""
-    q = np.asarray(local_quat_wxyz, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return q, kinematics.rig_to_joints(root_translation, q, rest_offsets)
-
-
 # Motions converted per array pass in many_from_lie: bigger chunks mean fewer numpy calls, whose
 # Python (holding the GIL) is what keeps the conversion's threads from running side by side;
 # 256 x 60 frames is ~30 MB of temporaries.
@@ -121,10 +113,9 @@ class Motion:
         if not np.all(np.isfinite(joints)):
             raise MotionError("joints contain non-finite values")
         rest = lie_mod.rest_offsets_from_joints(joints) if rest_offsets is None else np.asarray(rest_offsets, dtype=np.float64)
-        root, quats = lie_mod.joints_to_rig(joints, rest)
-        quats, fitted = _unit_rig(quats, root, rest)
+        quats, fitted = lie_mod.fit_rig(joints, rest)
         metadata = {**labels.pop("metadata", {}), "fit_error_m": float(np.linalg.norm(fitted - joints, axis=-1).max())}
-        return cls(fps=fps, joints=fitted, root_translation=root, local_quat_wxyz=quats, rest_offsets=rest,
+        return cls(fps=fps, joints=fitted, root_translation=fitted[:, 0], local_quat_wxyz=quats, rest_offsets=rest,
                    metadata=metadata, **labels)
 
     @classmethod
@@ -132,7 +123,9 @@ class Motion:
         cls, root_translation: np.ndarray, local_quat_wxyz: np.ndarray, rest_offsets: np.ndarray, fps: float, **labels: Any
     ) -> Motion:
         """Build from (T, 3) root translation and (T, 24, 4) rig rotations; joints by rig FK."""
-        q, joints = _unit_rig(local_quat_wxyz, root_translation, rest_offsets)
+        q = np.asarray(local_quat_wxyz, dtype=np.float64)
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        joints = kinematics.rig_to_joints(root_translation, q, rest_offsets)
         return cls(fps=fps, joints=joints, root_translation=joints[:, 0], local_quat_wxyz=q, rest_offsets=rest_offsets, **labels)
 
     @classmethod
