@@ -161,3 +161,18 @@ def test_joints_to_rig_folds_a_bone_back_onto_its_parent():
     root, q = lie.joints_to_rig(joints, rest)
     np.testing.assert_allclose(kinematics.rig_to_joints(root, q, rest), joints, atol=1e-9)
     assert abs(q[1, elbow, 0]) < 1e-9  # w = cos(half a turn / 2)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_joints_to_rig_turns_a_branch_by_half_a_turn(axis):
+    """The pelvis's frame turned half a turn about each of its own axes (a body upside down
+    or facing backwards): the branch's two-step turn meets opposite directions at one step or
+    the other, and the rig still reproduces the joints."""
+    rest = DEFAULT_REST_OFFSETS
+    q = np.zeros((1, NUM_JOINTS, 4))
+    q[..., 0] = 1.0
+    q[0, 0] = [0.0, *np.eye(3)[axis]]  # at rest the pelvis's frame is the world's
+    joints = kinematics.rig_to_joints(np.zeros((1, 3)), q, rest)
+    root, q2 = lie.joints_to_rig(joints, rest)
+    np.testing.assert_allclose(kinematics.rig_to_joints(root, q2, rest), joints, atol=1e-9)
+    assert abs(abs(q2[0, 0, 1 + axis]) - 1.0) < 1e-9

@@ -108,6 +108,26 @@ def _branch_frame(left: np.ndarray, right: np.ndarray, up: np.ndarray) -> np.nda
     return np.stack([x, y, np.cross(x, y)], -1)
 
 
+def _branch_turn_rows(left: np.ndarray, right: np.ndarray, up: np.ndarray, rest_frame: np.ndarray) -> np.ndarray:
+    """The rotation taking a branch's rest frame (3, 3), columns x, y, z, onto the frame of its
+    children's offsets left, right, up (3, N) rows (_branch_frame's), as quaternion rows (4, N):
+    x onto x by the shortest turn, then about x until y meets y."""
+    x = left - right
+    x /= np.sqrt((x * x).sum(0))
+    y = up - (up * x).sum(0) * x
+    y /= np.sqrt((y * y).sum(0))
+    onto_x = rows.rotation_between_quat(rest_frame[:, 0], x)
+    y_turned = rows.quat_rotate(onto_x, rest_frame[:, 1])  # perpendicular to x, as y is
+    # y_turned and y both lie across x, so the shortest turn between them is about x; where
+    # they are opposite that turn is the half turn about x itself.
+    about_x = np.concatenate([(1.0 + (y_turned * y).sum(0))[None], rows.cross(y_turned, y)])
+    opposite = about_x[0] < 1e-10
+    about_x[0, opposite] = 0.0
+    about_x[1:, opposite] = x[:, opposite]
+    about_x /= np.sqrt((about_x * about_x).sum(0))
+    return rows.quat_multiply(about_x, onto_x)
+
+
 def joints_to_rig(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Joint positions -> parent-relative rotations of a rig with the given rest offsets.
 
@@ -167,9 +187,8 @@ def _rig_rows(root: np.ndarray, bones: np.ndarray, rest: np.ndarray) -> tuple[np
             if j not in BRANCH_FRAMES:
                 continue
             left, right, up = BRANCH_FRAMES[j]  # children of j: their bones are their offsets from it
-            offset = bones[:, (left, right, up)].transpose(1, 2, 0)
-            now = _branch_frame(offset[0], offset[1], offset[2])
-            world[:, j] = rot.matrix_to_quat_wxyz(now @ _branch_frame(rest[left], rest[right], rest[up]).T).T
+            world[:, j] = _branch_turn_rows(bones[:, left], bones[:, right], bones[:, up],
+                                            _branch_frame(rest[left], rest[right], rest[up]))
             parent = PARENTS[j]
             turn = world[:, j] if parent < 0 else rows.quat_multiply(rows.quat_conjugate(world[:, parent]), world[:, j])
             local[:, j] = np.where(turn[0] < 0, -turn, turn)
