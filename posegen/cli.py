@@ -140,7 +140,8 @@ def _cmd_data_stats(args) -> int:
 def _cmd_train(args) -> int:
     from posegen.train.trainer import TrainConfig, train
 
-    cfg = TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, iterations=args.iterations,
+    cfg = TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
+                      lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
@@ -381,6 +382,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gcn and full: add a linear path from the decoder state to the root step and the first bone of "
                         "each kinematic chain (the body's heading), beside the GCN's per-joint outputs (the paper's head "
                         "has none; docs/EXPERIMENTS.md, \"Why the GCN decoder loses turns\")")
+    t.add_argument("--take-latent", type=int, default=0, metavar="K",
+                   help="add a take latent of K numbers: one draw per sequence that the decoder reads at every "
+                        "step (what makes one take differ from another: a bow's depth, a wave's width), encoded "
+                        "from the whole window, standard normal prior, KL weighted by --lambda-take. With "
+                        "--init-from a model without one, it starts making that model's motions")
+    t.add_argument("--lambda-take", type=float, default=1e-3, help="weight of the take latent's KL")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -19,18 +19,21 @@ ACTIONS = ["walk", "run", "wave"]
 STYLES = ["normal", "elderly"]
 
 
-def random_model(variant: str, seed: int = 0) -> MotionVAE:
+def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     mean = rng.normal(scale=0.1, size=FEATURE_DIM)
     std = rng.uniform(0.5, 1.5, size=FEATURE_DIM)
     active = np.ones(FEATURE_DIM, bool)
     active[[3, 6, 10, 36, 37, 38, 39, 42]] = False  # the twists dataset-2 never sets
-    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES)), mean, std, active)
+    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES), dim_take=dim_take),
+                      mean, std, active)
     with torch.no_grad():  # LayerNorms start as the identity affine; make theirs count in the parity test
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
             norm.weight.uniform_(0.5, 1.5)
             norm.bias.normal_(0.0, 0.2)
+        if dim_take:  # the take latent's decoder weights start at zero; make them count too
+            model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)
     return model.eval()
 
 
@@ -42,9 +45,9 @@ def export(model: MotionVAE, folder) -> str:
     return write_model(str(folder), model_state_to_arrays(model, DEFAULT_REST_OFFSETS), card)
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_numpy_sampler_matches_torch(variant, tmp_path):
-    model = random_model(variant)
+@pytest.mark.parametrize("variant, dim_take", [(v, 0) for v in VARIANTS] + [("ipg", 4), ("a2m", 3)])
+def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
+    model = random_model(variant, dim_take=dim_take)
     gen = Generator.load(export(model, tmp_path))
     labels = np.zeros((4, len(ACTIONS) + len(STYLES)), np.float32)
     labels[np.arange(4), [0, 1, 2, 0]] = 1
@@ -54,6 +57,11 @@ def test_numpy_sampler_matches_torch(variant, tmp_path):
     ours = gen.sample_features(cond, eps, eps_init)
     theirs = model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)).numpy()
     assert np.abs(ours - theirs).max() < 1e-5
+    assert eps_init.shape == (4, model.cfg.dim_z + dim_take)
+    if dim_take:  # the take latent's draw changes the motion
+        other = eps_init.copy()
+        other[:, -dim_take:] *= -1
+        assert np.abs(gen.sample_features(cond, eps, other) - ours).max() > 1e-3
     # The features the model does not predict stay at the data's mean in every frame.
     fixed = ~model.feature_active.numpy()
     np.testing.assert_array_equal(gen.fixed_features, np.flatnonzero(fixed))

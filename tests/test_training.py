@@ -403,3 +403,51 @@ def test_rollout_is_the_sampler_with_gradients_into_the_decoder_not_the_prior():
     decoder = [p.grad for n, p in model.named_parameters() if n.startswith(("dec_", "pose_head"))]
     assert all(g is None for g in prior) and prior
     assert all(g is not None and g.abs().sum() > 0 for g in decoder)
+
+
+def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_the_whole_window():
+    import dataclasses
+
+    from posegen.train.model import ModelConfig, MotionVAE, make_condition, widen_state
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    narrow = MotionVAE(cfg, np.zeros(72), np.ones(72)).eval()
+    wide = MotionVAE(dataclasses.replace(cfg, dim_take=4), np.zeros(72), np.ones(72)).eval()
+    wide.load_state_dict(widen_state(narrow.state_dict(), wide))
+    cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
+    eps, eps_init = torch.randn(2, 8, cfg.dim_z), torch.randn(2, cfg.dim_z + 4)
+    torch.testing.assert_close(wide.sample(cond, eps, eps_init), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
+    feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
+    pred, kl, kl_f, kl_take, take = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
+    torch.testing.assert_close(pred, narrow(feats, cond, eps, own)[0])
+    assert take.shape == (2, 4) and kl_take > 0
+    # The take is encoded from the window's last posterior state, so the last frame changes it;
+    # the decoder then reads it at every step (its gradient reaches the take encoder).
+    later = feats.clone()
+    later[:, -1] += 1.0
+    assert not torch.allclose(wide(later, cond, eps, own)[4], wide(feats, cond, eps, own)[4])
+    with torch.no_grad():
+        wide.dec_embed.weight[:, -4:].normal_()
+    pred, *_ = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
+    pred.pow(2).sum().backward()
+    assert wide.take_head.mu.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.slow
+def test_init_from_a_model_without_a_take_latent_adds_one(tmp_path, sample_dir, env):
+    import json
+
+    from posegen_core.sampler.generator import Generator
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    subprocess.run(train_cmd(sample_dir, first, iterations=2) + ["--monitor-every", "0"], env=env, check=True,
+                   capture_output=True)
+    cmd = train_cmd(sample_dir, second, iterations=4) + ["--init-from", str(first / "checkpoint.pt"), "--take-latent", "3"]
+    subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    card = json.loads((second / "model" / "card.json").read_text())
+    assert card["model"]["dim_take"] == 3 and card["training"]["settings"]["take_latent"] == 3
+    gen = Generator.load(second / "model")
+    assert gen.dim_take == 3 and gen.noise(2, 10, seed=0)[0].shape == (2, gen.dim_z + 3)
+    (motion,) = gen.generate(gen.actions[0], frames=10)
+    assert np.isfinite(motion.joints).all()

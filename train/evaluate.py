@@ -35,14 +35,14 @@ def torch_generator(gen: Generator) -> MotionVAE:
     """The numpy Generator's weights in the torch model, for fast batched sampling."""
     cfg = ModelConfig(variant=gen.variant, num_actions=len(gen.actions), num_styles=len(gen.styles), dim_z=gen.dim_z,
                       hidden=gen.hidden, decoder_layers=gen.decoder_layers,
-                      **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers", "gcn_global")
+                      **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers", "gcn_global", "dim_take")
                          if k in gen.card["model"]})
     active = np.ones(len(gen.feature_mean), bool)
     active[gen.fixed_features] = False
     model = MotionVAE(cfg, gen.feature_mean, gen.feature_std, active)
     state = {k: torch.from_numpy(v) for k, v in gen.w.arrays.items() if k not in ("rest_offsets", "feature_active")}
     missing, unexpected = model.load_state_dict(state, strict=False)
-    if unexpected or any(not k.startswith(("post_", "init_encoder", "feature_active")) for k in missing):
+    if unexpected or any(not k.startswith(("post_", "init_encoder", "take_head", "feature_active")) for k in missing):
         raise ModelFileError(f"{gen.path}: weights do not fit the {gen.variant} model (missing {missing[:3]}, extra {unexpected[:3]})")
     return model.eval()
 

@@ -109,7 +109,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     card = {
         "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",
         "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")}
-                 | ({"gcn_global": True} if mcfg.get("gcn_global") else {}),
+                 | ({"gcn_global": True} if mcfg.get("gcn_global") else {})
+                 | ({"dim_take": mcfg["dim_take"]} if mcfg.get("dim_take") else {}),
         "actions": windows.actions,
         "styles": windows.styles if tcfg["use_styles"] else [],
         "fps": windows.fps,

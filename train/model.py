@@ -47,12 +47,16 @@ class ModelConfig:
     gcn_layers: int = 3
     gcn_global: bool = False  # GCN head: also a linear path from the decoder state to the root and the
                               # first bone of each kinematic chain (the body's heading); see PoseHead
+    dim_take: int = 0         # > 0: a take latent of this size, one draw per sequence read by the decoder
+                              # at every step (what makes one take differ from another); see MotionVAE
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise PoseGenError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         if self.gcn_global and not self.uses_gcn:
             raise PoseGenError(f"gcn_global is a path of the GCN decoder head; the {self.variant} variant has none")
+        if self.dim_take < 0:
+            raise PoseGenError(f"dim_take must be 0 (no take latent) or more, got {self.dim_take}")
 
     @property
     def uses_ipg(self) -> bool:
@@ -61,6 +65,11 @@ class ModelConfig:
     @property
     def uses_gcn(self) -> bool:
         return self.variant in ("gcn", "full")
+
+    @property
+    def sequence_noise_dim(self) -> int:
+        """Size of the per-sequence draws (sample's eps_init): the IPG's Z and the take latent's K."""
+        return self.dim_z + self.dim_take
 
     @property
     def cond_dim(self) -> int:
@@ -173,7 +182,15 @@ class PoseHead(nn.Module):
 
 
 class MotionVAE(nn.Module):
-    """Prior E_pr, posterior E_po, decoder D; with IPG also E_f and D_f."""
+    """Prior E_pr, posterior E_po, decoder D; with IPG also E_f and D_f.
+
+    With cfg.dim_take > 0 the decoder also reads a take latent at every step: one draw per
+    sequence, encoded from the posterior GRU's last state (it has seen the whole window), with a
+    standard normal prior. Action2Motion's per-frame latent holds each frame's detail given the
+    history, and the history carries the rest, so no draw decides how deep a bow goes or how wide
+    a wave swings, and the samples of an action average over its takes (a bow 16 degrees deep
+    against the data's 38-64). Its decoder weights start at zero: a model widened from one
+    without the latent makes the same motions (widen_state)."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
                  feature_active: np.ndarray | None = None):
@@ -193,7 +210,11 @@ class MotionVAE(nn.Module):
         self.post_embed = nn.Linear(p + c, h)
         self.post_gru = nn.GRU(h, h, batch_first=True)
         self.post_head = GaussianHead(h, z)
-        self.dec_embed = nn.Linear(p + c + z, h)
+        self.dec_embed = nn.Linear(p + c + z + cfg.dim_take, h)
+        if cfg.dim_take:
+            self.take_head = GaussianHead(h, cfg.dim_take)
+            with torch.no_grad():
+                self.dec_embed.weight[:, p + c + z:] = 0.0
         self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
         self.pose_head = PoseHead(cfg)
         if cfg.uses_ipg:
@@ -230,20 +251,28 @@ class MotionVAE(nn.Module):
         z_f = mu + torch.exp(0.5 * logvar) * eps
         return mu, logvar, z_f, self.init_decoder(z_f)
 
-    def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False):
+    def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False, eps_take=None):
         """Training pass.
 
         features (B, T, 72) ground truth, cond (B, T, C), eps (B, T, Z) standard normal,
         own_output_mask (B, T) bool: feed the model's own previous output at step t
-        (detached from the graph if detach_feedback).
-        Returns predicted features (B, T, 72), the prior KL summed over frames and the IPG's
-        KL L_f (scalars, / B; L_f is 0 without the IPG).
+        (detached from the graph if detach_feedback); eps_take (B, K) standard normal for the
+        take latent (cfg.dim_take = K > 0; None: its posterior mean).
+        Returns predicted features (B, T, 72), the prior KL summed over frames, the IPG's KL L_f,
+        the take latent's KL (scalars, / B; 0 without the part) and the take latent drawn from its
+        posterior (B, K), for rollouts of the same windows (None without one).
         """
         bsz, frames, _ = features.shape
         xn = self.normalize(features)
         post_h, _ = self.post_gru(self.post_embed(torch.cat([xn, cond], dim=2)))
         mu_q, logvar_q = self.post_head(post_h)
         z = mu_q + torch.exp(0.5 * logvar_q) * eps
+        take, kl_take = None, features.new_zeros(())
+        if self.cfg.dim_take:
+            mu_t, logvar_t = self.take_head(post_h[:, -1])
+            take = mu_t if eps_take is None else mu_t + torch.exp(0.5 * logvar_t) * eps_take
+            kl_take = (-0.5 * (1 + logvar_t - mu_t.pow(2) - logvar_t.exp())).sum() / bsz
+            z = torch.cat([z, take[:, None].expand(-1, frames, -1)], dim=2)
         wp_pose, wp_rest, bp = self.split_embed(self.prior_embed)
         wd_pose, wd_rest, bd = self.split_embed(self.dec_embed)
         # Per-frame views by unbind: indexing [:, t] would build a full-size zero gradient
@@ -258,7 +287,7 @@ class MotionVAE(nn.Module):
         if self.cfg.uses_ipg:
             mu_f, logvar_f, z_f, prev = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
             kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
-            dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f], dim=1), self.dec_embed.weight.t())
+            dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f, z[:, 0, self.cfg.dim_z:]], dim=1), self.dec_embed.weight.t())
             out, states = self.decoder_step(dec_in, states)
             outputs.append(out)
             prev = self.feedback(out, xn[:, 0], own_output_mask[:, :1], detach_feedback)
@@ -275,38 +304,60 @@ class MotionVAE(nn.Module):
             prev = self.feedback(out, xn[:, t], own_output_mask[:, t:t + 1], detach_feedback)
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
         kl = gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
-        return torch.stack(outputs, 1), kl, kl_f
+        return torch.stack(outputs, 1), kl, kl_f, kl_take, take
 
     @torch.no_grad()
     def sample(self, cond, eps, eps_init=None):
-        """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z) for the IPG.
+        """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z + K): the
+        per-sequence draws, the IPG's (first Z) and the take latent's (last K).
         Returns features (B, T, 72)."""
         return self.rollout(cond, eps, eps_init)
 
-    def rollout(self, cond, eps, eps_init=None):
+    def rollout(self, cond, eps, eps_init=None, take=None):
         """Free running as at generation (each step fed the last output, z from the prior), with
-        gradients through the decoder: cond (B, T, C), eps (B, T, Z), eps_init (B, Z) for the IPG.
+        gradients through the decoder: cond (B, T, C), eps (B, T, Z), eps_init (B, Z + K) as for
+        sample; take (B, K): the take latent to use in place of eps_init's draw from its prior
+        (a training window's posterior draw, so that the rollout is held to that window).
         The prior is run without gradients, so that a loss on the rollout teaches the
         decoder what to make of the prior's noise and cannot buy calm by shrinking the noise.
         Returns features (B, T, 72)."""
         bsz, frames, _ = cond.shape
+        dim_z = self.cfg.dim_z
+        if self.cfg.dim_take and take is None:
+            take = eps_init[:, dim_z:] if eps_init is not None else cond.new_zeros(bsz, self.cfg.dim_take)
+        extra = [take] if self.cfg.dim_take else []
         prev = cond.new_zeros(bsz, FEATURE_DIM)
         h_prior = cond.new_zeros(bsz, self.cfg.hidden)
         states = [cond.new_zeros(bsz, self.cfg.hidden) for _ in self.dec_grus]
         outputs = []
         for t in range(frames):
             if t == 0 and self.cfg.uses_ipg:
-                z = eps_init
+                z = eps_init[:, :dim_z]
                 prev = self.init_decoder(z)
             else:
                 with torch.no_grad():
                     h_prior = self.prior_gru(self.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
                     mu, logvar = self.prior_head(h_prior)
                 z = mu + torch.exp(0.5 * logvar) * eps[:, t]
-            out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z], 1)), states)
+            out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z, *extra], 1)), states)
             outputs.append(out)
             prev = self.normalize(out)
         return torch.stack(outputs, 1)
+
+
+def widen_state(state: dict, model: MotionVAE) -> dict:
+    """A state dict of a model without a take latent, widened for `model` (the same model with
+    cfg.dim_take > 0): the decoder's take inputs at zero, so that it makes the same motions, and
+    the take encoder as `model` initialised it."""
+    own = model.state_dict()
+    dim_take = model.cfg.dim_take
+    wide = dict(state)
+    weight = state["dec_embed.weight"]
+    if weight.shape[1] + dim_take != own["dec_embed.weight"].shape[1]:
+        raise PoseGenError(f"cannot widen a decoder input of {weight.shape[1]} for a take latent of {dim_take}")
+    wide["dec_embed.weight"] = torch.cat([weight, weight.new_zeros(weight.shape[0], dim_take)], dim=1)
+    wide.update({k: v for k, v in own.items() if k.startswith("take_head.")})
+    return wide
 
 
 def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
@@ -383,7 +434,7 @@ def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_length
         a = torch.from_numpy(labels[s:s + batch])
         cond = make_condition(a, torch.full_like(a, -1), frames, model.cfg)
         eps = torch.randn(len(a), frames, model.cfg.dim_z, generator=g)
-        eps_init = torch.randn(len(a), model.cfg.dim_z, generator=g)
+        eps_init = torch.randn(len(a), model.cfg.sequence_noise_dim, generator=g)
         feats = model.sample(cond, eps, eps_init)
         out.append(features_to_joints(feats, torch.from_numpy(bone_lengths).float().expand(len(a), -1)).numpy())
     return np.concatenate(out)

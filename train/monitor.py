@@ -148,7 +148,7 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
     labels = torch.tensor([actions.index(a) for a in monitored for _ in range(SAMPLES)], dtype=torch.long)
     cond = make_condition(labels, torch.full_like(labels, -1), frames, cfg)
     eps = torch.randn(len(labels), frames, cfg.dim_z, generator=g)
-    eps_init = torch.randn(len(labels), cfg.dim_z, generator=g)
+    eps_init = torch.randn(len(labels), cfg.sequence_noise_dim, generator=g)
     first_cell = model.dec_grus[0]
     assert isinstance(first_cell, torch.nn.GRUCell)
     probe = _SaturationProbe(first_cell)

@@ -24,7 +24,7 @@ from posegen_core.errors import PoseGenError
 
 from . import data as data_mod
 from . import monitor
-from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition
+from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition, widen_state
 
 # Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
 KILL_AFTER_CHECKPOINT = "POSEGEN_KILL_AFTER_CHECKPOINT"
@@ -40,6 +40,8 @@ class TrainConfig:
     variant: str = "full"
     gcn_global: bool = False       # gcn/full: the decoder head's global path to the root and the chains' first
                                    # bones (the body's heading; ModelConfig.gcn_global)
+    take_latent: int = 0           # > 0: the decoder also reads a take latent of this size (ModelConfig.dim_take)
+    lambda_take: float = 1e-3      # weight of the take latent's KL
     iterations: int = 3000
     batch_size: int = 128
     lr: float = 1e-3               # Action2Motion: 2e-4 over 50k iterations; we train ~15x shorter
@@ -155,7 +157,8 @@ def window_weights(windows: data_mod.WindowSet, train_idx: np.ndarray, balance: 
 
 
 def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainConfig, mcfg: ModelConfig, iteration: int):
-    """Tensors of one training batch: features, cond, target joints, bone lengths, eps, mask."""
+    """Tensors of one training batch: features, cond, target joints, bone lengths, eps, mask and
+    the take latent's noise (B, K; K = 0 without one, drawn last so that the others stay as they were)."""
     rng, g = batch_generators(cfg.seed, iteration)
     if cfg.balance:
         idx = rng.choice(train_idx, size=cfg.batch_size, p=window_weights(windows, train_idx, cfg.balance))
@@ -174,7 +177,9 @@ def draw_batch(windows: data_mod.WindowSet, train_idx: np.ndarray, cfg: TrainCon
         own = (torch.rand(cfg.batch_size, 1, generator=g) < cfg.tf_ratio).expand(-1, frames)
     else:
         own = torch.rand(cfg.batch_size, frames, generator=g) < cfg.tf_ratio
-    return feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own
+    eps_take = torch.randn(cfg.batch_size, mcfg.dim_take, generator=g)
+    return (feats, cond, torch.from_numpy(windows.joints[idx]), torch.from_numpy(windows.bone_lengths[idx]), eps, own,
+            eps_take)
 
 
 # The ankles and feet; a target foot moving less than PLANTED_STEP_M in a frame stands.
@@ -187,14 +192,18 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps, with
     lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap) and
-    with lambda_heading the body's turn against the data's (heading_gap); 0 for those left off."""
-    feats, cond, target, lengths, eps, own = batch
-    pred, kl, kl_f = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback)
+    with lambda_heading the body's turn against the data's (heading_gap); 0 for those left off.
+    kl includes the take latent's KL, weighted by lambda_take. batch: draw_batch's (a batch
+    without the take latent's noise, for a model without one, may leave it off)."""
+    feats, cond, target, lengths, eps, own = batch[:6]
+    eps_take = batch[6] if len(batch) > 6 else None
+    pred, kl_frames, kl_f, kl_take, take = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback, eps_take=eps_take)
+    kl = kl_frames + kl_take
     joints = features_to_joints(pred, lengths)
     frames = feats.shape[1]
     mse = (joints - target).pow(2).mean() * frames  # summed over frames, as Action2Motion
     mse_vel = (joints.diff(dim=1) - target.diff(dim=1)).pow(2).mean() * (frames - 1)
-    total = mse + cfg.lambda_kld * kl + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel
+    total = mse + cfg.lambda_kld * kl_frames + cfg.lambda_take * kl_take + cfg.lambda_f * kl_f + cfg.lambda_vel * mse_vel
     if cfg.lambda_contact:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
@@ -206,7 +215,10 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
         noise = eps.flip(0)[:n]
-        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0]), lengths[:n])
+        # With a take latent, each rollout reads its window's posterior draw, so that it is held
+        # to that take's motion levels and turn (generation draws the latent from its prior).
+        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0], None if take is None else take[:n]),
+                                    lengths[:n])
         free = free_running_gap(rolled, target[:n], split=cfg.free_split)
         if cfg.lambda_heading:
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
@@ -323,7 +335,8 @@ def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, 
 
 def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVAE, ModelConfig]:
     mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
-                       num_styles=len(windows.styles) if cfg.use_styles else 0, gcn_global=cfg.gcn_global)
+                       num_styles=len(windows.styles) if cfg.use_styles else 0, gcn_global=cfg.gcn_global,
+                       dim_take=cfg.take_latent)
     torch.manual_seed(cfg.seed)
     active = data_mod.active_features(windows.features[windows.subset("train")])
     return MotionVAE(mcfg, windows.feature_mean, windows.feature_std, active), mcfg
@@ -383,7 +396,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if rank == 0:
             log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
     if state is not None:
-        model.load_state_dict(state["model"])
+        model.load_state_dict(widen_state(state["model"], model) if state.get("widen") else state["model"])
         if "optimizer" in state:
             optimizer.load_state_dict(state["optimizer"])
     # The average starts from the weights the run starts from; a resumed run takes its saved one.
@@ -497,7 +510,12 @@ def _load_init(path: str, mcfg: ModelConfig) -> dict:
         run = load_checkpoint(run_checkpoint, "checkpoint (--init-from)")
         state = {**{k: run[k] for k in ("model_config", "train_config", "lineage") if k in run},
                  "model": state["model"], "iteration": state["iteration"]}
-    if {**dataclasses.asdict(ModelConfig()), **state["model_config"]} != dataclasses.asdict(mcfg):  # fields added since: defaults
+    saved = {**dataclasses.asdict(ModelConfig()), **state["model_config"]}  # fields added since: defaults
+    if saved["dim_take"] == 0 and mcfg.dim_take > 0:
+        # A take latent added to a model without one (widen_state): new weights, so fresh Adam moments.
+        saved["dim_take"] = mcfg.dim_take
+        state = {k: v for k, v in state.items() if k != "optimizer"} | {"widen": True}
+    if saved != dataclasses.asdict(mcfg):
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
 

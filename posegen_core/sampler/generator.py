@@ -72,6 +72,9 @@ def check_card(card: dict, path: str) -> None:
     for key in needed:
         if not positive_int(model.get(key)):
             raise bad(f"model.{key}", "a positive integer")
+    dim_take = model.get("dim_take", 0)
+    if not (isinstance(dim_take, int) and not isinstance(dim_take, bool) and dim_take >= 0):
+        raise bad("model.dim_take", "an integer >= 0 (the take latent's size; 0 or absent: none)")
     if not isinstance(model.get("gcn_global", False), bool) or (model.get("gcn_global") and model["variant"] not in ("gcn", "full")):
         raise bad("model.gcn_global", "true or false (true only for the gcn and full variants)")
     for key in ("actions", "styles"):
@@ -109,6 +112,9 @@ class Generator:
         self.gcn_layers: int = int(cfg.get("gcn_layers", 0))
         # Models exported before 2026-12-18 have no global path (nor the card field).
         self.gcn_global: bool = bool(cfg.get("gcn_global", False))
+        # The take latent (one draw per sequence, read by the decoder at every step); models
+        # exported before 2026-12-19 have none.
+        self.dim_take: int = int(cfg.get("dim_take", 0))
         self.actions: tuple[str, ...] = tuple(card["actions"])
         self.styles: tuple[str, ...] = tuple(card["styles"])
         self.fps: float = float(card["fps"])
@@ -179,7 +185,7 @@ class Generator:
 
         want = {"feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
                 **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
-                **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z, h)}
+                **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
         for i in range(self.decoder_layers):
             want.update(gru(f"dec_grus.{i}", h))
         if "feature_active" in self.w.arrays:
@@ -299,8 +305,9 @@ class Generator:
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None,
                         first_pose: np.ndarray | None = None) -> np.ndarray:
-        """cond (B, T, C), eps (B, T, Z), eps_init (B, Z) -> features (B, T, 72), float32.
-        eps_init None: the initial pose generator starts from its latent's mean (zeros).
+        """cond (B, T, C), eps (B, T, Z), eps_init (B, Z + K) -> features (B, T, 72), float32.
+        eps_init: the per-sequence draws, the initial pose generator's (first Z) and the take
+        latent's (last K, when the model has one); None: both latents' means (zeros).
         first_pose (B, 72) or (72,): features of a given pose that the motion starts from: its
         first frame, in place of the one the model makes from the initial pose generator's pose
         (or, for a2m, from its "no pose" start).
@@ -327,11 +334,15 @@ class Generator:
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
         prior, dec = self._prior_gates, self._dec_gates
-        z_gates = dec["rest"]
-        assert z_gates is not None  # the decoder reads the latent: its embedding has a rest part
+        rest_gates = dec["rest"]
+        assert rest_gates is not None  # the decoder reads the latent: its embedding has a rest part
+        z_gates = rest_gates[:self.dim_z]
         by_frame = np.ascontiguousarray(cond.transpose(1, 0, 2))  # (T, B, C): each frame's rows contiguous
         prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
         dec_cond = by_frame @ dec["cond"] + dec["bias"]
+        if self.dim_take:  # the take latent is the same in every frame: its gates are added once
+            take = np.zeros((bsz, self.dim_take), np.float32) if eps_init is None else eps_init[:, self.dim_z:]
+            dec_cond += take.astype(np.float32) @ rest_gates[self.dim_z:]
         gates = prior_cond.shape[2]
         head, head_b = self._prior_head
         # prev is the previous output in raw feature units; the "no pose" start of a2m is the
@@ -356,7 +367,7 @@ class Generator:
         for t in range(frames):
             from_ipg = t == 0 and self.uses_ipg
             if from_ipg:
-                z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init.astype(np.float32)
+                z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init[:, :self.dim_z].astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
                 prev = prev_norm * self.feature_std + self.feature_mean
             from_pose = prev @ self._pose_gates
@@ -375,14 +386,14 @@ class Generator:
         return out
 
     def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """The standard normal draws of `seed` (an integer >= 0): eps_init (n, Z), eps (n, T, Z)."""
+        """The standard normal draws of `seed` (an integer >= 0): eps_init (n, Z + K), eps (n, T, Z)."""
         if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
             raise GenerationError(f"seed must be an integer >= 0, got {seed!r}")
         if n * frames > MAX_TOTAL_FRAMES:
             raise GenerationError(f"{n} sequences x {frames} frames is more than {MAX_TOTAL_FRAMES:,} frames in one call; "
                                   "generate fewer or shorter sequences per call")
         rng = np.random.default_rng(seed)
-        eps_init = rng.standard_normal((n, self.dim_z)).astype(np.float32)
+        eps_init = rng.standard_normal((n, self.dim_z + self.dim_take)).astype(np.float32)
         return eps_init, rng.standard_normal((n, frames, self.dim_z)).astype(np.float32)
 
     def features_to_motions(self, features: np.ndarray, labels: Sequence[dict]) -> list[Motion]:
