@@ -147,7 +147,7 @@ def _cmd_train(args) -> int:
                       checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
-                      lambda_heading=args.lambda_heading, free_split=args.free_split,
+                      lambda_heading=args.lambda_heading, lambda_rollout=args.lambda_rollout, free_split=args.free_split,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -388,6 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "from the whole window, standard normal prior, KL weighted by --lambda-take. With "
                         "--init-from a model without one, it starts making that model's motions")
     t.add_argument("--lambda-take", type=float, default=1e-3, help="weight of the take latent's KL")
+    t.add_argument("--lambda-rollout", type=float, default=0.0,
+                   help="weight of the free-running rollouts' joints against their windows' frame by frame (as "
+                        "the MSE, summed over frames); the rollouts then start from their window's first frame and "
+                        "read its take latent, which so has to carry what the window does next")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -417,18 +417,18 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     wide.load_state_dict(widen_state(narrow.state_dict(), wide))
     cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
     eps, eps_init = torch.randn(2, 8, cfg.dim_z), torch.randn(2, cfg.dim_z + 4)
-    torch.testing.assert_close(wide.sample(cond, eps, eps_init), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
+    at_mean = eps_init.clone()
+    at_mean[:, cfg.dim_z:] = 0.0
+    torch.testing.assert_close(wide.sample(cond, eps, at_mean), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
+    assert not torch.allclose(wide.sample(cond, eps, eps_init), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
     feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
     pred, kl, kl_f, kl_take, take = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
-    torch.testing.assert_close(pred, narrow(feats, cond, eps, own)[0])
     assert take.shape == (2, 4) and kl_take > 0
     # The take is encoded from the window's last posterior state, so the last frame changes it;
     # the decoder then reads it at every step (its gradient reaches the take encoder).
     later = feats.clone()
     later[:, -1] += 1.0
     assert not torch.allclose(wide(later, cond, eps, own)[4], wide(feats, cond, eps, own)[4])
-    with torch.no_grad():
-        wide.dec_embed.weight[:, -4:].normal_()
     pred, *_ = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
     pred.pow(2).sum().backward()
     assert wide.take_head.mu.weight.grad.abs().sum() > 0
@@ -451,3 +451,31 @@ def test_init_from_a_model_without_a_take_latent_adds_one(tmp_path, sample_dir, 
     assert gen.dim_take == 3 and gen.noise(2, 10, seed=0)[0].shape == (2, gen.dim_z + 3)
     (motion,) = gen.generate(gen.actions[0], frames=10)
     assert np.isfinite(motion.joints).all()
+
+
+def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_take_latent():
+    import dataclasses
+
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig, loss_terms
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2, dim_take=4)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    with torch.no_grad():
+        model.dec_embed.weight[:, -4:].normal_()
+    feats, cond, target, lengths, eps, own = make_batch(cfg, batch_size=8, frames=10)
+    first, take = feats[:2, 0], torch.randn(2, 4)
+    rolled = model.rollout(cond[:2], eps[:2], eps[:2, 0], take, first=first)
+    torch.testing.assert_close(rolled[:, 0], first)
+    assert not torch.allclose(rolled[:, 1], model.rollout(cond[:2], eps[:2], eps[:2, 0], take)[:, 1])
+    batch = (feats, cond, target, lengths, eps, own, torch.randn(8, 4))
+    plain = TrainConfig(lambda_free=0.03)
+    with_rollout = dataclasses.replace(plain, lambda_rollout=0.1)
+    assert loss_terms(model, batch, with_rollout)[0] > loss_terms(model, batch, plain)[0]
+    # The frame-by-frame rollout loss alone (no reconstruction in it) reaches the take encoder.
+    model.zero_grad()
+    (loss_terms(model, batch, with_rollout)[0] - loss_terms(model, batch, plain)[0]).backward()
+    assert model.take_head.mu.weight.grad.abs().sum() > 0

@@ -189,8 +189,8 @@ class MotionVAE(nn.Module):
     standard normal prior. Action2Motion's per-frame latent holds each frame's detail given the
     history, and the history carries the rest, so no draw decides how deep a bow goes or how wide
     a wave swings, and the samples of an action average over its takes (a bow 16 degrees deep
-    against the data's 38-64). Its decoder weights start at zero: a model widened from one
-    without the latent makes the same motions (widen_state)."""
+    against the data's 38-64). A model widened from one without the latent (widen_state) makes
+    the same motions at the latent's mean (zero)."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
                  feature_active: np.ndarray | None = None):
@@ -213,8 +213,6 @@ class MotionVAE(nn.Module):
         self.dec_embed = nn.Linear(p + c + z + cfg.dim_take, h)
         if cfg.dim_take:
             self.take_head = GaussianHead(h, cfg.dim_take)
-            with torch.no_grad():
-                self.dec_embed.weight[:, p + c + z:] = 0.0
         self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
         self.pose_head = PoseHead(cfg)
         if cfg.uses_ipg:
@@ -313,11 +311,13 @@ class MotionVAE(nn.Module):
         Returns features (B, T, 72)."""
         return self.rollout(cond, eps, eps_init)
 
-    def rollout(self, cond, eps, eps_init=None, take=None):
+    def rollout(self, cond, eps, eps_init=None, take=None, first=None):
         """Free running as at generation (each step fed the last output, z from the prior), with
         gradients through the decoder: cond (B, T, C), eps (B, T, Z), eps_init (B, Z + K) as for
         sample; take (B, K): the take latent to use in place of eps_init's draw from its prior
-        (a training window's posterior draw, so that the rollout is held to that window).
+        (a training window's posterior draw, so that the rollout is held to that window); first
+        (B, 72): a first frame that replaces step 0's output and is read by step 1, as the
+        numpy sampler starts from a given pose.
         The prior is run without gradients, so that a loss on the rollout teaches the
         decoder what to make of the prior's noise and cannot buy calm by shrinking the noise.
         Returns features (B, T, 72)."""
@@ -340,6 +340,8 @@ class MotionVAE(nn.Module):
                     mu, logvar = self.prior_head(h_prior)
                 z = mu + torch.exp(0.5 * logvar) * eps[:, t]
             out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z, *extra], 1)), states)
+            if t == 0 and first is not None:
+                out = first
             outputs.append(out)
             prev = self.normalize(out)
         return torch.stack(outputs, 1)
@@ -347,15 +349,17 @@ class MotionVAE(nn.Module):
 
 def widen_state(state: dict, model: MotionVAE) -> dict:
     """A state dict of a model without a take latent, widened for `model` (the same model with
-    cfg.dim_take > 0): the decoder's take inputs at zero, so that it makes the same motions, and
-    the take encoder as `model` initialised it."""
+    cfg.dim_take > 0): the decoder's take inputs and the take encoder as `model` initialised them,
+    the rest as it was, so that the model makes the same motions at the take's mean (zero). Not
+    zero weights: at zero the take stays unused (its decoder weights and its encoder's gradient
+    are each other's factors; 800 iterations left its KL at 0.07-0.4 nats)."""
     own = model.state_dict()
     dim_take = model.cfg.dim_take
     wide = dict(state)
     weight = state["dec_embed.weight"]
     if weight.shape[1] + dim_take != own["dec_embed.weight"].shape[1]:
         raise PoseGenError(f"cannot widen a decoder input of {weight.shape[1]} for a take latent of {dim_take}")
-    wide["dec_embed.weight"] = torch.cat([weight, weight.new_zeros(weight.shape[0], dim_take)], dim=1)
+    wide["dec_embed.weight"] = torch.cat([weight, own["dec_embed.weight"][:, -dim_take:]], dim=1)
     wide.update({k: v for k, v in own.items() if k.startswith("take_head.")})
     return wide
 

@@ -59,6 +59,8 @@ class TrainConfig:
                                    # (free_running_gap: restless legs, sliding feet, jitter under the prior's noise)
     free_split: bool = False       # lambda_free's gap averaged over the data's moving and its still joints
                                    # apart (then summed), so a waving wrist counts as much as the still legs
+    lambda_rollout: float = 0.0    # weight of the rollouts' joints against their windows' frame by frame; the
+                                   # rollouts then start from their window's first frame (see loss_terms)
     lambda_heading: float = 0.0    # weight of the body's turn (hips' and shoulders' line, heading_turn) against
                                    # the data's: frame by frame in the batch, the whole window's in the rollouts
     lambda_kld: float = 1e-3
@@ -210,15 +212,20 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     heading = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading:
+    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
         noise = eps.flip(0)[:n]
         # With a take latent, each rollout reads its window's posterior draw, so that it is held
         # to that take's motion levels and turn (generation draws the latent from its prior).
-        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0], None if take is None else take[:n]),
-                                    lengths[:n])
+        # With lambda_rollout it starts from its window's first frame and is held to the window
+        # frame by frame: under the prior's noise only what the first frame and the take tell
+        # can be matched, so the take has to carry what the window does next.
+        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0], None if take is None else take[:n],
+                                                          feats[:n, 0] if cfg.lambda_rollout else None), lengths[:n])
+        if cfg.lambda_rollout:
+            total = total + cfg.lambda_rollout * (rolled - target[:n]).pow(2).mean() * frames
         free = free_running_gap(rolled, target[:n], split=cfg.free_split)
         if cfg.lambda_heading:
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
