@@ -189,8 +189,10 @@ class MotionVAE(nn.Module):
     standard normal prior. Action2Motion's per-frame latent holds each frame's detail given the
     history, and the history carries the rest, so no draw decides how deep a bow goes or how wide
     a wave swings, and the samples of an action average over its takes (a bow 16 degrees deep
-    against the data's 38-64). A model widened from one without the latent (widen_state) makes
-    the same motions at the latent's mean (zero)."""
+    against the data's 38-64). Added to the bundled model for 800 iterations it raised the
+    samples' variety by a quarter to a third but not the bow's depth (docs/EXPERIMENTS.md). A
+    model widened from one without the latent (widen_state) makes the same motions at the
+    latent's mean (zero)."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
                  feature_active: np.ndarray | None = None):
