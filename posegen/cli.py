@@ -137,10 +137,11 @@ def _cmd_data_stats(args) -> int:
     return 0
 
 
-def _cmd_train(args) -> int:
-    from posegen.train.trainer import TrainConfig, train
+def train_config(args):
+    """The TrainConfig of parsed `posegen train` arguments."""
+    from posegen.train.trainer import TrainConfig
 
-    cfg = TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
+    return TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
                       lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
@@ -151,7 +152,12 @@ def _cmd_train(args) -> int:
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
-    train(cfg, args.out)
+
+
+def _cmd_train(args) -> int:
+    from posegen.train.trainer import train
+
+    train(train_config(args), args.out)
     if not args.no_export and int(os.environ.get("RANK", "0")) == 0:
         from posegen.train.export import export_run
 

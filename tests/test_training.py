@@ -480,3 +480,19 @@ def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_tak
     model.zero_grad()
     (loss_terms(model, batch, with_rollout)[0] - loss_terms(model, batch, plain)[0]).backward()
     assert model.take_head.mu.weight.grad.abs().sum() > 0
+
+
+def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
+    import dataclasses
+
+    from posegen.train.export import train_command
+    from posegen.train.trainer import TrainConfig
+
+    from posegen.cli import build_parser, train_config
+
+    for cfg in (TrainConfig(), TrainConfig(data="bandai", variant="ipg", take_latent=8, lambda_rollout=0.03, free_split=True,
+                                           use_styles=False, lr_final=1e-5, balance=0.5, init_from="runs/x/best.pt",
+                                           lambda_kld=5e-5, gcn_global=False, tf_mode="frame", detach_feedback=True)):
+        command = train_command(dataclasses.asdict(cfg), "runs/y")
+        args = build_parser().parse_args(command.split()[1:])
+        assert train_config(args) == cfg and args.out == "runs/y", command

@@ -1,6 +1,7 @@
 """Export a training run to a numpy model folder (weights.npz + card.json) for posegen_core."""
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -15,7 +16,7 @@ from posegen_core.sampler.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
-from .trainer import BEST_NAME, TrainingError, load_checkpoint
+from .trainer import BEST_NAME, TrainConfig, TrainingError, load_checkpoint
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
 _SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_")
@@ -97,6 +98,23 @@ def load_run(run_dir: str, last: bool = False) -> tuple[MotionVAE, dict, dict | 
     return model, state, row
 
 
+def train_command(tcfg: dict, run_dir: str) -> str:
+    """The `posegen train` command of a run's settings (those not at their defaults, as flags),
+    for a card exported without the command that ran it (`posegen export`)."""
+    words = ["posegen", "train"]
+    defaults = dataclasses.asdict(TrainConfig())
+    for name, value in tcfg.items():
+        if name not in defaults or value == defaults[name]:
+            continue
+        if name == "use_styles":
+            words.append("--no-styles")
+        elif isinstance(value, bool):
+            words.append("--" + name.replace("_", "-"))
+        else:
+            words += ["--" + name.replace("_", "-"), f"{value:g}" if isinstance(value, float) else str(value)]
+    return " ".join(words + ["--out", run_dir])
+
+
 def export_run(run_dir: str, out_dir: str | None = None, command: str | None = None, metrics: dict | None = None,
                last: bool = False) -> str:
     """Export run_dir's chosen weights (see load_run) to out_dir (default run_dir/model);
@@ -128,10 +146,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
             "monitor": row,
             "fixed_features": [int(i) for i in np.flatnonzero(~model.get_buffer("feature_active").numpy())],
             "started_from": state.get("lineage", []),
-            "command": command or f"posegen train --data {tcfg['data']} --variant {tcfg['variant']}"
-                                  f"{' --gcn-global' if tcfg.get('gcn_global') else ''} "
-                                  f"--iterations {tcfg['iterations']} --lr {tcfg['lr']:g} --lambda-f {tcfg.get('lambda_f', 1e-3):g} "
-                                  f"--seed {tcfg['seed']} --out {run_dir}",
+            "command": command or train_command(tcfg, run_dir),
             "final_loss_mean_last_100": {"total": float(tail[:, 1].mean()), "mse": float(tail[:, 2].mean()),
                                          "kl": float(tail[:, 3].mean()),
                                          "kl_f": float(tail[:, 4].mean()) if tail.shape[1] > 4 else None},
