@@ -396,8 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-take", type=float, default=1e-3, help="weight of the take latent's KL")
     t.add_argument("--lambda-rollout", type=float, default=0.0,
                    help="weight of the free-running rollouts' joints against their windows' frame by frame (as "
-                        "the MSE, summed over frames); the rollouts then start from their window's first frame and "
-                        "read its take latent, which so has to carry what the window does next")
+                        "the MSE, summed over frames); the rollouts then start from their window's first frame "
+                        "(with --take-latent every rollout reads its window's posterior take, which under this term "
+                        "has to carry what the window does next)")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -32,7 +32,7 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
             norm.weight.uniform_(0.5, 1.5)
             norm.bias.normal_(0.0, 0.2)
-        if dim_take:  # the take latent's decoder weights start at zero; make them count too
+        if dim_take:  # the take latent's decoder weights, larger than a fresh model's, so that they count
             model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)
     return model.eval()
 
@@ -62,6 +62,9 @@ def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
         other = eps_init.copy()
         other[:, -dim_take:] *= -1
         assert np.abs(gen.sample_features(cond, eps, other) - ours).max() > 1e-3
+    # Per-sequence draws of the wrong width (a take model's without its take, or the other way) are refused.
+    with pytest.raises(GenerationError, match=rf"eps_init has shape \(4, {model.cfg.dim_z + dim_take + 1}\); this model needs \(4, "):
+        gen.sample_features(cond, eps, np.zeros((4, model.cfg.dim_z + dim_take + 1), np.float32))
     # The features the model does not predict stay at the data's mean in every frame.
     fixed = ~model.feature_active.numpy()
     np.testing.assert_array_equal(gen.fixed_features, np.flatnonzero(fixed))

@@ -131,3 +131,16 @@ def test_rotation_between_nearly_opposite_directions_is_exact():
     q = rot.rotation_between_quat_wxyz(u, v)
     assert q[0] >= 0
     np.testing.assert_allclose(rot.quat_wxyz_to_matrix(q) @ (u / np.linalg.norm(u)), v, atol=1e-14)
+
+
+def test_row_products_of_single_quaternions_and_of_rows_against_one_quaternion():
+    from posegen_core.geometry import _rows as rows
+
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=4), rng.normal(size=(4, 3, 7))
+    single = rows.quat_multiply(a, b[:, 0, 0])
+    assert single.shape == (4,)
+    np.testing.assert_allclose(single, rows.quat_multiply(a[:, None, None], b)[:, 0, 0])
+    assert rows.quat_multiply(a[:, None, None], b).shape == (4, 3, 7)
+    # a constant (3,) vector against rows (3, N)
+    np.testing.assert_allclose(rows.cross(a[1:], b[1:, 0]), np.cross(a[1:], b[1:, 0].T).T)

@@ -465,8 +465,6 @@ def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_tak
     torch.manual_seed(0)
     cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2, dim_take=4)
     model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    with torch.no_grad():
-        model.dec_embed.weight[:, -4:].normal_()
     feats, cond, target, lengths, eps, own = make_batch(cfg, batch_size=8, frames=10)
     first, take = feats[:2, 0], torch.randn(2, 4)
     rolled = model.rollout(cond[:2], eps[:2], eps[:2, 0], take, first=first)
@@ -476,6 +474,17 @@ def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_tak
     plain = TrainConfig(lambda_free=0.03)
     with_rollout = dataclasses.replace(plain, lambda_rollout=0.1)
     assert loss_terms(model, batch, with_rollout)[0] > loss_terms(model, batch, plain)[0]
+    # loss_terms starts the rollouts (a quarter of the batch) at their windows' first frames only
+    # under lambda_rollout, and hands each its window's posterior take.
+    seen = []
+    rollout = model.rollout
+    model.rollout = lambda *args, **kw: seen.append(args) or rollout(*args, **kw)
+    loss_terms(model, batch, with_rollout)
+    loss_terms(model, batch, plain)
+    del model.rollout
+    (c, _, _, take_in, first_in), (_, _, _, _, no_first) = seen
+    torch.testing.assert_close(first_in, feats[:2, 0])
+    assert no_first is None and take_in.shape == (2, 4) and len(c) == 2
     # The frame-by-frame rollout loss alone (no reconstruction in it) reaches the take encoder.
     model.zero_grad()
     (loss_terms(model, batch, with_rollout)[0] - loss_terms(model, batch, plain)[0]).backward()
@@ -484,6 +493,7 @@ def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_tak
 
 def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
     import dataclasses
+    import shlex
 
     from posegen.train.export import train_command
     from posegen.train.trainer import TrainConfig
@@ -493,6 +503,6 @@ def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
     for cfg in (TrainConfig(), TrainConfig(data="bandai", variant="ipg", take_latent=8, lambda_rollout=0.03, free_split=True,
                                            use_styles=False, lr_final=1e-5, balance=0.5, init_from="runs/x/best.pt",
                                            lambda_kld=5e-5, gcn_global=False, tf_mode="frame", detach_feedback=True)):
-        command = train_command(dataclasses.asdict(cfg), "runs/y")
-        args = build_parser().parse_args(command.split()[1:])
-        assert train_config(args) == cfg and args.out == "runs/y", command
+        command = train_command(dataclasses.asdict(cfg), "runs/my run")
+        args = build_parser().parse_args(shlex.split(command)[1:])
+        assert train_config(args) == cfg and args.out == "runs/my run", command

@@ -6,6 +6,7 @@ import hashlib
 import io
 import json
 import os
+import shlex
 
 import numpy as np
 import torch
@@ -98,21 +99,25 @@ def load_run(run_dir: str, last: bool = False) -> tuple[MotionVAE, dict, dict | 
     return model, state, row
 
 
+# TrainConfig fields that `posegen train` has no flag for (they stay at their defaults there).
+NO_FLAG_SETTINGS = ("grad_clip", "weight_decay", "style_dropout")
+
+
 def train_command(tcfg: dict, run_dir: str) -> str:
     """The `posegen train` command of a run's settings (those not at their defaults, as flags),
     for a card exported without the command that ran it (`posegen export`)."""
     words = ["posegen", "train"]
     defaults = dataclasses.asdict(TrainConfig())
     for name, value in tcfg.items():
-        if name not in defaults or value == defaults[name]:
+        if name not in defaults or value == defaults[name] or name in NO_FLAG_SETTINGS:
             continue
         if name == "use_styles":
             words.append("--no-styles")
         elif isinstance(value, bool):
             words.append("--" + name.replace("_", "-"))
         else:
-            words += ["--" + name.replace("_", "-"), f"{value:g}" if isinstance(value, float) else str(value)]
-    return " ".join(words + ["--out", run_dir])
+            words += ["--" + name.replace("_", "-"), repr(value) if isinstance(value, float) else shlex.quote(str(value))]
+    return " ".join(words + ["--out", shlex.quote(run_dir)])
 
 
 def export_run(run_dir: str, out_dir: str | None = None, command: str | None = None, metrics: dict | None = None,

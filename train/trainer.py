@@ -195,8 +195,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap) and
     with lambda_heading the body's turn against the data's (heading_gap); 0 for those left off.
-    kl includes the take latent's KL, weighted by lambda_take. batch: draw_batch's (a batch
-    without the take latent's noise, for a model without one, may leave it off)."""
+    The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
+    total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
+    the take latent's noise, for a model without one, may leave it off)."""
     feats, cond, target, lengths, eps, own = batch[:6]
     eps_take = batch[6] if len(batch) > 6 else None
     pred, kl_frames, kl_f, kl_take, take = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback, eps_take=eps_take)

@@ -37,19 +37,25 @@ def _column(v: np.ndarray) -> np.ndarray:
 def _out(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The array a row-wise product of a and b is written into (its rows filled in place: each
     term one temporary and an in-place add, no stacked copy; 2x faster for quaternions)."""
-    return np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    return np.empty((len(a), *np.broadcast_shapes(a.shape[1:], b.shape[1:])), np.result_type(a, b))
+
+
+def _rows_of(out: np.ndarray) -> np.ndarray:
+    """out's component rows as writable views (a single vector's components as length-1 rows)."""
+    return out if out.ndim > 1 else out[:, None]
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(3, ...) x (3, ...) -> (3, ...)."""
     a, b = _column(a), _column(b)
     out = _out(a, b)
-    np.multiply(a[1], b[2], out=out[0])
-    out[0] -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=out[1])
-    out[1] -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=out[2])
-    out[2] -= a[1] * b[0]
+    x, y, z = _rows_of(out)
+    np.multiply(a[1], b[2], out=x)
+    x -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=y)
+    y -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=z)
+    z -= a[1] * b[0]
     return out
 
 
@@ -58,7 +64,7 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     out = _out(a, b)
-    w, x, y, z = out
+    w, x, y, z = _rows_of(out)
     np.multiply(aw, bw, out=w)
     w -= ax * bx
     w -= ay * by

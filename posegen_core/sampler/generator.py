@@ -317,6 +317,9 @@ class Generator:
         element-wise work is single-threaded (benchmarks/bench_sampler.py measures the gain).
         Needs threadpoolctl.
         """
+        if eps_init is not None and np.shape(eps_init) != (cond.shape[0], self.dim_z + self.dim_take):
+            raise GenerationError(f"eps_init has shape {np.shape(eps_init)}; this model needs ({cond.shape[0]}, "
+                                  f"{self.dim_z + self.dim_take}): one row of per-sequence draws per sequence (noise())")
         first = None if first_pose is None else np.broadcast_to(np.asarray(first_pose, np.float32), (cond.shape[0], FEATURE_DIM))
         workers = min(os.cpu_count() or 1, cond.shape[0] // SPLIT_ROWS)
         if threadpool_limits is None or workers < 2:
