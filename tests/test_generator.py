@@ -32,8 +32,10 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
             norm.weight.uniform_(0.5, 1.5)
             norm.bias.normal_(0.0, 0.2)
-        if dim_take:  # the take latent's decoder weights, larger than a fresh model's, so that they count
-            model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)
+        if dim_take:  # the take latent's decoder weights, larger than a fresh model's, so that they count,
+            model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)  # and a fitted take distribution
+            model.take_mean.normal_(0.0, 0.5)
+            model.take_std.uniform_(0.2, 0.8)
     return model.eval()
 
 

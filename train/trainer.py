@@ -24,7 +24,7 @@ from posegen_core.errors import PoseGenError
 
 from . import data as data_mod
 from . import monitor
-from .model import ModelConfig, MotionVAE, features_to_joints, flushing_denormals, make_condition, widen_state
+from .model import ModelConfig, MotionVAE, features_to_joints, fit_take_prior, flushing_denormals, make_condition, widen_state
 
 # Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
 KILL_AFTER_CHECKPOINT = "POSEGEN_KILL_AFTER_CHECKPOINT"
@@ -477,10 +477,30 @@ def _table1_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.n
     return monitor.table1_probe(windows, train_idx, windows.subset("test"), classifier, cfg.seed)
 
 
+# How many training windows (a fixed draw) a take model's generated take distribution is fitted
+# on, before each monitor step and at export, so that both see the same distribution.
+TAKE_FIT_WINDOWS = 2048
+
+
+def fit_take_prior_to_windows(model: MotionVAE, windows: data_mod.WindowSet, train_idx: np.ndarray) -> None:
+    """fit_take_prior on a fixed draw of training windows (nothing for a model without a take)."""
+    if not model.cfg.dim_take:
+        return
+    idx = np.sort(np.random.default_rng(0).choice(train_idx, size=min(TAKE_FIT_WINDOWS, len(train_idx)), replace=False))
+    feats = torch.from_numpy(windows.features[idx])
+    style = torch.from_numpy(windows.style[idx]) if model.cfg.num_styles else torch.full((len(idx),), -1)
+    cond = make_condition(torch.from_numpy(windows.action[idx]), style, feats.shape[1], model.cfg)
+    was_training = model.training
+    model.eval()
+    fit_take_prior(model, feats, cond)
+    model.train(was_training)
+
+
 def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict, iteration: int, rows: list,
                   out_dir: str, cfg: TrainConfig, log, probe: monitor.Table1Probe | None = None) -> None:
     """Run the free-running monitor on `model` (the weights that would be exported), log and plot
     it, and keep the weights of the best score so far in best.pt (what `posegen export` exports)."""
+    fit_take_prior_to_windows(model, windows, windows.subset("train"))
     row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1],
                           seed=cfg.seed, table1=probe)
     row["iteration"] = iteration

@@ -186,6 +186,8 @@ class Generator:
         want = {"feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
                 **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
                 **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
+        if self.dim_take:
+            want.update({"take_mean": (self.dim_take,), "take_std": (self.dim_take,)})
         for i in range(self.decoder_layers):
             want.update(gru(f"dec_grus.{i}", h))
         if "feature_active" in self.w.arrays:
@@ -344,7 +346,9 @@ class Generator:
         prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
         dec_cond = by_frame @ dec["cond"] + dec["bias"]
         if self.dim_take:  # the take latent is the same in every frame: its gates are added once
-            take = np.zeros((bsz, self.dim_take), np.float32) if eps_init is None else eps_init[:, self.dim_z:]
+            take = np.broadcast_to(w["take_mean"], (bsz, self.dim_take))
+            if eps_init is not None:  # the take distribution fitted to the training windows' takes
+                take = w["take_mean"] + w["take_std"] * eps_init[:, self.dim_z:]
             dec_cond += take.astype(np.float32) @ rest_gates[self.dim_z:]
         gates = prior_cond.shape[2]
         head, head_b = self._prior_head
