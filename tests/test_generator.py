@@ -34,7 +34,7 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
             norm.bias.normal_(0.0, 0.2)
         if dim_take:  # the take latent's decoder weights, larger than a fresh model's, so that they count,
             model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)  # and a fitted take distribution
-            model.take_mean.normal_(0.0, 0.5)
+            model.take_mean.normal_(0.0, 0.5)  # one row per action
             model.take_std.uniform_(0.2, 0.8)
     return model.eval()
 

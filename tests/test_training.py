@@ -424,16 +424,26 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
     pred, kl, kl_f, kl_take, take = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
     assert take.shape == (2, 4) and kl_take > 0
-    # Generation draws takes from the Gaussian of the windows' posterior takes (fit_take_prior):
-    # its mean is that of their means, its spread that of their means and their own variances.
+    # Generation draws an action's takes from the Gaussian of its windows' posterior takes
+    # (fit_take_prior): its mean is that of their means, its spread that of their means and
+    # their own variances; an action without windows keeps the KL's prior.
     windows = torch.randn(40, 8, 72)
-    window_cond = make_condition(torch.arange(40) % 3, torch.full((40,), -1), 8, cfg)
+    actions = torch.arange(40) % 2
+    window_cond = make_condition(actions, torch.full((40,), -1), 8, cfg)
     fit_take_prior(wide, windows, window_cond, batch=16)
     with torch.no_grad():
         mu, logvar = wide.take_head(wide.post_gru(wide.post_embed(torch.cat([wide.normalize(windows), window_cond], 2)))[0][:, -1])
-    torch.testing.assert_close(wide.take_mean, mu.mean(0))
-    torch.testing.assert_close(wide.take_std, (logvar.exp().mean(0) + mu.var(0, unbiased=False)).sqrt())
-    torch.testing.assert_close(wide.sample(cond, eps, at_mean), wide.rollout(cond, eps, at_mean, take=wide.take_mean.expand(2, -1)))
+    for a in (0, 1):
+        rows = actions == a
+        torch.testing.assert_close(wide.take_mean[a], mu[rows].mean(0))
+        torch.testing.assert_close(wide.take_std[a], (logvar[rows].exp().mean(0) + mu[rows].var(0, unbiased=False)).sqrt())
+    torch.testing.assert_close(wide.take_mean[2], torch.zeros(4))
+    torch.testing.assert_close(wide.take_std[2], torch.ones(4))
+    # cond's actions are 0 and 2: each sequence's take comes from its own action's distribution
+    draws = at_mean.clone()
+    draws[:, cfg.dim_z:] = torch.randn(2, 4)
+    takes = wide.take_mean[[0, 2]] + wide.take_std[[0, 2]] * draws[:, cfg.dim_z:]
+    torch.testing.assert_close(wide.sample(cond, eps, draws), wide.rollout(cond, eps, draws, take=takes))
     # The take is encoded from the window's last posterior state, so the last frame changes it;
     # the decoder then reads it at every step (its gradient reaches the take encoder).
     later = feats.clone()

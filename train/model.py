@@ -192,7 +192,7 @@ class MotionVAE(nn.Module):
     against the data's 38-64). Added to the bundled model for 800 iterations it raised the
     samples' variety by a quarter to a third but not the bow's depth (docs/EXPERIMENTS.md). A
     model widened from one without the latent (widen_state) makes the same motions at the
-    latent's mean (zero). Generation draws takes from take_mean + take_std * N(0, I)
+    latent's mean (zero). Generation draws takes from the action's take_mean + take_std * N(0, I)
     (fit_take_prior)."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
@@ -216,10 +216,10 @@ class MotionVAE(nn.Module):
         self.dec_embed = nn.Linear(p + c + z + cfg.dim_take, h)
         if cfg.dim_take:
             self.take_head = GaussianHead(h, cfg.dim_take)
-            # What generation draws the take from: a Gaussian fitted to the training windows'
-            # posterior takes (fit_take_prior); the KL's prior N(0, I) until it is fitted.
-            self.register_buffer("take_mean", torch.zeros(cfg.dim_take))
-            self.register_buffer("take_std", torch.ones(cfg.dim_take))
+            # What generation draws the take from: per action a Gaussian fitted to its training
+            # windows' posterior takes (fit_take_prior); the KL's prior N(0, I) until it is fitted.
+            self.register_buffer("take_mean", torch.zeros(cfg.num_actions, cfg.dim_take))
+            self.register_buffer("take_std", torch.ones(cfg.num_actions, cfg.dim_take))
         self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
         self.pose_head = PoseHead(cfg)
         if cfg.uses_ipg:
@@ -230,8 +230,8 @@ class MotionVAE(nn.Module):
         # Take models trained before the fitted take distribution (take_mean, take_std) start
         # from the KL's prior.
         if self.cfg.dim_take and prefix + "take_head.mu.weight" in state_dict:
-            state_dict.setdefault(prefix + "take_mean", torch.zeros(self.cfg.dim_take))
-            state_dict.setdefault(prefix + "take_std", torch.ones(self.cfg.dim_take))
+            state_dict.setdefault(prefix + "take_mean", torch.zeros(self.cfg.num_actions, self.cfg.dim_take))
+            state_dict.setdefault(prefix + "take_std", torch.ones(self.cfg.num_actions, self.cfg.dim_take))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def normalize(self, features):
@@ -323,7 +323,7 @@ class MotionVAE(nn.Module):
     def sample(self, cond, eps, eps_init=None):
         """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z + K): the
         per-sequence draws, the IPG's (first Z) and the take latent's (last K, standard normal:
-        the take is take_mean + take_std * draw).
+        the take is the first frame's action's take_mean + take_std * draw).
         Returns features (B, T, 72)."""
         return self.rollout(cond, eps, eps_init)
 
@@ -340,7 +340,10 @@ class MotionVAE(nn.Module):
         bsz, frames, _ = cond.shape
         dim_z = self.cfg.dim_z
         if self.cfg.dim_take and take is None:
-            take = self.take_mean.expand(bsz, -1) if eps_init is None else self.take_mean + self.take_std * eps_init[:, dim_z:]
+            action = cond[:, 0, :self.cfg.num_actions]  # one-hot (a mix between actions mixes their takes)
+            take = action @ self.take_mean
+            if eps_init is not None:
+                take = take + (action @ self.take_std) * eps_init[:, dim_z:]
         extra = [take] if self.cfg.dim_take else []
         prev = cond.new_zeros(bsz, FEATURE_DIM)
         h_prior = cond.new_zeros(bsz, self.cfg.hidden)
@@ -365,12 +368,13 @@ class MotionVAE(nn.Module):
 
 @torch.no_grad()
 def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor, batch: int = 512) -> None:
-    """Set the distribution generation draws takes from (model.take_mean, model.take_std) to the
-    Gaussian of the posterior takes of these windows, features (N, T, 72), cond (N, T, C): per
-    dimension the mean of their means, and the spread of their means and their own variances
-    together. With the KL weighted at 1e-3 the posterior takes spread far less than the KL's
-    prior N(0, I) (a standard deviation of 0.2-0.7 per dimension from scratch), so takes drawn
-    from that prior would lie where no training window's does."""
+    """Set the distributions generation draws takes from (model.take_mean, model.take_std, one
+    row per action) to the Gaussians of the posterior takes of these windows, features (N, T, 72),
+    cond (N, T, C), action by action: per dimension the mean of their means, and the spread of
+    their means and their own variances together (an action without windows keeps its row).
+    With the KL weighted at 1e-3 the posterior takes spread less than the KL's prior N(0, I), and
+    they carry the action too: from one Gaussian for all actions, a right turn trained from
+    scratch turned -6 degrees in 3 s, from its own -67 (the data's -84)."""
     means, variances = [], []
     for s in range(0, len(features), batch):
         xn = model.normalize(features[s:s + batch])
@@ -379,8 +383,11 @@ def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor,
         means.append(mu)
         variances.append(logvar.exp())
     mu, var = torch.cat(means), torch.cat(variances)
-    model.get_buffer("take_mean").copy_(mu.mean(0))
-    model.get_buffer("take_std").copy_((var.mean(0) + mu.var(0, unbiased=False)).sqrt())
+    action = cond[:, 0, :model.cfg.num_actions].argmax(1)
+    for a in action.unique().tolist():
+        rows = action == a
+        model.get_buffer("take_mean")[a] = mu[rows].mean(0)
+        model.get_buffer("take_std")[a] = (var[rows].mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
 
 
 def widen_state(state: dict, model: MotionVAE) -> dict:

@@ -477,16 +477,18 @@ def _table1_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.n
     return monitor.table1_probe(windows, train_idx, windows.subset("test"), classifier, cfg.seed)
 
 
-# How many training windows (a fixed draw) a take model's generated take distribution is fitted
-# on, before each monitor step and at export, so that both see the same distribution.
-TAKE_FIT_WINDOWS = 2048
+# How many training windows per action (a fixed draw) a take model's generated take distributions
+# are fitted on, before each monitor step and at export, so that both see the same ones.
+TAKE_FIT_WINDOWS = 512
 
 
 def fit_take_prior_to_windows(model: MotionVAE, windows: data_mod.WindowSet, train_idx: np.ndarray) -> None:
     """fit_take_prior on a fixed draw of training windows (nothing for a model without a take)."""
     if not model.cfg.dim_take:
         return
-    idx = np.sort(np.random.default_rng(0).choice(train_idx, size=min(TAKE_FIT_WINDOWS, len(train_idx)), replace=False))
+    rng = np.random.default_rng(0)
+    idx = np.sort(np.concatenate([rng.choice(rows, size=min(TAKE_FIT_WINDOWS, len(rows)), replace=False)
+                                  for rows in (train_idx[windows.action[train_idx] == a] for a in np.unique(windows.action[train_idx]))]))
     feats = torch.from_numpy(windows.features[idx])
     style = torch.from_numpy(windows.style[idx]) if model.cfg.num_styles else torch.full((len(idx),), -1)
     cond = make_condition(torch.from_numpy(windows.action[idx]), style, feats.shape[1], model.cfg)

@@ -187,7 +187,7 @@ class Generator:
                 **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
                 **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
         if self.dim_take:
-            want.update({"take_mean": (self.dim_take,), "take_std": (self.dim_take,)})
+            want.update({"take_mean": (len(self.actions), self.dim_take), "take_std": (len(self.actions), self.dim_take)})
         for i in range(self.decoder_layers):
             want.update(gru(f"dec_grus.{i}", h))
         if "feature_active" in self.w.arrays:
@@ -346,9 +346,10 @@ class Generator:
         prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
         dec_cond = by_frame @ dec["cond"] + dec["bias"]
         if self.dim_take:  # the take latent is the same in every frame: its gates are added once
-            take = np.broadcast_to(w["take_mean"], (bsz, self.dim_take))
-            if eps_init is not None:  # the take distribution fitted to the training windows' takes
-                take = w["take_mean"] + w["take_std"] * eps_init[:, self.dim_z:]
+            action = cond[:, 0, :len(self.actions)]  # the takes' distributions, fitted per action
+            take = action @ w["take_mean"]
+            if eps_init is not None:
+                take = take + (action @ w["take_std"]) * eps_init[:, self.dim_z:]
             dec_cond += take.astype(np.float32) @ rest_gates[self.dim_z:]
         gates = prior_cond.shape[2]
         head, head_b = self._prior_head
