@@ -526,3 +526,20 @@ def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
         command = train_command(dataclasses.asdict(cfg), "runs/my run")
         args = build_parser().parse_args(shlex.split(command)[1:])
         assert train_config(args) == cfg and args.out == "runs/my run", command
+
+
+def test_every_training_setting_without_a_train_flag_is_named_as_such():
+    import argparse
+    import dataclasses
+
+    from posegen.train.export import NO_FLAG_SETTINGS
+    from posegen.train.trainer import TrainConfig
+
+    from posegen.cli import build_parser
+
+    subparsers = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    flags = set(subparsers.choices["train"]._option_string_actions)
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    no_flag = {name for name in fields if "--" + name.replace("_", "-") not in flags} - {"use_styles"}
+    assert "--no-styles" in flags
+    assert no_flag == set(NO_FLAG_SETTINGS)

@@ -264,6 +264,14 @@ class MotionVAE(nn.Module):
         z_f = mu + torch.exp(0.5 * logvar) * eps
         return mu, logvar, z_f, self.init_decoder(z_f)
 
+    def encode(self, features, cond):
+        """The posterior GRU over whole windows: features (B, T, 72), cond (B, T, C) ->
+        (normalised features (B, T, 72), its states (B, T, H)); the take latent's posterior is
+        read from the last state."""
+        xn = self.normalize(features)
+        post_h, _ = self.post_gru(self.post_embed(torch.cat([xn, cond], dim=2)))
+        return xn, post_h
+
     def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False, eps_take=None):
         """Training pass.
 
@@ -276,8 +284,7 @@ class MotionVAE(nn.Module):
         posterior (B, K), for rollouts of the same windows (None without one).
         """
         bsz, frames, _ = features.shape
-        xn = self.normalize(features)
-        post_h, _ = self.post_gru(self.post_embed(torch.cat([xn, cond], dim=2)))
+        xn, post_h = self.encode(features, cond)
         mu_q, logvar_q = self.post_head(post_h)
         z = mu_q + torch.exp(0.5 * logvar_q) * eps
         take, kl_take = None, features.new_zeros(())
@@ -377,8 +384,7 @@ def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor,
     scratch turned -6 degrees in 3 s, from its own -67 (the data's -84)."""
     means, variances = [], []
     for s in range(0, len(features), batch):
-        xn = model.normalize(features[s:s + batch])
-        post_h, _ = model.post_gru(model.post_embed(torch.cat([xn, cond[s:s + batch]], dim=2)))
+        _, post_h = model.encode(features[s:s + batch], cond[s:s + batch])
         mu, logvar = model.take_head(post_h[:, -1])
         means.append(mu)
         variances.append(logvar.exp())
