@@ -34,7 +34,7 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
             norm.bias.normal_(0.0, 0.2)
         if dim_take:  # the take latent's decoder weights, larger than a fresh model's, so that they count,
             model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)  # and a fitted take distribution
-            model.take_mean.normal_(0.0, 0.5)  # one row per action
+            model.take_mean.normal_(0.0, 0.5)  # one row per action and style
             model.take_std.uniform_(0.2, 0.8)
     return model.eval()
 
@@ -71,6 +71,31 @@ def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
     fixed = ~model.feature_active.numpy()
     np.testing.assert_array_equal(gen.fixed_features, np.flatnonzero(fixed))
     np.testing.assert_allclose(ours[..., fixed], np.broadcast_to(model.feature_mean.numpy()[fixed], ours[..., fixed].shape), atol=1e-7)
+
+
+def test_any_style_of_a_take_model_is_drawn_from_the_actions_styles(tmp_path):
+    model = random_model("ipg", dim_take=4)
+    with torch.no_grad():  # walk: all its windows elderly; run: half and half; wave: no shares fitted
+        model.style_share.copy_(torch.tensor([[0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]))
+    gen = Generator.load(export(model, tmp_path))
+    walks = gen.generate("walk", n=3, frames=20, seed=1)
+    assert [m.style for m in walks] == ["elderly"] * 3 and all(m.metadata["style_drawn"] for m in walks)
+    elderly = gen.generate("walk", n=3, frames=20, seed=1, style="elderly")
+    np.testing.assert_array_equal(np.stack([m.joints for m in walks]), np.stack([m.joints for m in elderly]))
+    assert all("style_drawn" not in m.metadata for m in elderly)
+    runs = gen.any_styles("run", 400, seed=2)
+    assert runs == gen.any_styles("run", 400, seed=2) and 150 < runs.count("normal") < 250 and set(runs) == set(STYLES)
+    assert gen.any_styles("wave", 3) == [None] * 3 and gen.generate("wave", frames=20)[0].style is None
+    # A timeline keeps one drawn style through its segments; so does an interpolation strip.
+    timeline = gen.timeline([("run", 20), ("walk", 20)], seed=5)
+    assert timeline.style == gen.any_styles("run", 1, seed=5)[0]
+    assert len({m.style for m in gen.interpolate("run", "walk", steps=3, frames=20, seed=5)}) == 1
+    with pytest.raises(GenerationError, match="unknown action 'jump'; valid actions: walk, run, wave"):
+        gen.any_styles("jump", 1)
+
+
+def test_any_style_of_a_model_without_a_take_is_its_own_condition(gen):
+    assert gen.any_styles("walk", 2) == [None, None] and gen.generate("walk", frames=20)[0].style is None
 
 
 @pytest.fixture

@@ -424,25 +424,39 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
     pred, kl, kl_f, kl_take, take = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
     assert take.shape == (2, 4) and kl_take > 0
-    # Generation draws an action's takes from the Gaussian of its windows' posterior takes
-    # (fit_take_prior): its mean is that of their means, its spread that of their means and
-    # their own variances; an action without windows keeps the KL's prior.
+    # Generation draws a take from the Gaussian of the posterior takes of the windows of its
+    # action and style (fit_take_prior): its mean is that of their means, its spread that of
+    # their means and their own variances. The last column (any style) pools the action's
+    # styles, and so does a style the action has no windows of; an action without windows keeps
+    # the KL's prior. style_share holds each action's windows' share of each style.
     windows = torch.randn(40, 8, 72)
     actions = torch.arange(40) % 2
-    window_cond = make_condition(actions, torch.full((40,), -1), 8, cfg)
+    styles = torch.where(actions == 0, torch.arange(40) % 3 - 1, 1)  # action 0: styles -1, 0, 1; action 1: style 1
+    window_cond = make_condition(actions, styles, 8, cfg)
     fit_take_prior(wide, windows, window_cond, batch=16)
     with torch.no_grad():
         mu, logvar = wide.take_head(wide.post_gru(wide.post_embed(torch.cat([wide.normalize(windows), window_cond], 2)))[0][:, -1])
-    for a in (0, 1):
-        rows = actions == a
-        torch.testing.assert_close(wide.take_mean[a], mu[rows].mean(0))
-        torch.testing.assert_close(wide.take_std[a], (logvar[rows].exp().mean(0) + mu[rows].var(0, unbiased=False)).sqrt())
-    torch.testing.assert_close(wide.take_mean[2], torch.zeros(4))
-    torch.testing.assert_close(wide.take_std[2], torch.ones(4))
-    # cond's actions are 0 and 2: each sequence's take comes from its own action's distribution
+
+    def gaussian(rows):
+        return mu[rows].mean(0), (logvar[rows].exp().mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
+
+    for a, s, rows in ((0, 0, (actions == 0) & (styles == 0)), (0, 1, (actions == 0) & (styles == 1)),
+                       (0, 2, actions == 0), (1, 1, actions == 1), (1, 2, actions == 1), (1, 0, actions == 1)):
+        mean, std = gaussian(rows)
+        torch.testing.assert_close(wide.take_mean[a, s], mean)
+        torch.testing.assert_close(wide.take_std[a, s], std)
+    torch.testing.assert_close(wide.take_mean[2], torch.zeros(3, 4))
+    torch.testing.assert_close(wide.take_std[2], torch.ones(3, 4))
+    torch.testing.assert_close(wide.style_share, torch.tensor([[6 / 20, 7 / 20], [0.0, 1.0], [0.0, 0.0]]))
+    # "Any style" draws each sample's style from its action's shares (none fitted: -1).
+    drawn = wide.any_styles(torch.tensor([0] * 2000 + [1] * 10 + [2] * 10), torch.Generator().manual_seed(0))
+    assert abs((drawn[:2000] == 0).float().mean() - 6 / 13) < 0.05 and (drawn[:2000] >= 0).all()
+    assert (drawn[2000:2010] == 1).all() and (drawn[2010:] == -1).all()
+    # cond's labels are (action 0, any style) and (action 2, style 1): each sequence's take
+    # comes from its own action's and style's distribution
     draws = at_mean.clone()
     draws[:, cfg.dim_z:] = torch.randn(2, 4)
-    takes = wide.take_mean[[0, 2]] + wide.take_std[[0, 2]] * draws[:, cfg.dim_z:]
+    takes = wide.take_mean[[0, 2], [2, 1]] + wide.take_std[[0, 2], [2, 1]] * draws[:, cfg.dim_z:]
     torch.testing.assert_close(wide.sample(cond, eps, draws), wide.rollout(cond, eps, draws, take=takes))
     # The take is encoded from the window's last posterior state, so the last frame changes it;
     # the decoder then reads it at every step (its gradient reaches the take encoder).

@@ -20,7 +20,7 @@ from .model import ModelConfig, MotionVAE
 from .trainer import BEST_NAME, TrainConfig, TrainingError, fit_take_prior_to_windows, load_checkpoint
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
-_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std")
+_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std", "style_share")
 
 DATA_CARDS = {
     "bandai": {

@@ -192,8 +192,11 @@ class MotionVAE(nn.Module):
     against the data's 38-64). Added to the bundled model for 800 iterations it raised the
     samples' variety by a quarter to a third but not the bow's depth (docs/EXPERIMENTS.md). A
     model widened from one without the latent (widen_state) makes the same motions at the
-    latent's mean (zero). Generation draws takes from the action's take_mean + take_std * N(0, I)
-    (fit_take_prior)."""
+    latent's mean (zero). Generation draws takes from the Gaussian fitted to the training windows'
+    posterior takes of the action and style asked for (take_mean, take_std; fit_take_prior), and
+    "any style" draws one of the action's styles first (style_share, any_styles): the take carries
+    the style too, and drawn from all the action's styles at once it gave an active wave 0.9 m/s
+    where the active windows wave 2.3."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
                  feature_active: np.ndarray | None = None):
@@ -216,10 +219,13 @@ class MotionVAE(nn.Module):
         self.dec_embed = nn.Linear(p + c + z + cfg.dim_take, h)
         if cfg.dim_take:
             self.take_head = GaussianHead(h, cfg.dim_take)
-            # What generation draws the take from: per action a Gaussian fitted to its training
-            # windows' posterior takes (fit_take_prior); the KL's prior N(0, I) until it is fitted.
-            self.register_buffer("take_mean", torch.zeros(cfg.num_actions, cfg.dim_take))
-            self.register_buffer("take_std", torch.ones(cfg.num_actions, cfg.dim_take))
+            # What generation draws the take from (fit_take_prior): per action and style (the last
+            # column: any style) a Gaussian fitted to its training windows' posterior takes; the
+            # KL's prior N(0, I) until it is fitted. style_share: each action's windows' share of
+            # each style, from which "any style" draws one (all 0: it keeps the any-style column).
+            self.register_buffer("take_mean", torch.zeros(cfg.num_actions, cfg.num_styles + 1, cfg.dim_take))
+            self.register_buffer("take_std", torch.ones(cfg.num_actions, cfg.num_styles + 1, cfg.dim_take))
+            self.register_buffer("style_share", torch.zeros(cfg.num_actions, cfg.num_styles))
         self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
         self.pose_head = PoseHead(cfg)
         if cfg.uses_ipg:
@@ -227,11 +233,16 @@ class MotionVAE(nn.Module):
             self.init_decoder = nn.Sequential(nn.Linear(z, h), nn.ReLU(), nn.Linear(h, p))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # Take models trained before the fitted take distribution (take_mean, take_std) start
-        # from the KL's prior.
+        # Take models trained before the take distributions were fitted start from the KL's
+        # prior; those fitted per action only use that action's distribution for every style
+        # (and draw no style for "any style"). Each monitor step and the export fit them again.
         if self.cfg.dim_take and prefix + "take_head.mu.weight" in state_dict:
-            state_dict.setdefault(prefix + "take_mean", torch.zeros(self.cfg.num_actions, self.cfg.dim_take))
-            state_dict.setdefault(prefix + "take_std", torch.ones(self.cfg.num_actions, self.cfg.dim_take))
+            columns = self.cfg.num_styles + 1
+            for name, fill in (("take_mean", 0.0), ("take_std", 1.0)):
+                value = state_dict.get(prefix + name, torch.full((self.cfg.num_actions, self.cfg.dim_take), fill))
+                if value.dim() == 2:
+                    state_dict[prefix + name] = value[:, None, :].expand(-1, columns, -1).clone()
+            state_dict.setdefault(prefix + "style_share", torch.zeros(self.cfg.num_actions, self.cfg.num_styles))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def normalize(self, features):
@@ -330,9 +341,34 @@ class MotionVAE(nn.Module):
     def sample(self, cond, eps, eps_init=None):
         """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z + K): the
         per-sequence draws, the IPG's (first Z) and the take latent's (last K, standard normal:
-        the take is the first frame's action's take_mean + take_std * draw).
+        the take is take_mean + take_std * draw of the first frame's action and style, take_for).
         Returns features (B, T, 72)."""
         return self.rollout(cond, eps, eps_init)
+
+    def take_for(self, cond0, draw=None):
+        """The take latent of each sequence: cond0 (B, C) its first frame's condition, draw (B, K)
+        standard normal (None: the mean) -> (B, K) take_mean + take_std * draw of its action and
+        style (the any-style column where the style vector is zero; a mix of actions or styles
+        mixes their distributions)."""
+        actions, styles = self.cfg.num_actions, self.cfg.num_styles
+        action, style = cond0[:, :actions], cond0[:, actions:actions + styles]
+        weight = action[:, :, None] * torch.cat([style, 1.0 - style.sum(1, keepdim=True)], 1)[:, None, :]  # (B, A, S+1)
+        take = torch.einsum("bas,ask->bk", weight, self.take_mean)
+        if draw is not None:
+            take = take + torch.einsum("bas,ask->bk", weight, self.take_std) * draw
+        return take
+
+    def any_styles(self, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """(N,) action indices -> (N,) style indices for samples of any style: drawn from each
+        action's training windows' styles (style_share) for a take model with fitted shares,
+        else -1 (the zero style vector)."""
+        none = torch.full_like(actions, -1)
+        if not self.cfg.dim_take or not self.cfg.num_styles:
+            return none
+        share = self.get_buffer("style_share")[actions]
+        fitted = share.sum(1) > 0
+        drawn = torch.multinomial(torch.where(fitted[:, None], share, torch.ones_like(share)), 1, generator=generator)[:, 0]
+        return torch.where(fitted, drawn, none)
 
     def rollout(self, cond, eps, eps_init=None, take=None, first=None):
         """Free running as at generation (each step fed the last output, z from the prior), with
@@ -347,10 +383,7 @@ class MotionVAE(nn.Module):
         bsz, frames, _ = cond.shape
         dim_z = self.cfg.dim_z
         if self.cfg.dim_take and take is None:
-            action = cond[:, 0, :self.cfg.num_actions]  # one-hot (a mix between actions mixes their takes)
-            take = action @ self.take_mean
-            if eps_init is not None:
-                take = take + (action @ self.take_std) * eps_init[:, dim_z:]
+            take = self.take_for(cond[:, 0], None if eps_init is None else eps_init[:, dim_z:])
         extra = [take] if self.cfg.dim_take else []
         prev = cond.new_zeros(bsz, FEATURE_DIM)
         h_prior = cond.new_zeros(bsz, self.cfg.hidden)
@@ -375,13 +408,16 @@ class MotionVAE(nn.Module):
 
 @torch.no_grad()
 def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor, batch: int = 512) -> None:
-    """Set the distributions generation draws takes from (model.take_mean, model.take_std, one
-    row per action) to the Gaussians of the posterior takes of these windows, features (N, T, 72),
-    cond (N, T, C), action by action: per dimension the mean of their means, and the spread of
-    their means and their own variances together (an action without windows keeps its row).
+    """Set the distributions generation draws takes from to the Gaussians of the posterior takes
+    of these windows, features (N, T, 72), cond (N, T, C): per action and style (take_mean,
+    take_std[a, s]) and per action over all its styles (the any-style column, [a, -1]); per
+    dimension the mean of their means, and the spread of their means and their own variances
+    together. An action's style without windows gets the action's any-style Gaussian, an action
+    without windows keeps its rows. style_share[a]: the action's windows' share of each style.
     With the KL weighted at 1e-3 the posterior takes spread less than the KL's prior N(0, I), and
-    they carry the action too: from one Gaussian for all actions, a right turn trained from
-    scratch turned -6 degrees in 3 s, from its own -67 (the data's -84)."""
+    they carry the action and the style too: from one Gaussian for all actions, a right turn
+    trained from scratch turned -6 degrees in 3 s, from its own -67 (the data's -84); from one per
+    action, an active wave's wrist moved 0.9 m/s, from its style's 2.4 (the data's 2.3)."""
     means, variances = [], []
     for s in range(0, len(features), batch):
         _, post_h = model.encode(features[s:s + batch], cond[s:s + batch])
@@ -389,11 +425,24 @@ def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor,
         means.append(mu)
         variances.append(logvar.exp())
     mu, var = torch.cat(means), torch.cat(variances)
-    action = cond[:, 0, :model.cfg.num_actions].argmax(1)
+    actions, styles = model.cfg.num_actions, model.cfg.num_styles
+    action = cond[:, 0, :actions].argmax(1)
+    style_vector = cond[:, 0, actions:actions + styles]
+    style = torch.where(style_vector.sum(1) > 0, style_vector.argmax(1), -1) if styles else torch.full_like(action, -1)
+    take_mean, take_std, share = (model.get_buffer(n) for n in ("take_mean", "take_std", "style_share"))
+
+    def gaussian(rows):
+        return mu[rows].mean(0), (var[rows].mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
+
     for a in action.unique().tolist():
-        rows = action == a
-        model.get_buffer("take_mean")[a] = mu[rows].mean(0)
-        model.get_buffer("take_std")[a] = (var[rows].mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
+        mine = action == a
+        take_mean[a], take_std[a] = gaussian(mine)  # every column, the any-style one and the styles without windows
+        share[a] = 0.0
+        for s in style[mine].unique().tolist():
+            if s >= 0:
+                rows = mine & (style == s)
+                take_mean[a, s], take_std[a, s] = gaussian(rows)
+                share[a, s] = rows.sum() / mine.sum()
 
 
 def widen_state(state: dict, model: MotionVAE) -> dict:
@@ -409,7 +458,7 @@ def widen_state(state: dict, model: MotionVAE) -> dict:
     if weight.shape[1] + dim_take != own["dec_embed.weight"].shape[1]:
         raise PoseGenError(f"cannot widen a decoder input of {weight.shape[1]} for a take latent of {dim_take}")
     wide["dec_embed.weight"] = torch.cat([weight, own["dec_embed.weight"][:, -dim_take:]], dim=1)
-    wide.update({k: v for k, v in own.items() if k.startswith(("take_head.", "take_mean", "take_std"))})
+    wide.update({k: v for k, v in own.items() if k.startswith(("take_head.", "take_mean", "take_std", "style_share"))})
     return wide
 
 
@@ -480,12 +529,12 @@ def features_to_joints(features, bone_lengths):
 @torch.no_grad()
 def sample_joints(model: MotionVAE, labels: np.ndarray, frames: int, bone_lengths: np.ndarray, g: torch.Generator,
                   batch: int = 1000) -> np.ndarray:
-    """(N,) action indices -> (N, T, 24, 3) joints sampled with any style, the noise drawn from
-    g batch by batch (`posegen eval` and the monitor's FID)."""
+    """(N,) action indices -> (N, T, 24, 3) joints sampled with any style (MotionVAE.any_styles),
+    the noise drawn from g batch by batch (`posegen eval` and the monitor's FID)."""
     out = []
     for s in range(0, len(labels), batch):
         a = torch.from_numpy(labels[s:s + batch])
-        cond = make_condition(a, torch.full_like(a, -1), frames, model.cfg)
+        cond = make_condition(a, model.any_styles(a, g), frames, model.cfg)
         eps = torch.randn(len(a), frames, model.cfg.dim_z, generator=g)
         eps_init = torch.randn(len(a), model.cfg.sequence_noise_dim, generator=g)
         feats = model.sample(cond, eps, eps_init)

@@ -146,7 +146,7 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
     g = torch.Generator().manual_seed(seed)
     monitored = monitored_actions(actions)
     labels = torch.tensor([actions.index(a) for a in monitored for _ in range(SAMPLES)], dtype=torch.long)
-    cond = make_condition(labels, torch.full_like(labels, -1), frames, cfg)
+    cond = make_condition(labels, model.any_styles(labels, g), frames, cfg)
     eps = torch.randn(len(labels), frames, cfg.dim_z, generator=g)
     eps_init = torch.randn(len(labels), cfg.sequence_noise_dim, generator=g)
     first_cell = model.dec_grus[0]
@@ -164,7 +164,7 @@ def measure(model: MotionVAE, actions: list[str], rest_offsets: np.ndarray, fps:
         rows = slice(i * SAMPLES, (i + 1) * SAMPLES)
         still = _to_joints(model.sample(cond[rows], torch.zeros_like(eps[rows]), eps_init[rows]), rest_offsets, fps)
         out["noise_effect_m"] = float(np.linalg.norm(still - joints[rows], axis=-1).mean())
-        long_cond = make_condition(labels[rows][:8], torch.full((8,), -1), LONG_FRAMES, cfg)
+        long_cond = make_condition(labels[rows][:8], model.any_styles(labels[rows][:8], g), LONG_FRAMES, cfg)
         long_eps = torch.randn(8, LONG_FRAMES, cfg.dim_z, generator=g)
         long_joints = _to_joints(model.sample(long_cond, long_eps, eps_init[rows][:8]), rest_offsets, fps)
         out["long_walk_leg_swing"] = metrics.leg_swing(long_joints[:, -frames:])

@@ -37,6 +37,8 @@ SPLIT_ROWS = 64
 # A given first pose (sample_features' first_pose) has its features held within this many
 # standard deviations of the data's.
 FIRST_POSE_SPREAD = 4.0
+# The random stream (beside a call's seed) from which any_styles draws styles.
+STYLE_DRAW_STREAM = 1
 
 try:  # optional: absent in Blender's Python, where batches are small
     from threadpoolctl import threadpool_limits
@@ -187,7 +189,8 @@ class Generator:
                 **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
                 **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
         if self.dim_take:
-            want.update({"take_mean": (len(self.actions), self.dim_take), "take_std": (len(self.actions), self.dim_take)})
+            takes = (len(self.actions), len(self.styles) + 1, self.dim_take)  # per action and style, the last: any style
+            want.update({"take_mean": takes, "take_std": takes, "style_share": (len(self.actions), len(self.styles))})
         for i in range(self.decoder_layers):
             want.update(gru(f"dec_grus.{i}", h))
         if "feature_active" in self.w.arrays:
@@ -231,6 +234,19 @@ class Generator:
             raise GenerationError(f"unknown style {style!r}; valid styles: {valid}")
         v[self.styles.index(style)] = 1.0
         return v
+
+    def any_styles(self, action: str, n: int, seed: int = 0) -> list[str | None]:
+        """The styles of n samples of `action` in any style: for a take model, drawn (from `seed`)
+        from the styles of the action's training windows in their shares (the weights'
+        style_share), because its takes carry the style: with the zero style vector and the
+        takes of all styles, an active wave moved its wrist 0.9 m/s where the active windows
+        move it 2.3 and the model with the style given 2.4. Otherwise None: the model's own
+        any-style condition (the zero style vector it was trained on)."""
+        row = self.w["style_share"][int(np.argmax(self._action_vector(action)))] if self.dim_take and self.styles else None
+        if row is None or row.sum() <= 0:
+            return [None] * n
+        drawn = np.random.default_rng((int(seed), STYLE_DRAW_STREAM)).choice(len(row), size=n, p=row / row.sum())
+        return [self.styles[i] for i in drawn]
 
     def label_vector(self, action: str, style: str | None = None) -> np.ndarray:
         """(A + S,) the one-hot action and style (zeros: any style) of the condition."""
@@ -346,10 +362,14 @@ class Generator:
         prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
         dec_cond = by_frame @ dec["cond"] + dec["bias"]
         if self.dim_take:  # the take latent is the same in every frame: its gates are added once
-            action = cond[:, 0, :len(self.actions)]  # the takes' distributions, fitted per action
-            take = action @ w["take_mean"]
+            # Its distributions are fitted per action and style (the last column: any style,
+            # where the style vector is zero); mixed labels mix them.
+            actions = len(self.actions)
+            style = cond[:, 0, actions:actions + len(self.styles)]
+            weight = cond[:, 0, :actions, None] * np.concatenate([style, 1.0 - style.sum(1, keepdims=True)], 1)[:, None, :]
+            take = np.einsum("bas,ask->bk", weight, w["take_mean"])
             if eps_init is not None:
-                take = take + (action @ w["take_std"]) * eps_init[:, self.dim_z:]
+                take = take + np.einsum("bas,ask->bk", weight, w["take_std"]) * eps_init[:, self.dim_z:]
             dec_cond += take.astype(np.float32) @ rest_gates[self.dim_z:]
         gates = prior_cond.shape[2]
         head, head_b = self._prior_head
@@ -423,15 +443,20 @@ class Generator:
                first_pose: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
         """What generate() turns into Motions: features (n, frames, 72) and one dict of Motion
         fields per motion (for features_to_motions), so that a caller that keeps only some
-        samples converts only those."""
+        samples converts only those. style None: any style (any_styles; a style drawn is the
+        Motion's style, its metadata says it was drawn)."""
         frames = self._check_frames(frames)
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise GenerationError(f"n must be a positive integer, got {n!r}")
-        labels = self.label_vector(action, style)[None].repeat(n, 0)
+        styles = [style] * n if style is not None else self.any_styles(action, n, seed)
+        vectors = {s: self.label_vector(action, s) for s in set(styles)}
+        labels = np.stack([vectors[s] for s in styles])
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init, first_pose)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
-        return feats, [{"action": action, "style": style, "metadata": {**meta, "sample": i}} for i in range(n)]
+        drawn = {"style_drawn": True} if style is None else {}
+        return feats, [{"action": action, "style": s, "metadata": {**meta, "sample": i, **(drawn if s else {})}}
+                       for i, s in enumerate(styles)]
 
     def timeline(
         self, segments: Sequence[tuple[str, int]], seed: int = 0, style: str | None = None, blend_frames: int = 10,
@@ -444,6 +469,7 @@ class Generator:
         and blended in over `blend_frames`: every action keeps its own speed and rhythm after a
         seam (one recurrent run through all of them let a run after a wave shuffle at a third
         of its speed). first_pose (72,): the features of the pose the first segment starts from.
+        style None: any style, drawn once for all segments (any_styles).
         """
         from ..motion import directing
 
@@ -452,6 +478,8 @@ class Generator:
         checked = [(action, self._check_frames(frames)) for action, frames in segments]
         if sum(f for _, f in checked) > MAX_FRAMES:
             raise GenerationError(f"timeline has {sum(f for _, f in checked)} frames, the limit is {MAX_FRAMES}")
+        if style is None:  # one style drawn for the whole timeline, not one per segment
+            style = self.any_styles(checked[0][0], 1, seed)[0]
         motion: Motion | None = None
         for k, (action, frames) in enumerate(checked):
             start = first_pose if motion is None else directing.pose_features(directing.pose_of(motion, -1))
@@ -472,6 +500,8 @@ class Generator:
         if not isinstance(steps, (int, np.integer)) or steps < 2:
             raise GenerationError(f"steps must be an integer of at least 2, got {steps!r}")
         va, vb = self._action_vector(a), self._action_vector(b)
+        if style is None:  # one style drawn for the whole strip
+            style = self.any_styles(a, 1, seed)[0]
         init, eps = self.noise(2, frames, seed)
         alphas = np.linspace(0.0, 1.0, steps, dtype=np.float32)
         scale = 1.0 / np.sqrt((1 - alphas) ** 2 + alphas ** 2)
