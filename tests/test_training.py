@@ -481,7 +481,7 @@ def test_init_from_a_model_without_a_take_latent_adds_one(tmp_path, sample_dir, 
     subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     card = json.loads((second / "model" / "card.json").read_text())
     assert card["model"]["dim_take"] == 3 and card["training"]["settings"]["take_latent"] == 3
-    assert "a take latent of 3 (one draw per sequence)" in (second / "model" / "MODEL_CARD.md").read_text()
+    assert "a take latent of 3 (one draw per sequence, from the action's" in (second / "model" / "MODEL_CARD.md").read_text()
     gen = Generator.load(second / "model")
     assert gen.dim_take == 3 and gen.noise(2, 10, seed=0)[0].shape == (2, gen.dim_z + 3)
     (motion,) = gen.generate(gen.actions[0], frames=10)

@@ -198,7 +198,9 @@ def model_card_markdown(card: dict) -> str:
     parts = ("Action2Motion-style temporal VAE" + (" + initial pose generator" if variant in ("ipg", "full") else "")
              + (" + multi-scale GCN decoder" if variant in ("gcn", "full") else "")
              + (" with a global path to the root and heading" if card["model"].get("gcn_global") else "")
-             + (f", a take latent of {card['model']['dim_take']} (one draw per sequence)" if card["model"].get("dim_take") else ""))
+             + (f", a take latent of {card['model']['dim_take']} (one draw per sequence, from the action's and style's "
+                "takes; any style draws one of the action's styles in its training windows' shares)"
+                if card["model"].get("dim_take") else ""))
     final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
     return f"""# Model card: {card['name']}
 
