@@ -60,6 +60,9 @@ def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
     theirs = model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)).numpy()
     assert np.abs(ours - theirs).max() < 1e-5
     assert eps_init.shape == (4, model.cfg.dim_z + dim_take)
+    # Without per-sequence draws both samplers take their means (zeros).
+    at_mean = model.sample(torch.from_numpy(cond), torch.from_numpy(eps)).numpy()
+    assert np.abs(gen.sample_features(cond, eps) - at_mean).max() < 1e-5
     if dim_take:  # the take latent's draw changes the motion
         other = eps_init.copy()
         other[:, -dim_take:] *= -1

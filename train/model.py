@@ -340,8 +340,9 @@ class MotionVAE(nn.Module):
     @torch.no_grad()
     def sample(self, cond, eps, eps_init=None):
         """Generation: cond (B, T, C), eps (B, T, Z) prior noise, eps_init (B, Z + K): the
-        per-sequence draws, the IPG's (first Z) and the take latent's (last K, standard normal:
-        the take is take_mean + take_std * draw of the first frame's action and style, take_for).
+        per-sequence draws (None: their means, zeros), the IPG's (first Z) and the take
+        latent's (last K, standard normal: the take is take_mean + take_std * draw of the first
+        frame's action and style, take_for).
         Returns features (B, T, 72)."""
         return self.rollout(cond, eps, eps_init)
 
@@ -390,8 +391,8 @@ class MotionVAE(nn.Module):
         states = [cond.new_zeros(bsz, self.cfg.hidden) for _ in self.dec_grus]
         outputs = []
         for t in range(frames):
-            if t == 0 and self.cfg.uses_ipg:
-                z = eps_init[:, :dim_z]
+            if t == 0 and self.cfg.uses_ipg:  # without eps_init the IPG's mean, as the numpy sampler
+                z = cond.new_zeros(bsz, dim_z) if eps_init is None else eps_init[:, :dim_z]
                 prev = self.init_decoder(z)
             else:
                 with torch.no_grad():
