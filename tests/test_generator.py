@@ -89,12 +89,44 @@ def test_any_style_of_a_take_model_is_drawn_from_the_actions_styles(tmp_path):
     runs = gen.any_styles("run", 400, seed=2)
     assert runs == gen.any_styles("run", 400, seed=2) and 150 < runs.count("normal") < 250 and set(runs) == set(STYLES)
     assert gen.any_styles("wave", 3) == [None] * 3 and gen.generate("wave", frames=20)[0].style is None
-    # A timeline keeps one drawn style through its segments; so does an interpolation strip.
+    # A timeline keeps one drawn style, one that all its actions have, through its segments; so
+    # does an interpolation strip. Where the actions share no style, none is drawn.
     timeline = gen.timeline([("run", 20), ("walk", 20)], seed=5)
-    assert timeline.style == gen.any_styles("run", 1, seed=5)[0]
-    assert len({m.style for m in gen.interpolate("run", "walk", steps=3, frames=20, seed=5)}) == 1
+    assert timeline.style == "elderly" and timeline.metadata["style_drawn"]
+    np.testing.assert_array_equal(timeline.joints, gen.timeline([("run", 20), ("walk", 20)], seed=5, style="elderly").joints)
+    strip = gen.interpolate("run", "walk", steps=3, frames=20, seed=5)
+    assert {m.style for m in strip} == {"elderly"} and all(m.metadata["style_drawn"] for m in strip)
+    np.testing.assert_array_equal(strip[1].joints, gen.interpolate("run", "walk", steps=3, frames=20, seed=5, style="elderly")[1].joints)
+    assert gen.timeline([("walk", 20), ("wave", 20)], seed=5).style is None
     with pytest.raises(GenerationError, match="unknown action 'jump'; valid actions: walk, run, wave"):
         gen.any_styles("jump", 1)
+    with pytest.raises(GenerationError, match="seed must be an integer >= 0, got -1"):
+        gen.generate("walk", seed=-1)
+    # Windows without a style label keep their share for the zero style vector.
+    arrays = dict(gen.w.arrays)
+    arrays["style_share"] = np.array([[0.0, 0.25], [0.5, 0.5], [0.0, 0.0]], np.float32)
+    gen.w.arrays = arrays
+    walks = gen.any_styles("walk", 400, seed=3)
+    assert set(walks) == {"elderly", None} and 60 < walks.count("elderly") < 140
+
+
+def test_a_take_model_exported_with_one_take_distribution_per_action_loads(tmp_path):
+    model = random_model("ipg", dim_take=4)
+    folder = export(model, tmp_path)
+    card = json.load(open(os.path.join(folder, "card.json")))
+    arrays = dict(np.load(os.path.join(folder, "weights.npz")))
+    arrays["take_mean"], arrays["take_std"] = arrays["take_mean"][:, -1], arrays["take_std"][:, -1]  # (A, K), as before
+    del arrays["style_share"], card["weights_sha256"]
+    old = Generator.load(write_model(str(tmp_path / "old"), arrays, card))
+    labels = np.zeros((2, len(ACTIONS) + len(STYLES)), np.float32)
+    labels[[0, 1], [0, 1]] = 1
+    labels[1, len(ACTIONS)] = 1  # a style: the action's one distribution serves it too
+    cond = old.condition(labels, 20)
+    eps_init, eps = old.noise(2, 20, seed=4)
+    takes = np.stack([arrays["take_mean"][a] + arrays["take_std"][a] * eps_init[i, -4:] for i, a in enumerate((0, 1))])
+    theirs = model.rollout(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init), torch.from_numpy(takes))
+    assert np.abs(old.sample_features(cond, eps, eps_init) - theirs.detach().numpy()).max() < 1e-5
+    assert old.any_styles("walk", 2) == [None, None]
 
 
 def test_any_style_of_a_model_without_a_take_is_its_own_condition(gen):

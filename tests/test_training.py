@@ -448,16 +448,19 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     torch.testing.assert_close(wide.take_mean[2], torch.zeros(3, 4))
     torch.testing.assert_close(wide.take_std[2], torch.ones(3, 4))
     torch.testing.assert_close(wide.style_share, torch.tensor([[6 / 20, 7 / 20], [0.0, 1.0], [0.0, 0.0]]))
-    # "Any style" draws each sample's style from its action's shares (none fitted: -1).
+    # "Any style" draws each sample's style in its action's shares, and no style (-1) in the
+    # share of its windows without one (all of it where none are fitted).
     drawn = wide.any_styles(torch.tensor([0] * 2000 + [1] * 10 + [2] * 10), torch.Generator().manual_seed(0))
-    assert abs((drawn[:2000] == 0).float().mean() - 6 / 13) < 0.05 and (drawn[:2000] >= 0).all()
+    for style, share in ((0, 6 / 20), (1, 7 / 20), (-1, 7 / 20)):
+        assert abs((drawn[:2000] == style).float().mean() - share) < 0.04
     assert (drawn[2000:2010] == 1).all() and (drawn[2010:] == -1).all()
-    # cond's labels are (action 0, any style) and (action 2, style 1): each sequence's take
-    # comes from its own action's and style's distribution
-    draws = at_mean.clone()
-    draws[:, cfg.dim_z:] = torch.randn(2, 4)
-    takes = wide.take_mean[[0, 2], [2, 1]] + wide.take_std[[0, 2], [2, 1]] * draws[:, cfg.dim_z:]
-    torch.testing.assert_close(wide.sample(cond, eps, draws), wide.rollout(cond, eps, draws, take=takes))
+    # Each sequence's take comes from its own action's and style's distribution: (action 0,
+    # any style), (action 2, style 1: not fitted) and (action 0, style 0)
+    labelled = make_condition(torch.tensor([0, 2, 0]), torch.tensor([-1, 1, 0]), 8, cfg)
+    noise, draws = torch.randn(3, 8, cfg.dim_z), torch.randn(3, cfg.dim_z + 4)
+    takes = wide.take_mean[[0, 2, 0], [2, 1, 0]] + wide.take_std[[0, 2, 0], [2, 1, 0]] * draws[:, cfg.dim_z:]
+    torch.testing.assert_close(wide.sample(labelled, noise, draws), wide.rollout(labelled, noise, draws, take=takes))
+    assert not torch.allclose(takes[0], takes[2])
     # The take is encoded from the window's last posterior state, so the last frame changes it;
     # the decoder then reads it at every step (its gradient reaches the take encoder).
     later = feats.clone()

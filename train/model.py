@@ -195,8 +195,8 @@ class MotionVAE(nn.Module):
     latent's mean (zero). Generation draws takes from the Gaussian fitted to the training windows'
     posterior takes of the action and style asked for (take_mean, take_std; fit_take_prior), and
     "any style" draws one of the action's styles first (style_share, any_styles): the take carries
-    the style too, and drawn from all the action's styles at once it gave an active wave 0.9 m/s
-    where the active windows wave 2.3."""
+    the style too, and from the action's one distribution an active wave moved its wrist 1.3 m/s
+    where the active windows move it 2.3 (from theirs 2.4)."""
 
     def __init__(self, cfg: ModelConfig, feature_mean: np.ndarray, feature_std: np.ndarray,
                  feature_active: np.ndarray | None = None):
@@ -360,16 +360,17 @@ class MotionVAE(nn.Module):
         return take
 
     def any_styles(self, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """(N,) action indices -> (N,) style indices for samples of any style: drawn from each
-        action's training windows' styles (style_share) for a take model with fitted shares,
-        else -1 (the zero style vector)."""
+        """(N,) action indices -> (N,) style indices for samples of any style: for a take model,
+        drawn in the shares of each action's training windows' styles (style_share), -1 (the
+        zero style vector) in the share of its windows without a style label (all of it where
+        no shares are fitted); else -1."""
         none = torch.full_like(actions, -1)
         if not self.cfg.dim_take or not self.cfg.num_styles:
             return none
         share = self.get_buffer("style_share")[actions]
-        fitted = share.sum(1) > 0
-        drawn = torch.multinomial(torch.where(fitted[:, None], share, torch.ones_like(share)), 1, generator=generator)[:, 0]
-        return torch.where(fitted, drawn, none)
+        weights = torch.cat([share, (1.0 - share.sum(1, keepdim=True)).clamp(min=0.0)], 1)
+        drawn = torch.multinomial(weights, 1, generator=generator)[:, 0]
+        return torch.where(drawn < self.cfg.num_styles, drawn, none)
 
     def rollout(self, cond, eps, eps_init=None, take=None, first=None):
         """Free running as at generation (each step fed the last output, z from the prior), with
@@ -417,8 +418,8 @@ def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor,
     without windows keeps its rows. style_share[a]: the action's windows' share of each style.
     With the KL weighted at 1e-3 the posterior takes spread less than the KL's prior N(0, I), and
     they carry the action and the style too: from one Gaussian for all actions, a right turn
-    trained from scratch turned -6 degrees in 3 s, from its own -67 (the data's -84); from one per
-    action, an active wave's wrist moved 0.9 m/s, from its style's 2.4 (the data's 2.3)."""
+    trained from scratch turned -6 degrees in 3 s, from its own -71 (the data's -84); from one per
+    action, an active wave's wrist moved 1.3 m/s, from its style's 2.4 (the data's 2.3)."""
     means, variances = [], []
     for s in range(0, len(features), batch):
         _, post_h = model.encode(features[s:s + batch], cond[s:s + batch])

@@ -606,11 +606,17 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     given poses (in that order). Feet are not locked here: the pipeline does that after."""
     direction.check()
     path = make_path(direction.path) if direction.path is not None else None
+    drawn = style is None and path is not None
+    if drawn:  # the path's timing takes the speed of the style walked: one style drawn for all n
+        style = gen.any_styles(action, 1, seed)[0]
     frames = planned_frames(gen, action, direction, style, seed, path)
     sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
-    feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first)
+    feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first,
+                               draw_style=not drawn)
+    if drawn and style is not None:
+        labels = [{**label, "metadata": {**label["metadata"], "style_drawn": True}} for label in labels]
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
         ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)

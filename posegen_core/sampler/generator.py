@@ -130,6 +130,8 @@ class Generator:
         active = weights.get("feature_active")
         self.fixed_features = np.flatnonzero(active < 0.5) if active is not None else np.zeros(0, np.int64)
         self.rest_offsets = self.w["rest_offsets"].astype(np.float64)
+        if self.dim_take and weights["take_mean"].ndim == 2:
+            self._widen_take_per_style()
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
         self._prior_gates = self._input_gates("prior_embed", "prior_gru")
@@ -141,6 +143,15 @@ class Generator:
         self._prior_head = (
             np.concatenate([self.w["prior_head.mu.weight"], 0.5 * self.w["prior_head.logvar.weight"]]).T.copy(),
             np.concatenate([self.w["prior_head.mu.bias"], 0.5 * self.w["prior_head.logvar.bias"]]))
+
+    def _widen_take_per_style(self) -> None:
+        """Take models exported before 2026-12-19 carry one take distribution per action: it
+        serves every style of the action, and any style draws none (the zero style vector)."""
+        arrays = dict(self.w.arrays)
+        for name in ("take_mean", "take_std"):
+            arrays[name] = np.repeat(arrays[name][:, None, :], len(self.styles) + 1, axis=1)
+        arrays.setdefault("style_share", np.zeros((len(self.actions), len(self.styles)), np.float32))
+        self.w.arrays = arrays
 
     def _gcn_layer(self, i: int) -> dict[str, np.ndarray | None]:
         """Layer i of the GCN for joint-major activations (24, B, C), as
@@ -235,18 +246,27 @@ class Generator:
         v[self.styles.index(style)] = 1.0
         return v
 
-    def any_styles(self, action: str, n: int, seed: int = 0) -> list[str | None]:
-        """The styles of n samples of `action` in any style: for a take model, drawn (from `seed`)
-        from the styles of the action's training windows in their shares (the weights'
-        style_share), because its takes carry the style: with the zero style vector and the
-        takes of all styles, an active wave moved its wrist 0.9 m/s where the active windows
-        move it 2.3 and the model with the style given 2.4. Otherwise None: the model's own
-        any-style condition (the zero style vector it was trained on)."""
-        row = self.w["style_share"][int(np.argmax(self._action_vector(action)))] if self.dim_take and self.styles else None
-        if row is None or row.sum() <= 0:
+    def any_styles(self, action: str | Sequence[str], n: int, seed: int = 0) -> list[str | None]:
+        """The styles of n samples of `action` in any style (several actions: styles all of them
+        have, for one motion through them). For a take model, drawn (from `seed`) in the shares
+        of the action's training windows (their product over several actions), None in the share
+        of its windows without a style label, because its takes carry the style: from the
+        action's one take distribution an active wave moved its wrist 1.3 m/s where the active
+        windows move it 2.3 (from theirs 2.4), and with the zero style vector and the active
+        takes 0.9 (the decoder reads the label as much as the take). Otherwise None: the model's
+        own any-style condition (the zero style vector it was trained on)."""
+        actions = [action] if isinstance(action, str) else list(action)
+        rows = [self.w["style_share"][int(np.argmax(self._action_vector(a)))] for a in actions] if self.dim_take else []
+        seed = self._check_seed(seed)
+        if not rows or not self.styles:
             return [None] * n
-        drawn = np.random.default_rng((int(seed), STYLE_DRAW_STREAM)).choice(len(row), size=n, p=row / row.sum())
-        return [self.styles[i] for i in drawn]
+        unlabelled = np.prod([max(0.0, 1.0 - float(r.sum())) for r in rows])
+        weights = np.append(np.prod(rows, axis=0), unlabelled)
+        if weights.sum() <= 0:  # no style every action has: the zero style vector
+            return [None] * n
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(STYLE_DRAW_STREAM,)))
+        choices = (*self.styles, None)
+        return [choices[i] for i in rng.choice(len(weights), size=n, p=weights / weights.sum())]
 
     def label_vector(self, action: str, style: str | None = None) -> np.ndarray:
         """(A + S,) the one-hot action and style (zeros: any style) of the condition."""
@@ -413,10 +433,15 @@ class Generator:
             out[:, t] = prev
         return out
 
-    def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """The standard normal draws of `seed` (an integer >= 0): eps_init (n, Z + K), eps (n, T, Z)."""
+    @staticmethod
+    def _check_seed(seed: int) -> int:
         if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
             raise GenerationError(f"seed must be an integer >= 0, got {seed!r}")
+        return int(seed)
+
+    def noise(self, n: int, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The standard normal draws of `seed` (an integer >= 0): eps_init (n, Z + K), eps (n, T, Z)."""
+        self._check_seed(seed)
         if n * frames > MAX_TOTAL_FRAMES:
             raise GenerationError(f"{n} sequences x {frames} frames is more than {MAX_TOTAL_FRAMES:,} frames in one call; "
                                   "generate fewer or shorter sequences per call")
@@ -432,23 +457,24 @@ class Generator:
 
     # ------------------------------------------------------------ public API
     def generate(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None,
-                 first_pose: np.ndarray | None = None) -> list[Motion]:
-        """n Motions of `frames` frames for an action (and style; None: any). first_pose (72,):
+                 first_pose: np.ndarray | None = None, draw_style: bool = True) -> list[Motion]:
+        """n Motions of `frames` frames for an action (and style; None: any, see sample). first_pose (72,):
         the features of a pose to start from (posegen_core.motion.directing.pose_features; the
         directed generation in directing.generate_directed uses it)."""
-        feats, labels = self.sample(action, n, frames, seed, style, first_pose)
+        feats, labels = self.sample(action, n, frames, seed, style, first_pose, draw_style)
         return self.features_to_motions(feats, labels)
 
     def sample(self, action: str, n: int = 1, frames: int = 60, seed: int = 0, style: str | None = None,
-               first_pose: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
+               first_pose: np.ndarray | None = None, draw_style: bool = True) -> tuple[np.ndarray, list[dict]]:
         """What generate() turns into Motions: features (n, frames, 72) and one dict of Motion
         fields per motion (for features_to_motions), so that a caller that keeps only some
-        samples converts only those. style None: any style (any_styles; a style drawn is the
-        Motion's style, its metadata says it was drawn)."""
+        samples converts only those. style None: any style (any_styles, unless not
+        draw_style: then the zero style vector; a style drawn is the Motion's style, its
+        metadata says it was drawn)."""
         frames = self._check_frames(frames)
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise GenerationError(f"n must be a positive integer, got {n!r}")
-        styles = [style] * n if style is not None else self.any_styles(action, n, seed)
+        styles = [style] * n if style is not None or not draw_style else self.any_styles(action, n, seed)
         vectors = {s: self.label_vector(action, s) for s in set(styles)}
         labels = np.stack([vectors[s] for s in styles])
         eps_init, eps = self.noise(n, frames, seed)
@@ -478,16 +504,19 @@ class Generator:
         checked = [(action, self._check_frames(frames)) for action, frames in segments]
         if sum(f for _, f in checked) > MAX_FRAMES:
             raise GenerationError(f"timeline has {sum(f for _, f in checked)} frames, the limit is {MAX_FRAMES}")
-        if style is None:  # one style drawn for the whole timeline, not one per segment
-            style = self.any_styles(checked[0][0], 1, seed)[0]
+        drawn = style is None
+        if drawn:  # one style for the whole timeline, of those all its actions have (else none drawn)
+            style = self.any_styles([a for a, _ in checked], 1, seed)[0]
         motion: Motion | None = None
         for k, (action, frames) in enumerate(checked):
             start = first_pose if motion is None else directing.pose_features(directing.pose_of(motion, -1))
             extra = 0 if motion is None else 1  # its first frame is the last of the motion so far
-            (piece,) = self.generate(action, n=1, frames=frames + extra, seed=seed + k, style=style, first_pose=start)
+            (piece,) = self.generate(action, n=1, frames=frames + extra, seed=seed + k, style=style, first_pose=start,
+                                     draw_style=False)
             motion = piece if motion is None else directing.appended(motion, piece, blend_frames)
         assert motion is not None
-        meta = {"segments": [[a, int(f)] for a, f in checked], "seed": int(seed), "blend_frames": int(blend_frames)}
+        meta = {"segments": [[a, int(f)] for a, f in checked], "seed": int(seed), "blend_frames": int(blend_frames),
+                **({"style_drawn": True} if drawn and style else {})}
         return dataclasses.replace(motion, action="+".join(a for a, _ in checked), style=style, metadata=meta)
 
     def interpolate(
@@ -500,8 +529,9 @@ class Generator:
         if not isinstance(steps, (int, np.integer)) or steps < 2:
             raise GenerationError(f"steps must be an integer of at least 2, got {steps!r}")
         va, vb = self._action_vector(a), self._action_vector(b)
-        if style is None:  # one style drawn for the whole strip
-            style = self.any_styles(a, 1, seed)[0]
+        drawn = style is None
+        if drawn:  # one style for the whole strip, of those both actions have
+            style = self.any_styles([a, b], 1, seed)[0]
         init, eps = self.noise(2, frames, seed)
         alphas = np.linspace(0.0, 1.0, steps, dtype=np.float32)
         scale = 1.0 / np.sqrt((1 - alphas) ** 2 + alphas ** 2)
@@ -513,6 +543,6 @@ class Generator:
         feats = self.sample_features(self.condition(labels, frames), eps_mix, init_mix)
         return self.features_to_motions(feats, [
             {"action": a if al < 0.5 else b, "style": style,
-             "metadata": {"from": a, "to": b, "alpha": float(al), "seed": int(seed)}}
+             "metadata": {"from": a, "to": b, "alpha": float(al), "seed": int(seed), **({"style_drawn": True} if drawn and style else {})}}
             for al in alphas
         ])
