@@ -40,18 +40,20 @@ def time_in_subprocess(coretype: str) -> float:
 
 def conversion_stages(gen, feats: np.ndarray) -> dict[str, float]:
     """Seconds of each stage of features_to_motions on the whole batch in this thread: the
-    features' split into root and Lie parameters, the kinematics (lie_to_rig, in the chunks
-    many_from_lie gives each thread) and the Motion objects."""
+    features' split into root and Lie parameters, the kinematics (lie_to_rig in float32, as
+    the generator runs it, in the chunks many_from_lie gives each thread; beside it in float64)
+    and the Motion objects."""
     from posegen_core.geometry.features import features_to_lie
     from posegen_core.geometry.lie import lie_to_rig
     from posegen_core.motion.motion import MAX_CHUNK, Motion
 
     root, lie = features_to_lie(feats)
-    joints, quats = lie_to_rig(root, lie, gen.rest_offsets)
+    joints, quats = lie_to_rig(root, lie, gen.rest_offsets, np.float32)
     chunks = [slice(i, i + MAX_CHUNK) for i in range(0, len(feats), MAX_CHUNK)]
     return {"features to root and Lie parameters": best_of(lambda: features_to_lie(feats)),
-            "Lie parameters to the rig (lie_to_rig)": best_of(
-                lambda: [lie_to_rig(root[c], lie[c], gen.rest_offsets) for c in chunks]),
+            "Lie parameters to the rig (lie_to_rig, float32)": best_of(
+                lambda: [lie_to_rig(root[c], lie[c], gen.rest_offsets, np.float32) for c in chunks]),
+            "the same in float64": best_of(lambda: [lie_to_rig(root[c], lie[c], gen.rest_offsets) for c in chunks]),
             "Motion objects (shared arrays)": best_of(
                 lambda: Motion._sharing(gen.fps, joints, quats, gen.rest_offsets, [{}] * N))}
 

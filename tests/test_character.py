@@ -84,10 +84,12 @@ def test_bones_point_as_the_motions_bones_whatever_the_rest_pose_and_rolls(walk)
     # units, over the floor; up, the whole body stands where the character's feet put it.
     heads = posed_heads(skeleton, quats, location, skeleton.index(bone_map["pelvis"]))
     bind = rest_joint_positions(walk.rest_offsets)
+    # (To 1e-4 units, a micrometre at this scale: the generated joints come from float32
+    # kinematics, the heads from its rotations.)
     want = (walk.joints - bind[0]) @ Z_UP.T * 120.0 + skeleton.heads[0]
-    assert np.abs(heads - want)[..., :2].max() < 1e-6
+    assert np.abs(heads - want)[..., :2].max() < 1e-4
     shift = heads[..., 2] - want[..., 2]
-    assert np.abs(shift - shift[:, :1]).max() < 1e-6
+    assert np.abs(shift - shift[:, :1]).max() < 1e-4
 
 
 def test_bones_between_mapped_ones_follow_their_parent(walk):

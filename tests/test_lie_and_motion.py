@@ -110,6 +110,11 @@ def test_many_from_lie_equals_one_motion_at_a_time_across_chunks():
         np.testing.assert_allclose(m.joints, one.joints, atol=1e-12)
         np.testing.assert_allclose(m.local_quat_wxyz, one.local_quat_wxyz, atol=1e-12)
         assert m.metadata == {"sample": i} and m.action == "walk"
+    # The float32 kinematics (the generator's) stay within micrometres of float64's; the Motions hold float64.
+    single = Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels, chunk=2, dtype=np.float32)
+    for m, m32 in zip(batch, single):
+        assert m32.joints.dtype == m32.local_quat_wxyz.dtype == np.float64
+        assert 0 < np.abs(m32.joints - m.joints).max() < 1e-5 and np.abs(m32.local_quat_wxyz - m.local_quat_wxyz).max() < 1e-5
     with pytest.raises(MotionError, match="5 roots, 5 Lie sequences and 4 label dicts"):
         Motion.many_from_lie(roots, params, DEFAULT_REST_OFFSETS, 20, labels[:4])
 
@@ -121,7 +126,9 @@ def test_resampled_motion_keeps_the_frames_it_shares_and_interpolates_between():
     m = Generator.load().generate("walk", frames=61, seed=5)[0]  # 3 s at 20 fps
     fast = m.resampled(60.0)
     assert fast.fps == 60.0 and fast.num_frames == 181 and fast.duration == pytest.approx(m.duration)
-    assert np.abs(fast.joints[::3] - m.joints).max() < 1e-9  # every 3rd frame is an original one
+    # Every 3rd frame is an original one (within the micrometres by which the generated joints,
+    # from float32 kinematics, differ from their rotations' float64 FK).
+    assert np.abs(fast.joints[::3] - m.joints).max() < 1e-5
     between = fast.joints[1::3]  # a third of the way from one original frame to the next
     assert np.abs(between - (2 * m.joints[:-1] + m.joints[1:]) / 3).max() < 0.01  # slerp ~ lerp at 20 fps
     slow = m.resampled(7.0)

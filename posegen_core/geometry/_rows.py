@@ -16,9 +16,9 @@ import numpy as np
 from .rotations import rotation_between_quat_wxyz
 
 
-def to_rows(a: np.ndarray) -> np.ndarray:
-    """(..., J, C) -> (C, J, N), N the product of the leading dimensions (a copy)."""
-    a = np.asarray(a, dtype=np.float64)
+def to_rows(a: np.ndarray, dtype: type[np.floating] = np.float64) -> np.ndarray:
+    """(..., J, C) -> (C, J, N), N the product of the leading dimensions (a copy, of dtype)."""
+    a = np.asarray(a, dtype=dtype)
     return np.ascontiguousarray(a.reshape(-1, *a.shape[-2:]).transpose(2, 1, 0))
 
 
@@ -110,7 +110,7 @@ def axis_angle_to_quat(aa: np.ndarray) -> np.ndarray:
     t2 = aa[0] * aa[0] + aa[1] * aa[1] + aa[2] * aa[2]
     t = np.sqrt(t2)
     half = 0.5 * t
-    out = np.empty((4, *t.shape))
+    out = np.empty((4, *t.shape), t.dtype)
     np.cos(half, out=out[0])
     scale = np.sin(half)
     turned = t2 >= 1e-8

@@ -72,20 +72,21 @@ def _root_rows(root_translation: np.ndarray, lead: tuple[int, ...]) -> np.ndarra
     return np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3)).reshape(-1, 3).T
 
 
-def _length_rows(bone_lengths: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+def _length_rows(bone_lengths: np.ndarray, lead: tuple[int, ...], dtype: type[np.floating] = np.float64) -> np.ndarray:
     """(24,) -> (24, 1); (..., 24) -> (24, N): bone lengths broadcasting along the rows."""
-    lengths = np.asarray(bone_lengths, dtype=np.float64)
+    lengths = np.asarray(bone_lengths, dtype=dtype)
     if lengths.ndim == 1:
         return lengths[:, None]
     return np.ascontiguousarray(np.broadcast_to(lengths, (*lead, NUM_JOINTS)).reshape(-1, NUM_JOINTS).T)
 
 
-def _chain_bone_rows(lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
-    """The chains' bones on rows: lie (..., 24, 3) -> bone rows (3, 24, N), joint j's bone the
-    vector from its parent to it (the pelvis's: zero)."""
-    lengths = _length_rows(bone_lengths, lie.shape[:-2])
-    turn = rows.axis_angle_to_quat(rows.to_rows(lie))  # (4, 24, N)
-    bones = np.empty((3, NUM_JOINTS, turn.shape[-1]))
+def _chain_bone_rows(lie: np.ndarray, bone_lengths: np.ndarray, dtype: type[np.floating] = np.float64) -> np.ndarray:
+    """The chains' bones on rows: lie (..., 24, 3) -> bone rows (3, 24, N) of dtype, joint j's
+    bone the vector from its parent to it (the pelvis's: zero)."""
+    lengths = _length_rows(bone_lengths, lie.shape[:-2], dtype)
+    turn = rows.axis_angle_to_quat(rows.to_rows(lie, dtype))  # (4, 24, N)
+    offsets = RAW_OFFSETS.astype(dtype)
+    bones = np.empty((3, NUM_JOINTS, turn.shape[-1]), dtype)
     bones[:, 0] = 0.0
     # Each chain starts unturned at its first joint and a joint's rotation turns its own bone
     # (from its parent): bone k is turned by the rotations of joints 1..k. The chains turn
@@ -95,7 +96,7 @@ def _chain_bone_rows(lie: np.ndarray, bone_lengths: np.ndarray) -> np.ndarray:
     for k, (links, chains) in enumerate(CHAIN_LINKS):
         if k:
             world = rows.quat_multiply(world[:, chains], turn[:, links])
-        bones[:, links] = lengths[links] * rows.quat_rotate(world, RAW_OFFSETS[links].T[:, :, None])
+        bones[:, links] = lengths[links] * rows.quat_rotate(world, offsets[links].T[:, :, None])
     return bones
 
 
@@ -156,29 +157,36 @@ def _rig_rows_of_joints(joints: np.ndarray, rest_offsets: np.ndarray) -> tuple[n
     return _rig_rows(at[:, 0], bones, np.asarray(rest_offsets, dtype=np.float64))
 
 
-def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray,
+               dtype: type[np.floating] = np.float64) -> tuple[np.ndarray, np.ndarray]:
     """Action2Motion's pose on the rig: the chains' bones (lie_to_joints with the rest bone
     lengths), their rig rotations (joints_to_rig) and the rig's own forward kinematics, in one
     pass on rows. root_translation (..., 3), lie (..., 24, 3), rest_offsets (24, 3)
     -> joints (..., 24, 3) (the rig's FK, so that rotations and joints agree), local_quat_wxyz
-    (..., 24, 4)."""
+    (..., 24, 4). dtype: the float type of the kinematics and of the rotations returned
+    (float32: 2-3x faster, half the bytes on every row; for features that are float32 themselves,
+    the sampler's). The joints are float64 either way: the body is solved about its pelvis and
+    the root added after, so that float32's error stays that of a body's size (under a
+    micrometre) however far the motion travels."""
     lie = _check_joints(lie, "lie")
     rest = np.asarray(rest_offsets, dtype=np.float64)
     lead = lie.shape[:-2]
-    bones = _chain_bone_rows(lie, np.linalg.norm(rest, axis=-1))
-    local, rig = _rig_rows(_root_rows(root_translation, lead), bones, rest)
-    return rows.from_rows(rig, lead), rows.from_rows(local, lead)
+    bones = _chain_bone_rows(lie, np.linalg.norm(rest, axis=-1), dtype)
+    local, rig = _rig_rows(np.zeros((3, bones.shape[-1]), dtype), bones, rest.astype(dtype))
+    joints = rows.from_rows(rig, lead).astype(np.float64, copy=False)
+    joints += np.broadcast_to(np.asarray(root_translation, dtype=np.float64), (*lead, 3))[..., None, :]
+    return joints, rows.from_rows(local, lead)
 
 
 def _rig_rows(root: np.ndarray, bones: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """joints_to_rig on rows: the root's rows (3, N) and each joint's bone from its parent
     (3, 24, N), rest offsets (24, 3) -> the rig's local rotations (4, 24, N) and the joints of
     its forward kinematics (3, 24, N)."""
-    n = bones.shape[-1]
-    world = np.empty((4, NUM_JOINTS, n))
-    local = np.zeros((4, NUM_JOINTS, n))
+    n, dtype = bones.shape[-1], bones.dtype
+    world = np.empty((4, NUM_JOINTS, n), dtype)
+    local = np.zeros((4, NUM_JOINTS, n), dtype)
     local[0] = 1.0  # leaves keep the identity
-    rig = np.empty((3, NUM_JOINTS, n))
+    rig = np.empty((3, NUM_JOINTS, n), dtype)
     rig[:, 0] = root
     rest_length = np.linalg.norm(rest, axis=-1)
     rest_direction = (rest / np.maximum(rest_length, 1e-12)[:, None]).T[:, :, None]  # (3, 24, 1)

@@ -142,10 +142,11 @@ class Motion:
     @classmethod
     def many_from_lie(
         cls, root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.ndarray, fps: float,
-        labels: Sequence[dict[str, Any]], chunk: int | None = None,
+        labels: Sequence[dict[str, Any]], chunk: int | None = None, dtype: type[np.floating] = np.float64,
     ) -> list[Motion]:
         """from_lie for a batch: root_translation (B, T, 3), lie (B, T, 24, 3), one dict of
-        labels per motion. The kinematics run on `chunk` motions at a time (lie.lie_to_rig:
+        labels per motion; dtype: the kinematics' float type (lie.lie_to_rig; the Motions hold
+        float64 either way). The kinematics run on `chunk` motions at a time (lie.lie_to_rig:
         element-wise operations on rows of all their frames; default: the batch split evenly
         over the cores, at most MAX_CHUNK motions, so memory stays bounded), the chunks in
         threads, one per core (numpy's array work runs outside the GIL: 1.6x on two cores for
@@ -160,7 +161,7 @@ class Motion:
 
         def convert(start: int) -> list[Motion]:
             part = slice(start, start + size)
-            joints, quats = lie_mod.lie_to_rig(root_translation[part], lie[part], rest)
+            joints, quats = lie_mod.lie_to_rig(root_translation[part], lie[part], rest, dtype)
             return cls._sharing(fps, joints, quats, rest, labels[part])
 
         starts = range(0, len(labels), size)
@@ -179,6 +180,7 @@ class Motion:
         conversion's time), made once for the batch. A batch that fails them is built motion by
         motion, so that the error names its motion's frame and joint as always."""
         quats = np.asarray(local_quat_wxyz, dtype=np.float64)  # unit by construction: only finiteness is checked
+        joints = np.asarray(joints, dtype=np.float64)
         fields = {f.name for f in dataclasses.fields(cls)}
         if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
                 and all(set(label) <= fields for label in labels)):
