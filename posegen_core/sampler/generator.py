@@ -145,7 +145,7 @@ class Generator:
             np.concatenate([self.w["prior_head.mu.bias"], 0.5 * self.w["prior_head.logvar.bias"]]))
 
     def _widen_take_per_style(self) -> None:
-        """Take models exported before 2026-12-19 carry one take distribution per action: it
+        """Take models exported before the per-style fit (2026-12-18) carry one take distribution per action: it
         serves every style of the action, and any style draws none (the zero style vector)."""
         arrays = dict(self.w.arrays)
         for name in ("take_mean", "take_std"):
