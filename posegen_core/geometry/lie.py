@@ -164,7 +164,7 @@ def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.n
     pass on rows. root_translation (..., 3), lie (..., 24, 3), rest_offsets (24, 3)
     -> joints (..., 24, 3) (the rig's FK, so that rotations and joints agree), local_quat_wxyz
     (..., 24, 4). dtype: the float type of the kinematics and of the rotations returned
-    (float32: 2-3x faster, half the bytes on every row; for features that are float32 themselves,
+    (float32: about 2x faster, half the bytes on every row; for features that are float32 themselves,
     the sampler's). The joints are float64 either way: the body is solved about its pelvis and
     the root added after, so that float32's error stays that of a body's size (under a
     micrometre) however far the motion travels."""

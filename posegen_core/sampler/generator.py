@@ -452,7 +452,7 @@ class Generator:
     def features_to_motions(self, features: np.ndarray, labels: Sequence[dict]) -> list[Motion]:
         """(B, T, 72) features -> Motions (pelvis starts above the origin); labels: one dict of
         Motion fields (action, style, metadata) per motion. The kinematics run in float32, as
-        the sampler does: 2-3x faster than float64, the joints within a few micrometres of it."""
+        the sampler does: about 2x faster than float64, the joints within a micrometre of it."""
         root, lie = features_to_lie(features)
         return Motion.many_from_lie(root, lie, self.rest_offsets, self.fps, labels, dtype=np.float32)
 
