@@ -22,7 +22,7 @@ from ..geometry import rotations as rot
 from ..geometry.features import features_to_lie
 from ..geometry.lie import lie_to_joints
 from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
-from .motion import Motion
+from .motion import Motion, drawn_style_metadata
 
 MAX_COORDINATE_M = 10_000.0  # a waypoint beyond 10 km is a unit mistake, not a set
 CORNER_RADIUS_M = 0.25       # the path's corners are rounded over about this much of it
@@ -615,8 +615,8 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
     feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first,
                                draw_style=not drawn)
-    if drawn and style is not None:
-        labels = [{**label, "metadata": {**label["metadata"], "style_drawn": True}} for label in labels]
+    if drawn:
+        labels = [{**label, "metadata": {**label["metadata"], **drawn_style_metadata(drawn, style)}} for label in labels]
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
         ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)

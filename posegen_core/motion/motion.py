@@ -20,6 +20,12 @@ from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 MAX_CHUNK = 256
 
 
+
+def drawn_style_metadata(drawn: bool, style: str | None) -> dict:
+    """The metadata that marks a Motion's style as drawn for "any style" (Generator.any_styles)."""
+    return {"style_drawn": True} if drawn and style is not None else {}
+
+
 class MotionError(PoseGenError):
     """A Motion was built from arrays of the wrong shape or with bad values."""
 
@@ -180,7 +186,6 @@ class Motion:
         conversion's time), made once for the batch. A batch that fails them is built motion by
         motion, so that the error names its motion's frame and joint as always."""
         quats = np.asarray(local_quat_wxyz, dtype=np.float64)  # unit by construction: only finiteness is checked
-        joints = np.asarray(joints, dtype=np.float64)
         fields = {f.name for f in dataclasses.fields(cls)}
         if not (np.all(np.isfinite(quats)) and np.all(np.isfinite(joints)) and np.isfinite(fps) and fps > 0
                 and all(set(label) <= fields for label in labels)):

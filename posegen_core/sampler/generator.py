@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import PoseGenError
 from ..geometry.features import FEATURE_DIM, features_to_lie
 from ..geometry.skeleton import KINEMATIC_CHAINS, NUM_JOINTS
-from ..motion.motion import Motion
+from ..motion.motion import Motion, drawn_style_metadata
 from .nn import ModelFileError, NamedWeights, load_card_and_weights
 
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "default")
@@ -256,7 +256,9 @@ class Generator:
         takes 0.9 (the decoder reads the label as much as the take). Otherwise None: the model's
         own any-style condition (the zero style vector it was trained on)."""
         actions = [action] if isinstance(action, str) else list(action)
-        rows = [self.w["style_share"][int(np.argmax(self._action_vector(a)))] for a in actions] if self.dim_take else []
+        for a in actions:
+            self._action_vector(a)  # an unknown action is refused with the valid ones
+        rows = [self.w["style_share"][self.actions.index(a)] for a in actions] if self.dim_take else []
         seed = self._check_seed(seed)
         if not rows or not self.styles:
             return [None] * n
@@ -481,8 +483,7 @@ class Generator:
         eps_init, eps = self.noise(n, frames, seed)
         feats = self.sample_features(self.condition(labels, frames), eps, eps_init, first_pose)
         meta = {"model": self.card.get("name", "posegen"), "variant": self.variant, "seed": int(seed)}
-        drawn = {"style_drawn": True} if style is None else {}
-        return feats, [{"action": action, "style": s, "metadata": {**meta, "sample": i, **(drawn if s else {})}}
+        return feats, [{"action": action, "style": s, "metadata": {**meta, "sample": i, **drawn_style_metadata(style is None, s)}}
                        for i, s in enumerate(styles)]
 
     def timeline(
@@ -517,7 +518,7 @@ class Generator:
             motion = piece if motion is None else directing.appended(motion, piece, blend_frames)
         assert motion is not None
         meta = {"segments": [[a, int(f)] for a, f in checked], "seed": int(seed), "blend_frames": int(blend_frames),
-                **({"style_drawn": True} if drawn and style else {})}
+                **drawn_style_metadata(drawn, style)}
         return dataclasses.replace(motion, action="+".join(a for a, _ in checked), style=style, metadata=meta)
 
     def interpolate(
@@ -544,6 +545,6 @@ class Generator:
         feats = self.sample_features(self.condition(labels, frames), eps_mix, init_mix)
         return self.features_to_motions(feats, [
             {"action": a if al < 0.5 else b, "style": style,
-             "metadata": {"from": a, "to": b, "alpha": float(al), "seed": int(seed), **({"style_drawn": True} if drawn and style else {})}}
+             "metadata": {"from": a, "to": b, "alpha": float(al), "seed": int(seed), **drawn_style_metadata(drawn, style)}}
             for al in alphas
         ])
