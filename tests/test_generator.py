@@ -110,6 +110,30 @@ def test_any_style_of_a_take_model_is_drawn_from_the_actions_styles(tmp_path):
     assert set(walks) == {"elderly", None} and 60 < walks.count("elderly") < 140
 
 
+def test_a_style_drawn_from_a_given_pose_suits_the_pose(tmp_path):
+    """Of each motion's candidates (each its own drawn style) the one whose pelvis keeps nearest
+    the pose's height while the pose blends out is kept; an asked style is not redrawn."""
+    from posegen_core.motion import directing
+
+    model = random_model("ipg", dim_take=4)
+    with torch.no_grad():
+        model.style_share.copy_(torch.tensor([[0.5, 0.5], [0.5, 0.5], [0.0, 0.0]]))
+    gen = Generator.load(export(model, tmp_path))
+    pose = directing.pose_of(gen.generate("walk", frames=20, seed=9, style="normal")[0], -1)
+    n, draws, blend = 5, directing.POSE_CANDIDATES, int(round(directing.BLEND_S * gen.fps))
+    motions = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=n, seed=3)
+    feats, labels = gen.sample("run", n=n * draws, frames=60, seed=3, first_pose=directing.pose_features(pose))
+    height = feats[:, :blend, 1]
+    departure = np.abs(height - height[:, :1]).max(axis=1).reshape(n, draws)
+    for i, m in enumerate(motions):  # after the blend the pelvis height is the kept candidate's own
+        kept = np.abs(feats[i * draws:(i + 1) * draws, 2 * blend:, 1] - m.root_translation[2 * blend:, 1]).max(axis=1).argmin()
+        assert kept == departure[i].argmin() and m.style == labels[i * draws + kept]["style"] and m.metadata["style_drawn"]
+    assert departure.argmin(axis=1).any()  # not simply the first candidate
+    asked = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=2, seed=3, style="elderly")
+    alone, _ = gen.sample("run", n=2, frames=60, seed=3, style="elderly", first_pose=directing.pose_features(pose))
+    np.testing.assert_allclose(asked[1].root_translation[2 * blend:, 1], alone[1, 2 * blend:, 1], atol=1e-5)
+
+
 def test_a_take_model_exported_with_one_take_distribution_per_action_loads(tmp_path):
     model = random_model("ipg", dim_take=4)
     folder = export(model, tmp_path)

@@ -540,7 +540,8 @@ def _moved_to_pose(motion: Motion, pose: Motion) -> Motion:
 
 # ------------------------------------------------------------------ all of it
 
-TO_POSE_CANDIDATES = 4  # samples drawn per motion that must end in a pose; the closest is kept
+POSE_CANDIDATES = 4  # samples drawn per motion that must end in a pose (the closest is kept) or start from one in a drawn style
+PELVIS_SLACK_M = 0.015  # from a given pose, candidates whose pelvis leaves its height this much more than the steadiest's are not kept
 MAX_SECONDS = 500.0     # 10,000 frames at the bundled model's 20 fps
 
 
@@ -612,16 +613,30 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     frames = planned_frames(gen, action, direction, style, seed, path)
     sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
-    draws = TO_POSE_CANDIDATES if direction.to_pose is not None else 1
+    # A style drawn per sample from a given pose is drawn to suit it: of each motion's candidates
+    # (each its own style) only those whose pelvis keeps near the pose's height are kept. Drawn
+    # blind, a masculine walk (its pelvis 3.5 cm lower than the normal walk's on CMU's skeleton)
+    # took a CMU walk pose's pelvis down 6.3 cm in its first 15 frames.
+    suit_start = first is not None and style is None and not drawn and bool(gen.dim_take)
+    draws = POSE_CANDIDATES if direction.to_pose is not None or suit_start else 1
     feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first,
                                draw_style=not drawn)
     if drawn:
         labels = [{**label, "metadata": {**label["metadata"], **drawn_style_metadata(drawn, style)}} for label in labels]
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
-    if direction.to_pose is not None and draws > 1:  # keep, of each motion's candidates, the one that ends nearest the pose
-        ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
-        gap = np.linalg.norm(joints_to_body_frame(ends[:, None]) - joints_to_body_frame(direction.to_pose.joints[:1]), axis=-1)
-        keep = np.arange(n) * draws + gap.mean(axis=(1, 2)).reshape(n, draws).argmin(axis=1)
+    if draws > 1:
+        gap = np.zeros((n, draws))
+        if suit_start:  # how far each candidate's pelvis leaves the pose's height while the pose blends out (m)
+            height = feats[:, :max(2, int(round(BLEND_S * gen.fps))), 1].reshape(n, draws, -1)  # the pelvis height feature
+            departure = np.abs(height - height[..., :1]).max(axis=-1)
+            gap[departure > departure.min(axis=1, keepdims=True) + PELVIS_SLACK_M] = np.inf
+        if direction.to_pose is not None:  # of those, the one that ends nearest the pose (mean joint distance, m)
+            ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
+            gap += np.linalg.norm(joints_to_body_frame(ends[:, None]) - joints_to_body_frame(direction.to_pose.joints[:1]),
+                                  axis=-1).mean(axis=(1, 2)).reshape(n, draws)
+        elif suit_start:
+            gap += departure
+        keep = np.arange(n) * draws + gap.argmin(axis=1)
         feats, labels = feats[keep], [labels[k] for k in keep]
     if direction.from_pose is None:
         motions = gen.features_to_motions(feats, labels)
