@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from posegen.exporters.bvh import reader as bvh
 from posegen.exporters.gltf.reader import read_glb
+from posegen.exporters.gltf.writer import animation_names
 
 from posegen import pipeline
 from posegen_core import Generator
@@ -352,7 +353,9 @@ def _check_batch_output(out, count, frames):
     # The batch generates through the pipeline with the declared defaults (foot lock on).
     expected = pipeline.generate(pipeline.Request.make(action="walk", count=count, frames=frames, seed=2))
     motions = read_glb(os.path.join(out, "walk.glb"))
-    assert [m.metadata["animation"] for m in motions] == [f"walk_{i:03d}" for i in range(count)]  # as the CLI names them
+    # as the CLI names them: the action and the style each drew, numbered
+    assert [m.metadata["animation"] for m in motions] == animation_names(expected)
+    assert all(m.metadata["animation"].startswith("walk_") for m in motions)
     for m, e in zip(motions, expected):
         assert np.abs(m.joints - e.joints).max() < 1e-4
     clip = bvh.read(os.path.join(out, f"walk_{count - 1:03d}.bvh"))

@@ -15,7 +15,7 @@ import pytest
 from posegen.exporters.bvh import reader as bvh
 from posegen.exporters.bvh.writer import write_bvh
 from posegen.exporters.gltf.reader import read_glb
-from posegen.exporters.gltf.writer import write_glb
+from posegen.exporters.gltf.writer import animation_names, write_glb
 
 from posegen_core import Generator
 from posegen_core.geometry.skeleton import JOINT_NAMES
@@ -119,20 +119,22 @@ def test_glb_without_a_body_imports_as_an_armature_in_both_blenders(tmp_path, ge
 def test_glb_reads_the_same_in_blender_threejs_and_our_reader(tmp_path, generated):
     path = write_glb(generated, str(tmp_path / "walks.glb"))
     ours = read_glb(path)
-    assert [m.metadata["animation"] for m in ours] == ["walk_000", "walk_001"]
+    names = animation_names(generated)  # the action and the style each drew, numbered
+    assert len(set(names)) == 2 and all(n.startswith("walk_") for n in names)
+    assert [m.metadata["animation"] for m in ours] == names
     for m, back in zip(generated, ours):
         assert back.fps == m.fps and np.abs(back.joints - m.joints).max() < 1e-4
 
     got = blender_positions(path, fps=generated[0].fps)
-    assert sorted(got["animations"]) == ["walk_000", "walk_001"]
-    for m, name in zip(generated, ["walk_000", "walk_001"]):
+    assert sorted(got["animations"]) == sorted(names)
+    for m, name in zip(generated, names):
         blender = in_smpl_order(got["names"], got["animations"][name])
         assert blender.shape == m.joints.shape
         assert np.abs(blender - m.joints).max() < 1e-4, f"Blender's glTF importer, {name}"
 
     for k, m in enumerate(generated):
         (got,) = node_tool("three_positions.mjs", path, str(m.fps), str(k))
-        assert got["animations"] == ["walk_000", "walk_001"]
+        assert got["animations"] == names
         assert np.abs(in_smpl_order(got["names"], got["frames"]) - m.joints).max() < 1e-4, "three.js GLTFLoader"
 
 

@@ -68,6 +68,20 @@ def test_waves_steps_speeds_and_diversity_on_made_up_motion():
     assert m_walk["pose_diversity"] > 0.01
 
 
+def test_foot_lift_is_the_lower_toes_height_over_the_floor():
+    """One foot on the floor in every frame: no lift, however high the other steps; the whole
+    body bobbing 5 cm up in half the frames (both feet off the ground) lifts it 2.5 cm."""
+    frames = 40
+    walk = rest_joints(frames)
+    walk[::2, J["left_foot"], 1] += 0.2  # the left toe swings up in every other frame,
+    walk[1::2, J["right_foot"], 1] += 0.2  # the right in the others
+    assert metrics.foot_lift(walk[None]) == pytest.approx(0.0, abs=1e-12)
+    bobbing = walk.copy()
+    bobbing[: frames // 2] += np.array([0.0, 0.05, 0.0])
+    assert metrics.foot_lift(bobbing[None]) == pytest.approx(0.025)
+    assert metrics.foot_lift(np.stack([walk, bobbing])) == pytest.approx(0.0125)  # the mean over sequences
+
+
 def test_dataset2_windows_move_as_their_actions_say(dataset2_sample_dir, tmp_path, monkeypatch):
     """On real motion capture (the sample's dataset-2 clips) the measures tell the actions apart."""
     pytest.importorskip("torch")

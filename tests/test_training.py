@@ -365,6 +365,42 @@ def test_split_free_running_gap_weighs_the_few_moving_joints_as_much_as_the_stil
     assert free_running_gap(restless, target, split=True).item() > free_running_gap(restless, target).item()
 
 
+def test_ground_gap_sees_feet_that_both_leave_the_ground_but_keeps_a_runs_flight():
+    import dataclasses
+
+    import torch
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig, ground_gap, loss_terms
+
+    from benchmarks.bench_train_step import make_batch
+
+    t = torch.arange(30.0)
+    walk = torch.zeros(2, 30, 24, 3)
+    walk[:, :, 10, 1] = 0.1 * torch.sin(t / 3).clamp(min=0)  # the toes step in turn: one always down
+    walk[:, :, 11, 1] = 0.1 * (-torch.sin(t / 3)).clamp(min=0)
+    floating = walk.clone()
+    floating[:, :, :, 1] += 0.04 * torch.sin(t / 1.5).abs()[None, :, None]  # both up at each bob, by up to 4 cm
+    assert ground_gap(walk, walk).item() == 0.0
+    assert ground_gap(floating, walk).item() > 1.0  # log((2.5 + 0.5) / 0.5)^2: about 3
+    run = floating  # a window whose feet both leave the ground as much: the same lift, no gap
+    assert ground_gap(floating.flip(1), run).item() < 1e-10
+    lifted = floating.clone().requires_grad_(True)
+    ground_gap(lifted, walk).backward()
+    assert lifted.grad[:, :, [10, 11], 1].abs().sum() > 0  # it reaches the toes' heights
+    # In loss_terms it is weighed in with lambda_ground, on the free-running rollouts.
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=10)
+    plain = TrainConfig(lambda_free=0.03)
+    torch.manual_seed(1)
+    base = loss_terms(model, batch, plain)
+    torch.manual_seed(1)
+    grounded = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5))
+    assert base[7].item() == 0.0 and grounded[7].item() > 0
+    assert grounded[0].item() == pytest.approx(base[0].item() + 0.5 * grounded[7].item(), rel=1e-5)
+
+
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():
     import torch
     from posegen.train.trainer import heading_gap, heading_turn

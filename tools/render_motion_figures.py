@@ -1,6 +1,6 @@
-"""Render the README's motion figure: held-out real clips of dataset-2 beside motions the
-bundled model generates for the same actions (stick figures, every 4th frame, seen from the
-side so that steps show).
+"""Render the README's motion figure: held-out real clips of both Bandai-Namco datasets beside
+motions the bundled model generates for the same actions, in the style drawn for each (named in
+its title); stick figures, every 4th frame, seen from the side so that steps show.
 
     python tools/render_motion_figures.py [--model DIR] [--out docs/real_vs_generated.png]
 """
@@ -25,12 +25,12 @@ def main(argv: list[str]) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default=None, help="model folder (default: the bundled model)")
-    p.add_argument("--actions", default="walk,run,walk-turn-left,wave-right-hand")
+    p.add_argument("--actions", default="walk,run,walk-turn-left,wave-right-hand,bow")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "real_vs_generated.png"))
     args = p.parse_args(argv)
     gen = Generator.load(args.model)
-    windows = data_mod.load_or_build("bandai2", log=None)
+    windows = data_mod.load_or_build("bandai", log=None, min_clips=5)
     test = windows.subset("test")
     rng = np.random.default_rng(args.seed)
     motions, titles = [], []
@@ -38,8 +38,10 @@ def main(argv: list[str]) -> int:
         idx = rng.choice(test[windows.action[test] == windows.actions.index(action)])
         motions.append(Motion.from_joints(windows.joints[idx], windows.fps, action=action))
         titles.append(f"{action}: real (held-out test clip)")
-        motions.append(gen.generate(action, n=1, frames=windows.joints.shape[1], seed=args.seed)[0])
-        titles.append(f"{action}: generated ({gen.card.get('name', gen.variant)}, seed {args.seed})")
+        generated = gen.generate(action, n=1, frames=windows.joints.shape[1], seed=args.seed)[0]
+        motions.append(generated)
+        style = f", {generated.style}" if generated.style else ""
+        titles.append(f"{action}: generated ({gen.card.get('name', gen.variant)}, seed {args.seed}{style})")
     image = render_strip(motions, every=4, view_deg=75.0, titles=titles)
     with atomic_write(args.out) as f:
         image.save(f, format="png")

@@ -127,13 +127,13 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
 
 
 ACTION_MEASURES = ("leg_swing", "steps", "speed", "travel_deg", "turn_deg", "lean_deg", "hand_height", "right_wrist_waves",
-                   "right_wrist_speed", "pose_diversity", "jitter", "foot_skating", "nearest_real_m")
+                   "right_wrist_speed", "pose_diversity", "jitter", "foot_skating", "foot_lift", "nearest_real_m")
 ACTION_HEADERS = {"leg_swing": "leg swing (m)", "steps": "steps / 3 s", "ankle_speed": "ankle speed (m/s)",
                   "speed": "speed (m/s)", "travel_deg": "travel dir. (deg)", "lean_deg": "lean (deg)",
                   "hand_height": "hand above shoulder (m)",
                   "turn_deg": "turn (deg)", "right_wrist_waves": "R-wrist waves / 3 s",
                   "right_wrist_speed": "R-wrist speed (m/s)", "pose_diversity": "diversity (m)",
-                  "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)",
+                  "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)", "foot_lift": "lower foot's lift (m)",
                   "nearest_real_m": "nearest training window (m)"}
 REALISM_BANK = 1500  # training windows per action the nearest-window distance searches (the same for data and models)
 

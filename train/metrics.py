@@ -97,6 +97,15 @@ def foot_skating(joints: np.ndarray, fps: float, contact_height: float = 0.05) -
 TOES = (JOINT_NAMES.index("left_foot"), JOINT_NAMES.index("right_foot"))
 
 
+def foot_lift(joints: np.ndarray) -> float:
+    """The lower toe's mean height (m) over its sequence's floor (the lowest its toes come),
+    averaged over sequences: joints (B, T, 24, 3), Y-up. A few millimetres in a walk, whose one
+    foot always stands; more where both feet leave the ground (a run's flight, or a walk whose
+    pelvis bobs without its knees bending)."""
+    low = np.asarray(joints, np.float64)[:, :, list(TOES), 1].min(axis=2)
+    return float((low - low.min(axis=1, keepdims=True)).mean())
+
+
 def toe_contact(joints: np.ndarray, fps: float, contact_height: float = 0.02) -> tuple[float, float]:
     """The share of toe frame pairs in contact and the toes' mean horizontal speed (m/s) in
     them: joints (B, T, 24, 3), Y-up. A toe (SMPL's `*_foot` joint) is in contact in a frame
@@ -251,8 +260,8 @@ def nearest_distance(query: np.ndarray, bank: np.ndarray, chunk: int = 32) -> np
 def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The per-action motion measures of a set of sequences of one action (B, T, 24, 3):
     leg swing, steps, ankle and wrist speeds relative to the pelvis, heading change, wrist
-    waves, sample diversity, jitter and foot skating, speed and direction of travel, the
-    trunk's lean and the hands' height."""
+    waves, sample diversity, jitter, foot skating and the lower foot's lift over the floor,
+    speed and direction of travel, the trunk's lean and the hands' height."""
     return {
         "speed": ground_speed(joints, fps),
         "travel_deg": travel_direction_deg(joints),
@@ -267,6 +276,7 @@ def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
         "pose_diversity": pose_diversity(joints),
         "jitter": jitter(joints, fps),
         "foot_skating": foot_skating(joints, fps),
+        "foot_lift": foot_lift(joints),
     }
 
 

@@ -63,6 +63,8 @@ class TrainConfig:
                                    # rollouts then start from their window's first frame (see loss_terms)
     lambda_heading: float = 0.0    # weight of the body's turn (hips' and shoulders' line, heading_turn) against
                                    # the data's: frame by frame in the batch, the whole window's in the rollouts
+    lambda_ground: float = 0.0     # weight of the rollouts' lower foot's height over their floor against the
+                                   # data's (ground_gap: walks whose feet both leave the ground at each bob)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -190,11 +192,12 @@ PLANTED_STEP_M = 0.005
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
-    """(total, mse, kl, kl_f, mse_vel, free, heading): Action2Motion's loss (MSE on joints after
-    forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps, with
-    lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
-    lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap) and
-    with lambda_heading the body's turn against the data's (heading_gap); 0 for those left off.
+    """(total, mse, kl, kl_f, mse_vel, free, heading, ground): Action2Motion's loss (MSE on joints
+    after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
+    with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
+    lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
+    lambda_heading the body's turn against the data's (heading_gap) and with lambda_ground the
+    rollout's lower foot's height over its floor against the data's (ground_gap); 0 for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -211,9 +214,10 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
+    ground = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout:
+    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
@@ -230,9 +234,11 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         free = free_running_gap(rolled, target[:n], split=cfg.free_split)
         if cfg.lambda_heading:
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
-        total = total + cfg.lambda_free * free
+        if cfg.lambda_ground:
+            ground = ground_gap(rolled, target[:n])
+        total = total + cfg.lambda_free * free + cfg.lambda_ground * ground
     total = total + cfg.lambda_heading * heading
-    return total, mse, kl, kl_f, mse_vel, free, heading
+    return total, mse, kl, kl_f, mse_vel, free, heading, ground
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -277,6 +283,29 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor, split: bool = F
     per_group = ((gap * moving).sum(1) / moving.sum(1).clamp(min=1.0)
                  + (gap * still).sum(1) / still.sum(1).clamp(min=1.0))
     return per_group.mean()
+
+
+# The toes (SMPL's left and right foot joints), and the height (m) under which ground_gap counts a lift as none.
+TOE_JOINTS = (10, 11)
+GROUND_FLOOR_M = 0.005
+
+
+def foot_lift(joints: torch.Tensor) -> torch.Tensor:
+    """(B,) the lower toe's mean height (m) over the window's floor (the lowest it comes), from
+    joints (B, T, 24, 3) in Y-up: a few millimetres in a walk, whose one foot always stands."""
+    low = joints[:, :, list(TOE_JOINTS), 1].min(dim=2).values
+    return (low - low.min(dim=1, keepdim=True).values).mean(dim=1)
+
+
+def ground_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared log ratio of a free-running rollout's foot_lift to its data window's (each
+    floored at GROUND_FLOOR_M), averaged over the batch. joints, target (B, T, 24, 3). A window's
+    level, not its frames, as free_running_gap's: a run's flight keeps its lift. Measured before
+    this term, the bundled model's walks lifted their lower toe 3.6 cm over the floor at the 90th
+    percentile of their frames where the data's lift 0.4 cm: both feet left the ground at each
+    bob of the pelvis (which bobs as the data's), and foot lock, which pins only feet it finds on
+    the ground, could not bring them down."""
+    return torch.log((foot_lift(joints) + GROUND_FLOOR_M) / (foot_lift(target) + GROUND_FLOOR_M)).pow(2).mean()
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
@@ -425,7 +454,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f, mse_vel, free, heading = loss_terms(net, batch, cfg)
+        total, mse, kl, kl_f, mse_vel, free, heading, ground = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -433,7 +462,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if average is not None:
             average.update(model)
         history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item(),
-                        heading.item()])
+                        heading.item(), ground.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
@@ -441,7 +470,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
             _progress(it + 1, cfg.iterations, started, start,
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
-                      + (f" heading {row[7]:.3f}" if cfg.lambda_heading else ""))
+                      + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
+                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
