@@ -149,7 +149,7 @@ def train_config(args):
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
                       lambda_heading=args.lambda_heading, lambda_rollout=args.lambda_rollout, free_split=args.free_split,
-                      lambda_ground=args.lambda_ground,
+                      lambda_ground=args.lambda_ground, lambda_slide=args.lambda_slide,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -429,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-ground", type=float, default=0.0,
                    help="weight of a free-running rollout's lower foot's height over its floor against its data "
                         "window's (against walks whose feet both leave the ground at each bob)")
+    t.add_argument("--lambda-slide", type=float, default=0.0,
+                   help="weight of a free-running rollout's feet's sliding while on the floor against its data "
+                        "window's (against feet that slide where the data's stand)")
     t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")
     t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
                    help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")

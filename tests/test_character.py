@@ -18,6 +18,7 @@ from posegen_core.motion.character import (
     retarget_motion,
     world_ground_to_motion,
 )
+from posegen_core.motion.motion import Motion
 from posegen_core.motion.retarget import MIXAMO_MAP
 from posegen_core.sampler.generator import Generator
 
@@ -339,15 +340,28 @@ def _foot_heights(skeleton, bone_map, quats, location):
     return (np.array(points) - np.array(at_rest)).min(0), posed[:, skeleton.index(bone_map["pelvis"]), 2, 3]
 
 
-@pytest.mark.parametrize("action", ["wave-right-hand", "walk", "run"])
+def _with_a_hop(motion, start: int = 24, stop: int = 36, height: float = 0.12):
+    """The motion with its whole body lifted in a parabola of `height` metres over frames
+    start..stop: a hop, both feet off the ground (the data's runs lift the lower toe only 2.5-8
+    cm, mostly within what counts as standing)."""
+    joints = motion.joints.copy()
+    t = np.arange(stop - start) / (stop - start - 1)
+    joints[start:stop, :, 1] += (4 * height * t * (1 - t))[:, None]
+    return Motion.from_joints(joints, motion.fps, rest_offsets=motion.rest_offsets)
+
+
+@pytest.mark.parametrize("action", ["wave-right-hand", "walk", "run", "hop"])
 def test_feet_stand_where_they_stand_at_rest_on_other_legs(action):
-    """On legs of other proportions than the motion's (thighs 0.8, shins 1.4 times): standing,
-    the lowest foot point stays within 1 cm of its rest height in every frame (3-6 cm up with
-    the root's height scaled as its travel); in a walk the standing foot within
-    2 cm of the floor in 95% of the frames; a run's flight lifts it as the motion's does."""
+    """On legs of other proportions than the motion's (thighs 0.8, shins 1.4 times): the feet as
+    high over where they stand as the motion's, scaled; standing, the lowest foot point stays
+    within 1 cm of its rest height in every frame (3-6 cm up with the root's height scaled as
+    its travel); in a walk the standing foot within 2 cm of the floor in 95% of the frames; a
+    hop's flight lifts it as the motion's does."""
     from posegen_core.motion.character import foot_clearance
 
-    motion = Generator.load().generate(action, frames=60, seed=3)[0]
+    motion = Generator.load().generate("walk" if action == "hop" else action, frames=60, seed=3)[0]
+    if action == "hop":
+        motion = _with_a_hop(motion)
     skeleton = _long_legged(motion)
     bone_map = detect_bone_map(skeleton)
     quats, location = retarget_motion(motion, skeleton, bone_map)
@@ -365,7 +379,7 @@ def test_feet_stand_where_they_stand_at_rest_on_other_legs(action):
         assert np.abs(low).max() < 0.01
     elif action == "walk":
         assert np.mean(np.abs(low) < 0.02) >= 0.95 and np.median(np.abs(low)) < 0.005
-    else:
+    elif action == "hop":
         assert low.max() > 0.05  # the flight
     # The old placement (the root's height scaled as its travel) floated the feet: 3-6 cm up.
     travel_only = (motion.root_translation[:, 1] - bind[0, 1]) * legs / source + skeleton.heads[0, 2]
@@ -377,7 +391,7 @@ def test_foot_clearance_is_nought_while_a_foot_stands_and_fades_in():
     from posegen_core.motion.character import foot_clearance
     from posegen_core.motion.footlock import toe_contacts
 
-    motion = Generator.load().generate("run", frames=60, seed=3)[0]
+    motion = _with_a_hop(Generator.load().generate("walk", frames=60, seed=3)[0])
     clearance = foot_clearance(motion)
     contacts = toe_contacts(motion.joints, motion.fps).any(axis=1)
     assert contacts.any() and (clearance[contacts] == 0).all() and clearance.max() > 0.05

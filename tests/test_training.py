@@ -365,12 +365,12 @@ def test_split_free_running_gap_weighs_the_few_moving_joints_as_much_as_the_stil
     assert free_running_gap(restless, target, split=True).item() > free_running_gap(restless, target).item()
 
 
-def test_ground_gap_sees_feet_that_both_leave_the_ground_but_keeps_a_runs_flight():
+def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_runs_flight():
     import dataclasses
 
     import torch
     from posegen.train.model import ModelConfig, MotionVAE
-    from posegen.train.trainer import TrainConfig, ground_gap, loss_terms
+    from posegen.train.trainer import TrainConfig, ground_gap, loss_terms, slide_gap
 
     from benchmarks.bench_train_step import make_batch
 
@@ -384,6 +384,10 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_but_keeps_a_runs_flight
     assert ground_gap(floating, walk).item() > 1.0  # log((2.5 + 0.5) / 0.5)^2: about 3
     run = floating  # a window whose feet both leave the ground as much: the same lift, no gap
     assert ground_gap(floating.flip(1), run).item() < 1e-10
+    sliding = walk.clone()
+    sliding[:, :, [7, 8, 10, 11], 0] += 0.01 * t[None, :, None]  # on the ground, but sliding 1 cm a frame
+    assert ground_gap(sliding, walk).item() == 0.0 and slide_gap(sliding, walk).item() > 1.0
+    assert slide_gap(walk, walk).item() == 0.0 and slide_gap(floating, walk).item() == 0.0  # lifted, not sliding
     lifted = floating.clone().requires_grad_(True)
     ground_gap(lifted, walk).backward()
     assert lifted.grad[:, :, [10, 11], 1].abs().sum() > 0  # it reaches the toes' heights
@@ -399,6 +403,10 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_but_keeps_a_runs_flight
     grounded = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5))
     assert base[7].item() == 0.0 and grounded[7].item() > 0
     assert grounded[0].item() == pytest.approx(base[0].item() + 0.5 * grounded[7].item(), rel=1e-5)
+    torch.manual_seed(1)
+    both = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25))
+    slide = both[7].item() - grounded[7].item()  # logged together
+    assert slide > 0 and both[0].item() == pytest.approx(grounded[0].item() + 0.25 * slide, rel=1e-5)
 
 
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():

@@ -65,6 +65,8 @@ class TrainConfig:
                                    # the data's: frame by frame in the batch, the whole window's in the rollouts
     lambda_ground: float = 0.0     # weight of the rollouts' lower foot's height over their floor against the
                                    # data's (ground_gap: walks whose feet both leave the ground at each bob)
+    lambda_slide: float = 0.0      # weight of the rollouts' feet's sliding while on the floor against the
+                                   # data's (slide_gap)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -196,8 +198,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
     with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
-    lambda_heading the body's turn against the data's (heading_gap) and with lambda_ground the
-    rollout's lower foot's height over its floor against the data's (ground_gap); 0 for those left off.
+    lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
+    rollout's lower foot's height over its floor against the data's (ground_gap) and with
+    lambda_slide its feet's sliding on the floor (slide_gap, logged with ground); 0 for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -217,7 +220,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     ground = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground:
+    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
@@ -236,7 +239,12 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
         if cfg.lambda_ground:
             ground = ground_gap(rolled, target[:n])
-        total = total + cfg.lambda_free * free + cfg.lambda_ground * ground
+            total = total + cfg.lambda_ground * ground
+        if cfg.lambda_slide:
+            slide = slide_gap(rolled, target[:n])
+            total = total + cfg.lambda_slide * slide
+            ground = ground + slide
+        total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
     return total, mse, kl, kl_f, mse_vel, free, heading, ground
 
@@ -288,6 +296,7 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor, split: bool = F
 # The toes (SMPL's left and right foot joints), and the height (m) under which ground_gap counts a lift as none.
 TOE_JOINTS = (10, 11)
 GROUND_FLOOR_M = 0.005
+LOW_FOOT_M = 0.05  # a foot joint this near the floor touches it (as metrics.foot_skating counts it)
 
 
 def foot_lift(joints: torch.Tensor) -> torch.Tensor:
@@ -297,15 +306,36 @@ def foot_lift(joints: torch.Tensor) -> torch.Tensor:
     return (low - low.min(dim=1, keepdim=True).values).mean(dim=1)
 
 
+def low_foot_speed(joints: torch.Tensor) -> torch.Tensor:
+    """(B,) the ankles' and toes' mean horizontal step (m per frame) in the frame pairs where they
+    are within LOW_FOOT_M of the window's floor (the lowest any of them comes): metrics.foot_skating
+    per window, in frames. joints (B, T, 24, 3) in Y-up."""
+    feet = joints[:, :, list(FOOT_JOINTS)]
+    floor = feet[..., 1].amin(dim=(1, 2), keepdim=True)
+    low = (feet[..., 1] - floor < LOW_FOOT_M).float()
+    pairs = low[:, 1:] * low[:, :-1]
+    step = feet[:, 1:, :, [0, 2]].sub(feet[:, :-1, :, [0, 2]]).norm(dim=-1)
+    return (step * pairs).sum(dim=(1, 2)) / pairs.sum(dim=(1, 2)).clamp(min=1.0)
+
+
 def ground_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """The squared log ratio of a free-running rollout's foot_lift to its data window's (each
     floored at GROUND_FLOOR_M), averaged over the batch. joints, target (B, T, 24, 3). A window's
-    level, not its frames, as free_running_gap's: a run's flight keeps its lift. Measured before
-    this term, the bundled model's walks lifted their lower toe 3.6 cm over the floor at the 90th
-    percentile of their frames where the data's lift 0.4 cm: both feet left the ground at each
-    bob of the pelvis (which bobs as the data's), and foot lock, which pins only feet it finds on
-    the ground, could not bring them down."""
+    level, not its frames, as free_running_gap's: a run keeps its flight. Measured before this
+    term, the bundled model's walks lifted their lower toe 2.0-2.5 cm over the floor on average
+    where the data's lift it 0.4-0.5 cm: both feet left the ground at each bob of the pelvis
+    (which bobs as the data's), and foot lock, which pins only feet it finds on the ground, could
+    not bring them down."""
     return torch.log((foot_lift(joints) + GROUND_FLOOR_M) / (foot_lift(target) + GROUND_FLOOR_M)).pow(2).mean()
+
+
+def slide_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared log ratio of a free-running rollout's low_foot_speed (the feet's sliding while
+    they touch the floor) to its data window's (each floored at STILL_SPEED_M), averaged over the
+    batch. joints, target (B, T, 24, 3). ground_gap alone brought the feet down sliding (at its
+    run's iteration 750, foot skating 1.6x the data's in walks, 1.3x in runs; before, feet in the
+    air were not counted)."""
+    return torch.log((low_foot_speed(joints) + STILL_SPEED_M) / (low_foot_speed(target) + STILL_SPEED_M)).pow(2).mean()
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
@@ -471,7 +501,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
-                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground else ""))
+                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground or cfg.lambda_slide else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
