@@ -59,7 +59,7 @@ class Option:
 SAMPLING = (
     Option("action", "str", "walk", "the action to generate (the model's actions are listed below)", "Action"),
     Option("style", "str", None, "the style (default: any style; a model with a take latent draws one of the action's "
-           "styles per motion, in its training windows' shares)", "Style"),
+           "styles per motion, in its training windows' shares, from a start pose one that suits it)", "Style"),
     Option("count", "int", 1, "how many motions", "Count", minimum=1, maximum=1000),
     Option("seed", "int", 0, "random seed", "Seed", minimum=0),
     Option("foot_lock", "bool", FOOT_LOCK_DEFAULT,

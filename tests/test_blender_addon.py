@@ -355,7 +355,7 @@ def _check_batch_output(out, count, frames):
     motions = read_glb(os.path.join(out, "walk.glb"))
     # as the CLI names them: the action and the style each drew, numbered
     assert [m.metadata["animation"] for m in motions] == animation_names(expected)
-    assert all(m.metadata["animation"].startswith("walk_") for m in motions)
+    assert animation_names(expected) == ["_".join(x for x in ("walk", m.style) if x) + f"_{i:03d}" for i, m in enumerate(expected)]
     for m, e in zip(motions, expected):
         assert np.abs(m.joints - e.joints).max() < 1e-4
     clip = bvh.read(os.path.join(out, f"walk_{count - 1:03d}.bvh"))

@@ -120,7 +120,7 @@ def test_glb_reads_the_same_in_blender_threejs_and_our_reader(tmp_path, generate
     path = write_glb(generated, str(tmp_path / "walks.glb"))
     ours = read_glb(path)
     names = animation_names(generated)  # the action and the style each drew, numbered
-    assert len(set(names)) == 2 and all(n.startswith("walk_") for n in names)
+    assert names == ["_".join(x for x in ("walk", m.style) if x) + f"_{i:03d}" for i, m in enumerate(generated)]
     assert [m.metadata["animation"] for m in ours] == names
     for m, back in zip(generated, ours):
         assert back.fps == m.fps and np.abs(back.joints - m.joints).max() < 1e-4

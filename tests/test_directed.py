@@ -162,8 +162,9 @@ def test_the_sampler_starts_in_the_given_pose_and_does_not_drop_out_of_it():
     pose = directing.pose_features(pipeline.read_pose(CMU_WALK, -1))
     held = np.clip(pose, gen.feature_mean - 4 * gen.feature_std, gen.feature_mean + 4 * gen.feature_std)
     held[gen.fixed_features] = gen.feature_mean[gen.fixed_features]  # what the model never moves
-    for action in ("walk", "run", "wave-right-hand"):
-        feats, _ = gen.sample(action, n=16, frames=40, seed=0, first_pose=pose)
+    for action in ("walk", "run", "wave-right-hand"):  # in the normal style: the data's active and masculine
+        # runs carry the pelvis 1 cm lower than its normal runs, and a style drawn blind moves it as much
+        feats, _ = gen.sample(action, n=16, frames=40, seed=0, first_pose=pose, style="normal")
         np.testing.assert_allclose(feats[:, 0], np.broadcast_to(held, feats[:, 0].shape), atol=1e-6)
         assert (pose[1] - feats[:, :15, 1]).max() < 0.12, action
 

@@ -111,8 +111,10 @@ def test_any_style_of_a_take_model_is_drawn_from_the_actions_styles(tmp_path):
 
 
 def test_a_style_drawn_from_a_given_pose_suits_the_pose(tmp_path):
-    """Of each motion's candidates (each its own drawn style) the one whose pelvis keeps nearest
-    the pose's height while the pose blends out is kept; an asked style is not redrawn."""
+    """Of each motion's candidates (each its own drawn style) those whose pelvis leaves the
+    pose's height while the pose blends out by more than PELVIS_SLACK_M beyond the steadiest's
+    are ruled out; the first of the others is kept (with an end pose too, the one ending nearest
+    it); an asked style is not redrawn."""
     from posegen_core.motion import directing
 
     model = random_model("ipg", dim_take=4)
@@ -120,18 +122,32 @@ def test_a_style_drawn_from_a_given_pose_suits_the_pose(tmp_path):
         model.style_share.copy_(torch.tensor([[0.5, 0.5], [0.5, 0.5], [0.0, 0.0]]))
     gen = Generator.load(export(model, tmp_path))
     pose = directing.pose_of(gen.generate("walk", frames=20, seed=9, style="normal")[0], -1)
-    n, draws, blend = 5, directing.POSE_CANDIDATES, int(round(directing.BLEND_S * gen.fps))
+    n, draws, blend = 5, directing.POSE_CANDIDATES, int(round(directing.BLEND_S * gen.fps))  # 15 frames
     motions = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=n, seed=3)
     feats, labels = gen.sample("run", n=n * draws, frames=60, seed=3, first_pose=directing.pose_features(pose))
     height = feats[:, :blend, 1]
     departure = np.abs(height - height[:, :1]).max(axis=1).reshape(n, draws)
-    for i, m in enumerate(motions):  # after the blend the pelvis height is the kept candidate's own
-        kept = np.abs(feats[i * draws:(i + 1) * draws, 2 * blend:, 1] - m.root_translation[2 * blend:, 1]).max(axis=1).argmin()
-        assert kept == departure[i].argmin() and m.style == labels[i * draws + kept]["style"] and m.metadata["style_drawn"]
-    assert departure.argmin(axis=1).any()  # not simply the first candidate
+    eligible = departure <= departure.min(axis=1, keepdims=True) + directing.PELVIS_SLACK_M
+    assert not eligible.all()  # some candidates are ruled out
+
+    def kept(m, i, own=slice(21, None)):  # after the blend (a third of the frames at most) the pelvis
+        # height is the kept candidate's own
+        return np.abs(feats[i * draws:(i + 1) * draws, own, 1] - m.root_translation[own, 1]).max(axis=1).argmin()
+
+    for i, m in enumerate(motions):
+        k = kept(m, i)
+        assert k == eligible[i].argmax() and m.style == labels[i * draws + k]["style"] and m.metadata["style_drawn"]
+    assert eligible.argmax(axis=1).any()  # not simply the first candidate
+    # With an end pose too: of the eligible, the one ending nearest the end pose (never a ruled-out one).
+    end = directing.pose_of(gen.generate("run", frames=20, seed=4, style="normal")[0], -1)
+    both = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose, to_pose=end), n=n, seed=3)
+    ends = [np.abs(m.joints[-1] - end.joints[0]).max() for m in both]
+    assert max(ends) < 1e-6
+    assert all(eligible[i, kept(m, i, slice(21, 39))] for i, m in enumerate(both))  # between the two blends
+
     asked = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=2, seed=3, style="elderly")
     alone, _ = gen.sample("run", n=2, frames=60, seed=3, style="elderly", first_pose=directing.pose_features(pose))
-    np.testing.assert_allclose(asked[1].root_translation[2 * blend:, 1], alone[1, 2 * blend:, 1], atol=1e-5)
+    np.testing.assert_allclose(asked[1].root_translation[21:, 1], alone[1, 21:, 1], atol=1e-5)
 
 
 def test_a_take_model_exported_with_one_take_distribution_per_action_loads(tmp_path):

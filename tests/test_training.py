@@ -388,6 +388,12 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_ru
     sliding[:, :, [7, 8, 10, 11], 0] += 0.01 * t[None, :, None]  # on the ground, but sliding 1 cm a frame
     assert ground_gap(sliding, walk).item() == 0.0 and slide_gap(sliding, walk).item() > 1.0
     assert slide_gap(walk, walk).item() == 0.0 and slide_gap(floating, walk).item() == 0.0  # lifted, not sliding
+    swinging = walk.clone()  # the toes swing forward only while they are up (over 5 cm): no sliding
+    swinging[:, :, [10, 11], 2] += 0.05 * (walk[:, :, [10, 11], 1] > 0.05).float().cumsum(dim=1)
+    assert slide_gap(swinging, walk).item() < 1e-10
+    low_only = walk.clone()  # the same steps while they are down: sliding
+    low_only[:, :, [10, 11], 2] += 0.05 * (walk[:, :, [10, 11], 1] < 0.05).float().cumsum(dim=1)
+    assert slide_gap(low_only, walk).item() > 1.0
     lifted = floating.clone().requires_grad_(True)
     ground_gap(lifted, walk).backward()
     assert lifted.grad[:, :, [10, 11], 1].abs().sum() > 0  # it reaches the toes' heights
@@ -405,8 +411,8 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_ru
     assert grounded[0].item() == pytest.approx(base[0].item() + 0.5 * grounded[7].item(), rel=1e-5)
     torch.manual_seed(1)
     both = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25))
-    slide = both[7].item() - grounded[7].item()  # logged together
-    assert slide > 0 and both[0].item() == pytest.approx(grounded[0].item() + 0.25 * slide, rel=1e-5)
+    assert grounded[8].item() == 0.0 and both[8].item() > 0 and both[7].item() == pytest.approx(grounded[7].item())
+    assert both[0].item() == pytest.approx(grounded[0].item() + 0.25 * both[8].item(), rel=1e-5)
 
 
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():

@@ -128,7 +128,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     tcfg, mcfg = state["train_config"], state["model_config"]
     windows = data_mod.load_or_build(tcfg["data"], log=None, min_clips=tcfg.get("min_clips", 1))
     fit_take_prior_to_windows(model, windows, windows.subset("train"))  # the same fit as the monitor's
-    history = np.asarray([row[:5] for row in state["history"]])  # rows grew a column per loss term added
+    history = np.asarray([r[:5] for r in state["history"]])  # rows grew a column per loss term added
     tail = history[-100:] if len(history) else np.zeros((1, 5))
     card = {
         "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",

@@ -23,7 +23,7 @@ from posegen_core._io import atomic_write
 from posegen_core.errors import PoseGenError
 
 from . import data as data_mod
-from . import monitor
+from . import metrics, monitor
 from .model import ModelConfig, MotionVAE, features_to_joints, fit_take_prior, flushing_denormals, make_condition, widen_state
 
 # Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
@@ -194,13 +194,13 @@ PLANTED_STEP_M = 0.005
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
-    """(total, mse, kl, kl_f, mse_vel, free, heading, ground): Action2Motion's loss (MSE on joints
+    """(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide): Action2Motion's loss (MSE on joints
     after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
     with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
     lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
     rollout's lower foot's height over its floor against the data's (ground_gap) and with
-    lambda_slide its feet's sliding on the floor (slide_gap, logged with ground); 0 for those left off.
+    lambda_slide its feet's sliding on the floor (slide_gap); 0 for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -218,6 +218,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
     ground = feats.new_zeros(())
+    slide = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
     if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide:
@@ -243,10 +244,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         if cfg.lambda_slide:
             slide = slide_gap(rolled, target[:n])
             total = total + cfg.lambda_slide * slide
-            ground = ground + slide
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return total, mse, kl, kl_f, mse_vel, free, heading, ground
+    return total, mse, kl, kl_f, mse_vel, free, heading, ground, slide
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -293,10 +293,11 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor, split: bool = F
     return per_group.mean()
 
 
-# The toes (SMPL's left and right foot joints), and the height (m) under which ground_gap counts a lift as none.
-TOE_JOINTS = (10, 11)
+# The toes (SMPL's left and right foot joints), and the floor (m) added to both lifts that ground_gap
+# compares, so that lifts of a few millimetres count as alike.
+TOE_JOINTS = metrics.TOES
 GROUND_FLOOR_M = 0.005
-LOW_FOOT_M = 0.05  # a foot joint this near the floor touches it (as metrics.foot_skating counts it)
+LOW_FOOT_M = 0.05  # a foot joint this near the floor touches it (metrics.foot_skating's contact_height)
 
 
 def foot_lift(joints: torch.Tensor) -> torch.Tensor:
@@ -332,9 +333,9 @@ def ground_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def slide_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """The squared log ratio of a free-running rollout's low_foot_speed (the feet's sliding while
     they touch the floor) to its data window's (each floored at STILL_SPEED_M), averaged over the
-    batch. joints, target (B, T, 24, 3). ground_gap alone brought the feet down sliding (at its
-    run's iteration 750, foot skating 1.6x the data's in walks, 1.3x in runs; before, feet in the
-    air were not counted)."""
+    batch. joints, target (B, T, 24, 3). ground_gap alone brought the feet down sliding: at its
+    run's last iteration Table 1's foot skating was 1.64x the data's (one repetition), where the
+    model before it, its feet off the floor and so not counted, had 0.77x."""
     return torch.log((low_foot_speed(joints) + STILL_SPEED_M) / (low_foot_speed(target) + STILL_SPEED_M)).pow(2).mean()
 
 
@@ -484,7 +485,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f, mse_vel, free, heading, ground = loss_terms(net, batch, cfg)
+        total, mse, kl, kl_f, mse_vel, free, heading, ground, slide = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -492,7 +493,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if average is not None:
             average.update(model)
         history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item(),
-                        heading.item(), ground.item()])
+                        heading.item(), ground.item(), slide.item()])
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
@@ -501,7 +502,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
-                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground or cfg.lambda_slide else ""))
+                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground else "")
+                      + (f" slide {row[9]:.3f}" if cfg.lambda_slide else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)

@@ -614,9 +614,10 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     sampled = frames + (max(frames // 2, int(gen.fps)) if direction.loop else 0)  # room for loop_cut's search
     first = pose_features(direction.from_pose) if direction.from_pose is not None else None
     # A style drawn per sample from a given pose is drawn to suit it: of each motion's candidates
-    # (each its own style) only those whose pelvis keeps near the pose's height are kept. Drawn
-    # blind, a masculine walk (its pelvis 3.5 cm lower than the normal walk's on CMU's skeleton)
-    # took a CMU walk pose's pelvis down 6.3 cm in its first 15 frames.
+    # (each its own style) only those whose pelvis keeps near the pose's height are kept (the
+    # first of them, or the one that ends nearest the end pose). Drawn blind, a masculine walk (its
+    # pelvis 3.3-3.5 cm under a CMU walk pose's on average, a normal walk's 2.2-2.5) took that
+    # pose's pelvis down 6.3 cm in its first 15 frames.
     suit_start = first is not None and style is None and not drawn and bool(gen.dim_take)
     draws = POSE_CANDIDATES if direction.to_pose is not None or suit_start else 1
     feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first,
@@ -626,7 +627,8 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if draws > 1:
         gap = np.zeros((n, draws))
-        if suit_start:  # how far each candidate's pelvis leaves the pose's height while the pose blends out (m)
+        if suit_start:  # how far each candidate's pelvis leaves the pose's height while the pose blends out (m);
+            # the slack keeps a bobbing run as eligible as a smoother one, and the first eligible is kept
             height = feats[:, :max(2, int(round(BLEND_S * gen.fps))), 1].reshape(n, draws, -1)  # the pelvis height feature
             departure = np.abs(height - height[..., :1]).max(axis=-1)
             gap[departure > departure.min(axis=1, keepdims=True) + PELVIS_SLACK_M] = np.inf
@@ -634,8 +636,6 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
             ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
             gap += np.linalg.norm(joints_to_body_frame(ends[:, None]) - joints_to_body_frame(direction.to_pose.joints[:1]),
                                   axis=-1).mean(axis=(1, 2)).reshape(n, draws)
-        elif suit_start:
-            gap += departure
         keep = np.arange(n) * draws + gap.argmin(axis=1)
         feats, labels = feats[keep], [labels[k] for k in keep]
     if direction.from_pose is None:
