@@ -145,6 +145,9 @@ def test_a_style_drawn_from_a_given_pose_suits_the_pose(tmp_path):
     assert max(ends) < 1e-6
     assert all(eligible[i, kept(m, i, slice(21, 39))] for i, m in enumerate(both))  # between the two blends
 
+    with pytest.raises(directing.DirectionError, match=r"5000 motions x 60 frames with a given pose: 4 candidates are "
+                       r"drawn per motion, 1,200,000 frames, more than 1,000,000 in one call"):
+        directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=5000, seed=3)
     asked = directing.generate_directed(gen, "run", directing.Direction(from_pose=pose), n=2, seed=3, style="elderly")
     alone, _ = gen.sample("run", n=2, frames=60, seed=3, style="elderly", first_pose=directing.pose_features(pose))
     np.testing.assert_allclose(asked[1].root_translation[21:, 1], alone[1, 21:, 1], atol=1e-5)
