@@ -620,11 +620,10 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     # pose's pelvis down 6.3 cm in its first 15 frames.
     suit_start = first is not None and style is None and not drawn and bool(gen.dim_take)
     draws = POSE_CANDIDATES if direction.to_pose is not None or suit_start else 1
-    from ..sampler.generator import MAX_TOTAL_FRAMES  # here: the sampler's module imports this package
-
-    if draws > 1 and n * draws * sampled > MAX_TOTAL_FRAMES:  # named in the user's count, not the candidates'
+    limit = gen.max_total_frames
+    if draws > 1 and n * draws * sampled > limit:  # named in the user's count, not the candidates'
         raise DirectionError(f"{n} motions x {sampled} frames with a given pose: {draws} candidates are drawn per "
-                             f"motion, {n * draws * sampled:,} frames, more than {MAX_TOTAL_FRAMES:,} in one call; "
+                             f"motion, {n * draws * sampled:,} frames, more than {limit:,} in one call; "
                              "generate fewer or shorter motions per call")
     feats, labels = gen.sample(action, n=n * draws, frames=sampled, seed=seed, style=style, first_pose=first,
                                draw_style=not drawn)

@@ -100,6 +100,8 @@ def _field(card: dict, dotted: str) -> object:
 class Generator:
     """Samples Motions for an action (and optionally a style) from a trained model."""
 
+    max_total_frames = MAX_TOTAL_FRAMES  # sequences x frames one sample call takes
+
     def __init__(self, card: dict, weights: dict[str, np.ndarray], path: str = "<memory>"):
         check_card(card, path)
         self.card = card
