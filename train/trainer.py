@@ -293,9 +293,7 @@ def free_running_gap(joints: torch.Tensor, target: torch.Tensor, split: bool = F
     return per_group.mean()
 
 
-# The toes (SMPL's left and right foot joints), and the floor (m) added to both lifts that ground_gap
-# compares, so that lifts of a few millimetres count as alike.
-TOE_JOINTS = metrics.TOES
+# The floor (m) added to both lifts that ground_gap compares, so that lifts of a few millimetres count as alike.
 GROUND_FLOOR_M = 0.005
 LOW_FOOT_M = 0.05  # a foot joint this near the floor touches it (metrics.foot_skating's contact_height)
 
@@ -303,7 +301,7 @@ LOW_FOOT_M = 0.05  # a foot joint this near the floor touches it (metrics.foot_s
 def foot_lift(joints: torch.Tensor) -> torch.Tensor:
     """(B,) the lower toe's mean height (m) over the window's floor (the lowest it comes), from
     joints (B, T, 24, 3) in Y-up: a few millimetres in a walk, whose one foot always stands."""
-    low = joints[:, :, list(TOE_JOINTS), 1].min(dim=2).values
+    low = joints[:, :, list(metrics.TOES), 1].min(dim=2).values  # the toes: SMPL's left and right foot joints
     return (low - low.min(dim=1, keepdim=True).values).mean(dim=1)
 
 

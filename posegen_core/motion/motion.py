@@ -20,7 +20,6 @@ from ..geometry.skeleton import JOINT_NAMES, NUM_JOINTS
 MAX_CHUNK = 256
 
 
-
 def drawn_style_metadata(drawn: bool, style: str | None) -> dict:
     """The metadata that marks a Motion's style as drawn for "any style" (Generator.any_styles)."""
     return {"style_drawn": True} if drawn and style is not None else {}
