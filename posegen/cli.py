@@ -150,6 +150,7 @@ def train_config(args):
                       lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
                       lambda_heading=args.lambda_heading, lambda_rollout=args.lambda_rollout, free_split=args.free_split,
                       lambda_ground=args.lambda_ground, lambda_slide=args.lambda_slide,
+                      lambda_clearance=args.lambda_clearance, lambda_drag=args.lambda_drag,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -432,6 +433,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-slide", type=float, default=0.0,
                    help="weight of a free-running rollout's feet's sliding while on the floor against its data "
                         "window's (against feet that slide where the data's stand)")
+    t.add_argument("--lambda-clearance", type=float, default=0.0,
+                   help="weight of a free-running rollout's moving toes' height over the floor against its data "
+                        "window's (against a swinging foot that drags along the floor)")
+    t.add_argument("--lambda-drag", type=float, default=0.0,
+                   help="weight of a free-running rollout's toes' speed while they touch the floor against its data "
+                        "window's (against a toe that skims the floor as it leaves or lands)")
     t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")
     t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
                    help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")

@@ -750,12 +750,16 @@ def _bone_directions(rep):
 def test_a_character_walks_a_curve_in_the_scene_wherever_it_stands_turned_and_scaled(character_run):
     """Generate on character with a curve as the path: the FBX-style armature stands 6 m away,
     turned 90 degrees and scaled 1.6x; its hips walk the curve (an L, 3 m then 3 m, moved 1 m
-    along X and -1 m along Y) from its first point to its last, in Blender's world."""
+    along X and -1 m along Y) from its first point to its last, in Blender's world, its corner
+    rounded as every path's is (over directing.CORNER_RADIUS_M at the character's scale: the
+    rounding alone keeps the hips up to 16 cm inside the sharp corner)."""
+    from posegen_core.motion import directing
+
     rep = character_run[0]
     assert rep["path_character"] == [True, ""]
     hips = np.asarray(rep["path_character_hips"])[:, :2]  # Blender's Z-up world: the ground is (x, y)
     corner = np.array([[1.0, -1.0], [1.0, 2.0], [4.0, 2.0]])
-    dense = np.concatenate([np.linspace(corner[i], corner[i + 1], 300) for i in range(2)])
+    dense = directing.make_path(corner, corner_radius=1.6 * directing.CORNER_RADIUS_M).points
     distance = np.linalg.norm(hips[:, None] - dense[None], axis=-1).min(axis=1)
     assert distance.mean() < 0.05 and distance.max() < 0.15, (distance.mean(), distance.max())
     assert np.linalg.norm(hips[0] - corner[0]) < 0.1 and np.linalg.norm(hips[-1] - corner[-1]) < 0.1

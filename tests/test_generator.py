@@ -153,6 +153,32 @@ def test_a_style_drawn_from_a_given_pose_suits_the_pose(tmp_path):
     np.testing.assert_allclose(asked[1].root_translation[21:, 1], alone[1, 21:, 1], atol=1e-5)
 
 
+def test_a_timeline_from_a_given_pose_draws_its_style_to_suit_the_pose(tmp_path):
+    """A timeline's one drawn style, from a given pose, is the first of POSE_CANDIDATES drawn
+    styles whose first segment keeps near the pose's pelvis height (as generate_directed's
+    rule); without a pose it is the blind draw, the first candidate."""
+    from posegen_core.motion import directing
+
+    model = random_model("ipg", dim_take=4)
+    with torch.no_grad():
+        model.style_share.copy_(torch.tensor([[0.5, 0.5], [0.5, 0.5], [0.0, 0.0]]))
+    gen = Generator.load(export(model, tmp_path))
+    pose = directing.pose_features(directing.pose_of(gen.generate("walk", frames=20, seed=9, style="normal")[0], -1))
+    segments, blend = [("run", 30), ("walk", 30)], int(round(directing.BLEND_S * gen.fps))
+    redrawn = 0
+    for seed in range(8):
+        candidates = gen.any_styles(["run", "walk"], directing.POSE_CANDIDATES, seed)
+        assert gen.timeline(segments, seed=seed).style == candidates[0]  # no pose: the blind draw
+        height = np.stack([gen.sample("run", 1, 30, seed, s, pose, draw_style=False)[0][0, :blend, 1] for s in candidates])
+        departure = np.abs(height - height[:, :1]).max(axis=1)
+        suits = candidates[int(np.argmax(departure <= departure.min() + directing.PELVIS_SLACK_M))]
+        motion = gen.timeline(segments, seed=seed, first_pose=pose)
+        assert motion.style == suits and motion.metadata["style_drawn"]
+        redrawn += suits != candidates[0]
+    assert redrawn  # the pose changed the draw at least once
+    assert gen.timeline(segments, seed=0, style="elderly", first_pose=pose).style == "elderly"
+
+
 def test_a_take_model_exported_with_one_take_distribution_per_action_loads(tmp_path):
     model = random_model("ipg", dim_take=4)
     folder = export(model, tmp_path)
@@ -277,5 +303,5 @@ def test_a_batch_split_over_threads_samples_what_one_part_does(monkeypatch):
     split = gen.sample_features(cond, eps, eps_init)
     assert sorted(parts) == [generator.SPLIT_ROWS, generator.SPLIT_ROWS]
     whole = one_part(cond, eps, eps_init)
-    assert np.abs(split - whole).max() < 1e-5
+    assert np.abs(split - whole).max() < 5e-5  # float32: the BLAS kernels differ with the rows, by ~100 ulps over 20 steps
     assert np.array_equal(split, gen.sample_features(cond, eps, eps_init))  # same output run after run

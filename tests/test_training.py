@@ -239,6 +239,8 @@ def test_init_from_continues_an_earlier_run_and_the_card_says_so(tmp_path, sampl
     assert earlier["iterations"] == 2 and earlier["train_config"]["lr_final"] == 0.0
     text = (second / "model" / "MODEL_CARD.md").read_text()
     assert "cosine-decayed to 1e-05" in text and "Started from the weights of a run of 2 iterations" in text
+    started = next(line for line in text.splitlines() if line.startswith("- Started from"))
+    assert "`posegen train --data" in started and "--iterations 2 " in started and started.endswith(f"--out {first}`.")
     # Another model's checkpoint is refused by name.
     other = [a if a != "full" else "a2m" for a in train_cmd(sample_dir, tmp_path / "third", iterations=2)]
     r = subprocess.run(other + ["--init-from", str(first / "checkpoint.pt")], env=env, capture_output=True, text=True)
@@ -365,12 +367,12 @@ def test_split_free_running_gap_weighs_the_few_moving_joints_as_much_as_the_stil
     assert free_running_gap(restless, target, split=True).item() > free_running_gap(restless, target).item()
 
 
-def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_runs_flight():
+def test_foot_gaps_see_feet_that_float_slide_or_drag_but_keep_a_runs_flight():
     import dataclasses
 
     import torch
     from posegen.train.model import ModelConfig, MotionVAE
-    from posegen.train.trainer import TrainConfig, ground_gap, loss_terms, slide_gap
+    from posegen.train.trainer import TrainConfig, clearance_gap, drag_gap, ground_gap, loss_terms, slide_gap
 
     from benchmarks.bench_train_step import make_batch
 
@@ -394,6 +396,32 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_ru
     low_only = walk.clone()  # the same steps while they are down: sliding
     low_only[:, :, [10, 11], 2] += 0.05 * (walk[:, :, [10, 11], 1] < 0.05).float().cumsum(dim=1)
     assert slide_gap(low_only, walk).item() > 1.0
+    # clearance_gap: the swinging toe's height as it travels. Skimming the floor (low_only) is a
+    # gap against a swing that travels lifted; standing feet (no step at all) are alike.
+    assert clearance_gap(swinging, swinging).item() == 0.0
+    assert clearance_gap(low_only, swinging).item() > 1.0
+    standing = torch.zeros_like(walk)
+    assert clearance_gap(standing + 0.001 * torch.randn_like(walk), standing).item() < 0.05  # jitter
+    # The gradient lifts the skimming toes where they travel above the floor (the lowest toe point,
+    # which both gaps measure from, left where it is): a lift there lowers both gaps.
+    above = ((walk[:, :, [10, 11], 1] > 0) & (walk[:, :, [10, 11], 1] < 0.05)).float()
+    skimming = low_only.clone().requires_grad_(True)
+    clearance_gap(skimming, swinging).backward()
+    assert (skimming.grad[:, :, [10, 11], 1] * above).sum() < 0
+    # drag_gap: the toes' speed while they touch the floor (within 2 cm): skimming drags, a lifted swing does not.
+    assert drag_gap(swinging, walk).item() < 0.05 and drag_gap(low_only, walk).item() > 1.0
+    assert drag_gap(standing + 0.0001 * torch.randn_like(walk), standing).item() < 0.2  # floored at 1 cm/s
+    # A toe that stands on the floor and moves only while just above it (skims it): lifting it
+    # where it moves lowers the drag, as the gradient says.
+    skim = walk.clone()
+    skim[:, :, [10, 11], 2] += 0.05 * above.cumsum(dim=1)
+    skimming = skim.clone().requires_grad_(True)
+    drag_gap(skimming, walk).backward()
+    assert (skimming.grad[:, :, [10, 11], 1] * above).sum() < 0
+    lifted_toes = skim.clone()
+    lifted_toes[:, :, [10, 11], 1] += 0.01 * above
+    assert clearance_gap(lifted_toes, swinging) < clearance_gap(skim, swinging)
+    assert drag_gap(lifted_toes, walk) < drag_gap(skim, walk)
     lifted = floating.clone().requires_grad_(True)
     ground_gap(lifted, walk).backward()
     assert lifted.grad[:, :, [10, 11], 1].abs().sum() > 0  # it reaches the toes' heights
@@ -407,12 +435,22 @@ def test_ground_gap_sees_feet_that_both_leave_the_ground_or_slide_but_keeps_a_ru
     base = loss_terms(model, batch, plain)
     torch.manual_seed(1)
     grounded = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5))
-    assert base[7].item() == 0.0 and grounded[7].item() > 0
-    assert grounded[0].item() == pytest.approx(base[0].item() + 0.5 * grounded[7].item(), rel=1e-5)
+    assert base.ground.item() == 0.0 and grounded.ground.item() > 0
+    assert grounded.total.item() == pytest.approx(base.total.item() + 0.5 * grounded.ground.item(), rel=1e-5)
     torch.manual_seed(1)
     both = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25))
-    assert grounded[8].item() == 0.0 and both[8].item() > 0 and both[7].item() == pytest.approx(grounded[7].item())
-    assert both[0].item() == pytest.approx(grounded[0].item() + 0.25 * both[8].item(), rel=1e-5)
+    assert grounded.slide.item() == 0.0 and both.slide.item() > 0 and both.ground.item() == pytest.approx(grounded.ground.item())
+    assert both.total.item() == pytest.approx(grounded.total.item() + 0.25 * both.slide.item(), rel=1e-5)
+    torch.manual_seed(1)
+    all_three = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25,
+                                                             lambda_clearance=2.0))
+    assert both.clearance.item() == 0.0 and all_three.clearance.item() > 0
+    assert all_three.total.item() == pytest.approx(both.total.item() + 2.0 * all_three.clearance.item(), rel=1e-5)
+    torch.manual_seed(1)
+    with_drag = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25,
+                                                             lambda_clearance=2.0, lambda_drag=3.0))
+    assert all_three.drag.item() == 0.0 and with_drag.drag.item() > 0
+    assert with_drag.total.item() == pytest.approx(all_three.total.item() + 3.0 * with_drag.drag.item(), rel=1e-5)
 
 
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():

@@ -202,6 +202,7 @@ def model_card_markdown(card: dict) -> str:
                 "takes; any style draws one of the action's styles in its training windows' shares)"
                 if card["model"].get("dim_take") else ""))
     final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
+    lineage = _lineage_markdown(t.get("started_from", []), t["settings"].get("init_from"))
     return f"""# Model card: {card['name']}
 
 - Model: PoseGen `{variant}` ({parts}), dim_z {card['model']['dim_z']}, hidden {card['model']['hidden']}.
@@ -211,7 +212,7 @@ def model_card_markdown(card: dict) -> str:
 - Training data: {t['data']['name']} ({t['train_windows']} training windows of 60 frames; a fixed 10% of clips held out).
 - Licence of the data, and so of these weights: {t['data']['licence']}. {t['data'].get('attribution', '')}
 - Command: `{t['command']}` ({t['iterations_done']} iterations, batch {t['settings']['batch_size']}, {_lr_text(t['settings'])}).
-{_lineage_markdown(t.get('started_from', []))}{_chosen_markdown(t)}- Final training loss (mean of the last 100 iterations): {final}.
+{lineage}{_chosen_markdown(t)}- Final training loss (mean of the last 100 iterations): {final}.
 - Weights sha256: `{card['weights_sha256']}`.
 
 Mean horizontal pelvis speed per action (m/s), training data beside 64 generated 60-frame samples:
@@ -251,18 +252,22 @@ def _lr_text(settings: dict) -> str:
     return f"Adam lr {settings['lr']:g}"
 
 
-def _lineage_markdown(lineage: list) -> str:
-    """One line per earlier run the weights started from (posegen train --init-from)."""
+def _lineage_markdown(lineage: list, init_from: str | None) -> str:
+    """One line per earlier run the weights started from (posegen train --init-from), oldest
+    first, each with its command: its folder is the one the next run's --init-from names
+    (init_from: this run's)."""
     def which(run: dict) -> str:  # a run's last weights, or those its monitor chose earlier (best.pt)
         planned = run["train_config"]["iterations"]
         done = run["iterations"]
         return f"a run of {done} iterations" if done == planned else f"iteration {done} of a run of {planned} iterations"
 
+    folders = [os.path.dirname(run["train_config"].get("init_from") or "") for run in lineage[1:]]
+    folders.append(os.path.dirname(init_from or ""))
     return "".join(
         f"- Started from the weights of {which(run)} ({run['train_config']['variant']}, "
         f"batch {run['train_config']['batch_size']}, {_lr_text(run['train_config'])}, "
-        f"lambda_f {run['train_config'].get('lambda_f', 1e-3):g}).\n"
-        for run in lineage)
+        f"lambda_f {run['train_config'].get('lambda_f', 1e-3):g}): `{train_command(run['train_config'], folder or 'RUN')}`.\n"
+        for run, folder in zip(lineage, folders))
 
 
 def _table1_markdown(table1: dict | None) -> str:

@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import time
+import typing
 
 import numpy as np
 import torch
@@ -67,6 +68,10 @@ class TrainConfig:
                                    # data's (ground_gap: walks whose feet both leave the ground at each bob)
     lambda_slide: float = 0.0      # weight of the rollouts' feet's sliding while on the floor against the
                                    # data's (slide_gap)
+    lambda_clearance: float = 0.0  # weight of the rollouts' moving toes' height over the floor against the
+                                   # data's (clearance_gap: a swinging toe that drags along the floor)
+    lambda_drag: float = 0.0       # weight of the rollouts' toes' speed while they touch the floor against the
+                                   # data's (drag_gap: a toe that skims the floor as it leaves or lands)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -193,14 +198,33 @@ FOOT_JOINTS = (7, 8, 10, 11)
 PLANTED_STEP_M = 0.005
 
 
-def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
-    """(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide): Action2Motion's loss (MSE on joints
-    after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
+class LossTerms(typing.NamedTuple):
+    """One batch's loss (total) and its terms, each a scalar tensor: 0 for a term left off (free is
+    measured, and logged, whenever any term runs the rollouts)."""
+
+    total: torch.Tensor
+    mse: torch.Tensor
+    kl: torch.Tensor
+    kl_f: torch.Tensor
+    mse_vel: torch.Tensor
+    free: torch.Tensor
+    heading: torch.Tensor
+    ground: torch.Tensor
+    slide: torch.Tensor
+    clearance: torch.Tensor
+    drag: torch.Tensor
+
+
+def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
+    """LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag):
+    Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
     with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
     lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
-    rollout's lower foot's height over its floor against the data's (ground_gap) and with
-    lambda_slide its feet's sliding on the floor (slide_gap); 0 for those left off.
+    rollout's lower foot's height over its floor against the data's (ground_gap), with
+    lambda_slide its feet's sliding on the floor (slide_gap), with lambda_clearance its moving
+    toes' height (clearance_gap) and with lambda_drag its toes' speed on the floor (drag_gap); 0
+    for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -219,9 +243,12 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
     heading = feats.new_zeros(())
     ground = feats.new_zeros(())
     slide = feats.new_zeros(())
+    clearance = feats.new_zeros(())
+    drag = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide:
+    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide \
+            or cfg.lambda_clearance or cfg.lambda_drag:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
@@ -244,9 +271,15 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig):
         if cfg.lambda_slide:
             slide = slide_gap(rolled, target[:n])
             total = total + cfg.lambda_slide * slide
+        if cfg.lambda_clearance:
+            clearance = clearance_gap(rolled, target[:n])
+            total = total + cfg.lambda_clearance * clearance
+        if cfg.lambda_drag:
+            drag = drag_gap(rolled, target[:n])
+            total = total + cfg.lambda_drag * drag
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return total, mse, kl, kl_f, mse_vel, free, heading, ground, slide
+    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag)
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -335,6 +368,62 @@ def slide_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     run's last iteration Table 1's foot skating was 1.64x the data's (one repetition), where the
     model before it, its feet off the floor and so not counted, had 0.77x."""
     return torch.log((low_foot_speed(joints) + STILL_SPEED_M) / (low_foot_speed(target) + STILL_SPEED_M)).pow(2).mean()
+
+
+# The floor (m) added to both clearances that clearance_gap compares: still feet (both near 0) count as alike.
+CLEARANCE_FLOOR_M = 0.01
+# The least travel (m, both toes over a window) that swing_clearance divides by, so that a standing toe's
+# jitter (a millimetre a frame, some 0.1 m a window) does not weigh its height in full; a walk's toes travel 6 m.
+CLEARANCE_TRAVEL_M = 0.5
+
+
+def swing_clearance(joints: torch.Tensor) -> torch.Tensor:
+    """(B,) the toes' height (m) over the window's floor (the lowest either comes) averaged over
+    the distance they travel: each frame pair's mean height weighted by the toe's horizontal step
+    in it, over at least CLEARANCE_TRAVEL_M. joints (B, T, 24, 3) in Y-up. The data's walks give 5 cm (a standing toe travels
+    nothing, a swinging one is lifted); a toe that skims the floor as it swings gives less."""
+    toes = joints[:, :, list(metrics.TOES)]
+    height = toes[..., 1] - toes[..., 1].amin(dim=(1, 2), keepdim=True)
+    step = toes[:, 1:, :, [0, 2]].sub(toes[:, :-1, :, [0, 2]]).norm(dim=-1)
+    mid = 0.5 * (height[:, 1:] + height[:, :-1])
+    return (mid * step).sum(dim=(1, 2)) / step.sum(dim=(1, 2)).clamp(min=CLEARANCE_TRAVEL_M)
+
+
+def clearance_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared log ratio of a free-running rollout's swing_clearance to its data window's
+    (each floored at CLEARANCE_FLOOR_M), averaged over the batch. joints, target (B, T, 24, 3).
+    With ground_gap and slide_gap (runs/ground2) the lower foot stood on the floor, but the
+    swinging toe skimmed it: walks' clearance 4.2 cm against the data's 5.3, and 22% of the toe
+    frames within 2 cm of the floor moved faster than 0.5 m/s (the data's 6%)."""
+    return torch.log((swing_clearance(joints) + CLEARANCE_FLOOR_M)
+                     / (swing_clearance(target) + CLEARANCE_FLOOR_M)).pow(2).mean()
+
+
+# A toe this near the window's floor (m) touches it (metrics.toe_contact's contact_height), counted softly
+# over DRAG_SOFTNESS_M either side, so that lifting a low toe lowers drag_gap too.
+DRAG_HEIGHT_M = 0.02
+DRAG_SOFTNESS_M = 0.005
+
+
+def toe_drag(joints: torch.Tensor) -> torch.Tensor:
+    """(B,) the toes' mean horizontal step (m per frame) in the frame pairs where they touch the
+    floor: each pair weighted by how near its mean height over the window's floor (the lowest
+    either toe comes) is to it, a sigmoid that falls from 1 to 0 around DRAG_HEIGHT_M.
+    joints (B, T, 24, 3) in Y-up. metrics.toe_contact's slide per window, in frames, made smooth."""
+    toes = joints[:, :, list(metrics.TOES)]
+    height = toes[..., 1] - toes[..., 1].amin(dim=(1, 2), keepdim=True)
+    touch = torch.sigmoid((DRAG_HEIGHT_M - 0.5 * (height[:, 1:] + height[:, :-1])) / DRAG_SOFTNESS_M)
+    step = toes[:, 1:, :, [0, 2]].sub(toes[:, :-1, :, [0, 2]]).norm(dim=-1)
+    return (step * touch).sum(dim=(1, 2)) / touch.sum(dim=(1, 2)).clamp(min=1.0)
+
+
+def drag_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared log ratio of a free-running rollout's toe_drag to its data window's (each
+    floored at STILL_SPEED_M), averaged over the batch. joints, target (B, T, 24, 3). With
+    clearance_gap the swinging toes travel as high as the data's on average (walks 5.7 cm
+    against 5.3), but 12% of the toe frames within 2 cm of the floor still moved faster than
+    0.5 m/s (the data's 6%): the toe skims the floor as it leaves it and as it lands."""
+    return torch.log((toe_drag(joints) + STILL_SPEED_M) / (toe_drag(target) + STILL_SPEED_M)).pow(2).mean()
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
@@ -483,15 +572,14 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it)
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        total, mse, kl, kl_f, mse_vel, free, heading, ground, slide = loss_terms(net, batch, cfg)
+        terms = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
-        total.backward()
+        terms.total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
         if average is not None:
             average.update(model)
-        history.append([it, total.item(), mse.item(), kl.item(), kl_f.item(), mse_vel.item(), free.item(),
-                        heading.item(), ground.item(), slide.item()])
+        history.append([it, *(term.item() for term in terms)])  # LossTerms' order
         if rank != 0:
             continue
         if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
@@ -501,7 +589,9 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
                       + (f" ground {row[8]:.3f}" if cfg.lambda_ground else "")
-                      + (f" slide {row[9]:.3f}" if cfg.lambda_slide else ""))
+                      + (f" slide {row[9]:.3f}" if cfg.lambda_slide else "")
+                      + (f" clearance {row[10]:.3f}" if cfg.lambda_clearance else "")
+                      + (f" drag {row[11]:.3f}" if cfg.lambda_drag else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)

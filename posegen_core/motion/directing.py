@@ -368,8 +368,11 @@ def make_loop(motion: Motion, frames: int) -> Motion:
 
 def seam_jumps(motion: Motion) -> dict[str, float]:
     """How much a loop jumps where it wraps round (its last frame into its first, moved on by
-    the cycle's travel), each over the motion's own median frame-to-frame change: "position",
-    the joints' step across the seam, and "velocity", the change of their velocity there."""
+    the cycle's travel), each over the motion's own frame-to-frame change: "position", the
+    joints' step across the seam over the larger of the median step and the mean of the two
+    steps beside the seam (a seam in a wave's fast phase steps as its neighbours do, however
+    still the rest of the wave is: measured, 1.41 mm between 1.25 and 1.39, the wave's median
+    0.85), and "velocity", the change of their velocity there over the median change."""
     shift = np.zeros(3)
     shift[[0, 2]] = motion.metadata.get("loop_travel_m", [0.0, 0.0])
     p = motion.joints
@@ -378,7 +381,8 @@ def seam_jumps(motion: Motion) -> dict[str, float]:
     step = np.linalg.norm(v, axis=-1).mean(axis=1)
     change = np.linalg.norm(np.diff(v, axis=0), axis=-1).mean(axis=1)
     seam_change = max(np.linalg.norm(wrap - v[-1], axis=-1).mean(), np.linalg.norm(v[0] - wrap, axis=-1).mean())
-    return {"position": float(np.linalg.norm(wrap, axis=-1).mean() / max(np.median(step), 1e-12)),
+    beside = 0.5 * (step[0] + step[-1])
+    return {"position": float(np.linalg.norm(wrap, axis=-1).mean() / max(np.median(step), beside, 1e-12)),
             "velocity": float(seam_change / max(np.median(change), 1e-12))}
 
 
@@ -600,6 +604,17 @@ def planned_frames(gen, action: str, direction: Direction, style: str | None = N
     return 60
 
 
+def steady_from_pose(candidates: np.ndarray, fps: float) -> np.ndarray:
+    """(..., C) True where a candidate keeps near its given first pose's pelvis height while the
+    pose blends out (BLEND_S): candidates (..., C, T, 72) features started from one pose per
+    (...), each in its own style. A candidate is ruled out when its pelvis leaves the pose's
+    height PELVIS_SLACK_M more than the steadiest's does; the slack keeps a bobbing run as
+    eligible as a smoother one."""
+    height = candidates[..., :max(2, int(round(BLEND_S * fps))), 1]  # the pelvis height feature
+    departure = np.abs(height - height[..., :1]).max(axis=-1)
+    return departure <= departure.min(axis=-1, keepdims=True) + PELVIS_SLACK_M
+
+
 def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: int = 0,
                       style: str | None = None) -> list[Motion]:
     """n Motions of an action as `direction` asks: sampled by gen (a Generator), started from a
@@ -632,11 +647,8 @@ def generate_directed(gen, action: str, direction: Direction, n: int = 1, seed: 
     lengths = np.linalg.norm(gen.rest_offsets, axis=-1)
     if draws > 1:
         gap = np.zeros((n, draws))
-        if suit_start:  # how far each candidate's pelvis leaves the pose's height while the pose blends out (m);
-            # the slack keeps a bobbing run as eligible as a smoother one, and the first eligible is kept
-            height = feats[:, :max(2, int(round(BLEND_S * gen.fps))), 1].reshape(n, draws, -1)  # the pelvis height feature
-            departure = np.abs(height - height[..., :1]).max(axis=-1)
-            gap[departure > departure.min(axis=1, keepdims=True) + PELVIS_SLACK_M] = np.inf
+        if suit_start:
+            gap[~steady_from_pose(feats.reshape(n, draws, *feats.shape[1:]), gen.fps)] = np.inf
         if direction.to_pose is not None:  # of those, the one that ends nearest the pose (mean joint distance, m)
             ends = lie_to_joints(*features_to_lie(feats[:, -1]), lengths)
             gap += np.linalg.norm(joints_to_body_frame(ends[:, None]) - joints_to_body_frame(direction.to_pose.joints[:1]),

@@ -465,7 +465,8 @@ class Generator:
                  first_pose: np.ndarray | None = None, draw_style: bool = True) -> list[Motion]:
         """n Motions of `frames` frames for an action (and style; None: any, see sample). first_pose (72,):
         the features of a pose to start from (posegen_core.motion.directing.pose_features; the
-        directed generation in directing.generate_directed uses it)."""
+        directed generation in directing.generate_directed uses it, and draws a style to suit the
+        pose where this draws it blind)."""
         feats, labels = self.sample(action, n, frames, seed, style, first_pose, draw_style)
         return self.features_to_motions(feats, labels)
 
@@ -499,7 +500,8 @@ class Generator:
         and blended in over `blend_frames`: every action keeps its own speed and rhythm after a
         seam (one recurrent run through all of them let a run after a wave shuffle at a third
         of its speed). first_pose (72,): the features of the pose the first segment starts from.
-        style None: any style, drawn once for all segments (any_styles).
+        style None: any style, drawn once for all segments (any_styles; from a first pose, drawn
+        to suit it: _timeline_style).
         """
         from ..motion import directing
 
@@ -510,7 +512,7 @@ class Generator:
             raise GenerationError(f"timeline has {sum(f for _, f in checked)} frames, the limit is {MAX_FRAMES}")
         drawn = style is None
         if drawn:  # one style for the whole timeline, of those all its actions have (else none drawn)
-            style = self.any_styles([a for a, _ in checked], 1, seed)[0]
+            style = self._timeline_style(checked, seed, first_pose)
         motion: Motion | None = None
         for k, (action, frames) in enumerate(checked):
             start = first_pose if motion is None else directing.pose_features(directing.pose_of(motion, -1))
@@ -522,6 +524,31 @@ class Generator:
         meta = {"segments": [[a, int(f)] for a, f in checked], "seed": int(seed), "blend_frames": int(blend_frames),
                 **drawn_style_metadata(drawn, style)}
         return dataclasses.replace(motion, action="+".join(a for a, _ in checked), style=style, metadata=meta)
+
+    def _timeline_style(self, segments: Sequence[tuple[str, int]], seed: int, first_pose: np.ndarray | None) -> str | None:
+        """The style drawn for a whole timeline (any_styles over its actions). From a given pose a
+        take model draws it to suit the pose, as directing.generate_directed does: of
+        POSE_CANDIDATES styles, the first whose first segment keeps near the pose's pelvis height
+        while the pose blends out (directing.steady_from_pose); the first candidate is the style
+        drawn without a pose."""
+        from ..motion import directing
+
+        actions = [a for a, _ in segments]
+        if first_pose is None or not self.dim_take:
+            return self.any_styles(actions, 1, seed)[0]
+        candidates = self.any_styles(actions, directing.POSE_CANDIDATES, seed)
+        trials = list(dict.fromkeys(candidates))  # a style drawn twice is tried once
+        action, frames = segments[0]
+        blend = min(frames, max(2, int(round(directing.BLEND_S * self.fps))))
+        # The first segment's own first frames (its seed, its condition's time counter over all its
+        # frames), cut to the blend: the sampler is causal, so they are the segment's exactly.
+        eps_init, eps = self.noise(1, frames, seed)
+        labels = np.stack([self.label_vector(action, style) for style in trials])
+        cond = self.condition(labels, frames)[:, :blend]
+        starts = self.sample_features(cond, np.repeat(eps[:, :blend], len(trials), axis=0),
+                                      np.repeat(eps_init, len(trials), axis=0), first_pose)
+        steady = directing.steady_from_pose(starts, self.fps)
+        return next(style for style in candidates if steady[trials.index(style)])
 
     def interpolate(
         self, a: str, b: str, steps: int = 5, frames: int = 60, seed: int = 0, style: str | None = None
