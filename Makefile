@@ -49,9 +49,9 @@ bench: install
 demo: install-run
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
 
-# The bundled model from scratch (docs/training.md, "Reproducing the models"): five runs, each from
-# the last one's checkpoint, into runs/; 143 minutes as they ran on one thread each. Then
-# `posegen export runs/drag03 --out posegen_core/models/default` and `make eval`.
+# The bundled model from scratch (docs/training.md, "Reproducing the models"): six runs, each from
+# the last one's checkpoint, into runs/; 156 minutes as they ran on one thread each. Then
+# `posegen export runs/lean30 --out posegen_core/models/default` (the monitor's pick) and `make eval`.
 BUNDLED_RUN := $(BIN)/posegen train --data bandai --variant ipg --min-clips 5 --balance 0.5 --take-latent 8 \
 	--lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 --threads 1
 train-bundled: install
@@ -64,6 +64,8 @@ train-bundled: install
 		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --out runs/clear10
 	$(BUNDLED_RUN) --init-from runs/clear10/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
 		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --lambda-drag 0.3 --out runs/drag03
+	$(BUNDLED_RUN) --init-from runs/drag03/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
+		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --lambda-drag 0.3 --lambda-lean 30 --out runs/lean30
 
 # The paper's Table 1 on dataset-2 for every model in models/ (the ablation), and on both datasets
 # for the bundled model -> reports/ (and each model card); the bundled model's directed motion; the

@@ -453,6 +453,54 @@ def test_foot_gaps_see_feet_that_float_slide_or_drag_but_keep_a_runs_flight():
     assert with_drag.total.item() == pytest.approx(all_three.total.item() + 3.0 * with_drag.drag.item(), rel=1e-5)
 
 
+def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
+    import dataclasses
+
+    import torch
+    from posegen.train.trainer import TRUNK, lean_gap, loss_terms, trunk_bend
+
+    from posegen_core.geometry.kinematics import rest_joint_positions
+    from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS
+
+    rest = torch.from_numpy(rest_joint_positions(DEFAULT_REST_OFFSETS)).float()  # (24, 3), upright
+
+    def bowing(depth_deg: float) -> torch.Tensor:  # (1, 30, 24, 3): the trunk bends forward to depth and back
+        angle = torch.deg2rad(torch.tensor(depth_deg)) * torch.sin(torch.linspace(0, torch.pi, 30))
+        pelvis = rest[TRUNK[0]]
+        up = rest[:, 1:2] - pelvis[1]
+        bent = rest.repeat(30, 1, 1)
+        bent[:, :, 1] = pelvis[1] + up[:, 0] * torch.cos(angle)[:, None]  # every joint turned about the pelvis
+        bent[:, :, 2] = rest[:, 2] + up[:, 0] * torch.sin(angle)[:, None]
+        return bent[None]
+
+    deep, shallow = bowing(64.0), bowing(18.0)
+    # (the rest trunk leans a few degrees back of the vertical already)
+    assert trunk_bend(deep)[0].amax().item() == pytest.approx(1 - np.cos(np.radians(64)), abs=0.05)
+    assert trunk_bend(shallow)[0].amax().item() < 0.1
+    assert lean_gap(deep, deep).item() < 1e-10 and lean_gap(shallow, deep).item() > 0.1
+    shallow.requires_grad_(True)
+    lean_gap(shallow, deep).backward()
+    neck = shallow.grad[0, :, TRUNK[1]]
+    assert (neck[:, 2] < 0).sum() > 0 and neck[:, 2].sum() < 0  # descending it moves the neck further forward (+z)
+    # In loss_terms it is weighed in with lambda_lean, on the free-running rollouts.
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=10)
+    plain = TrainConfig(lambda_free=0.03)
+    torch.manual_seed(1)
+    base = loss_terms(model, batch, plain)
+    torch.manual_seed(1)
+    leaning = loss_terms(model, batch, dataclasses.replace(plain, lambda_lean=5.0))
+    assert base.lean.item() == 0.0 and leaning.lean.item() > 0
+    assert leaning.total.item() == pytest.approx(base.total.item() + 5.0 * leaning.lean.item(), rel=1e-5)
+
+
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():
     import torch
     from posegen.train.trainer import heading_gap, heading_turn

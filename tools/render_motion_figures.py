@@ -1,6 +1,6 @@
 """Render the README's motion figure: held-out real clips of both Bandai-Namco datasets beside
-motions the bundled model generates for the same actions, in the style drawn for each (named in
-its title); stick figures, every 4th frame, seen from the side so that steps show.
+motions the bundled model generates for the same actions, each in its real clip's style (or one
+drawn, where the clip has none the model knows; named in the titles); stick figures, every 4th frame, seen from the side so that steps show.
 
     python tools/render_motion_figures.py [--model DIR] [--out docs/real_vs_generated.png]
 """
@@ -36,9 +36,12 @@ def main(argv: list[str]) -> int:
     motions, titles = [], []
     for action in args.actions.split(","):
         idx = rng.choice(test[windows.action[test] == windows.actions.index(action)])
+        real_style = windows.styles[windows.style[idx]] if windows.style[idx] >= 0 else None
         motions.append(Motion.from_joints(windows.joints[idx], windows.fps, action=action))
-        titles.append(f"{action}: real (held-out test clip)")
-        generated = gen.generate(action, n=1, frames=windows.joints.shape[1], seed=args.seed)[0]
+        titles.append(f"{action}: real (held-out test clip{', ' + real_style if real_style else ''})")
+        # In the real clip's style where the model has it (a proud bow is shallow in the data too)
+        style = real_style if real_style in gen.styles else None
+        generated = gen.generate(action, n=1, frames=windows.joints.shape[1], seed=args.seed, style=style)[0]
         motions.append(generated)
         style = f", {generated.style}" if generated.style else ""
         titles.append(f"{action}: generated ({gen.card.get('name', gen.variant)}, seed {args.seed}{style})")

@@ -22,6 +22,7 @@ import torch
 
 from posegen_core._io import atomic_write
 from posegen_core.errors import PoseGenError
+from posegen_core.geometry.skeleton import JOINT_NAMES
 
 from . import data as data_mod
 from . import metrics, monitor
@@ -72,6 +73,8 @@ class TrainConfig:
                                    # data's (clearance_gap: a swinging toe that drags along the floor)
     lambda_drag: float = 0.0       # weight of the rollouts' toes' speed while they touch the floor against the
                                    # data's (drag_gap: a toe that skims the floor as it leaves or lands)
+    lambda_lean: float = 0.0       # weight of the rollouts' trunk lean (deepest and mean) against the data's
+                                   # (lean_gap: a bow that hardly bends)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -213,18 +216,19 @@ class LossTerms(typing.NamedTuple):
     slide: torch.Tensor
     clearance: torch.Tensor
     drag: torch.Tensor
+    lean: torch.Tensor
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
-    """LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag):
+    """LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag, lean):
     Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
     with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
     lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
     lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
     rollout's lower foot's height over its floor against the data's (ground_gap), with
     lambda_slide its feet's sliding on the floor (slide_gap), with lambda_clearance its moving
-    toes' height (clearance_gap) and with lambda_drag its toes' speed on the floor (drag_gap); 0
-    for those left off.
+    toes' height (clearance_gap), with lambda_drag its toes' speed on the floor (drag_gap) and
+    with lambda_lean its trunk's lean (lean_gap); 0 for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -245,10 +249,11 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
     slide = feats.new_zeros(())
     clearance = feats.new_zeros(())
     drag = feats.new_zeros(())
+    lean = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
     if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide \
-            or cfg.lambda_clearance or cfg.lambda_drag:
+            or cfg.lambda_clearance or cfg.lambda_drag or cfg.lambda_lean:
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
@@ -277,9 +282,12 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         if cfg.lambda_drag:
             drag = drag_gap(rolled, target[:n])
             total = total + cfg.lambda_drag * drag
+        if cfg.lambda_lean:
+            lean = lean_gap(rolled, target[:n])
+            total = total + cfg.lambda_lean * lean
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag)
+    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag, lean)
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -424,6 +432,26 @@ def drag_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     against 5.3), but 12% of the toe frames within 2 cm of the floor still moved faster than
     0.5 m/s (the data's 6%): the toe skims the floor as it leaves it and as it lands."""
     return torch.log((toe_drag(joints) + STILL_SPEED_M) / (toe_drag(target) + STILL_SPEED_M)).pow(2).mean()
+
+
+TRUNK = (JOINT_NAMES.index("pelvis"), JOINT_NAMES.index("neck"))
+
+
+def trunk_bend(joints: torch.Tensor) -> torch.Tensor:
+    """(B, T) how far the trunk bends from upright, as 1 - cos of its angle to +Y (pelvis to
+    neck, as metrics.torso_lean_deg): 0 upright, 0.55 in a 63-degree bow. joints (B, T, 24, 3)."""
+    trunk = joints[:, :, TRUNK[1]] - joints[:, :, TRUNK[0]]
+    return 1.0 - trunk[..., 1] / trunk.norm(dim=-1).clamp(min=1e-6)
+
+
+def lean_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared gaps of a free-running rollout's trunk_bend to its data window's, at its
+    deepest and on average over the window, summed and averaged over the batch. joints, target
+    (B, T, 24, 3). Rolled out, a bow settled at the mean lean of bows at every phase: the bundled
+    model's bows bent 18 degrees at their deepest where the held-out bow bends 64; each rollout
+    reads its window's posterior take, which can carry when and how deep."""
+    bend, bend_t = trunk_bend(joints), trunk_bend(target)
+    return ((bend.amax(dim=1) - bend_t.amax(dim=1)).pow(2) + (bend.mean(dim=1) - bend_t.mean(dim=1)).pow(2)).mean()
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
@@ -591,7 +619,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       + (f" ground {row[8]:.3f}" if cfg.lambda_ground else "")
                       + (f" slide {row[9]:.3f}" if cfg.lambda_slide else "")
                       + (f" clearance {row[10]:.3f}" if cfg.lambda_clearance else "")
-                      + (f" drag {row[11]:.3f}" if cfg.lambda_drag else ""))
+                      + (f" drag {row[11]:.3f}" if cfg.lambda_drag else "")
+                      + (f" lean {row[12]:.3f}" if cfg.lambda_lean else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
