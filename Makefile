@@ -50,22 +50,26 @@ demo: install-run
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
 
 # The bundled model from scratch (docs/training.md, "Reproducing the models"): six runs, each from
-# the last one's checkpoint, into runs/; 156 minutes as they ran on one thread each. Then
-# `posegen export runs/lean30 --out posegen_core/models/default` (the monitor's pick) and `make eval`.
+# the last one's checkpoint, into $(BUNDLED_RUNS)/ (a folder of its own: the committed
+# runs/lean30/checkpoint.pt would otherwise be resumed at its last iteration, and nothing trained);
+# 156 minutes as they ran on one thread each. Then `posegen export $(BUNDLED_RUNS)/lean30 --out
+# posegen_core/models/default` (the monitor's pick) and `make eval`.
+BUNDLED_RUNS ?= runs/bundled
 BUNDLED_RUN := $(BIN)/posegen train --data bandai --variant ipg --min-clips 5 --balance 0.5 --take-latent 8 \
 	--lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 --threads 1
+FEET := --lambda-ground 0.05 --lambda-slide 0.05
 train-bundled: install
-	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --monitor-every 500 --out runs/scratch-split
-	$(BUNDLED_RUN) --init-from runs/scratch-split/checkpoint.pt --iterations 1500 --lr 2e-4 --lr-final 1e-5 \
-		--lambda-ground 0.05 --out runs/ground
-	$(BUNDLED_RUN) --init-from runs/ground/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
-		--lambda-ground 0.05 --lambda-slide 0.05 --out runs/ground2
-	$(BUNDLED_RUN) --init-from runs/ground2/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
-		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --out runs/clear10
-	$(BUNDLED_RUN) --init-from runs/clear10/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
-		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --lambda-drag 0.3 --out runs/drag03
-	$(BUNDLED_RUN) --init-from runs/drag03/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
-		--lambda-ground 0.05 --lambda-slide 0.05 --lambda-clearance 1.0 --lambda-drag 0.3 --lambda-lean 30 --out runs/lean30
+	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --monitor-every 500 --out $(BUNDLED_RUNS)/scratch-split
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/scratch-split/checkpoint.pt --iterations 1500 --lr 2e-4 --lr-final 1e-5 \
+		--lambda-ground 0.05 --out $(BUNDLED_RUNS)/ground
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/ground/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
+		$(FEET) --out $(BUNDLED_RUNS)/ground2
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/ground2/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
+		$(FEET) --lambda-clearance 1.0 --out $(BUNDLED_RUNS)/clear10
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/clear10/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
+		$(FEET) --lambda-clearance 1.0 --lambda-drag 0.3 --out $(BUNDLED_RUNS)/drag03
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/drag03/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
+		$(FEET) --lambda-clearance 1.0 --lambda-drag 0.3 --lambda-lean 30 --out $(BUNDLED_RUNS)/lean30
 
 # The paper's Table 1 on dataset-2 for every model in models/ (the ablation), and on both datasets
 # for the bundled model -> reports/ (and each model card); the bundled model's directed motion; the

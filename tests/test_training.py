@@ -464,8 +464,9 @@ def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
 
     rest = torch.from_numpy(rest_joint_positions(DEFAULT_REST_OFFSETS)).float()  # (24, 3), upright
 
-    def bowing(depth_deg: float) -> torch.Tensor:  # (1, 30, 24, 3): the trunk bends forward to depth and back
-        angle = torch.deg2rad(torch.tensor(depth_deg)) * torch.sin(torch.linspace(0, torch.pi, 30))
+    def bowing(depth_deg: float, hold: float = 1.0) -> torch.Tensor:  # (1, 30, 24, 3): the trunk bends forward
+        # to depth and back; hold > 1 reaches the depth sooner and holds it longer
+        angle = torch.deg2rad(torch.tensor(depth_deg)) * (hold * torch.sin(torch.linspace(0, torch.pi, 30))).clamp(max=1.0)
         pelvis = rest[TRUNK[0]]
         up = rest[:, 1:2] - pelvis[1]
         bent = rest.repeat(30, 1, 1)
@@ -477,11 +478,17 @@ def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
     # (the rest trunk leans a few degrees back of the vertical already)
     assert trunk_bend(deep)[0].amax().item() == pytest.approx(1 - np.cos(np.radians(64)), abs=0.05)
     assert trunk_bend(shallow)[0].amax().item() < 0.1
-    assert lean_gap(deep, deep).item() < 1e-10 and lean_gap(shallow, deep).item() > 0.1
+    assert lean_gap(deep, deep).item() < 1e-10
+    b, b_t = trunk_bend(shallow), trunk_bend(deep)
+    expected = (b.amax() - b_t.amax()) ** 2 + (b.mean() - b_t.mean()) ** 2  # the deepest frame's gap and the mean's
+    assert lean_gap(shallow, deep).item() == pytest.approx(expected.item(), rel=1e-5) and expected.item() > 0.1
+    held = bowing(64.0, hold=3.0)  # as deep, held longer: only the mean differs
+    assert trunk_bend(held).amax().item() == pytest.approx(b_t.amax().item(), abs=0.005)
+    assert lean_gap(held, deep).item() > 0.01
     shallow.requires_grad_(True)
     lean_gap(shallow, deep).backward()
     neck = shallow.grad[0, :, TRUNK[1]]
-    assert (neck[:, 2] < 0).sum() > 0 and neck[:, 2].sum() < 0  # descending it moves the neck further forward (+z)
+    assert neck[b[0].argmax(), 2] < 0  # descending it moves the neck further forward (+z) at the deepest frame
     # In loss_terms it is weighed in with lambda_lean, on the free-running rollouts.
     from posegen.train.model import ModelConfig, MotionVAE
     from posegen.train.trainer import TrainConfig

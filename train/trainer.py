@@ -447,8 +447,8 @@ def trunk_bend(joints: torch.Tensor) -> torch.Tensor:
 def lean_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """The squared gaps of a free-running rollout's trunk_bend to its data window's, at its
     deepest and on average over the window, summed and averaged over the batch. joints, target
-    (B, T, 24, 3). Rolled out, a bow settled at the mean lean of bows at every phase: the bundled
-    model's bows bent 18 degrees at their deepest where the held-out bow bends 64; each rollout
+    (B, T, 24, 3). Rolled out, a bow settled at the mean lean of bows at every phase: runs/drag03's
+    bows bent 18 degrees at their deepest where the held-out bow bends 64; each rollout
     reads its window's posterior take, which can carry when and how deep."""
     bend, bend_t = trunk_bend(joints), trunk_bend(target)
     return ((bend.amax(dim=1) - bend_t.amax(dim=1)).pow(2) + (bend.mean(dim=1) - bend_t.mean(dim=1)).pow(2)).mean()
