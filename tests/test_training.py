@@ -367,14 +367,27 @@ def test_split_free_running_gap_weighs_the_few_moving_joints_as_much_as_the_stil
     assert free_running_gap(restless, target, split=True).item() > free_running_gap(restless, target).item()
 
 
-def test_foot_gaps_see_feet_that_float_slide_or_drag_but_keep_a_runs_flight():
-    import dataclasses
-
+def _rollout_loss_terms(**weights):
+    """loss_terms of one small ipg model and batch (the same for every call: seeded), with the
+    free-running term on and the given TrainConfig weights."""
     import torch
     from posegen.train.model import ModelConfig, MotionVAE
-    from posegen.train.trainer import TrainConfig, clearance_gap, drag_gap, ground_gap, loss_terms, slide_gap
+    from posegen.train.trainer import TrainConfig, loss_terms
 
     from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=10)
+    torch.manual_seed(1)
+    return loss_terms(model, batch, TrainConfig(lambda_free=0.03, **weights))
+
+
+def test_foot_gaps_see_feet_that_float_slide_or_drag_but_keep_a_runs_flight():
+    import torch
+    from posegen.train.trainer import clearance_gap, drag_gap, ground_gap, slide_gap
+
 
     t = torch.arange(30.0)
     walk = torch.zeros(2, 30, 24, 3)
@@ -425,39 +438,25 @@ def test_foot_gaps_see_feet_that_float_slide_or_drag_but_keep_a_runs_flight():
     lifted = floating.clone().requires_grad_(True)
     ground_gap(lifted, walk).backward()
     assert lifted.grad[:, :, [10, 11], 1].abs().sum() > 0  # it reaches the toes' heights
-    # In loss_terms it is weighed in with lambda_ground, on the free-running rollouts.
-    torch.manual_seed(0)
-    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
-    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    batch = make_batch(cfg, batch_size=8, frames=10)
-    plain = TrainConfig(lambda_free=0.03)
-    torch.manual_seed(1)
-    base = loss_terms(model, batch, plain)
-    torch.manual_seed(1)
-    grounded = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5))
+    # In loss_terms each is weighed in with its lambda, on the free-running rollouts.
+    base = _rollout_loss_terms()
+    grounded = _rollout_loss_terms(lambda_ground=0.5)
     assert base.ground.item() == 0.0 and grounded.ground.item() > 0
     assert grounded.total.item() == pytest.approx(base.total.item() + 0.5 * grounded.ground.item(), rel=1e-5)
-    torch.manual_seed(1)
-    both = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25))
+    both = _rollout_loss_terms(lambda_ground=0.5, lambda_slide=0.25)
     assert grounded.slide.item() == 0.0 and both.slide.item() > 0 and both.ground.item() == pytest.approx(grounded.ground.item())
     assert both.total.item() == pytest.approx(grounded.total.item() + 0.25 * both.slide.item(), rel=1e-5)
-    torch.manual_seed(1)
-    all_three = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25,
-                                                             lambda_clearance=2.0))
+    all_three = _rollout_loss_terms(lambda_ground=0.5, lambda_slide=0.25, lambda_clearance=2.0)
     assert both.clearance.item() == 0.0 and all_three.clearance.item() > 0
     assert all_three.total.item() == pytest.approx(both.total.item() + 2.0 * all_three.clearance.item(), rel=1e-5)
-    torch.manual_seed(1)
-    with_drag = loss_terms(model, batch, dataclasses.replace(plain, lambda_ground=0.5, lambda_slide=0.25,
-                                                             lambda_clearance=2.0, lambda_drag=3.0))
+    with_drag = _rollout_loss_terms(lambda_ground=0.5, lambda_slide=0.25, lambda_clearance=2.0, lambda_drag=3.0)
     assert all_three.drag.item() == 0.0 and with_drag.drag.item() > 0
     assert with_drag.total.item() == pytest.approx(all_three.total.item() + 3.0 * with_drag.drag.item(), rel=1e-5)
 
 
 def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
-    import dataclasses
-
     import torch
-    from posegen.train.trainer import TRUNK, lean_gap, loss_terms, trunk_bend
+    from posegen.train.trainer import TRUNK, lean_gap, trunk_bend
 
     from posegen_core.geometry.kinematics import rest_joint_positions
     from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS
@@ -490,20 +489,7 @@ def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
     neck = shallow.grad[0, :, TRUNK[1]]
     assert neck[b[0].argmax(), 2] < 0  # descending it moves the neck further forward (+z) at the deepest frame
     # In loss_terms it is weighed in with lambda_lean, on the free-running rollouts.
-    from posegen.train.model import ModelConfig, MotionVAE
-    from posegen.train.trainer import TrainConfig
-
-    from benchmarks.bench_train_step import make_batch
-
-    torch.manual_seed(0)
-    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
-    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    batch = make_batch(cfg, batch_size=8, frames=10)
-    plain = TrainConfig(lambda_free=0.03)
-    torch.manual_seed(1)
-    base = loss_terms(model, batch, plain)
-    torch.manual_seed(1)
-    leaning = loss_terms(model, batch, dataclasses.replace(plain, lambda_lean=5.0))
+    base, leaning = _rollout_loss_terms(), _rollout_loss_terms(lambda_lean=5.0)
     assert base.lean.item() == 0.0 and leaning.lean.item() > 0
     assert leaning.total.item() == pytest.approx(base.total.item() + 5.0 * leaning.lean.item(), rel=1e-5)
 

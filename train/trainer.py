@@ -245,15 +245,11 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
-    ground = feats.new_zeros(())
-    slide = feats.new_zeros(())
-    clearance = feats.new_zeros(())
-    drag = feats.new_zeros(())
-    lean = feats.new_zeros(())
+    gaps = {name: feats.new_zeros(()) for name in ROLLOUT_GAPS}
+    weights = {name: getattr(cfg, f"lambda_{name}") for name in ROLLOUT_GAPS}
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_ground or cfg.lambda_slide \
-            or cfg.lambda_clearance or cfg.lambda_drag or cfg.lambda_lean:
+    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or any(weights.values()):
         n = max(1, int(len(feats) * FREE_SHARE))
         # The rollouts take the noise of the batch's last sequences, drawn independently of the
         # first sequences' own posterior noise (n <= half the batch).
@@ -270,24 +266,13 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         free = free_running_gap(rolled, target[:n], split=cfg.free_split)
         if cfg.lambda_heading:
             heading = heading + heading_gap(rolled, target[:n], whole_window=True)
-        if cfg.lambda_ground:
-            ground = ground_gap(rolled, target[:n])
-            total = total + cfg.lambda_ground * ground
-        if cfg.lambda_slide:
-            slide = slide_gap(rolled, target[:n])
-            total = total + cfg.lambda_slide * slide
-        if cfg.lambda_clearance:
-            clearance = clearance_gap(rolled, target[:n])
-            total = total + cfg.lambda_clearance * clearance
-        if cfg.lambda_drag:
-            drag = drag_gap(rolled, target[:n])
-            total = total + cfg.lambda_drag * drag
-        if cfg.lambda_lean:
-            lean = lean_gap(rolled, target[:n])
-            total = total + cfg.lambda_lean * lean
+        for name, gap in ROLLOUT_GAPS.items():
+            if weights[name]:
+                gaps[name] = gap(rolled, target[:n])
+                total = total + weights[name] * gaps[name]
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag, lean)
+    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps)
 
 
 def unwrap(model: torch.nn.Module) -> MotionVAE:
@@ -385,15 +370,21 @@ CLEARANCE_FLOOR_M = 0.01
 CLEARANCE_TRAVEL_M = 0.5
 
 
+def toe_heights_and_steps(joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per frame pair, (B, T - 1, 2) each: the toes' mean height (m) over the window's floor (the
+    lowest either toe comes) and their horizontal step (m). joints (B, T, 24, 3) in Y-up."""
+    toes = joints[:, :, list(metrics.TOES)]
+    height = toes[..., 1] - toes[..., 1].amin(dim=(1, 2), keepdim=True)
+    step = toes[:, 1:, :, [0, 2]].sub(toes[:, :-1, :, [0, 2]]).norm(dim=-1)
+    return 0.5 * (height[:, 1:] + height[:, :-1]), step
+
+
 def swing_clearance(joints: torch.Tensor) -> torch.Tensor:
     """(B,) the toes' height (m) over the window's floor (the lowest either comes) averaged over
     the distance they travel: each frame pair's mean height weighted by the toe's horizontal step
     in it, over at least CLEARANCE_TRAVEL_M. joints (B, T, 24, 3) in Y-up. The data's walks give 5 cm (a standing toe travels
     nothing, a swinging one is lifted); a toe that skims the floor as it swings gives less."""
-    toes = joints[:, :, list(metrics.TOES)]
-    height = toes[..., 1] - toes[..., 1].amin(dim=(1, 2), keepdim=True)
-    step = toes[:, 1:, :, [0, 2]].sub(toes[:, :-1, :, [0, 2]]).norm(dim=-1)
-    mid = 0.5 * (height[:, 1:] + height[:, :-1])
+    mid, step = toe_heights_and_steps(joints)
     return (mid * step).sum(dim=(1, 2)) / step.sum(dim=(1, 2)).clamp(min=CLEARANCE_TRAVEL_M)
 
 
@@ -418,10 +409,8 @@ def toe_drag(joints: torch.Tensor) -> torch.Tensor:
     floor: each pair weighted by how near its mean height over the window's floor (the lowest
     either toe comes) is to it, a sigmoid that falls from 1 to 0 around DRAG_HEIGHT_M.
     joints (B, T, 24, 3) in Y-up. metrics.toe_contact's slide per window, in frames, made smooth."""
-    toes = joints[:, :, list(metrics.TOES)]
-    height = toes[..., 1] - toes[..., 1].amin(dim=(1, 2), keepdim=True)
-    touch = torch.sigmoid((DRAG_HEIGHT_M - 0.5 * (height[:, 1:] + height[:, :-1])) / DRAG_SOFTNESS_M)
-    step = toes[:, 1:, :, [0, 2]].sub(toes[:, :-1, :, [0, 2]]).norm(dim=-1)
+    mid, step = toe_heights_and_steps(joints)
+    touch = torch.sigmoid((DRAG_HEIGHT_M - mid) / DRAG_SOFTNESS_M)
     return (step * touch).sum(dim=(1, 2)) / touch.sum(dim=(1, 2)).clamp(min=1.0)
 
 
@@ -452,6 +441,10 @@ def lean_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     reads its window's posterior take, which can carry when and how deep."""
     bend, bend_t = trunk_bend(joints), trunk_bend(target)
     return ((bend.amax(dim=1) - bend_t.amax(dim=1)).pow(2) + (bend.mean(dim=1) - bend_t.mean(dim=1)).pow(2)).mean()
+
+
+# The rollout terms by their LossTerms field: each weighted by TrainConfig's lambda_<name>.
+ROLLOUT_GAPS = {"ground": ground_gap, "slide": slide_gap, "clearance": clearance_gap, "drag": drag_gap, "lean": lean_gap}
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
@@ -616,11 +609,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       f"loss {row[1]:.4f} mse {row[2]:.4f} kl {row[3]:.2f} kl_f {row[4]:.2f} vel {row[5]:.4f}"
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
-                      + (f" ground {row[8]:.3f}" if cfg.lambda_ground else "")
-                      + (f" slide {row[9]:.3f}" if cfg.lambda_slide else "")
-                      + (f" clearance {row[10]:.3f}" if cfg.lambda_clearance else "")
-                      + (f" drag {row[11]:.3f}" if cfg.lambda_drag else "")
-                      + (f" lean {row[12]:.3f}" if cfg.lambda_lean else ""))
+                      + "".join(f" {name} {row[1 + LossTerms._fields.index(name)]:.3f}"
+                                for name in ROLLOUT_GAPS if getattr(cfg, f"lambda_{name}")))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
