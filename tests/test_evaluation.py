@@ -119,6 +119,10 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
         assert s["foot_skating"]["mean"] >= 0 and s["jitter"]["mean"] > 0
     table = open(tmp_path / "reports" / "table1-bandai.md").read()
     assert table.splitlines()[0].startswith("| method | Accuracy") and "| bundled (" in table
+    # The training clips' multimodality beside the test clips' (a reference with more takes per action).
+    mm = report["training_clips_multimodality"]
+    assert mm["mean"] > 0 and mm["clips"] > mm["test_clips"] >= mm["fewest_test_clips"] >= 1
+    assert f"Multimodality of the training clips, same protocol: {mm['mean']:.3f}" in table
     # --update-cards: the row is in the model's card, which still loads (weights untouched).
     from posegen_core import Generator
 

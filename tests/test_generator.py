@@ -305,3 +305,19 @@ def test_a_batch_split_over_threads_samples_what_one_part_does(monkeypatch):
     whole = one_part(cond, eps, eps_init)
     assert np.abs(split - whole).max() < 5e-5  # float32: the BLAS kernels differ with the rows, by ~100 ulps over 20 steps
     assert np.array_equal(split, gen.sample_features(cond, eps, eps_init))  # same output run after run
+
+
+def test_half_angle_gru_steps_as_torchs_gru_cell():
+    from posegen_core.sampler.nn import HalfAngleGRU
+
+    torch.manual_seed(0)
+    cell = torch.nn.GRUCell(5, 7)
+    with torch.no_grad():
+        cell.bias_hh.normal_(0.0, 1.0)  # both biases count: the r and z part moves, the n part stays
+        cell.bias_ih.normal_(0.0, 1.0)
+    x, h = torch.randn(6, 5), torch.randn(6, 7)
+    ours = HalfAngleGRU(*(getattr(cell, n).detach().numpy() for n in ("weight_ih", "bias_ih", "weight_hh", "bias_hh")))
+    h_t = np.ascontiguousarray(h.numpy().T)  # feature-major: (H, B)
+    stepped = ours.step(ours.input_gates(np.ascontiguousarray(x.numpy().T)), h_t)
+    np.testing.assert_allclose(stepped.T, cell(x, h).detach().numpy(), atol=2e-6)
+    np.testing.assert_array_equal(h_t, h.numpy().T)  # the state it read is left as it was

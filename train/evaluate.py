@@ -189,14 +189,21 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
             log(f"the bundled model's actions are not {data}'s: left out of this report")
     train_idx, test_idx = windows.subset("train"), windows.subset("test")
     model_labels = metrics.sample_labels(windows.action[train_idx], len(windows.actions), samples, labels)
-    reference = metrics.gaussian(predict(classifier, windows.joints[train_idx])[0])
+    train_features = predict(classifier, windows.joints[train_idx])[0]
+    reference = metrics.gaussian(train_features)
     rows: dict[str, dict] = {}
     started = time.time()
-    runs = []
+    runs, training_mm = [], []
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(test_idx, len(model_labels))
         runs.append(table1_measures(classifier, windows.joints[idx], windows.action[idx], reference, windows.fps, rng))
+        # The same protocol on the training clips: where an action has only one to three
+        # held-out takes (dataset-1), same-label pairs of test windows come from one take,
+        # and the test clips' multimodality reads low (docs/evaluation.md).
+        rng = np.random.default_rng([seed, r, 1])
+        sel = rng.choice(len(train_idx), len(model_labels))
+        training_mm.append(metrics.multimodality(train_features[sel], windows.action[train_idx][sel], rng))
     banks = realism_banks(windows, train_idx, seed)
     truth = window_measures(windows, test_idx, windows.actions, seed=seed)
     for action, distance in held_out_realism(windows, test_idx, banks, seed=seed).items():
@@ -214,6 +221,11 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         "repetitions": repetitions, "seed": seed,
         "classifier": {k: clf_np.card.get(k) for k in ("data", "test_accuracy_windows", "test_accuracy_clips", "test_clips")},
         "reference": f"classifier features of the {len(train_idx)} training windows",
+        "training_clips_multimodality": {
+            **dict(zip(("mean", "interval"), metrics.mean_interval(training_mm))),
+            "clips": int(len(np.unique(windows.clip[train_idx]))), "test_clips": int(len(np.unique(windows.clip[test_idx]))),
+            "fewest_test_clips": int(min(len(np.unique(windows.clip[test_idx][windows.action[test_idx] == a]))
+                                         for a in np.unique(windows.action[test_idx])))},
         "rows": rows, "seconds": time.time() - started,
     }
 
@@ -281,6 +293,11 @@ def markdown_table(report: dict) -> str:
         s = row["summary"]
         label = name if row["folder"] is None else f"{name} ({row['variant']})"
         lines.append(f"| {label} | " + " | ".join(summary_cells(s)) + " |")
+    mm = report.get("training_clips_multimodality")
+    if mm:
+        lines.append(f"\nMultimodality of the training clips, same protocol: {mm['mean']:.3f} ± {mm['interval']:.3f} "
+                     f"({mm['clips']} clips; the test clips are {mm['test_clips']}, as few as {mm['fewest_test_clips']} "
+                     "for an action, whose same-label pairs then come from one take).")
     return "\n".join(lines) + "\n"
 
 

@@ -44,15 +44,15 @@ class ActionClassifier:
     def features(self, joints: np.ndarray, batch: int = 1000) -> np.ndarray:
         """(B, T, 24, 3) joints -> (B, 30) tanh features."""
         x = classifier_input(joints)
+        cells = [self.w.gru("recurrent", f"_l{k}") for k in range(self.layers)]
         out = []
         for s in range(0, x.shape[0], batch):
-            seq = x[s:s + batch]
-            h = [np.zeros((seq.shape[0], self.hidden), np.float32) for _ in range(self.layers)]
-            for t in range(seq.shape[1]):
-                inp = seq[:, t]
-                for k in range(self.layers):
-                    h[k] = inp = self.w.gru("recurrent", inp, h[k], suffix=f"_l{k}")
-            out.append(np.tanh(self.w.linear("linear1", h[-1])))
+            by_frame = np.ascontiguousarray(x[s:s + batch].transpose(1, 2, 0))  # (T, 72, B): the cells are feature-major
+            h = [np.zeros((self.hidden, by_frame.shape[2]), np.float32) for _ in range(self.layers)]
+            for inp in by_frame:
+                for k, cell in enumerate(cells):
+                    h[k] = inp = cell.step(cell.input_gates(inp), h[k])
+            out.append(np.tanh(self.w.linear("linear1", h[-1].T)))
         return np.concatenate(out).astype(np.float32)
 
     def logits(self, features: np.ndarray) -> np.ndarray:

@@ -136,15 +136,21 @@ class Generator:
             self._widen_take_per_style()
         self._check_shapes()
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
-        self._prior_gates = self._input_gates("prior_embed", "prior_gru")
-        self._dec_gates = self._input_gates("dec_embed", "dec_grus.0")
-        # (72, 6H): one product per frame for both GRUs that read the previous pose
-        self._pose_gates = np.concatenate([self._prior_gates["pose"], self._dec_gates["pose"]], axis=1)
-        # The prior's mu and log variance heads as one (H, 2Z) product; the log variance
+        self._prior_cell = self.w.gru("prior_gru")
+        self._dec_cells = [self.w.gru(f"dec_grus.{i}") for i in range(self.decoder_layers)]
+        # Each frame's inputs are one feature-major buffer (_sample_part): the last pose (72),
+        # the condition (C), a one (the bias), the take latent (K) and z (Z). The prior's input
+        # gates are one product with its first rows, the first decoder GRU's with all of them.
+        prior, dec = self._input_gates("prior_embed", "prior_gru"), self._input_gates("dec_embed", "dec_grus.0")
+        assert prior["rest"] is None and dec["rest"] is not None  # only the decoder reads z and the take
+        self._prior_input_weights = np.concatenate([prior["pose"], prior["cond"], prior["bias"]], axis=1)
+        self._dec_input_weights = np.concatenate(
+            [dec["pose"], dec["cond"], dec["bias"], dec["rest"][:, self.dim_z:], dec["rest"][:, :self.dim_z]], axis=1)
+        # The prior's mu and log variance heads as one (2Z, H) product; the log variance
         # weights halved, so that exp gives the standard deviation.
         self._prior_head = (
-            np.concatenate([self.w["prior_head.mu.weight"], 0.5 * self.w["prior_head.logvar.weight"]]).T.copy(),
-            np.concatenate([self.w["prior_head.mu.bias"], 0.5 * self.w["prior_head.logvar.bias"]]))
+            np.concatenate([self.w["prior_head.mu.weight"], 0.5 * self.w["prior_head.logvar.weight"]]),
+            np.concatenate([self.w["prior_head.mu.bias"], 0.5 * self.w["prior_head.logvar.bias"]])[:, None])
 
     def _widen_take_per_style(self) -> None:
         """Take models exported before the per-style fit (2026-12-18) carry one take distribution per action: it
@@ -303,47 +309,60 @@ class Generator:
 
     # ------------------------------------------------------------ network
     def _pose_head(self, h):
+        """The decoder's output h (H, B) -> the pose's features (72, B), feature-major as the
+        sampler's steps run."""
         w = self.w
-        if self.uses_gcn:
-            bsz, joints = h.shape[0], NUM_JOINTS
-            x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
-            x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(bsz, joints, self.gcn_channels)
-            x = np.ascontiguousarray(x.transpose(1, 0, 2))  # joint-major (24, B, C)
-            for layer in self._gcn:
-                flat = x.reshape(joints * bsz, -1)
-                weight = layer["weight"]
-                agg = (layer["adjacency"] @ x.reshape(joints, -1)).reshape(len(weight), joints * bsz, -1)
-                terms = ([(flat, layer["self_weight"])] if layer["self_weight"] is not None else []) + list(zip(agg, weight))
-                y = terms[0][0] @ terms[0][1]
-                for a, wk in terms[1:]:
-                    y += a @ wk
-                y += layer["bias"]
-                # LayerNorm of the already centred y, in place (np.var's overhead shows at B = 1)
-                y *= (1.0 / np.sqrt(np.einsum("ij,ij->i", y, y) * (1.0 / y.shape[1]) + 1e-5))[:, None]
-                y *= layer["norm_weight"]
-                y += layer["norm_bias"]
-                x = np.maximum(y, 0.0, out=y).reshape(joints, bsz, -1)
-            y = np.matmul(x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"][:, None, :]  # (24, B, 3)
-            if self.gcn_global:
-                y[list(GCN_GLOBAL_JOINTS)] += w.linear("pose_head.global_out", h).reshape(bsz, -1, 3).transpose(1, 0, 2)
-            return np.concatenate([y[0], np.pi * np.tanh(y[1:].transpose(1, 0, 2).reshape(bsz, -1))], axis=1)
-        y = w.linear("pose_head.out", h)
-        return np.concatenate([y[:, :3], np.pi * np.tanh(w.linear("pose_head.bone_fc", np.tanh(y[:, 3:])))], axis=1)
+        if not self.uses_gcn:
+            y = w.linear_columns("pose_head.out", h)
+            bones = y[3:]
+            np.tanh(bones, out=bones)
+            swings = w.linear_columns("pose_head.bone_fc", bones)
+            np.tanh(swings, out=bones)
+            bones *= np.pi
+            return y
+        return self._gcn_pose_head(h.T).T
+
+    def _gcn_pose_head(self, h):
+        """The GCN head, batch-major: h (B, H) -> (B, 72)."""
+        w = self.w
+        bsz, joints = h.shape[0], NUM_JOINTS
+        x = np.maximum(w.linear("pose_head.fc.0", h), 0.0)
+        x = np.maximum(w.linear("pose_head.fc.2", x), 0.0).reshape(bsz, joints, self.gcn_channels)
+        x = np.ascontiguousarray(x.transpose(1, 0, 2))  # joint-major (24, B, C)
+        for layer in self._gcn:
+            flat = x.reshape(joints * bsz, -1)
+            weight = layer["weight"]
+            agg = (layer["adjacency"] @ x.reshape(joints, -1)).reshape(len(weight), joints * bsz, -1)
+            terms = ([(flat, layer["self_weight"])] if layer["self_weight"] is not None else []) + list(zip(agg, weight))
+            y = terms[0][0] @ terms[0][1]
+            for a, wk in terms[1:]:
+                y += a @ wk
+            y += layer["bias"]
+            # LayerNorm of the already centred y, in place (np.var's overhead shows at B = 1)
+            y *= (1.0 / np.sqrt(np.einsum("ij,ij->i", y, y) * (1.0 / y.shape[1]) + 1e-5))[:, None]
+            y *= layer["norm_weight"]
+            y += layer["norm_bias"]
+            x = np.maximum(y, 0.0, out=y).reshape(joints, bsz, -1)
+        y = np.matmul(x, w["pose_head.joint_weight"]) + w["pose_head.joint_bias"][:, None, :]  # (24, B, 3)
+        if self.gcn_global:
+            y[list(GCN_GLOBAL_JOINTS)] += w.linear("pose_head.global_out", h).reshape(bsz, -1, 3).transpose(1, 0, 2)
+        return np.concatenate([y[0], np.pi * np.tanh(y[1:].transpose(1, 0, 2).reshape(bsz, -1))], axis=1)
 
     def _input_gates(self, embed: str, gru: str) -> dict[str, np.ndarray | None]:
         """A GRU's input gates gi = embed([normalised pose, condition, rest]) @ W_ih^T + b_ih
-        with the linear embedding folded into W_ih: weights (.., 3H) for the raw (not
+        with the linear embedding folded into W_ih: weights (3H, ..) for the raw (not
         normalised) pose, for the condition and for the rest (None if there is none), and
         one bias. Folding the embedding and the normalisation in saves a product and two
-        array ops per frame."""
+        array ops per frame. All in the GRU cell's own gate scaling (HalfAngleGRU)."""
         weight, bias = self.w[embed + ".weight"].astype(np.float64), self.w[embed + ".bias"].astype(np.float64)
         w_ih, b_ih = self.w[gru + ".weight_ih"].astype(np.float64).T, self.w[gru + ".bias_ih"].astype(np.float64)
         c = len(self.actions) + len(self.styles) + 1
         pose = weight[:, :FEATURE_DIM].T / self.feature_std[:, None]
-        f32 = lambda x: np.ascontiguousarray(x @ w_ih, dtype=np.float32)
+        cell = self.w.gru(gru)
+        f32 = lambda x: cell.scaled_input_weights((x @ w_ih).T)
         return {"pose": f32(pose), "cond": f32(weight[:, FEATURE_DIM:FEATURE_DIM + c].T),
                 "rest": f32(weight[:, FEATURE_DIM + c:].T) if weight.shape[1] > FEATURE_DIM + c else None,
-                "bias": (f32(bias - self.feature_mean @ pose) + b_ih).astype(np.float32)}
+                "bias": cell.scaled_input_bias((bias - self.feature_mean @ pose) @ w_ih + b_ih)}
 
     def sample_features(self, cond: np.ndarray, eps: np.ndarray, eps_init: np.ndarray | None = None,
                         first_pose: np.ndarray | None = None) -> np.ndarray:
@@ -378,14 +397,14 @@ class Generator:
         w = self.w
         bsz, frames, _ = cond.shape
         cond = cond.astype(np.float32)
-        prior, dec = self._prior_gates, self._dec_gates
-        rest_gates = dec["rest"]
-        assert rest_gates is not None  # the decoder reads the latent: its embedding has a rest part
-        z_gates = rest_gates[:self.dim_z]
-        by_frame = np.ascontiguousarray(cond.transpose(1, 0, 2))  # (T, B, C): each frame's rows contiguous
-        prior_cond = by_frame @ prior["cond"] + prior["bias"]  # (T, B, 3H)
-        dec_cond = by_frame @ dec["cond"] + dec["bias"]
-        if self.dim_take:  # the take latent is the same in every frame: its gates are added once
+        # Feature-major from here, (features, B): each gate a contiguous block of rows (HalfAngleGRU).
+        cond_by_frame = np.ascontiguousarray(cond.transpose(1, 2, 0))  # (T, C, B)
+        n_cond = cond.shape[2]
+        inputs = np.empty((FEATURE_DIM + n_cond + 1 + self.dim_take + self.dim_z, bsz), np.float32)  # see __init__
+        pose_rows, cond_rows = slice(0, FEATURE_DIM), slice(FEATURE_DIM, FEATURE_DIM + n_cond)
+        prior_inputs, z = inputs[:FEATURE_DIM + n_cond + 1], inputs[-self.dim_z:]
+        inputs[FEATURE_DIM + n_cond] = 1.0
+        if self.dim_take:  # the take latent is the same in every frame
             # Its distributions are fitted per action and style (the last column: any style,
             # where the style vector is zero); mixed labels mix them.
             actions = len(self.actions)
@@ -394,15 +413,16 @@ class Generator:
             take = np.einsum("bas,ask->bk", weight, w["take_mean"])
             if eps_init is not None:
                 take = take + np.einsum("bas,ask->bk", weight, w["take_std"]) * eps_init[:, self.dim_z:]
-            dec_cond += take.astype(np.float32) @ rest_gates[self.dim_z:]
-        gates = prior_cond.shape[2]
+            inputs[-self.dim_z - self.dim_take:-self.dim_z] = take.T
+        eps_by_frame = np.ascontiguousarray(eps.transpose(1, 2, 0), dtype=np.float32)  # (T, Z, B)
         head, head_b = self._prior_head
-        # prev is the previous output in raw feature units; the "no pose" start of a2m is the
+        prior_cell, dec_cells = self._prior_cell, self._dec_cells
+        # The pose rows hold the previous output in raw feature units; the "no pose" start of a2m is the
         # normalised zero vector, i.e. the feature mean.
-        prev = np.broadcast_to(self.feature_mean, (bsz, FEATURE_DIM)).astype(np.float32)
-        h_prior = np.zeros((bsz, self.hidden), np.float32)
-        states = [np.zeros((bsz, self.hidden), np.float32) for _ in range(self.decoder_layers)]
-        out = np.zeros((bsz, frames, FEATURE_DIM), np.float32)
+        inputs[pose_rows] = self.feature_mean[:, None]
+        h_prior = np.zeros((self.hidden, bsz), np.float32)
+        states = [np.zeros((self.hidden, bsz), np.float32) for _ in range(self.decoder_layers)]
+        out = np.empty((frames, FEATURE_DIM, bsz), np.float32)
         given = None
         if first_pose is not None:
             # A pose from outside the data is held within the range the model saw (its features
@@ -414,28 +434,28 @@ class Generator:
             # first frames; now 6-8 cm. Warming the state up on the held pose for several steps
             # removed the dip but also the momentum (a run from a standing pose shuffled at 1 m/s).
             spread = FIRST_POSE_SPREAD * self.feature_std
-            given = np.clip(np.array(first_pose, np.float32), self.feature_mean - spread, self.feature_mean + spread)
-            given[:, self.fixed_features] = self.feature_mean[self.fixed_features]
+            given = np.clip(np.array(first_pose, np.float32), self.feature_mean - spread, self.feature_mean + spread).T
         for t in range(frames):
-            from_ipg = t == 0 and self.uses_ipg
-            if from_ipg:
-                z = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init[:, :self.dim_z].astype(np.float32)
-                prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z), 0.0))
-                prev = prev_norm * self.feature_std + self.feature_mean
-            from_pose = prev @ self._pose_gates
-            if not from_ipg:
-                h_prior = w.gru_from_input_gates("prior_gru", from_pose[:, :gates] + prior_cond[t], h_prior)
-                stats = h_prior @ head + head_b  # mu and half the log variance
-                z = stats[:, :self.dim_z] + np.exp(stats[:, self.dim_z:]) * eps[:, t]
-            x = states[0] = w.gru_from_input_gates("dec_grus.0", from_pose[:, gates:] + dec_cond[t] + z @ z_gates, states[0])
+            inputs[cond_rows] = cond_by_frame[t]
+            if t == 0 and self.uses_ipg:
+                z_rows = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init[:, :self.dim_z].astype(np.float32)
+                prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z_rows), 0.0))
+                inputs[pose_rows] = (prev_norm * self.feature_std + self.feature_mean).T
+                z[:] = z_rows.T
+            else:
+                h_prior = prior_cell.step(self._prior_input_weights @ prior_inputs, h_prior)
+                stats = head @ h_prior  # mu and half the log variance (2Z, B)
+                stats += head_b
+                np.exp(stats[self.dim_z:], out=z)
+                z *= eps_by_frame[t]
+                z += stats[:self.dim_z]
+            x = states[0] = dec_cells[0].step(self._dec_input_weights @ inputs, states[0])
             for i in range(1, self.decoder_layers):
-                states[i] = x = w.gru(f"dec_grus.{i}", x, states[i])
-            prev = self._pose_head(x)
-            prev[:, self.fixed_features] = self.feature_mean[self.fixed_features]
-            if t == 0 and given is not None:
-                prev = given
-            out[:, t] = prev
-        return out
+                states[i] = x = dec_cells[i].step(dec_cells[i].input_gates(x), states[i])
+            pose = given if t == 0 and given is not None else self._pose_head(x)
+            pose[self.fixed_features] = self.feature_mean[self.fixed_features, None]
+            out[t] = inputs[pose_rows] = pose
+        return np.ascontiguousarray(out.transpose(2, 0, 1))
 
     @staticmethod
     def _check_seed(seed: int) -> int:

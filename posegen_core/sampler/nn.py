@@ -89,19 +89,85 @@ class NamedWeights:
     def linear(self, prefix: str, x):
         """x (..., in) -> (..., out) with torch's Linear layout."""
         weight, bias = self.transposed(prefix + ".weight", prefix + ".bias")
-        return x @ weight + bias
+        y = x @ weight
+        y += bias
+        return y
 
-    def gru(self, prefix: str, x, h, suffix: str = ""):
-        """One GRU step with PyTorch's gate layout (r, z, n): x (B, in), h (B, H) -> (B, H)."""
-        w_ih, b_ih = self.transposed(f"{prefix}.weight_ih{suffix}", f"{prefix}.bias_ih{suffix}")
-        return self.gru_from_input_gates(prefix, x @ w_ih + b_ih, h, suffix)
+    def linear_columns(self, prefix: str, x):
+        """x (in, B) -> (out, B) with torch's Linear layout, feature-major: one column per sample."""
+        key = f"columns|{prefix}"
+        if key not in self._by_layer:
+            self._by_layer[key] = (np.ascontiguousarray(self[prefix + ".weight"]), self[prefix + ".bias"][:, None].copy())
+        weight, bias = self._by_layer[key]
+        y = weight @ x
+        y += bias
+        return y
 
-    def gru_from_input_gates(self, prefix: str, gi, h, suffix: str = ""):
-        """The GRU step given its input's gate pre-activations gi (B, 3H) = x W_ih^T + b_ih."""
-        w_hh, b_hh = self.transposed(f"{prefix}.weight_hh{suffix}", f"{prefix}.bias_hh{suffix}")
-        gh = h @ w_hh + b_hh
-        hid = h.shape[-1]
-        rz = sigmoid(gi[..., :2 * hid] + gh[..., :2 * hid])  # both gates in one pass
-        r, z = rz[..., :hid], rz[..., hid:]
-        n = np.tanh(gi[..., 2 * hid:] + r * gh[..., 2 * hid:])
-        return n + z * (h - n)  # = (1 - z) * n + z * h, one array op fewer
+    def gru(self, prefix: str, suffix: str = "") -> HalfAngleGRU:
+        """The GRU layer `prefix` (torch's names, `suffix` such as "_l0" for a layer of a
+        multi-layer GRU), prepared once for stepping."""
+        key = f"gru|{prefix}|{suffix}"
+        if key not in self._by_layer:
+            self._by_layer[key] = (HalfAngleGRU(*(self[f"{prefix}.{name}{suffix}"] for name in
+                                                  ("weight_ih", "bias_ih", "weight_hh", "bias_hh"))),)
+        return self._by_layer[key][0]
+
+
+class HalfAngleGRU:
+    """A GRU cell with PyTorch's gate layout (r, z, n), stepped in place, on feature-major
+    arrays: (features, B), one column per sequence.
+
+    Feature-major, each gate is a contiguous block of rows; numpy's element-wise loops ran
+    2-4x slower on the column slices a batch-major (B, 3H) array gives. And sigmoid(a) =
+    (1 + tanh(a / 2)) / 2: the r and z gates' weights and biases are stored halved and their
+    tanh taken, the halves of r and z folded into the hidden state's n weights (halved too) and
+    one final halving. The hidden bias of r and z moves into the input bias (the two are summed
+    before the gate). Per step: one product, two tanh and eight in-place array operations.
+    """
+
+    def __init__(self, weight_ih: np.ndarray, bias_ih: np.ndarray, weight_hh: np.ndarray, bias_hh: np.ndarray):
+        hid = weight_hh.shape[1]
+        self.hidden = hid
+        self.gate_scale = np.concatenate([np.full(2 * hid, 0.5), np.ones(hid)])[:, None].astype(np.float32)  # (3H, 1)
+        # The r and z part of the hidden bias, scaled: it joins the input gates' bias.
+        self.hidden_bias_rz = np.concatenate([0.5 * bias_hh[:2 * hid], np.zeros(hid)])[:, None].astype(np.float32)
+        self.w_ih = self.scaled_input_weights(weight_ih)  # (3H, in)
+        self.b_ih = self.scaled_input_bias(bias_ih)  # (3H, 1)
+        self.w_hh = np.ascontiguousarray(0.5 * weight_hh, dtype=np.float32)  # (3H, H): every gate halved
+        self.b_hn = (0.5 * bias_hh[2 * hid:, None]).astype(np.float32)
+
+    def scaled_input_weights(self, w: np.ndarray) -> np.ndarray:
+        """(3H, in) input-gate weights (W_ih, or one with an embedding folded in) -> the ones
+        whose products step() reads."""
+        return np.ascontiguousarray(w * self.gate_scale, dtype=np.float32)
+
+    def scaled_input_bias(self, b: np.ndarray) -> np.ndarray:
+        """(3H,) input-gate bias (b_ih, or a folded one) -> the (3H, 1) one step() reads."""
+        return (b[:, None] * self.gate_scale + self.hidden_bias_rz).astype(np.float32)
+
+    def input_gates(self, x: np.ndarray) -> np.ndarray:
+        """x (in, B) -> the gates step() reads (3H, B)."""
+        gi = self.w_ih @ x
+        gi += self.b_ih
+        return gi
+
+    def step(self, gi: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """One step: gi (3H, B) the input gates in this cell's scaling (input_gates(), or
+        products with scaled_input_weights() plus scaled_input_bias(); overwritten), h (H, B)
+        -> the new h (H, B)."""
+        hid = self.hidden
+        gh = self.w_hh @ h
+        rz = gi[:2 * hid]
+        rz += gh[:2 * hid]
+        np.tanh(rz, out=rz)
+        rz += 1.0  # 2 r, 2 z
+        n = gh[2 * hid:]
+        n += self.b_hn
+        n *= rz[:hid]  # r (W_hn h + b_hn)
+        n += gi[2 * hid:]
+        np.tanh(n, out=n)
+        new = h - n
+        new *= rz[hid:]
+        new *= 0.5
+        new += n  # n + z (h - n)
+        return new
