@@ -24,7 +24,9 @@ def lie_to_features(root_translation: np.ndarray, lie: np.ndarray) -> np.ndarray
 
 
 def features_to_lie(features: np.ndarray, start_xz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(..., T, 72) features -> root_translation (..., T, 3), lie (..., T, 24, 3).
+    """(..., T, 72) features -> root_translation (..., T, 3) float64, lie (..., T, 24, 3) in
+    the features' own float type if float32 (the sampler's: the kinematics run in float32 and
+    read it without a float64 copy), else float64.
 
     The horizontal steps are summed from `start_xz` ((..., 2), default the origin).
     """
@@ -33,7 +35,7 @@ def features_to_lie(features: np.ndarray, start_xz: np.ndarray | None = None) ->
     root[..., 1] = f[..., 1]
     if start_xz is not None:
         root[..., [0, 2]] += np.asarray(start_xz)[..., None, :]
-    lie = np.empty(f.shape[:-1] + (NUM_JOINTS, 3))
+    lie = np.empty(f.shape[:-1] + (NUM_JOINTS, 3), np.float32 if f.dtype == np.float32 else np.float64)
     lie[..., 0, :] = 0.0
     lie[..., 1:, :] = f[..., 3:].reshape(f.shape[:-1] + (NUM_JOINTS - 1, 3))
     return root, lie

@@ -19,8 +19,9 @@ from . import rotations as rot
 from .skeleton import BRANCH_FRAMES, CHILDREN, KINEMATIC_CHAINS, LEVELS, NUM_JOINTS, PARENTS, RAW_OFFSETS
 
 
-def _check_joints(joints: np.ndarray, name: str = "joints") -> np.ndarray:
-    j = np.asarray(joints, dtype=np.float64)
+def _check_joints(joints: np.ndarray, name: str = "joints", dtype: type[np.floating] | None = np.float64) -> np.ndarray:
+    """joints (..., 24, 3) as an array of dtype (None: as given, for callers that convert it once themselves)."""
+    j = np.asarray(joints, dtype=dtype)
     if j.ndim < 2 or j.shape[-2:] != (NUM_JOINTS, 3):
         raise ValueError(f"{name} must have shape (..., {NUM_JOINTS}, 3), got {j.shape}")
     return j
@@ -168,7 +169,7 @@ def lie_to_rig(root_translation: np.ndarray, lie: np.ndarray, rest_offsets: np.n
     the sampler's). The joints are float64 either way: the body is solved about its pelvis and
     the root added after, so that float32's error stays that of a body's size (under a
     micrometre) however far the motion travels."""
-    lie = _check_joints(lie, "lie")
+    lie = _check_joints(lie, "lie", dtype=None)  # _chain_bone_rows casts it to dtype once, on its rows
     rest = np.asarray(rest_offsets, dtype=np.float64)
     lead = lie.shape[:-2]
     bones = _chain_bone_rows(lie, np.linalg.norm(rest, axis=-1), dtype)

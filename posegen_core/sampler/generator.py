@@ -400,10 +400,12 @@ class Generator:
         # Feature-major from here, (features, B): each gate a contiguous block of rows (HalfAngleGRU).
         cond_by_frame = np.ascontiguousarray(cond.transpose(1, 2, 0))  # (T, C, B)
         n_cond = cond.shape[2]
-        inputs = np.empty((FEATURE_DIM + n_cond + 1 + self.dim_take + self.dim_z, bsz), np.float32)  # see __init__
-        pose_rows, cond_rows = slice(0, FEATURE_DIM), slice(FEATURE_DIM, FEATURE_DIM + n_cond)
-        prior_inputs, z = inputs[:FEATURE_DIM + n_cond + 1], inputs[-self.dim_z:]
-        inputs[FEATURE_DIM + n_cond] = 1.0
+        one_row = FEATURE_DIM + n_cond  # the rows of the buffer (see __init__): pose, condition, one, take, z
+        z_start = one_row + 1 + self.dim_take
+        inputs = np.empty((z_start + self.dim_z, bsz), np.float32)
+        pose_rows, cond_rows = slice(0, FEATURE_DIM), slice(FEATURE_DIM, one_row)
+        prior_inputs, z = inputs[:one_row + 1], inputs[z_start:]
+        inputs[one_row] = 1.0
         if self.dim_take:  # the take latent is the same in every frame
             # Its distributions are fitted per action and style (the last column: any style,
             # where the style vector is zero); mixed labels mix them.
@@ -413,7 +415,7 @@ class Generator:
             take = np.einsum("bas,ask->bk", weight, w["take_mean"])
             if eps_init is not None:
                 take = take + np.einsum("bas,ask->bk", weight, w["take_std"]) * eps_init[:, self.dim_z:]
-            inputs[-self.dim_z - self.dim_take:-self.dim_z] = take.T
+            inputs[one_row + 1:z_start] = take.T
         eps_by_frame = np.ascontiguousarray(eps.transpose(1, 2, 0), dtype=np.float32)  # (T, Z, B)
         head, head_b = self._prior_head
         prior_cell, dec_cells = self._prior_cell, self._dec_cells
