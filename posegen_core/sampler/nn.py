@@ -61,10 +61,6 @@ def load_card_and_weights(card_path: str, weights_path: str, required: tuple[str
     return card, load_npz_checked(weights_path, card["weights_sha256"])
 
 
-def sigmoid(x):
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
-
-
 class NamedWeights:
     """Named float32 arrays of an exported network, with checked access."""
 
