@@ -123,6 +123,12 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     mm = report["training_clips_multimodality"]
     assert mm["mean"] > 0 and mm["clips"] > mm["test_clips"] >= mm["fewest_test_clips"] >= 1
     assert f"Multimodality of the training clips, same protocol: {mm['mean']:.3f}" in table
+    # Realism in both label mixes: every action with held-out windows has both distances, and the table says them.
+    truth = report["rows"]["ground truth (test clips)"]["per_action"]["actions"]
+    generated = report["rows"]["bundled"]["per_action"]["actions"]
+    measured = [a for a in truth if "nearest_real_m" in truth[a]]
+    assert measured and all(generated[a]["nearest_real_matched_m"] > 0 for a in measured)
+    assert "Nearest training window, generated over held-out (per action): any style: median" in table
     # --update-cards: the row is in the model's card, which still loads (weights untouched).
     from posegen_core import Generator
 
@@ -140,6 +146,29 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     assert card["metrics"]["table1_data_labels"]["summary"] == mixed["rows"]["bundled"]["summary"]
     assert card["metrics"]["table1"]["summary"] == report["rows"]["bundled"]["summary"]  # the uniform row stays
     assert "labels in the training data's proportions, 100 samples x 2" in open(models / "bundled" / "MODEL_CARD.md").read()
+
+
+def test_realism_in_the_held_out_takes_styles():
+    from posegen.train import evaluate
+
+    from posegen_core import Generator
+
+    gen = Generator.load()
+    # The motions are drawn in the styles given, each in its share: all "sad" is generate()'s sad bow.
+    sad = evaluate._in_styles(gen, "bow", ["sad"], 4, 20, seed=0)
+    assert sad.shape == (4, 20, 24, 3)
+    np.testing.assert_array_equal(sad, np.stack([m.joints for m in gen.generate("bow", n=4, frames=20, style="sad")]))
+    mixed = evaluate._in_styles(gen, "bow", ["sad", "old", None], 12, 20, seed=0)
+    assert mixed.shape == (12, 20, 24, 3) and not np.allclose(mixed, evaluate._in_styles(gen, "bow", ["sad"], 12, 20, seed=0))
+    with pytest.raises(metrics.EvaluationError, match="styles the model does not know \\(sulky; it knows active"):
+        evaluate._in_styles(gen, "bow", ["sad", "sulky"], 8, 20, seed=0)
+    # The summary line reads each action's ratio to its held-out takes', the median and the extremes.
+    data = {"a": {"nearest_real_m": 1.0, "nearest_real_matched_m": 1.0}, "b": {"nearest_real_m": 2.0}}
+    generated = {"a": {"nearest_real_m": 2.0, "nearest_real_matched_m": 1.5}, "b": {"nearest_real_m": 1.0}}
+    line = evaluate.realism_summary(generated, data)
+    assert "any style: median 1.25x, 0.50x (b) to 2.00x (a)" in line
+    assert "the held-out takes' styles: median 1.50x, 1.50x (a) to 1.50x (a)" in line
+    assert evaluate.realism_summary({"a": {}}, data) == ""
 
 
 def test_label_mixes():

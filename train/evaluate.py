@@ -94,21 +94,24 @@ def realism_banks(windows, train_idx: np.ndarray, seed: int = 0) -> dict[str, np
 
 
 def held_out_realism(windows, test_idx: np.ndarray, banks: dict[str, np.ndarray], per_action: int = 64,
-                     seed: int = 0) -> dict[str, float]:
+                     seed: int = 0) -> tuple[dict[str, float], dict[str, list[str | None]]]:
     """{action: mean nearest-training-window distance (m) of up to `per_action` held-out windows}:
-    how near a new real take comes to the training data (the yardstick of realism)."""
+    how near a new real take comes to the training data (the yardstick of realism); and
+    {action: the style of each of those windows (None: unlabelled)}, for generating the same mix."""
     rng = np.random.default_rng([seed, 8])
-    out = {}
+    distances, styles = {}, {}
     for a, action in enumerate(windows.actions):
         mine = test_idx[windows.action[test_idx] == a]
         if len(mine):
             pick = rng.choice(mine, min(per_action, len(mine)), replace=False)
-            out[action] = float(metrics.nearest_distance(windows.joints[pick], banks[action]).mean())
-    return out
+            distances[action] = float(metrics.nearest_distance(windows.joints[pick], banks[action]).mean())
+            styles[action] = [windows.styles[s] if s >= 0 else None for s in windows.style[pick]]
+    return distances, styles
 
 
 def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, labels: np.ndarray,
-              frames: int, repetitions: int, seed: int, to_classifier=None, banks: dict | None = None) -> dict:
+              frames: int, repetitions: int, seed: int, to_classifier=None, banks: dict | None = None,
+              held_out_styles: dict | None = None) -> dict:
     """One model's row: `repetitions` times, a sequence per label with fresh noise, measured
     against the reference features."""
     gen = Generator.load(folder)
@@ -123,34 +126,41 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
         joints = sample_joints(model, labels, frames, lengths, torch.Generator().manual_seed(seed * 1000 + r))
         runs.append(table1_measures(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
-            "per_action": generated_action_measures(gen, frames, seed=seed, banks=banks)}
+            "per_action": generated_action_measures(gen, frames, seed=seed, banks=banks, held_out_styles=held_out_styles)}
 
 
 ACTION_MEASURES = ("leg_swing", "steps", "speed", "travel_deg", "turn_deg", "lean_deg", "hand_height", "right_wrist_waves",
-                   "right_wrist_speed", "pose_diversity", "jitter", "foot_skating", "foot_lift", "nearest_real_m")
+                   "right_wrist_speed", "pose_diversity", "jitter", "foot_skating", "foot_lift", "nearest_real_m",
+                   "nearest_real_matched_m")
 ACTION_HEADERS = {"leg_swing": "leg swing (m)", "steps": "steps / 3 s", "ankle_speed": "ankle speed (m/s)",
                   "speed": "speed (m/s)", "travel_deg": "travel dir. (deg)", "lean_deg": "lean (deg)",
                   "hand_height": "hand above shoulder (m)",
                   "turn_deg": "turn (deg)", "right_wrist_waves": "R-wrist waves / 3 s",
                   "right_wrist_speed": "R-wrist speed (m/s)", "pose_diversity": "diversity (m)",
                   "jitter": "jitter (m/s²)", "foot_skating": "foot skating (m/s)", "foot_lift": "lower foot's lift (m)",
-                  "nearest_real_m": "nearest training window (m)"}
+                  "nearest_real_m": "nearest training window (m)",
+                  "nearest_real_matched_m": "the same, held-out takes' styles (m)"}
 REALISM_BANK = 1500  # training windows per action the nearest-window distance searches (the same for data and models)
 
 
 def generated_action_measures(gen: Generator, frames: int, samples: int = 64, seed: int = 0,
-                              long_frames: int = 200, banks: dict | None = None) -> dict:
+                              long_frames: int = 200, banks: dict | None = None,
+                              held_out_styles: dict | None = None) -> dict:
     """The per-action measures of `samples` generated Motions per action, taken on
     Motion.joints (what users receive), with banks (realism_banks) their nearest-training-window
-    distance, plus two checks on walks: the leg swing of the last `frames` frames of
-    `long_frames`-frame walks, and how far (m) the joints move when the per-frame noise is
-    zeroed (0: the latent is unused)."""
+    distance, and with held_out_styles ({action: styles}, held_out_realism's) that distance
+    again for `samples` motions in the held-out takes' styles; plus two checks on walks: the
+    leg swing of the last `frames` frames of `long_frames`-frame walks, and how far (m) the
+    joints move when the per-frame noise is zeroed (0: the latent is unused)."""
     out: dict = {"actions": {}}
     for action in gen.actions:
         joints = np.stack([m.joints for m in gen.generate(action, n=samples, frames=frames, seed=seed)])
         out["actions"][action] = metrics.action_measures(joints, gen.fps)
         if banks is not None:
             out["actions"][action]["nearest_real_m"] = float(metrics.nearest_distance(joints, banks[action]).mean())
+            if held_out_styles and action in held_out_styles:
+                matched = _in_styles(gen, action, held_out_styles[action], samples, frames, seed)
+                out["actions"][action]["nearest_real_matched_m"] = float(metrics.nearest_distance(matched, banks[action]).mean())
     if "walk" in gen.actions:
         long = gen.generate("walk", n=16, frames=long_frames, seed=seed)
         out["long_walk_leg_swing_last"] = metrics.leg_swing(np.stack([m.joints[-frames:] for m in long]))
@@ -162,6 +172,39 @@ def generated_action_measures(gen: Generator, frames: int, samples: int = 64, se
         out["noise_effect_m"] = float(np.mean([np.linalg.norm(a.joints - b.joints, axis=-1).mean()
                                                for a, b in zip(with_noise, without)]))
     return out
+
+
+def _in_styles(gen: Generator, action: str, styles: list[str | None], samples: int, frames: int,
+               seed: int) -> np.ndarray:
+    """(samples, frames, 24, 3) joints of motions of `action` whose styles are drawn from
+    `styles` (None: no style label). A held-out take of dataset-1 is the only clip of its
+    action in its style, so its nearest training windows are of other styles; motions
+    generated in those styles meet the same handicap, where any-style motions are measured
+    against training takes of their own style."""
+    drawn = np.random.default_rng([seed, 9]).choice(len(styles), samples)
+    counts: dict[str | None, int] = {}
+    for i in drawn:
+        counts[styles[i]] = counts.get(styles[i], 0) + 1
+    unknown = sorted({s for s in counts if s is not None} - set(gen.styles))
+    if unknown:
+        raise EvaluationError(f"{action}: held-out takes in styles the model does not know ({', '.join(unknown)}; "
+                              f"it knows {', '.join(gen.styles)})")
+    joints = [m.joints for k, (style, n) in enumerate(counts.items())
+              for m in gen.generate(action, n=n, frames=frames, seed=seed + k, style=style, draw_style=style is not None)]
+    return np.stack(joints)
+
+
+def realism_summary(per_action: dict, data: dict) -> str:
+    """A line: each action's nearest-training-window distance over a held-out take's, median and
+    range over actions, any-style and (where measured) in the held-out takes' styles."""
+    parts = []
+    for key, what in (("nearest_real_m", "any style"), ("nearest_real_matched_m", "the held-out takes' styles")):
+        ratios = {a: m[key] / data[a][key] for a, m in per_action.items() if key in m and key in data.get(a, {})}
+        if ratios:
+            low, high = min(ratios, key=ratios.__getitem__), max(ratios, key=ratios.__getitem__)
+            parts.append(f"{what}: median {np.median(list(ratios.values())):.2f}x, {ratios[low]:.2f}x ({low}) to "
+                         f"{ratios[high]:.2f}x ({high})")
+    return ("Nearest training window, generated over held-out (per action): " + "; ".join(parts) + ".") if parts else ""
 
 
 def _summarise(runs: list[dict]) -> dict:
@@ -206,12 +249,14 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         training_mm.append(metrics.multimodality(train_features[sel], windows.action[train_idx][sel], rng))
     banks = realism_banks(windows, train_idx, seed)
     truth = window_measures(windows, test_idx, windows.actions, seed=seed)
-    for action, distance in held_out_realism(windows, test_idx, banks, seed=seed).items():
-        truth[action]["nearest_real_m"] = distance
+    held_out_distance, held_out_styles = held_out_realism(windows, test_idx, banks, seed=seed)
+    for action, distance in held_out_distance.items():
+        # the held-out takes are in their own styles: one distance for both realism columns
+        truth[action]["nearest_real_m"] = truth[action]["nearest_real_matched_m"] = distance
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None, "per_action": {"actions": truth}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, model_labels,
-                               windows.joints.shape[1], repetitions, seed, banks=banks)
+                               windows.joints.shape[1], repetitions, seed, banks=banks, held_out_styles=held_out_styles)
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
@@ -316,6 +361,9 @@ def action_table_markdown(generated: dict, data: dict) -> list[str]:
         cells = [f"{data[action].get(m, nan):.3g} / {measures.get(m, nan):.3g}" if action in data
                  else f"{measures.get(m, nan):.3g}" for m in ACTION_MEASURES]
         lines.append(f"| {action} | " + " | ".join(cells) + " |")
+    realism = realism_summary(generated["actions"], data)
+    if realism:
+        lines.append(f"\n{realism}")
     if "noise_effect_m" in generated:
         lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {generated['long_walk_leg_swing_last']:.3f} m "
                      f"(data's 60-frame walks: {data.get('walk', {}).get('leg_swing', float('nan')):.3f}); "
