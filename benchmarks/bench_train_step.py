@@ -55,7 +55,7 @@ def reference_loss(model: MotionVAE, batch, cfg):
             mu_p, logvar_p = model.prior_head(h_prior)
             z = mu_q + torch.exp(0.5 * logvar_q) * eps[:, t]
             kl = kl + gaussian_kl(mu_q, logvar_q, mu_p, logvar_p).sum() / bsz
-        out, states = model.decoder_step(model.dec_embed(torch.cat([prev, cond[:, t], z], 1)), states)
+        out, states = model.decoder_step(model.dec_embed(torch.cat([prev, cond[:, t], z], 1)), states, prev)
         joints = features_to_joints(out[:, None], lengths)[:, 0] + root_xz[:, None, :]
         root_xz = root_xz + out[:, :3] * torch.tensor([1.0, 0.0, 1.0])
         mse = mse + (joints - target[:, t]).pow(2).mean()

@@ -142,6 +142,7 @@ def train_config(args):
     from posegen.train.trainer import TrainConfig
 
     return TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
+                      pose_skip=args.pose_skip,
                       lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
@@ -402,6 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the MSE, summed over frames); the rollouts then start from their window's first frame "
                         "(with --take-latent every rollout reads its window's posterior take, which under this term "
                         "has to carry what the window does next)")
+    t.add_argument("--pose-skip", action="store_true",
+                   help="the decoder's output adds a learnt share of the previous frame per feature (it starts at "
+                        "zero: with --init-from a model without it, it starts making that model's motions)")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

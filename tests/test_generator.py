@@ -19,15 +19,15 @@ ACTIONS = ["walk", "run", "wave"]
 STYLES = ["normal", "elderly"]
 
 
-def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
+def random_model(variant: str, seed: int = 0, dim_take: int = 0, pose_skip: bool = False) -> MotionVAE:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     mean = rng.normal(scale=0.1, size=FEATURE_DIM)
     std = rng.uniform(0.5, 1.5, size=FEATURE_DIM)
     active = np.ones(FEATURE_DIM, bool)
     active[[3, 6, 10, 36, 37, 38, 39, 42]] = False  # the twists dataset-2 never sets
-    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES), dim_take=dim_take),
-                      mean, std, active)
+    model = MotionVAE(ModelConfig(variant=variant, num_actions=len(ACTIONS), num_styles=len(STYLES), dim_take=dim_take,
+                                  pose_skip=pose_skip), mean, std, active)
     with torch.no_grad():  # LayerNorms start as the identity affine; make theirs count in the parity test
         for norm in (m for m in model.modules() if isinstance(m, torch.nn.LayerNorm)):
             norm.weight.uniform_(0.5, 1.5)
@@ -36,6 +36,8 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0) -> MotionVAE:
             model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)  # and a fitted take distribution
             model.take_mean.normal_(0.0, 0.5)  # one row per action and style
             model.take_std.uniform_(0.2, 0.8)
+        if pose_skip:  # a trained skip is near one
+            model.pose_skip.uniform_(0.5, 1.0)
     return model.eval()
 
 
@@ -47,9 +49,10 @@ def export(model: MotionVAE, folder) -> str:
     return write_model(str(folder), model_state_to_arrays(model, DEFAULT_REST_OFFSETS), card)
 
 
-@pytest.mark.parametrize("variant, dim_take", [(v, 0) for v in VARIANTS] + [("ipg", 4), ("a2m", 3)])
-def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
-    model = random_model(variant, dim_take=dim_take)
+@pytest.mark.parametrize("variant, dim_take, pose_skip", [(v, 0, False) for v in VARIANTS]
+                         + [("ipg", 4, False), ("a2m", 3, False), ("ipg", 4, True), ("full", 0, True)])
+def test_numpy_sampler_matches_torch(variant, dim_take, pose_skip, tmp_path):
+    model = random_model(variant, dim_take=dim_take, pose_skip=pose_skip)
     gen = Generator.load(export(model, tmp_path))
     labels = np.zeros((4, len(ACTIONS) + len(STYLES)), np.float32)
     labels[np.arange(4), [0, 1, 2, 0]] = 1
@@ -58,11 +61,15 @@ def test_numpy_sampler_matches_torch(variant, dim_take, tmp_path):
     eps_init, eps = gen.noise(4, 60, seed=7)
     ours = gen.sample_features(cond, eps, eps_init)
     theirs = model.sample(torch.from_numpy(cond), torch.from_numpy(eps), torch.from_numpy(eps_init)).numpy()
-    assert np.abs(ours - theirs).max() < 1e-5
+    tolerance = 1e-5 * max(1.0, np.abs(theirs).max())  # float32 rounding (with a random skip the features grow)
+    assert np.abs(ours - theirs).max() < tolerance
     assert eps_init.shape == (4, model.cfg.dim_z + dim_take)
     # Without per-sequence draws both samplers take their means (zeros).
     at_mean = model.sample(torch.from_numpy(cond), torch.from_numpy(eps)).numpy()
-    assert np.abs(gen.sample_features(cond, eps) - at_mean).max() < 1e-5
+    assert np.abs(gen.sample_features(cond, eps) - at_mean).max() < tolerance
+    if pose_skip:  # the skip is read: without it the motion differs
+        assert gen.pose_skip and np.abs(ours - Generator(gen.card | {"model": gen.card["model"] | {"pose_skip": False}},
+                                                         gen.w.arrays).sample_features(cond, eps, eps_init)).max() > 1e-3
     if dim_take:  # the take latent's draw changes the motion
         other = eps_init.copy()
         other[:, -dim_take:] *= -1

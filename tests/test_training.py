@@ -534,6 +534,32 @@ def test_rollout_is_the_sampler_with_gradients_into_the_decoder_not_the_prior():
     assert all(g is not None and g.abs().sum() > 0 for g in decoder)
 
 
+def test_a_pose_skip_added_to_a_model_keeps_its_motions_and_adds_the_previous_frame():
+    import dataclasses
+
+    from posegen.train.model import ModelConfig, MotionVAE, make_condition
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2, dim_take=4)
+    mean, std = torch.randn(72).numpy(), torch.rand(72).add(0.5).numpy()
+    plain = MotionVAE(cfg, mean, std).eval()
+    skip = MotionVAE(dataclasses.replace(cfg, pose_skip=True), mean, std).eval()
+    skip.load_state_dict(plain.state_dict())  # the skip starts at zero: the same motions
+    cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
+    eps, eps_init = torch.randn(2, 8, cfg.dim_z), torch.randn(2, cfg.dim_z + 4)
+    torch.testing.assert_close(skip.sample(cond, eps, eps_init), plain.sample(cond, eps, eps_init))
+    # Teacher-forced, each frame's output gains pose_skip times the previous data frame's deviation from the mean.
+    feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
+    with torch.no_grad():
+        skip.pose_skip.fill_(0.5)
+        with_skip, without = skip(feats, cond, eps, own)[0], plain(feats, cond, eps, own)[0]
+    torch.testing.assert_close(with_skip[:, 2:] - without[:, 2:], 0.5 * (feats[:, 1:-1] - skip.feature_mean), atol=1e-5, rtol=1e-5)
+    # and it learns: the loss reaches it
+    skip.train()
+    skip(feats, cond, eps, own)[0].pow(2).mean().backward()
+    assert skip.pose_skip.grad is not None and skip.pose_skip.grad.abs().sum() > 0
+
+
 def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_the_whole_window():
     import dataclasses
 

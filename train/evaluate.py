@@ -35,8 +35,8 @@ def torch_generator(gen: Generator) -> MotionVAE:
     """The numpy Generator's weights in the torch model, for fast batched sampling."""
     cfg = ModelConfig(variant=gen.variant, num_actions=len(gen.actions), num_styles=len(gen.styles), dim_z=gen.dim_z,
                       hidden=gen.hidden, decoder_layers=gen.decoder_layers,
-                      **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers", "gcn_global", "dim_take")
-                         if k in gen.card["model"]})
+                      **{k: gen.card["model"][k] for k in ("gcn_channels", "gcn_scales", "gcn_layers", "gcn_global", "dim_take",
+                                                           "pose_skip") if k in gen.card["model"]})
     active = np.ones(len(gen.feature_mean), bool)
     active[gen.fixed_features] = False
     model = MotionVAE(cfg, gen.feature_mean, gen.feature_std, active)

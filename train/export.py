@@ -20,7 +20,7 @@ from .model import ModelConfig, MotionVAE
 from .trainer import BEST_NAME, TrainConfig, TrainingError, fit_take_prior_to_windows, load_checkpoint
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
-_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std", "style_share")
+_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std", "style_share", "pose_skip")
 
 DATA_CARDS = {
     "bandai": {
@@ -134,7 +134,8 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
         "name": f"posegen-{mcfg['variant']}-{tcfg['data']}",
         "model": {k: mcfg[k] for k in ("variant", "dim_z", "hidden", "decoder_layers", "gcn_channels", "gcn_scales", "gcn_layers")}
                  | ({"gcn_global": True} if mcfg.get("gcn_global") else {})
-                 | ({"dim_take": mcfg["dim_take"]} if mcfg.get("dim_take") else {}),
+                 | ({"dim_take": mcfg["dim_take"]} if mcfg.get("dim_take") else {})
+                 | ({"pose_skip": True} if mcfg.get("pose_skip") else {}),
         "actions": windows.actions,
         "styles": windows.styles if tcfg["use_styles"] else [],
         "fps": windows.fps,
@@ -200,7 +201,8 @@ def model_card_markdown(card: dict) -> str:
              + (" with a global path to the root and heading" if card["model"].get("gcn_global") else "")
              + (f", a take latent of {card['model']['dim_take']} (one draw per sequence, from the action's and style's "
                 "takes; any style draws one of the action's styles in its training windows' shares)"
-                if card["model"].get("dim_take") else ""))
+                if card["model"].get("dim_take") else "")
+             + (", a decoder output that adds a learnt share of the previous frame" if card["model"].get("pose_skip") else ""))
     final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
     lineage = _lineage_markdown(t.get("started_from", []), t["settings"].get("init_from"))
     return f"""# Model card: {card['name']}

@@ -49,6 +49,8 @@ class ModelConfig:
                               # first bone of each kinematic chain (the body's heading); see PoseHead
     dim_take: int = 0         # > 0: a take latent of this size, one draw per sequence read by the decoder
                               # at every step (what makes one take differ from another); see MotionVAE
+    pose_skip: bool = False   # the decoder's output adds a learnt per-feature share of its input, the
+                              # previous frame's deviation from the mean; see MotionVAE.decoder_step
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -228,6 +230,8 @@ class MotionVAE(nn.Module):
             self.register_buffer("style_share", torch.zeros(cfg.num_actions, cfg.num_styles))
         self.dec_grus = nn.ModuleList(nn.GRUCell(h, h) for _ in range(cfg.decoder_layers))
         self.pose_head = PoseHead(cfg)
+        if cfg.pose_skip:  # zero: the model it is added to makes the same motions (decoder_step)
+            self.pose_skip = nn.Parameter(torch.zeros(p))
         if cfg.uses_ipg:
             self.init_encoder = nn.Sequential(nn.Linear(p + c, h), nn.ReLU(), GaussianHead(h, z))
             self.init_decoder = nn.Sequential(nn.Linear(z, h), nn.ReLU(), nn.Linear(h, p))
@@ -243,6 +247,8 @@ class MotionVAE(nn.Module):
                 if value.dim() == 2:
                     state_dict[prefix + name] = value[:, None, :].expand(-1, columns, -1).clone()
             state_dict.setdefault(prefix + "style_share", torch.zeros(self.cfg.num_actions, self.cfg.num_styles))
+        if self.cfg.pose_skip:  # weights of a model without the skip start without it
+            state_dict.setdefault(prefix + "pose_skip", torch.zeros(FEATURE_DIM))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def normalize(self, features):
@@ -254,14 +260,22 @@ class MotionVAE(nn.Module):
         applied per step, the rest for all frames at once."""
         return layer.weight[:, :FEATURE_DIM], layer.weight[:, FEATURE_DIM:], layer.bias
 
-    def decoder_step(self, x_embedded, states):
-        """One decoder step from its embedded input (B, H); returns features, new states."""
+    def decoder_step(self, x_embedded, states, prev_norm):
+        """One decoder step from its embedded input (B, H) and the normalised previous frame it
+        read (B, 72); returns features, new states. With cfg.pose_skip the features add
+        pose_skip (72,) times that frame's deviation from the mean (raw units): teacher-forced
+        on the data's own frames, the bundled model without it was 2.7 cm from the next frame
+        where holding the previous one is 0.4 cm (raise-up-both-hands), so its legs could not
+        hold a take's stance."""
         new = []
         inp = x_embedded
         for cell, s in zip(self.dec_grus, states):
             inp = cell(inp, s)
             new.append(inp)
-        return torch.where(self.feature_active, self.pose_head(inp), self.feature_mean), new
+        pose = self.pose_head(inp)
+        if self.cfg.pose_skip:
+            pose = pose + self.pose_skip * self.feature_std * prev_norm
+        return torch.where(self.feature_active, pose, self.feature_mean), new
 
     def feedback(self, out, truth_norm, own_output, detach: bool):
         """The next step's normalised input: the model's own output where own_output (B, 1),
@@ -319,7 +333,7 @@ class MotionVAE(nn.Module):
             mu_f, logvar_f, z_f, prev = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
             kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
             dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f, z[:, 0, self.cfg.dim_z:]], dim=1), self.dec_embed.weight.t())
-            out, states = self.decoder_step(dec_in, states)
+            out, states = self.decoder_step(dec_in, states, prev)
             outputs.append(out)
             prev = self.feedback(out, xn[:, 0], own_output_mask[:, :1], detach_feedback)
             start = 1
@@ -330,7 +344,7 @@ class MotionVAE(nn.Module):
             mu_p, logvar_p = self.prior_head(h_prior)
             mu_ps.append(mu_p)
             logvar_ps.append(logvar_p)
-            out, states = self.decoder_step(torch.addmm(dec_static[t], prev, wd_pose.t()), states)
+            out, states = self.decoder_step(torch.addmm(dec_static[t], prev, wd_pose.t()), states, prev)
             outputs.append(out)
             prev = self.feedback(out, xn[:, t], own_output_mask[:, t:t + 1], detach_feedback)
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
@@ -400,7 +414,7 @@ class MotionVAE(nn.Module):
                     h_prior = self.prior_gru(self.prior_embed(torch.cat([prev, cond[:, t]], 1)), h_prior)
                     mu, logvar = self.prior_head(h_prior)
                 z = mu + torch.exp(0.5 * logvar) * eps[:, t]
-            out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z, *extra], 1)), states)
+            out, states = self.decoder_step(self.dec_embed(torch.cat([prev, cond[:, t], z, *extra], 1)), states, prev)
             if t == 0 and first is not None:
                 out = first
             outputs.append(out)

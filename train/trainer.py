@@ -43,6 +43,7 @@ class TrainConfig:
     gcn_global: bool = False       # gcn/full: the decoder head's global path to the root and the chains' first
                                    # bones (the body's heading; ModelConfig.gcn_global)
     take_latent: int = 0           # > 0: the decoder also reads a take latent of this size (ModelConfig.dim_take)
+    pose_skip: bool = False        # the decoder's output adds a learnt share of the previous frame (ModelConfig.pose_skip)
     lambda_take: float = 1e-3      # weight of the take latent's KL
     iterations: int = 3000
     batch_size: int = 128
@@ -512,7 +513,7 @@ def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, 
 def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVAE, ModelConfig]:
     mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
                        num_styles=len(windows.styles) if cfg.use_styles else 0, gcn_global=cfg.gcn_global,
-                       dim_take=cfg.take_latent)
+                       dim_take=cfg.take_latent, pose_skip=cfg.pose_skip)
     torch.manual_seed(cfg.seed)
     active = data_mod.active_features(windows.features[windows.subset("train")])
     return MotionVAE(mcfg, windows.feature_mean, windows.feature_std, active), mcfg
@@ -714,6 +715,10 @@ def _load_init(path: str, mcfg: ModelConfig) -> dict:
         # A take latent added to a model without one (widen_state): new weights, so fresh Adam moments.
         saved["dim_take"] = mcfg.dim_take
         state = {k: v for k, v in state.items() if k != "optimizer"} | {"widen": True}
+    if not saved["pose_skip"] and mcfg.pose_skip:
+        # The skip added at zero (MotionVAE._load_from_state_dict): a new parameter, so fresh Adam moments.
+        saved["pose_skip"] = True
+        state = {k: v for k, v in state.items() if k != "optimizer"}
     if saved != dataclasses.asdict(mcfg):
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state

@@ -77,6 +77,8 @@ def check_card(card: dict, path: str) -> None:
     dim_take = model.get("dim_take", 0)
     if not (isinstance(dim_take, int) and not isinstance(dim_take, bool) and dim_take >= 0):
         raise bad("model.dim_take", "an integer >= 0 (the take latent's size; 0 or absent: none)")
+    if not isinstance(model.get("pose_skip", False), bool):
+        raise bad("model.pose_skip", "true or false (the decoder adds a learnt share of the previous frame)")
     if not isinstance(model.get("gcn_global", False), bool) or (model.get("gcn_global") and model["variant"] not in ("gcn", "full")):
         raise bad("model.gcn_global", "true or false (true only for the gcn and full variants)")
     for key in ("actions", "styles"):
@@ -119,6 +121,9 @@ class Generator:
         # The take latent (one draw per sequence, read by the decoder at every step); models
         # exported before 2026-12-19 have none.
         self.dim_take: int = int(cfg.get("dim_take", 0))
+        # The decoder's output adds pose_skip (72,) times the previous frame's deviation from the
+        # mean (train.model.MotionVAE.decoder_step); models exported before 2026-12-24 have none.
+        self.pose_skip: bool = bool(cfg.get("pose_skip", False))
         self.actions: tuple[str, ...] = tuple(card["actions"])
         self.styles: tuple[str, ...] = tuple(card["styles"])
         self.fps: float = float(card["fps"])
@@ -207,6 +212,8 @@ class Generator:
         want = {"feature_mean": (p,), "feature_std": (p,), "rest_offsets": (NUM_JOINTS, 3),
                 **linear("prior_embed", p + c, h), **gru("prior_gru", h), **linear("prior_head.mu", h, z),
                 **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
+        if self.pose_skip:
+            want["pose_skip"] = (p,)
         if self.dim_take:
             takes = (len(self.actions), len(self.styles) + 1, self.dim_take)  # per action and style, the last: any style
             want.update({"take_mean": takes, "take_std": takes, "style_share": (len(self.actions), len(self.styles))})
@@ -454,7 +461,12 @@ class Generator:
             x = states[0] = dec_cells[0].step(self._dec_input_weights @ inputs, states[0])
             for i in range(1, self.decoder_layers):
                 states[i] = x = dec_cells[i].step(dec_cells[i].input_gates(x), states[i])
-            pose = given if t == 0 and given is not None else self._pose_head(x)
+            if t == 0 and given is not None:
+                pose = given
+            else:
+                pose = self._pose_head(x)
+                if self.pose_skip:
+                    pose += w["pose_skip"][:, None] * (inputs[pose_rows] - self.feature_mean[:, None])
             pose[self.fixed_features] = self.feature_mean[self.fixed_features, None]
             out[t] = inputs[pose_rows] = pose
         return np.ascontiguousarray(out.transpose(2, 0, 1))
