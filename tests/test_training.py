@@ -646,6 +646,28 @@ def test_init_from_a_model_without_a_take_latent_adds_one(tmp_path, sample_dir, 
     assert np.isfinite(motion.joints).all()
 
 
+def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_rate(tmp_path, sample_dir, env):
+    import json
+
+    from posegen_core.sampler.generator import Generator
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    subprocess.run(train_cmd(sample_dir, first, iterations=2) + ["--monitor-every", "0"], env=env, check=True,
+                   capture_output=True)
+    cmd = train_cmd(sample_dir, second, iterations=3) + ["--init-from", str(first / "checkpoint.pt"), "--pose-skip",
+                                                         "--lr", "1e-4", "--monitor-every", "0"]
+    subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    card = json.loads((second / "model" / "card.json").read_text())
+    assert card["model"]["pose_skip"] is True
+    assert "adds a learnt share of the previous frame" in (second / "model" / "MODEL_CARD.md").read_text()
+    gen = Generator.load(second / "model")
+    # Three Adam steps at 1e-4 move an ordinary weight by at most 3e-4; the skip's rate is 100 times that.
+    skip = gen.w["pose_skip"][np.setdiff1d(np.arange(72), gen.fixed_features)]
+    assert gen.pose_skip and 3e-3 < np.abs(skip).max() <= 0.031
+    (motion,) = gen.generate(gen.actions[0], frames=10)
+    assert np.isfinite(motion.joints).all()
+
+
 def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_take_latent():
     import dataclasses
 

@@ -547,7 +547,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None, min_clips=cfg.min_clips)
     train_idx = windows.subset("train")
     model, mcfg = build_model(windows, cfg)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), weight_decay=cfg.weight_decay)
+    optimizer = torch.optim.Adam(parameter_groups(model, cfg), lr=cfg.lr, betas=(0.9, 0.999))
     ckpt_path = os.path.join(out_dir, "checkpoint.pt")
     history: list[list[float]] = []
     lineage: list[dict] = []
@@ -592,7 +592,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     model.train()
     for it in range(start, cfg.iterations):
         for group in optimizer.param_groups:
-            group["lr"] = learning_rate(cfg, it)
+            group["lr"] = learning_rate(cfg, it) * group.get("lr_scale", 1.0)  # checkpoints before the skip: none
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
         terms = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
@@ -696,6 +696,22 @@ def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict
     log(f"monitor {iteration}: score {row['score']:.3f}{' (best)' if row['score'] < best else ''}, walk leg swing "
         f"{walk.get('leg_swing', 0):.3f} m (data {reference.get('walk', {}).get('leg_swing', 0):.3f}), steps "
         f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}{table1}")
+
+
+# Adam moves a parameter by about the learning rate per step, so a skip gain at the fine-tuning
+# rate (1e-4) would take thousands of steps to reach one: its rate is this many times the rest's.
+POSE_SKIP_LR_SCALE = 100.0
+
+
+def parameter_groups(model: MotionVAE, cfg: TrainConfig) -> list[dict]:
+    """The optimizer's parameter groups, each with its lr_scale (the share of the scheduled rate
+    it takes): the pose skip's at POSE_SKIP_LR_SCALE and without weight decay, the rest at 1."""
+    skip = [p for name, p in model.named_parameters() if name == "pose_skip"]
+    rest = [p for name, p in model.named_parameters() if name != "pose_skip"]
+    groups = [{"params": rest, "lr_scale": 1.0, "weight_decay": cfg.weight_decay}]
+    if skip:
+        groups.append({"params": skip, "lr_scale": POSE_SKIP_LR_SCALE, "weight_decay": 0.0})
+    return groups
 
 
 def _load_init(path: str, mcfg: ModelConfig) -> dict:
