@@ -404,8 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(with --take-latent every rollout reads its window's posterior take, which under this term "
                         "has to carry what the window does next)")
     t.add_argument("--pose-skip", action="store_true",
-                   help="the decoder's output adds a learnt share of the previous frame per feature (it starts at "
-                        "zero: with --init-from a model without it, it starts making that model's motions)")
+                   help="the decoder's output moves a learnt share of the way to the previous frame, per feature "
+                        "(it starts at zero: with --init-from a model without it, it starts making that model's motions)")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

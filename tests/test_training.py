@@ -548,12 +548,12 @@ def test_a_pose_skip_added_to_a_model_keeps_its_motions_and_adds_the_previous_fr
     cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
     eps, eps_init = torch.randn(2, 8, cfg.dim_z), torch.randn(2, cfg.dim_z + 4)
     torch.testing.assert_close(skip.sample(cond, eps, eps_init), plain.sample(cond, eps, eps_init))
-    # Teacher-forced, each frame's output gains pose_skip times the previous data frame's deviation from the mean.
+    # Teacher-forced, each frame's output moves pose_skip of the way to the previous data frame.
     feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
     with torch.no_grad():
         skip.pose_skip.fill_(0.5)
         with_skip, without = skip(feats, cond, eps, own)[0], plain(feats, cond, eps, own)[0]
-    torch.testing.assert_close(with_skip[:, 2:] - without[:, 2:], 0.5 * (feats[:, 1:-1] - skip.feature_mean), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(with_skip[:, 2:], 0.5 * (without[:, 2:] + feats[:, 1:-1]), atol=1e-5, rtol=1e-5)
     # and it learns: the loss reaches it
     skip.train()
     skip(feats, cond, eps, own)[0].pow(2).mean().backward()
@@ -659,7 +659,7 @@ def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_r
     subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     card = json.loads((second / "model" / "card.json").read_text())
     assert card["model"]["pose_skip"] is True
-    assert "adds a learnt share of the previous frame" in (second / "model" / "MODEL_CARD.md").read_text()
+    assert "moves a learnt share of the way to the previous frame" in (second / "model" / "MODEL_CARD.md").read_text()
     gen = Generator.load(second / "model")
     # Three Adam steps at 1e-4 move an ordinary weight by at most 3e-4; the skip's rate is 100 times that.
     skip = gen.w["pose_skip"][np.setdiff1d(np.arange(72), gen.fixed_features)]

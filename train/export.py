@@ -202,7 +202,7 @@ def model_card_markdown(card: dict) -> str:
              + (f", a take latent of {card['model']['dim_take']} (one draw per sequence, from the action's and style's "
                 "takes; any style draws one of the action's styles in its training windows' shares)"
                 if card["model"].get("dim_take") else "")
-             + (", a decoder output that adds a learnt share of the previous frame" if card["model"].get("pose_skip") else ""))
+             + (", a decoder output that moves a learnt share of the way to the previous frame" if card["model"].get("pose_skip") else ""))
     final = f"total {loss['total']:.4f}, MSE {loss['mse']:.4f}, KL {loss['kl']:.3f}"
     lineage = _lineage_markdown(t.get("started_from", []), t["settings"].get("init_from"))
     return f"""# Model card: {card['name']}

@@ -49,8 +49,8 @@ class ModelConfig:
                               # first bone of each kinematic chain (the body's heading); see PoseHead
     dim_take: int = 0         # > 0: a take latent of this size, one draw per sequence read by the decoder
                               # at every step (what makes one take differ from another); see MotionVAE
-    pose_skip: bool = False   # the decoder's output adds a learnt per-feature share of its input, the
-                              # previous frame's deviation from the mean; see MotionVAE.decoder_step
+    pose_skip: bool = False   # the decoder's output moves a learnt per-feature share of the way to its
+                              # input, the previous frame; see MotionVAE.decoder_step
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -262,11 +262,13 @@ class MotionVAE(nn.Module):
 
     def decoder_step(self, x_embedded, states, prev_norm):
         """One decoder step from its embedded input (B, H) and the normalised previous frame it
-        read (B, 72); returns features, new states. With cfg.pose_skip the features add
-        pose_skip (72,) times that frame's deviation from the mean (raw units): teacher-forced
-        on the data's own frames, the bundled model without it was 2.7 cm from the next frame
-        where holding the previous one is 0.4 cm (raise-up-both-hands), so its legs could not
-        hold a take's stance."""
+        read (B, 72); returns features, new states. With cfg.pose_skip the features move
+        pose_skip (72,) of the way from the head's output to that frame (raw units; 1: a copy):
+        teacher-forced on the data's own frames, the bundled model without it was 2.7 cm from the
+        next frame where holding the previous one is 0.4 cm (raise-up-both-hands), so its legs
+        could not hold a take's stance. A share rather than a sum, so that a trained model can
+        take it up: added to one, a sum doubles what the head already gives, and 250 steps left
+        it at -0.2 to 0.1."""
         new = []
         inp = x_embedded
         for cell, s in zip(self.dec_grus, states):
@@ -274,7 +276,7 @@ class MotionVAE(nn.Module):
             new.append(inp)
         pose = self.pose_head(inp)
         if self.cfg.pose_skip:
-            pose = pose + self.pose_skip * self.feature_std * prev_norm
+            pose = pose + self.pose_skip * (prev_norm * self.feature_std + self.feature_mean - pose)
         return torch.where(self.feature_active, pose, self.feature_mean), new
 
     def feedback(self, out, truth_norm, own_output, detach: bool):

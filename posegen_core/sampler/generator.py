@@ -78,7 +78,7 @@ def check_card(card: dict, path: str) -> None:
     if not (isinstance(dim_take, int) and not isinstance(dim_take, bool) and dim_take >= 0):
         raise bad("model.dim_take", "an integer >= 0 (the take latent's size; 0 or absent: none)")
     if not isinstance(model.get("pose_skip", False), bool):
-        raise bad("model.pose_skip", "true or false (the decoder adds a learnt share of the previous frame)")
+        raise bad("model.pose_skip", "true or false (the decoder moves a learnt share of the way to the previous frame)")
     if not isinstance(model.get("gcn_global", False), bool) or (model.get("gcn_global") and model["variant"] not in ("gcn", "full")):
         raise bad("model.gcn_global", "true or false (true only for the gcn and full variants)")
     for key in ("actions", "styles"):
@@ -121,8 +121,8 @@ class Generator:
         # The take latent (one draw per sequence, read by the decoder at every step); models
         # exported before 2026-12-19 have none.
         self.dim_take: int = int(cfg.get("dim_take", 0))
-        # The decoder's output adds pose_skip (72,) times the previous frame's deviation from the
-        # mean (train.model.MotionVAE.decoder_step); models exported before 2026-12-24 have none.
+        # The decoder's output moves pose_skip (72,) of the way to the previous frame
+        # (train.model.MotionVAE.decoder_step); models exported before 2026-12-24 have none.
         self.pose_skip: bool = bool(cfg.get("pose_skip", False))
         self.actions: tuple[str, ...] = tuple(card["actions"])
         self.styles: tuple[str, ...] = tuple(card["styles"])
@@ -466,7 +466,7 @@ class Generator:
             else:
                 pose = self._pose_head(x)
                 if self.pose_skip:
-                    pose += w["pose_skip"][:, None] * (inputs[pose_rows] - self.feature_mean[:, None])
+                    pose += w["pose_skip"][:, None] * (inputs[pose_rows] - pose)
             pose[self.fixed_features] = self.feature_mean[self.fixed_features, None]
             out[t] = inputs[pose_rows] = pose
         return np.ascontiguousarray(out.transpose(2, 0, 1))
