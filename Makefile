@@ -58,8 +58,11 @@ BUNDLED_RUNS ?= runs/bundled
 # Data-parallel over processes of one thread each (torchrun, gloo): 1.9 it/s on the two cores, where one
 # process on two threads makes 1.44.
 PROCS ?= 2
+# Flags added to every stage, to try a change of the recipe on the whole chain (TRAIN_FLAGS=--pose-skip).
+TRAIN_FLAGS ?=
 BUNDLED_RUN := $(BIN)/torchrun --nproc_per_node $(PROCS) -m posegen.cli train --data bandai --variant ipg --min-clips 5 \
-	--balance 0.5 --take-latent 8 --lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 --threads 1
+	--balance 0.5 --take-latent 8 --lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 --threads 1 \
+	$(TRAIN_FLAGS)
 FEET := --lambda-ground 0.05 --lambda-slide 0.05
 train-bundled: install
 	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --monitor-every 500 --out $(BUNDLED_RUNS)/scratch-split
