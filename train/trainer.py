@@ -43,7 +43,7 @@ class TrainConfig:
     gcn_global: bool = False       # gcn/full: the decoder head's global path to the root and the chains' first
                                    # bones (the body's heading; ModelConfig.gcn_global)
     take_latent: int = 0           # > 0: the decoder also reads a take latent of this size (ModelConfig.dim_take)
-    pose_skip: bool = False        # the decoder's output adds a learnt share of the previous frame (ModelConfig.pose_skip)
+    pose_skip: bool = False        # the decoder's output moves a learnt share of the way to the previous frame (ModelConfig.pose_skip)
     lambda_take: float = 1e-3      # weight of the take latent's KL
     iterations: int = 3000
     batch_size: int = 128
