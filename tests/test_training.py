@@ -553,7 +553,7 @@ def test_a_pose_skip_added_to_a_model_keeps_its_motions_and_adds_the_previous_fr
     with torch.no_grad():
         skip.pose_skip.fill_(0.5)
         with_skip, without = skip(feats, cond, eps, own)[0], plain(feats, cond, eps, own)[0]
-    torch.testing.assert_close(with_skip[:, 2:], 0.5 * (without[:, 2:] + feats[:, 1:-1]), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(with_skip[:, 1:], 0.5 * (without[:, 1:] + feats[:, :-1]), atol=1e-5, rtol=1e-5)
     # and it learns: the loss reaches it
     skip.train()
     skip(feats, cond, eps, own)[0].pow(2).mean().backward()

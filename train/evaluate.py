@@ -158,7 +158,7 @@ def generated_action_measures(gen: Generator, frames: int, samples: int = 64, se
         out["actions"][action] = metrics.action_measures(joints, gen.fps)
         if banks is not None:
             out["actions"][action]["nearest_real_m"] = float(metrics.nearest_distance(joints, banks[action]).mean())
-            if held_out_styles and action in held_out_styles:
+            if held_out_styles and action in held_out_styles and gen.styles:  # a model without styles: any style only
                 matched = _in_styles(gen, action, held_out_styles[action], samples, frames, seed)
                 out["actions"][action]["nearest_real_matched_m"] = float(metrics.nearest_distance(matched, banks[action]).mean())
     if "walk" in gen.actions:
