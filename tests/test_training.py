@@ -666,6 +666,16 @@ def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_r
     assert gen.pose_skip and 3e-3 < np.abs(skip).max() <= 0.031
     (motion,) = gen.generate(gen.actions[0], frames=10)
     assert np.isfinite(motion.joints).all()
+    # Resumed (extended to 5 iterations), it reaches the weights of an unbroken 5-iteration run: the skip's
+    # group keeps its rate.
+    longer = [a if a != "3" else "5" for a in cmd]
+    subprocess.run(longer, env=env, check=True, capture_output=True)
+    unbroken = tmp_path / "unbroken"
+    subprocess.run([a if a != str(second) else str(unbroken) for a in longer], env=env, check=True, capture_output=True)
+    a, b = weights(second), weights(unbroken)
+    assert a["iteration"] == b["iteration"] == 5
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert [g["lr_scale"] for g in a["optimizer"]["param_groups"]] == [1.0, 100.0]
 
 
 def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_take_latent():
