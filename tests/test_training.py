@@ -646,6 +646,7 @@ def test_init_from_a_model_without_a_take_latent_adds_one(tmp_path, sample_dir, 
     assert np.isfinite(motion.joints).all()
 
 
+@pytest.mark.slow
 def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_rate(tmp_path, sample_dir, env):
     import json
 
