@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections import Counter
 
 import numpy as np
 import torch
@@ -181,10 +182,7 @@ def _in_styles(gen: Generator, action: str, styles: list[str | None], samples: i
     action in its style, so its nearest training windows are of other styles; motions
     generated in those styles meet the same handicap, where any-style motions are measured
     against training takes of their own style."""
-    drawn = np.random.default_rng([seed, 9]).choice(len(styles), samples)
-    counts: dict[str | None, int] = {}
-    for i in drawn:
-        counts[styles[i]] = counts.get(styles[i], 0) + 1
+    counts = Counter(styles[i] for i in np.random.default_rng([seed, 9]).choice(len(styles), samples))
     unknown = sorted({s for s in counts if s is not None} - set(gen.styles))
     if unknown:
         raise EvaluationError(f"{action}: held-out takes in styles the model does not know ({', '.join(unknown)}; "

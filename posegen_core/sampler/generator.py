@@ -140,6 +140,7 @@ class Generator:
         if self.dim_take and weights["take_mean"].ndim == 2:
             self._widen_take_per_style()
         self._check_shapes()
+        self._pose_skip = self.w["pose_skip"][:, None] if self.pose_skip else None  # (72, 1), feature-major
         self._gcn = [self._gcn_layer(i) for i in range(self.gcn_layers)] if self.uses_gcn else []
         self._prior_cell = self.w.gru("prior_gru")
         self._dec_cells = [self.w.gru(f"dec_grus.{i}") for i in range(self.decoder_layers)]
@@ -465,8 +466,8 @@ class Generator:
                 pose = given
             else:
                 pose = self._pose_head(x)
-                if self.pose_skip:
-                    pose += w["pose_skip"][:, None] * (inputs[pose_rows] - pose)
+                if self._pose_skip is not None:
+                    pose += self._pose_skip * (inputs[pose_rows] - pose)
             pose[self.fixed_features] = self.feature_mean[self.fixed_features, None]
             out[t] = inputs[pose_rows] = pose
         return np.ascontiguousarray(out.transpose(2, 0, 1))
