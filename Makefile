@@ -51,18 +51,19 @@ demo: install-run
 
 # The bundled model from scratch (docs/training.md, "Reproducing the models"): six runs, each from
 # the last one's checkpoint, into $(BUNDLED_RUNS)/ (a folder of its own: the committed
-# runs/lean30/checkpoint.pt would otherwise be resumed at its last iteration, and nothing trained);
-# 111 minutes here from scratch (2026-12-18; 156 as they first ran, one thread each). Then `posegen export $(BUNDLED_RUNS)/lean30 --out
+# runs/skipchain/lean30/checkpoint.pt would otherwise be resumed at its last iteration, and nothing
+# trained); the recipe without --pose-skip took 111 minutes here on 2026-12-18, with it 2026-12-25's
+# last five runs 72 minutes (this VM made 1.1-2.1 it/s that day). Then `posegen export $(BUNDLED_RUNS)/lean30 --out
 # posegen_core/models/default` (the monitor's pick) and `make eval`.
 BUNDLED_RUNS ?= runs/bundled
 # Data-parallel over processes of one thread each (torchrun, gloo): 1.9 it/s on the two cores, where one
 # process on two threads makes 1.44.
 PROCS ?= 2
-# Flags added to every stage, to try a change of the recipe on the whole chain (TRAIN_FLAGS=--pose-skip).
+# Flags added to every stage, to try a change of the recipe on the whole chain (TRAIN_FLAGS=--lambda-take 3e-3).
 TRAIN_FLAGS ?=
 BUNDLED_RUN := $(BIN)/torchrun --nproc_per_node $(PROCS) -m posegen.cli train --data bandai --variant ipg --min-clips 5 \
-	--balance 0.5 --take-latent 8 --lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 --threads 1 \
-	$(TRAIN_FLAGS)
+	--balance 0.5 --take-latent 8 --pose-skip --lambda-contact 10 --lambda-free 0.06 --free-split --lambda-heading 0.1 \
+	--threads 1 $(TRAIN_FLAGS)
 FEET := --lambda-ground 0.05 --lambda-slide 0.05
 train-bundled: install
 	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --monitor-every 500 --out $(BUNDLED_RUNS)/scratch-split

@@ -118,7 +118,11 @@ def _loop_rows(gen, model, data, seeds) -> list[dict]:
 
 
 def _windows(joints: np.ndarray, frames: int = 60) -> np.ndarray:
-    """(T, 24, 3) -> (T // frames, frames, 24, 3): the measures' 3-second windows."""
+    """(T, 24, 3) -> (T // frames, frames, 24, 3): the measures' 3-second windows; a motion
+    shorter than one (a fast run along an 8 m path: 58 frames) is one window of its own length,
+    not none (its measures would be the mean of nothing)."""
+    if len(joints) < frames:
+        return joints[None]
     return joints[: (len(joints) // frames) * frames].reshape(-1, frames, 24, 3)
 
 

@@ -283,6 +283,24 @@ def test_eval_directed_reports_every_measure_against_its_goal(dataset2_sample_di
     assert by_name["path walk, 90-degree corner: pelvis to path, mean / max over 2 seeds"]["value"] < 5
     assert all(r["value"] < 1.5 for r in rows if "seam jump" in r["benchmark"])
     assert all(r["ratio"] is None or r["ratio"] > 0 for r in rows)  # every data measure found
+    assert all(np.isfinite(r["value"]) for r in rows), [r["benchmark"] for r in rows if not np.isfinite(r["value"])]
     json_path, md_path = evaluate_directed.write_report(rows, str(tmp_path), None, "posegen eval --protocol directed", 2)
     assert json.load(open(json_path))["rows"] == json.loads(json.dumps(rows))
     assert open(md_path).read().count("\n| ") == len(rows) + 1  # a line per row, and the rule
+
+
+def test_eval_directed_measures_a_motion_shorter_than_its_window():
+    """A fast run along the 8 m corner path can end before 3 s (58 frames with the bundled model's
+    seed 6): its leg swing and steps are measured over the motion as one window, not the mean of
+    no windows (NaN in the report)."""
+    from posegen.train import metrics
+
+    from posegen import evaluate_directed
+
+    t = np.arange(58) / 20.0
+    joints = np.zeros((58, 24, 3))
+    joints[:, metrics.FEET[0], 0] = 0.2 * np.sin(2 * np.pi * 1.3 * t)  # one ankle swings 0.2 m to and fro
+    windows = evaluate_directed._windows(joints)
+    assert windows.shape == (1, 58, 24, 3)
+    assert metrics.leg_swing(windows) > 0.05 and metrics.steps_per_window(windows) >= 2
+    assert evaluate_directed._windows(np.zeros((130, 24, 3))).shape == (2, 60, 24, 3)
