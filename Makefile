@@ -49,11 +49,12 @@ bench: install
 demo: install-run
 	$(BIN)/posegen generate --action walk --count 4 --frames 120 --seed 0 --out out/
 
-# The bundled model from scratch (docs/training.md, "Reproducing the models"): six runs, each from
-# the last one's checkpoint, into $(BUNDLED_RUNS)/ (a folder of its own: the committed
-# runs/skipchain/lean30/checkpoint.pt would otherwise be resumed at its last iteration, and nothing
-# trained); the recipe without --pose-skip took 111 minutes here on 2026-12-18, with it 2026-12-25's
-# last five runs 72 minutes (this VM made 1.1-2.1 it/s that day). Then `posegen export $(BUNDLED_RUNS)/lean30 --out
+# The bundled model from scratch (docs/training.md, "Reproducing the models"): seven runs, each from
+# the last one's checkpoint (the seventh from the sixth's monitor pick), into $(BUNDLED_RUNS)/ (a
+# folder of its own: the committed runs/stance/checkpoint.pt would otherwise be resumed at its last
+# iteration, and nothing trained); the first six without --pose-skip took 111 minutes here on
+# 2026-12-18, with it 2026-12-25's second to sixth 72 minutes and the seventh 13 (this VM made
+# 1.0-2.1 it/s that day). Then `posegen export $(BUNDLED_RUNS)/stance --out
 # posegen_core/models/default` (the monitor's pick) and `make eval`.
 BUNDLED_RUNS ?= runs/bundled
 # Data-parallel over processes of one thread each (torchrun, gloo): 1.9 it/s on the two cores, where one
@@ -77,6 +78,8 @@ train-bundled: install
 		$(FEET) --lambda-clearance 1.0 --lambda-drag 0.3 --out $(BUNDLED_RUNS)/drag03
 	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/drag03/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \
 		$(FEET) --lambda-clearance 1.0 --lambda-drag 0.3 --lambda-lean 30 --out $(BUNDLED_RUNS)/lean30
+	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/lean30/best.pt --iterations 750 --lr 1e-4 --lr-final 1e-5 \
+		$(FEET) --lambda-clearance 1.0 --lambda-drag 0.3 --lambda-lean 30 --lambda-stance 0.2 --out $(BUNDLED_RUNS)/stance
 
 # The paper's Table 1 on dataset-2 for every model in models/ (the ablation), and on both datasets
 # for the bundled model -> reports/ (and each model card); the bundled model's directed motion; the

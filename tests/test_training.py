@@ -494,6 +494,53 @@ def test_lean_gap_sees_a_bow_that_hardly_bends_and_its_gradient_bends_it():
     assert leaning.total.item() == pytest.approx(base.total.item() + 5.0 * leaning.lean.item(), rel=1e-5)
 
 
+def test_stance_gap_sees_ankles_that_drift_where_the_data_stands_and_leaves_a_walk_alone():
+    import dataclasses
+
+    import torch
+    from posegen.train import metrics
+    from posegen.train.trainer import ankle_spread, loss_terms, stance_gap
+
+    from posegen_core.geometry.kinematics import rest_joint_positions
+    from posegen_core.geometry.skeleton import DEFAULT_REST_OFFSETS
+
+    rest = torch.from_numpy(rest_joint_positions(DEFAULT_REST_OFFSETS)).float()  # (24, 3)
+    t = torch.linspace(0, 1, 60)
+
+    def legs(swing_m: float, cycles: float) -> torch.Tensor:  # (1, 60, 24, 3): the left ankle out and in along x
+        j = rest.repeat(60, 1, 1)
+        j[:, metrics.FEET[0], 0] += swing_m * torch.sin(2 * torch.pi * cycles * t)
+        return j[None]
+
+    still, drifting = legs(0.0005, 0.5), legs(0.004, 0.5)
+    walk, other_walk = legs(0.3, 2.5), legs(0.27, 2.5)
+    # ankle_spread is metrics.leg_swing per window
+    assert ankle_spread(drifting).item() == pytest.approx(metrics.leg_swing(drifting.numpy()), rel=1e-4)
+    assert stance_gap(still, still).item() < 1e-10 and stance_gap(drifting, still).item() > 0.5
+    assert stance_gap(other_walk, walk).item() < 0.02  # a walk's spread against another walk's: next to nothing
+    drifting.requires_grad_(True)
+    stance_gap(drifting, still).backward()
+    out = (drifting[0, :, metrics.FEET[0], 0] - rest[metrics.FEET[0], 0]).detach()
+    assert (drifting.grad[0, :, metrics.FEET[0], 0] * out).sum() > 0  # descending it pulls the ankle back in
+    # In loss_terms it is weighed in with lambda_stance, on the free-running rollouts.
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=10)
+    plain = TrainConfig(lambda_free=0.03)
+    torch.manual_seed(1)
+    base = loss_terms(model, batch, plain)
+    torch.manual_seed(1)
+    standing = loss_terms(model, batch, dataclasses.replace(plain, lambda_stance=2.0))
+    assert base.stance.item() == 0.0 and standing.stance.item() > 0
+    assert standing.total.item() == pytest.approx(base.total.item() + 2.0 * standing.stance.item(), rel=1e-5)
+
+
 def test_heading_turn_follows_a_body_turning_past_half_a_circle_and_its_gap_sees_only_the_turn():
     import torch
     from posegen.train.trainer import heading_gap, heading_turn

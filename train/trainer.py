@@ -76,6 +76,8 @@ class TrainConfig:
                                    # data's (drag_gap: a toe that skims the floor as it leaves or lands)
     lambda_lean: float = 0.0       # weight of the rollouts' trunk lean (deepest and mean) against the data's
                                    # (lean_gap: a bow that hardly bends)
+    lambda_stance: float = 0.0     # weight of the rollouts' ankles' spread against the data's (stance_gap:
+                                   # legs that drift apart and together where the data's stand)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -218,6 +220,7 @@ class LossTerms(typing.NamedTuple):
     clearance: torch.Tensor
     drag: torch.Tensor
     lean: torch.Tensor
+    stance: torch.Tensor
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
@@ -228,8 +231,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
     lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
     rollout's lower foot's height over its floor against the data's (ground_gap), with
     lambda_slide its feet's sliding on the floor (slide_gap), with lambda_clearance its moving
-    toes' height (clearance_gap), with lambda_drag its toes' speed on the floor (drag_gap) and
-    with lambda_lean its trunk's lean (lean_gap); 0 for those left off.
+    toes' height (clearance_gap), with lambda_drag its toes' speed on the floor (drag_gap), with
+    lambda_lean its trunk's lean (lean_gap) and with lambda_stance its ankles' spread
+    (stance_gap); 0 for those left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -444,8 +448,31 @@ def lean_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ((bend.amax(dim=1) - bend_t.amax(dim=1)).pow(2) + (bend.mean(dim=1) - bend_t.mean(dim=1)).pow(2)).mean()
 
 
+# The floor (m) added to both spreads that stance_gap compares: the data's still legs spread 0.4-1.5 mm.
+STANCE_FLOOR_M = 5e-4
+
+
+def ankle_spread(joints: torch.Tensor) -> torch.Tensor:
+    """(B,) how much the horizontal distance between the ankles varies over the window: its
+    standard deviation over frames (per window, as metrics.leg_swing averages it). joints
+    (B, T, 24, 3), Y-up."""
+    apart = (joints[:, :, metrics.FEET[0]][..., [0, 2]] - joints[:, :, metrics.FEET[1]][..., [0, 2]]).norm(dim=-1)
+    return apart.std(dim=1, correction=0)
+
+
+def stance_gap(joints: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The squared log ratio of a free-running rollout's ankle_spread to its data window's (each
+    floored at STANCE_FLOOR_M), averaged over the batch. joints, target (B, T, 24, 3). With the
+    decoder's skip to the previous frame the arm actions' ankles drift by a few millimetres
+    (leg swing 2.5 mm in wave-right-hand where the data's is 0.55): too little for
+    free_running_gap's speed floor (0.5 mm per frame) to see, 1.1 in this squared log ratio; a walk's
+    spread (0.15 m) against its window's barely counts."""
+    return torch.log((ankle_spread(joints) + STANCE_FLOOR_M) / (ankle_spread(target) + STANCE_FLOOR_M)).pow(2).mean()
+
+
 # The rollout terms by their LossTerms field: each weighted by TrainConfig's lambda_<name>.
-ROLLOUT_GAPS = {"ground": ground_gap, "slide": slide_gap, "clearance": clearance_gap, "drag": drag_gap, "lean": lean_gap}
+ROLLOUT_GAPS = {"ground": ground_gap, "slide": slide_gap, "clearance": clearance_gap, "drag": drag_gap, "lean": lean_gap,
+                "stance": stance_gap}
 
 
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
