@@ -123,6 +123,8 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     mm = report["training_clips_multimodality"]
     assert mm["mean"] > 0 and mm["clips"] > mm["test_clips"] >= mm["fewest_test_clips"] >= 1
     assert f"Multimodality of the training clips, same protocol: {mm['mean']:.3f}" in table
+    few = mm["as_few_takes_as_test"]
+    assert few["mean"] > 0 and f"as the test clips have: {few['mean']:.3f} ± {few['interval']:.3f}" in table
     # Realism in both label mixes: every action with held-out windows has both distances, and the table says them.
     truth = report["rows"]["ground truth (test clips)"]["per_action"]["actions"]
     generated = report["rows"]["bundled"]["per_action"]["actions"]
@@ -169,6 +171,82 @@ def test_realism_in_the_held_out_takes_styles():
     assert "any style: median 1.25x, 0.50x (b) to 2.00x (a)" in line
     assert "the held-out takes' styles: median 1.50x, 1.50x (a) to 1.50x (a)" in line
     assert evaluate.realism_summary({"a": {}}, data) == ""
+
+
+def test_training_data_cut_to_another_sets_takes_per_action():
+    from types import SimpleNamespace
+
+    from posegen.train import evaluate
+
+    # Action 0: clips 0-3, three windows each; action 1: clips 4-5, two windows each (clip 6: a test clip).
+    clip = np.array([0] * 3 + [1] * 3 + [2] * 3 + [3] * 3 + [4] * 2 + [5] * 2 + [6] * 2)
+    action = np.array([0] * 12 + [1] * 6)
+    windows = SimpleNamespace(clip=clip, action=action)
+    train_idx = np.random.default_rng(0).permutation(16)  # positions in it are not window indices
+    for seed in range(5):
+        picked = train_idx[evaluate.takes_like(windows, train_idx, {0: 1, 1: 5}, np.random.default_rng(seed))]
+        clips = np.unique(clip[picked])
+        # one whole clip of action 0 (every window of it), every clip of action 1 (it has fewer than 5)
+        assert len(set(clips) & {0, 1, 2, 3}) == 1 and {4, 5} <= set(clips) and 6 not in clips
+        assert all((clip[picked] == c).sum() == (clip[train_idx] == c).sum() for c in clips)
+        assert len(picked) == len(set(picked.tolist())) < len(train_idx)
+    drawn = {int(np.unique(clip[evaluate.takes_like(windows, train_idx, {0: 1}, np.random.default_rng(s))])[0])
+             for s in range(20)}
+    assert len(drawn) > 1  # drawn at random, not always the first clip
+    assert evaluate.takes_like(windows, train_idx, {2: 3}, np.random.default_rng(0)).size == 0  # no such action's clips
+
+
+def test_replay_check_catches_a_model_that_replays_its_one_take():
+    from types import SimpleNamespace
+
+    from posegen.train import evaluate
+
+    rng = np.random.default_rng(0)
+    # Action "bow": three styles with one take each (clips 0-2) and one style with two (clips 3-4).
+    clip = np.repeat(np.arange(5), 4)
+    style = np.array([0] * 4 + [1] * 4 + [2] * 4 + [3] * 8)
+    joints = rng.normal(size=(len(clip), 6, 24, 3)).astype(np.float32) * 0.05
+    windows = SimpleNamespace(actions=["bow"], styles=["sad", "old", "happy", "angry"], clip=clip,
+                              action=np.zeros(len(clip), int), style=style, joints=joints)
+    takes = evaluate.one_take_styles(windows, np.random.default_rng(1).permutation(len(clip)))["bow"]
+    assert sorted(takes) == ["happy", "old", "sad"]  # angry has two takes
+    take, distance = takes["sad"]
+    np.testing.assert_array_equal(np.sort(take, axis=0), np.sort(joints[:4], axis=0))
+    # the yardstick: the other takes' windows against this take's, as the generated motions are measured
+    assert distance == pytest.approx(metrics.nearest_distance(joints[4:], joints[:4]).mean())
+
+    class Replayer:
+        """Generates the windows of its style's take, moved by `noise` (m): 0 is a model that replays it."""
+        styles = windows.styles
+
+        def __init__(self, noise):
+            self.noise = noise
+
+        def generate(self, action, n, frames, seed, style):
+            take = joints[clip == windows.styles.index(style)]
+            moved = take + np.random.default_rng(seed).normal(size=take.shape) * self.noise
+            return [SimpleNamespace(joints=moved[i % len(take)]) for i in range(n)]
+
+    assert evaluate.replay_ratios(Replayer(0.0), "bow", takes, frames=6, samples=4) == {"sad": 0.0, "old": 0.0, "happy": 0.0}
+    near, farther = (evaluate.replay_ratios(Replayer(noise), "bow", takes, frames=6, samples=4)["sad"] for noise in (0.01, 0.05))
+    assert 0 < near < farther
+    # Wired into the per-action measures and the report's markdown; a style the model lacks is named.
+    from posegen_core import Generator
+
+    gen = Generator.load()
+    real_takes = {"bow": {"sad": (joints[:4].repeat(4, axis=1)[:, :20], 0.1)}}
+    measured = evaluate.generated_action_measures(gen, 20, samples=2, long_frames=40, one_takes=real_takes)["actions"]
+    assert measured["bow"]["replay_ratio"] > 0 and measured["bow"]["replay_ratio_lowest_style"] == "sad"
+    assert "replay_ratio" not in measured["walk"]
+    lines = evaluate.action_table_markdown({"actions": measured}, {a: {} for a in measured})
+    assert any(line.startswith("\nReplay check, styles with one training take (1 action)") for line in lines)
+    with pytest.raises(metrics.EvaluationError, match="styles the model does not know \\(sulky; it knows"):
+        evaluate.replay_ratios(gen, "bow", {"sulky": real_takes["bow"]["sad"]}, frames=20)
+    line = evaluate.replay_summary({"bow": {"replay_ratio": 0.9, "replay_ratio_lowest": 0.5, "replay_ratio_lowest_style": "sad"},
+                                    "walk": {"leg_swing": 0.1}, "dash": {"replay_ratio": 1.1, "replay_ratio_lowest": 0.7,
+                                                                         "replay_ratio_lowest_style": "old"}})
+    assert "(2 actions)" in line and "0.90x (bow) to 1.10x (dash)" in line and "lowest single style 0.50x (bow, sad)" in line
+    assert evaluate.replay_summary({"walk": {}}) == ""
 
 
 def test_label_mixes():

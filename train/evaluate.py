@@ -94,6 +94,65 @@ def realism_banks(windows, train_idx: np.ndarray, seed: int = 0) -> dict[str, np
     return banks
 
 
+# Windows of the action's other takes measured against a take, at most (the replay check's yardstick).
+REPLAY_OTHERS = 256
+
+
+def one_take_styles(windows, train_idx: np.ndarray, seed: int = 0) -> dict[str, dict[str, tuple[np.ndarray, float]]]:
+    """{action: {style: (its one take's training windows' joints (n, T, 24, 3), the mean
+    distance (m) from the action's other training takes' windows to their nearest window of
+    that take)}} for every style of which an action has exactly one training take (dataset-1:
+    every style of its eight actions). The yardstick of the replay check, measured as the
+    generated motions are (against the take's windows): how far another take lies from it."""
+    rng = np.random.default_rng([seed, 10, 7])
+    out: dict[str, dict[str, tuple[np.ndarray, float]]] = {}
+    for a, action in enumerate(windows.actions):
+        mine = train_idx[windows.action[train_idx] == a]
+        for s in np.unique(windows.style[mine]):
+            take = mine[windows.style[mine] == s]
+            if s < 0 or len(np.unique(windows.clip[take])) != 1:
+                continue
+            others = mine[windows.clip[mine] != windows.clip[take[0]]]
+            if not len(others):
+                continue
+            others = rng.choice(others, min(REPLAY_OTHERS, len(others)), replace=False)
+            distance = float(metrics.nearest_distance(windows.joints[others], windows.joints[take]).mean())
+            if distance > 0:
+                out.setdefault(action, {})[windows.styles[s]] = (windows.joints[take], distance)
+    return out
+
+
+def replay_ratios(gen: Generator, action: str, takes: dict[str, tuple[np.ndarray, float]], frames: int,
+                  samples: int = 16, seed: int = 0) -> dict[str, float]:
+    """{style: `samples` generated motions' mean distance to their nearest window of the style's
+    one take, over the action's other takes' (one_take_styles')}: about 1 where the motions lie
+    as far from the take as another take does, near 0 where they replay it."""
+    unknown = sorted(set(takes) - set(gen.styles))
+    if unknown:
+        raise EvaluationError(f"{action}: training takes in styles the model does not know ({', '.join(unknown)}; "
+                              f"it knows {', '.join(gen.styles)})")
+    ratios = {}
+    for style, (take, others_to_take) in takes.items():
+        joints = np.stack([m.joints for m in gen.generate(action, n=samples, frames=frames, seed=seed, style=style)])
+        ratios[style] = float(metrics.nearest_distance(joints, take).mean()) / others_to_take
+    return ratios
+
+
+def replay_summary(per_action: dict) -> str:
+    """A line: for the actions with one training take per style, the median over those styles of
+    replay_ratios per action (range over actions) and the lowest single style."""
+    medians = {a: m["replay_ratio"] for a, m in per_action.items() if "replay_ratio" in m}
+    if not medians:
+        return ""
+    low, high = min(medians, key=medians.__getitem__), max(medians, key=medians.__getitem__)
+    worst = min(medians, key=lambda a: per_action[a]["replay_ratio_lowest"])
+    actions = f"{len(medians)} action" + "s" * (len(medians) != 1)
+    return (f"Replay check, styles with one training take ({actions}): generated motions of such a style lie "
+            f"{medians[low]:.2f}x ({low}) to {medians[high]:.2f}x ({high}) as far from its take as the take lies from the "
+            f"action's other takes (median over its styles; a replay: near 0), lowest single style "
+            f"{per_action[worst]['replay_ratio_lowest']:.2f}x ({worst}, {per_action[worst]['replay_ratio_lowest_style']}).")
+
+
 def held_out_realism(windows, test_idx: np.ndarray, banks: dict[str, np.ndarray], per_action: int = 64,
                      seed: int = 0) -> tuple[dict[str, float], dict[str, list[str | None]]]:
     """{action: mean nearest-training-window distance (m) of up to `per_action` held-out windows}:
@@ -112,7 +171,7 @@ def held_out_realism(windows, test_idx: np.ndarray, banks: dict[str, np.ndarray]
 
 def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier, reference, labels: np.ndarray,
               frames: int, repetitions: int, seed: int, to_classifier=None, banks: dict | None = None,
-              held_out_styles: dict | None = None) -> dict:
+              held_out_styles: dict | None = None, one_takes: dict | None = None) -> dict:
     """One model's row: `repetitions` times, a sequence per label with fresh noise, measured
     against the reference features."""
     gen = Generator.load(folder)
@@ -127,7 +186,8 @@ def model_row(folder: str, actions, data_name: str, classifier: MotionClassifier
         joints = sample_joints(model, labels, frames, lengths, torch.Generator().manual_seed(seed * 1000 + r))
         runs.append(table1_measures(classifier, joints, labels, reference, gen.fps, rng, to_classifier))
     return {"summary": _summarise(runs), "folder": folder, "variant": gen.variant,
-            "per_action": generated_action_measures(gen, frames, seed=seed, banks=banks, held_out_styles=held_out_styles)}
+            "per_action": generated_action_measures(gen, frames, seed=seed, banks=banks, held_out_styles=held_out_styles,
+                                                    one_takes=one_takes)}
 
 
 ACTION_MEASURES = ("leg_swing", "steps", "speed", "travel_deg", "turn_deg", "lean_deg", "hand_height", "right_wrist_waves",
@@ -146,11 +206,12 @@ REALISM_BANK = 1500  # training windows per action the nearest-window distance s
 
 def generated_action_measures(gen: Generator, frames: int, samples: int = 64, seed: int = 0,
                               long_frames: int = 200, banks: dict | None = None,
-                              held_out_styles: dict | None = None) -> dict:
+                              held_out_styles: dict | None = None, one_takes: dict | None = None) -> dict:
     """The per-action measures of `samples` generated Motions per action, taken on
     Motion.joints (what users receive), with banks (realism_banks) their nearest-training-window
     distance, and with held_out_styles ({action: styles}, held_out_realism's) that distance
-    again for `samples` motions in the held-out takes' styles; plus two checks on walks: the
+    again for `samples` motions in the held-out takes' styles, with one_takes (one_take_styles')
+    the replay check (replay_ratios: their median and lowest); plus two checks on walks: the
     leg swing of the last `frames` frames of `long_frames`-frame walks, and how far (m) the
     joints move when the per-frame noise is zeroed (0: the latent is unused)."""
     out: dict = {"actions": {}}
@@ -162,6 +223,11 @@ def generated_action_measures(gen: Generator, frames: int, samples: int = 64, se
             if held_out_styles and action in held_out_styles and gen.styles:  # a model without styles: any style only
                 matched = _in_styles(gen, action, held_out_styles[action], samples, frames, seed)
                 out["actions"][action]["nearest_real_matched_m"] = float(metrics.nearest_distance(matched, banks[action]).mean())
+        if one_takes and action in one_takes and gen.styles:
+            ratios = replay_ratios(gen, action, one_takes[action], frames, seed=seed)
+            lowest = min(ratios, key=ratios.__getitem__)
+            out["actions"][action].update(replay_ratio=float(np.median(list(ratios.values()))),
+                                          replay_ratio_lowest=ratios[lowest], replay_ratio_lowest_style=lowest)
     if "walk" in gen.actions:
         long = gen.generate("walk", n=16, frames=long_frames, seed=seed)
         out["long_walk_leg_swing_last"] = metrics.leg_swing(np.stack([m.joints[-frames:] for m in long]))
@@ -209,6 +275,19 @@ def _summarise(runs: list[dict]) -> dict:
     return {m: dict(zip(("mean", "interval"), metrics.mean_interval([r[m] for r in runs]))) for m in MEASURES}
 
 
+def takes_like(windows, train_idx: np.ndarray, takes: dict[int, int], rng: np.random.Generator) -> np.ndarray:
+    """Positions in train_idx of the windows of `takes[a]` training clips of each action a,
+    drawn at random (all its clips where it has fewer): the training data cut to another set's
+    number of takes per action."""
+    clips, actions = windows.clip[train_idx], windows.action[train_idx]
+    keep = np.zeros(len(train_idx), bool)
+    for a, n in takes.items():
+        mine = np.unique(clips[actions == a])
+        if len(mine):
+            keep |= np.isin(clips, rng.choice(mine, min(n, len(mine)), replace=False)) & (actions == a)
+    return np.nonzero(keep)[0]
+
+
 @flushing_denormals
 def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2", samples: int = 3000,
                     repetitions: int = 20, seed: int = 0, labels: str = "uniform", log=print) -> dict:
@@ -234,7 +313,9 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
     reference = metrics.gaussian(train_features)
     rows: dict[str, dict] = {}
     started = time.time()
-    runs, training_mm = [], []
+    runs, training_mm, matched_mm = [], [], []
+    test_takes = {a: len(np.unique(windows.clip[test_idx][windows.action[test_idx] == a]))
+                  for a in np.unique(windows.action[test_idx])}
     for r in range(repetitions):
         rng = np.random.default_rng([seed, r, 0])
         idx = rng.choice(test_idx, len(model_labels))
@@ -245,16 +326,23 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         rng = np.random.default_rng([seed, r, 1])
         sel = rng.choice(len(train_idx), len(model_labels))
         training_mm.append(metrics.multimodality(train_features[sel], windows.action[train_idx][sel], rng))
+        # ... and on as few training takes per action as the test clips have: if that reads as
+        # low as the test clips, their multimodality is their count's, not the data's.
+        few = takes_like(windows, train_idx, test_takes, rng)
+        sel = rng.choice(len(few), len(model_labels))
+        matched_mm.append(metrics.multimodality(train_features[few[sel]], windows.action[train_idx][few[sel]], rng))
     banks = realism_banks(windows, train_idx, seed)
     truth = window_measures(windows, test_idx, windows.actions, seed=seed)
     held_out_distance, held_out_styles = held_out_realism(windows, test_idx, banks, seed=seed)
     for action, distance in held_out_distance.items():
         # the held-out takes are in their own styles: one distance for both realism columns
         truth[action]["nearest_real_m"] = truth[action]["nearest_real_matched_m"] = distance
+    one_takes = one_take_styles(windows, train_idx, seed)
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None, "per_action": {"actions": truth}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, model_labels,
-                               windows.joints.shape[1], repetitions, seed, banks=banks, held_out_styles=held_out_styles)
+                               windows.joints.shape[1], repetitions, seed, banks=banks, held_out_styles=held_out_styles,
+                               one_takes=one_takes)
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
@@ -267,8 +355,8 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         "training_clips_multimodality": {
             **dict(zip(("mean", "interval"), metrics.mean_interval(training_mm))),
             "clips": int(len(np.unique(windows.clip[train_idx]))), "test_clips": int(len(np.unique(windows.clip[test_idx]))),
-            "fewest_test_clips": int(min(len(np.unique(windows.clip[test_idx][windows.action[test_idx] == a]))
-                                         for a in np.unique(windows.action[test_idx])))},
+            "fewest_test_clips": int(min(test_takes.values())),
+            "as_few_takes_as_test": dict(zip(("mean", "interval"), metrics.mean_interval(matched_mm)))},
         "rows": rows, "seconds": time.time() - started,
     }
 
@@ -340,7 +428,9 @@ def markdown_table(report: dict) -> str:
     if mm:
         lines.append(f"\nMultimodality of the training clips, same protocol: {mm['mean']:.3f} ± {mm['interval']:.3f} "
                      f"({mm['clips']} clips; the test clips are {mm['test_clips']}, as few as {mm['fewest_test_clips']} "
-                     "for an action, whose same-label pairs then come from one take).")
+                     "for an action, whose same-label pairs then come from one take)"
+                     + (f"; on as few training clips per action as the test clips have: {mm['as_few_takes_as_test']['mean']:.3f} "
+                        f"± {mm['as_few_takes_as_test']['interval']:.3f}" if "as_few_takes_as_test" in mm else "") + ".")
     return "\n".join(lines) + "\n"
 
 
@@ -359,9 +449,9 @@ def action_table_markdown(generated: dict, data: dict) -> list[str]:
         cells = [f"{data[action].get(m, nan):.3g} / {measures.get(m, nan):.3g}" if action in data
                  else f"{measures.get(m, nan):.3g}" for m in ACTION_MEASURES]
         lines.append(f"| {action} | " + " | ".join(cells) + " |")
-    realism = realism_summary(generated["actions"], data)
-    if realism:
-        lines.append(f"\n{realism}")
+    for line in (realism_summary(generated["actions"], data), replay_summary(generated["actions"])):
+        if line:
+            lines.append(f"\n{line}")
     if "noise_effect_m" in generated:
         lines.append(f"\n200-frame walks, leg swing of the last 60 frames: {generated['long_walk_leg_swing_last']:.3f} m "
                      f"(data's 60-frame walks: {data.get('walk', {}).get('leg_swing', float('nan')):.3f}); "

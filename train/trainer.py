@@ -224,16 +224,13 @@ class LossTerms(typing.NamedTuple):
 
 
 def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
-    """LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, ground, slide, clearance, drag, lean):
-    Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the IPG's L_f, the MSE of the joints' frame-to-frame steps,
-    with lambda_contact the squared steps of the feet where the data's stand (planted_steps), with
-    lambda_free the free-running rollout's gap to the data's motion levels (free_running_gap), with
-    lambda_heading the body's turn against the data's (heading_gap), with lambda_ground the
-    rollout's lower foot's height over its floor against the data's (ground_gap), with
-    lambda_slide its feet's sliding on the floor (slide_gap), with lambda_clearance its moving
-    toes' height (clearance_gap), with lambda_drag its toes' speed on the floor (drag_gap), with
-    lambda_lean its trunk's lean (lean_gap) and with lambda_stance its ankles' spread
-    (stance_gap); 0 for those left off.
+    """LossTerms: Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the
+    IPG's L_f, the MSE of the joints' frame-to-frame steps, with lambda_contact the squared steps
+    of the feet where the data's stand (planted_steps), with lambda_free the free-running
+    rollout's gap to the data's motion levels (free_running_gap), with lambda_heading the body's
+    turn against the data's (heading_gap), and with each lambda_<name> of ROLLOUT_GAPS that gap
+    of the rollout to its window (the feet's, the trunk's lean, the ankles' spread); 0 for those
+    left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
