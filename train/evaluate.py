@@ -127,10 +127,7 @@ def replay_ratios(gen: Generator, action: str, takes: dict[str, tuple[np.ndarray
     """{style: `samples` generated motions' mean distance to their nearest window of the style's
     one take, over the action's other takes' (one_take_styles')}: about 1 where the motions lie
     as far from the take as another take does, near 0 where they replay it."""
-    unknown = sorted(set(takes) - set(gen.styles))
-    if unknown:
-        raise EvaluationError(f"{action}: training takes in styles the model does not know ({', '.join(unknown)}; "
-                              f"it knows {', '.join(gen.styles)})")
+    _refuse_unknown_styles(gen, action, takes, "training takes")
     ratios = {}
     for style, (take, others_to_take) in takes.items():
         joints = np.stack([m.joints for m in gen.generate(action, n=samples, frames=frames, seed=seed, style=style)])
@@ -241,6 +238,14 @@ def generated_action_measures(gen: Generator, frames: int, samples: int = 64, se
     return out
 
 
+def _refuse_unknown_styles(gen: Generator, action: str, styles, whose: str) -> None:
+    """An EvaluationError naming the styles (of `whose` takes) the model does not know."""
+    unknown = sorted(set(styles) - set(gen.styles))
+    if unknown:
+        raise EvaluationError(f"{action}: {whose} in styles the model does not know ({', '.join(unknown)}; "
+                              f"it knows {', '.join(gen.styles)})")
+
+
 def _in_styles(gen: Generator, action: str, styles: list[str | None], samples: int, frames: int,
                seed: int) -> np.ndarray:
     """(samples, frames, 24, 3) joints of motions of `action` whose styles are drawn from
@@ -249,10 +254,7 @@ def _in_styles(gen: Generator, action: str, styles: list[str | None], samples: i
     generated in those styles meet the same handicap, where any-style motions are measured
     against training takes of their own style."""
     counts = Counter(styles[i] for i in np.random.default_rng([seed, 9]).choice(len(styles), samples))
-    unknown = sorted({s for s in counts if s is not None} - set(gen.styles))
-    if unknown:
-        raise EvaluationError(f"{action}: held-out takes in styles the model does not know ({', '.join(unknown)}; "
-                              f"it knows {', '.join(gen.styles)})")
+    _refuse_unknown_styles(gen, action, [s for s in counts if s is not None], "held-out takes")
     joints = [m.joints for k, (style, n) in enumerate(counts.items())
               for m in gen.generate(action, n=n, frames=frames, seed=seed + k, style=style, draw_style=style is not None)]
     return np.stack(joints)
