@@ -1,8 +1,14 @@
-"""Training step: the batched pass of train/model.py against a plain per-frame loop.
+"""Training step: the batched pass of train/model.py against plain ways of doing the same.
 
-Baseline: the same model, loss and batch, stepped one frame at a time the straightforward
-way (posterior GRU frame by frame, forward kinematics and MSE per frame). Both run forward
-and backward in this process; the figure is trained frames per second.
+- Action2Motion's loss against the same model, loss and batch stepped one frame at a time the
+  straightforward way (posterior GRU frame by frame, forward kinematics and MSE per frame); the
+  figure is trained frames per second.
+- The bundled recipe's loss (the ipg model with a take latent and the pose skip, the free-running
+  rollouts and their gaps) on one process's half of a batch, against the same loss with the
+  rollouts run as a loop of their own (MotionVAE.rollout) beside the training pass.
+- Forward kinematics (forward and backward), a level of the chains at a time against a joint at a
+  time.
+All run forward and backward in this process, on one thread.
 """
 from __future__ import annotations
 
@@ -79,8 +85,70 @@ def _frames_per_second(loss_fn, model, batch, repeats: int) -> float:
     return repeats * batch[0].shape[0] * batch[0].shape[1] / (time.perf_counter() - started)
 
 
+def per_joint_features_to_joints(features, bone_lengths):
+    """model.features_to_joints on strided views of the features (each entry a (B, T) slice of
+    them, as it was before it copied them into contiguous blocks): the baseline."""
+    from posegen.train.model import _matmul_entries, _rodrigues
+
+    from posegen_core.geometry.skeleton import KINEMATIC_CHAINS, NUM_JOINTS, RAW_OFFSETS
+
+    steps = torch.cumsum(features[..., :3], dim=-2)
+    local = [_rodrigues(*v.unbind(-1)) for v in features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).unbind(-2)]
+    lengths = bone_lengths[:, None, :].unbind(-1)
+    joints: list = [None] * NUM_JOINTS
+    joints[0] = (steps[..., 0], features[..., 1], steps[..., 2])
+    for chain in KINEMATIC_CHAINS:
+        world = None
+        for parent, child in zip(chain[:-1], chain[1:]):
+            world = local[child - 1] if world is None else _matmul_entries(world, local[child - 1])
+            axis = int(np.argmax(np.abs(RAW_OFFSETS[child])))
+            scale = lengths[child] * float(RAW_OFFSETS[child, axis])
+            joints[child] = tuple(joints[parent][r] + scale * world[3 * r + axis] for r in range(3))
+    return torch.stack([torch.stack(j, -1) for j in joints], -2)
+
+
+def separate_rollouts_loss(model: MotionVAE, batch, cfg):
+    """loss_terms' total with the rollouts run by MotionVAE.rollout after the training pass, as
+    the trainer did before they joined its rows: the baseline."""
+    from posegen.train import trainer
+
+    feats, cond, target, lengths, eps, own, eps_take = batch
+    pred, kl_frames, kl_f, kl_take, take, _ = model(feats, cond, eps, own, eps_take=eps_take)
+    joints = features_to_joints(pred, lengths)
+    frames = feats.shape[1]
+    total = ((joints - target).pow(2).mean() * frames + cfg.lambda_kld * kl_frames + cfg.lambda_take * kl_take
+             + cfg.lambda_f * kl_f + cfg.lambda_vel * (joints.diff(dim=1) - target.diff(dim=1)).pow(2).mean() * (frames - 1)
+             + cfg.lambda_contact * trainer.planted_steps(joints, target))
+    n = max(1, int(len(feats) * trainer.FREE_SHARE))
+    noise = eps.flip(0)[:n]
+    rolled = features_to_joints(model.rollout(cond[:n], noise, noise[:, 0], take[:n]), lengths[:n])
+    total = total + cfg.lambda_free * trainer.free_running_gap(rolled, target[:n], split=cfg.free_split)
+    total = total + cfg.lambda_heading * (trainer.heading_gap(joints, target)
+                                          + trainer.heading_gap(rolled, target[:n], whole_window=True))
+    for name, gap in trainer.ROLLOUT_GAPS.items():
+        total = total + getattr(cfg, f"lambda_{name}") * gap(rolled, target[:n])
+    return (total,)
+
+
+def _steps_per_second(loss_fn, model, batch, cfg, repeats: int) -> float:
+    loss_fn(model, batch, cfg)[0].backward()  # warm-up
+    started = time.perf_counter()
+    for _ in range(repeats):
+        model.zero_grad(set_to_none=True)
+        loss_fn(model, batch, cfg)[0].backward()
+    return repeats / (time.perf_counter() - started)
+
+
+def _kinematics_per_second(fk, features, lengths, repeats: int) -> float:
+    fk(features, lengths).sum().backward()
+    started = time.perf_counter()
+    for _ in range(repeats):
+        fk(features, lengths).pow(2).sum().backward()
+    return repeats / (time.perf_counter() - started)
+
+
 def run(repeats: int = 3) -> list[dict]:
-    from posegen.train.trainer import loss_terms
+    from posegen.train.trainer import TrainConfig, loss_terms
 
     torch.set_num_threads(1)
     rows = []
@@ -94,6 +162,23 @@ def run(repeats: int = 3) -> list[dict]:
         rows.append({"benchmark": f"train step ({variant}, batch 128 x 60, 1 thread)", "value": fast,
                      "unit": "trained frames/s", "baseline": "per-frame GRUCell loop", "baseline_value": slow,
                      "ratio": fast / slow, "goal": ">= 3x"})
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=18, num_styles=19, dim_take=8, pose_skip=True)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    recipe = TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
+                         lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
+    batch = (*make_batch(cfg, batch_size=64), torch.randn(64, cfg.dim_take))
+    fast = _steps_per_second(loss_terms, model, batch, recipe, 3 * repeats)
+    slow = _steps_per_second(separate_rollouts_loss, model, batch, recipe, 3 * repeats)
+    rows.append({"benchmark": "train step, the bundled recipe's loss (ipg, take 8, pose skip, rollouts; 64 x 60, 1 thread)",
+                 "value": fast, "unit": "steps/s", "baseline": "the rollouts as a loop of their own",
+                 "baseline_value": slow, "ratio": fast / slow, "goal": ">= 1.1x"})
+    features, lengths = batch[0].clone().requires_grad_(), batch[3]
+    fast = _kinematics_per_second(features_to_joints, features, lengths, 10 * repeats)
+    slow = _kinematics_per_second(per_joint_features_to_joints, features, lengths, 10 * repeats)
+    rows.append({"benchmark": "forward kinematics, forward and backward (64 x 60 frames, 1 thread)", "value": fast,
+                 "unit": "calls/s", "baseline": "the same ops on strided views", "baseline_value": slow, "ratio": fast / slow,
+                 "goal": ">= 2x"})
     return rows
 
 

@@ -204,13 +204,16 @@ def test_data_parallel_gradient_equals_the_whole_batch_gradient(tmp_path):
 
 @pytest.mark.slow
 def test_torchrun_training_with_two_processes(tmp_path, sample_dir, env):
-    args = ["train", "--data", sample_dir, "--variant", "ipg", "--iterations", "4", "--batch-size", "8", "--no-export"]
+    # With the bundled recipe's parts: the take latent, the skip and the rollouts in the training pass.
+    args = ["train", "--data", sample_dir, "--variant", "ipg", "--iterations", "4", "--batch-size", "8", "--no-export",
+            "--take-latent", "4", "--pose-skip", "--lambda-free", "0.03", "--lambda-heading", "0.1"]
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
     r = subprocess.run([*torchrun, "-m", "posegen.cli", *args, "--out", str(tmp_path / "two")],
                        env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     state = weights(tmp_path / "two")
     assert state["iteration"] == 4 and len(state["history"]) == 4
+    assert all(row[6] > 0 for row in state["history"])  # the rollouts' gap (LossTerms.free) was measured
 
 
 def test_cosine_learning_rate_runs_from_lr_to_lr_final():
@@ -624,7 +627,7 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     torch.testing.assert_close(wide.sample(cond, eps, at_mean), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
     assert not torch.allclose(wide.sample(cond, eps, eps_init), narrow.sample(cond, eps, eps_init[:, :cfg.dim_z]))
     feats, own = torch.randn(2, 8, 72), torch.zeros(2, 8, dtype=torch.bool)
-    pred, kl, kl_f, kl_take, take = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
+    pred, kl, kl_f, kl_take, take, _ = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
     assert take.shape == (2, 4) and kl_take > 0
     # Generation draws a take from the Gaussian of the posterior takes of the windows of its
     # action and style (fit_take_prior): its mean is that of their means, its spread that of
@@ -746,21 +749,55 @@ def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_tak
     plain = TrainConfig(lambda_free=0.03)
     with_rollout = dataclasses.replace(plain, lambda_rollout=0.1)
     assert loss_terms(model, batch, with_rollout)[0] > loss_terms(model, batch, plain)[0]
-    # loss_terms starts the rollouts (a quarter of the batch) at their windows' first frames only
-    # under lambda_rollout, and hands each its window's posterior take.
+    # loss_terms rolls out a quarter of the batch, under the last sequences' noise, and starts
+    # the rollouts at their windows' first frames only under lambda_rollout.
     seen = []
-    rollout = model.rollout
-    model.rollout = lambda *args, **kw: seen.append(args) or rollout(*args, **kw)
+    forward = model.forward
+    model.forward = lambda *args, **kw: seen.append(kw) or forward(*args, **kw)
     loss_terms(model, batch, with_rollout)
     loss_terms(model, batch, plain)
-    del model.rollout
-    (c, _, _, take_in, first_in), (_, _, _, _, no_first) = seen
-    torch.testing.assert_close(first_in, feats[:2, 0])
-    assert no_first is None and take_in.shape == (2, 4) and len(c) == 2
+    del model.forward
+    torch.testing.assert_close(seen[0]["rollout_first"], feats[:2, 0])
+    torch.testing.assert_close(seen[1]["rollout_noise"], eps.flip(0)[:2])
+    assert seen[1]["rollout_first"] is None
     # The frame-by-frame rollout loss alone (no reconstruction in it) reaches the take encoder.
     model.zero_grad()
     (loss_terms(model, batch, with_rollout)[0] - loss_terms(model, batch, plain)[0]).backward()
     assert model.take_head.mu.weight.grad.abs().sum() > 0
+
+
+def test_the_training_pass_rolls_out_as_rollout_does_with_gradients_into_the_decoder_not_the_prior():
+    from posegen.train.model import ModelConfig, MotionVAE
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    for variant, dim_take in (("ipg", 4), ("a2m", 0), ("gcn", 4)):
+        cfg = ModelConfig(variant=variant, num_actions=3, num_styles=2, dim_take=dim_take, pose_skip=True)
+        model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+        with torch.no_grad():
+            model.pose_skip.fill_(0.3)
+        feats, cond, target, lengths, eps, own = make_batch(cfg, batch_size=8, frames=10)
+        eps_take, noise = torch.randn(8, dim_take), torch.randn(3, 10, cfg.dim_z)
+        for first in (None, feats[:3, 0]):
+            *own_pass, rolled = model(feats, cond, eps, own, eps_take=eps_take, rollout_noise=noise, rollout_first=first)
+            *plain_pass, none = model(feats, cond, eps, own, eps_take=eps_take)
+            assert none is None
+            for a, b in zip(own_pass, plain_pass):  # the batch's own rows as without the rollouts
+                if a is not None:
+                    torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-6)
+            take = own_pass[4]
+            alone = model.rollout(cond[:3], noise, noise[:, 0], None if take is None else take[:3], first)
+            torch.testing.assert_close(rolled, alone, atol=1e-5, rtol=1e-4)
+            grads = []
+            for loss in (rolled.pow(2).sum(), alone.pow(2).sum()):
+                model.zero_grad()
+                loss.backward(retain_graph=True)
+                grads.append({n: p.grad.clone() for n, p in model.named_parameters()
+                              if p.grad is not None and p.grad.abs().sum() > 0})
+            assert grads[0].keys() == grads[1].keys() and not any(n.startswith("prior_") for n in grads[0])
+            for name, g in grads[1].items():
+                torch.testing.assert_close(grads[0][name], g, atol=1e-4 * float(g.abs().max()) + 1e-6, rtol=1e-3)
 
 
 def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():

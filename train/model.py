@@ -299,18 +299,25 @@ class MotionVAE(nn.Module):
         post_h, _ = self.post_gru(self.post_embed(torch.cat([xn, cond], dim=2)))
         return xn, post_h
 
-    def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False, eps_take=None):
+    def forward(self, features, cond, eps, own_output_mask, detach_feedback: bool = False, eps_take=None,
+                rollout_noise=None, rollout_first=None):
         """Training pass.
 
         features (B, T, 72) ground truth, cond (B, T, C), eps (B, T, Z) standard normal,
         own_output_mask (B, T) bool: feed the model's own previous output at step t
         (detached from the graph if detach_feedback); eps_take (B, K) standard normal for the
         take latent (cfg.dim_take = K > 0; None: its posterior mean).
+        rollout_noise (N, T, Z), N <= B: also run the first N windows freely, as rollout() with
+        their condition, their posterior take and this noise (its first frame the IPG's draw),
+        rollout_first (N, 72) as rollout's `first`: their rows join the batch's own in one loop
+        (a second loop of their own was a quarter of the training step).
         Returns predicted features (B, T, 72), the prior KL summed over frames, the IPG's KL L_f,
-        the take latent's KL (scalars, / B; 0 without the part) and the take latent drawn from its
-        posterior (B, K), for rollouts of the same windows (None without one).
+        the take latent's KL (scalars, / B; 0 without the part), the take latent drawn from its
+        posterior (B, K; None without one) and the rollouts' features (N, T, 72; None without
+        rollout_noise).
         """
         bsz, frames, _ = features.shape
+        dim_z = self.cfg.dim_z
         xn, post_h = self.encode(features, cond)
         mu_q, logvar_q = self.post_head(post_h)
         z = mu_q + torch.exp(0.5 * logvar_q) * eps
@@ -320,6 +327,9 @@ class MotionVAE(nn.Module):
             take = mu_t if eps_take is None else mu_t + torch.exp(0.5 * logvar_t) * eps_take
             kl_take = (-0.5 * (1 + logvar_t - mu_t.pow(2) - logvar_t.exp())).sum() / bsz
             z = torch.cat([z, take[:, None].expand(-1, frames, -1)], dim=2)
+        n = 0 if rollout_noise is None else rollout_noise.shape[0]
+        if rollout_first is not None and not n:
+            raise ValueError("rollout_first needs rollout_noise: the first frames of which rollouts?")
         wp_pose, wp_rest, bp = self.split_embed(self.prior_embed)
         wd_pose, wd_rest, bd = self.split_embed(self.dec_embed)
         # Per-frame views by unbind: indexing [:, t] would build a full-size zero gradient
@@ -327,31 +337,55 @@ class MotionVAE(nn.Module):
         prior_static = torch.addmm(bp, cond.flatten(0, 1), wp_rest.t()).view(bsz, frames, -1).unbind(1)
         kl_f = features.new_zeros(())
         start = 0
-        prev = xn.new_zeros(bsz, FEATURE_DIM)
-        h_prior = xn.new_zeros(bsz, self.cfg.hidden)
-        states = [xn.new_zeros(bsz, self.cfg.hidden) for _ in self.dec_grus]
-        outputs = []
+        # The rows of the batch's windows, then the rollouts' (their prior state without gradients,
+        # as in rollout(), so that a loss on them cannot buy calm by shrinking the prior's noise).
+        prev = xn.new_zeros(bsz + n, FEATURE_DIM)
+        h_prior = xn.new_zeros(bsz + n, self.cfg.hidden)
+        states = [xn.new_zeros(bsz + n, self.cfg.hidden) for _ in self.dec_grus]
+        outputs, rolled = [], []
+
+        def both(mine, free):
+            return mine if not n else torch.cat([mine, free])
+
+        def step_outputs(out, t):
+            """One step's output split into the windows' (fed back as the mask says) and the
+            rollouts' (fed their own); returns the next step's input."""
+            mine = out[:bsz] if n else out
+            outputs.append(mine)
+            fed = self.feedback(mine, xn[:, t], own_output_mask[:, t:t + 1], detach_feedback)
+            if not n:
+                return fed
+            free = rollout_first if t == 0 and rollout_first is not None else out[bsz:]
+            rolled.append(free)
+            return torch.cat([fed, self.normalize(free)])
+
         if self.cfg.uses_ipg:
-            mu_f, logvar_f, z_f, prev = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
+            mu_f, logvar_f, z_f, prev_mine = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
             kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
-            dec_in = torch.addmm(bd, torch.cat([prev, cond[:, 0], z_f, z[:, 0, self.cfg.dim_z:]], dim=1), self.dec_embed.weight.t())
-            out, states = self.decoder_step(dec_in, states, prev)
-            outputs.append(out)
-            prev = self.feedback(out, xn[:, 0], own_output_mask[:, :1], detach_feedback)
+            prev = both(prev_mine, self.init_decoder(rollout_noise[:, 0]) if n else None)
+            rows = torch.cat([prev, both(cond[:, 0], cond[:n, 0]), both(z_f, rollout_noise[:, 0] if n else None),
+                              both(z[:, 0, dim_z:], z[:n, 0, dim_z:])], 1)
+            out, states = self.decoder_step(torch.addmm(bd, rows, self.dec_embed.weight.t()), states, prev)
+            prev = step_outputs(out, 0)
             start = 1
         dec_static = torch.addmm(bd, torch.cat([cond, z], dim=2).flatten(0, 1), wd_rest.t()).view(bsz, frames, -1).unbind(1)
         mu_ps, logvar_ps = [], []
         for t in range(start, frames):
-            h_prior = self.prior_gru(torch.addmm(prior_static[t], prev, wp_pose.t()), h_prior)
+            h_prior = self.prior_gru(torch.addmm(both(prior_static[t], prior_static[t][:n]), prev, wp_pose.t()), h_prior)
             mu_p, logvar_p = self.prior_head(h_prior)
-            mu_ps.append(mu_p)
-            logvar_ps.append(logvar_p)
-            out, states = self.decoder_step(torch.addmm(dec_static[t], prev, wd_pose.t()), states, prev)
-            outputs.append(out)
-            prev = self.feedback(out, xn[:, t], own_output_mask[:, t:t + 1], detach_feedback)
+            mu_ps.append(mu_p[:bsz] if n else mu_p)
+            logvar_ps.append(logvar_p[:bsz] if n else logvar_p)
+            dec_in = dec_static[t]
+            if n:
+                z_free = mu_p[bsz:].detach() + torch.exp(0.5 * logvar_p[bsz:].detach()) * rollout_noise[:, t]
+                free_in = torch.addmm(bd, torch.cat([cond[:n, t], z_free, z[:n, t, dim_z:]], 1), wd_rest.t())
+                dec_in = torch.cat([dec_in, free_in])
+                h_prior = torch.cat([h_prior[:bsz], h_prior[bsz:].detach()])
+            out, states = self.decoder_step(torch.addmm(dec_in, prev, wd_pose.t()), states, prev)
+            prev = step_outputs(out, t)
         mu_p, logvar_p = torch.stack(mu_ps, 1), torch.stack(logvar_ps, 1)
         kl = gaussian_kl(mu_q[:, start:], logvar_q[:, start:], mu_p, logvar_p).sum() / bsz
-        return torch.stack(outputs, 1), kl, kl_f, kl_take, take
+        return torch.stack(outputs, 1), kl, kl_f, kl_take, take, torch.stack(rolled, 1) if n else None
 
     @torch.no_grad()
     def sample(self, cond, eps, eps_init=None):
@@ -397,6 +431,8 @@ class MotionVAE(nn.Module):
         numpy sampler starts from a given pose.
         The prior is run without gradients, so that a loss on the rollout teaches the
         decoder what to make of the prior's noise and cannot buy calm by shrinking the noise.
+        Training runs its rollouts as rows of forward's own loop (rollout_noise), which must
+        compute what this does (tests/test_training.py holds the two together).
         Returns features (B, T, 72)."""
         bsz, frames, _ = cond.shape
         dim_z = self.cfg.dim_z
@@ -498,14 +534,14 @@ def make_condition(action, style, frames: int, cfg: ModelConfig):
     return torch.cat([labels[:, None, :].expand(bsz, frames, -1), t[None, :, None].expand(bsz, frames, 1)], 2)
 
 
-def _rodrigues(v):
-    """so(3) exp of (..., 3) as the 9 entries (row-major) of the matrices, each (...,).
+def _rodrigues(x, y, z):
+    """so(3) exp of the vectors with components x, y, z (each (...,)) as the 9 entries
+    (row-major) of the matrices, each (...,).
 
     R = I + a K + b (v v^T - |v|^2 I). Tiny 3x3 matrices are slow as tensors on CPU, so
     forward kinematics works on separate entries: a few thousand cheap element-wise ops
     instead of batched matmuls.
     """
-    x, y, z = v.unbind(-1)
     t2 = x * x + y * y + z * z
     small = t2 < 1e-8
     theta = torch.sqrt(t2 + 1e-12)
@@ -526,22 +562,26 @@ def _matmul_entries(m, n):
 def features_to_joints(features, bone_lengths):
     """Torch FK: features (B, T, 72), bone_lengths (B, 24) -> joints (B, T, 24, 3). Training's
     copy of posegen_core.geometry.lie.lie_to_joints (which calls the numpy forward kinematics,
-    geometry/kinematics.py): the loss needs its gradients."""
+    geometry/kinematics.py): the loss needs its gradients. The components come first (as
+    posegen_core's rows), so that each op works on many joints' or a matrix's entries at once:
+    the rotations of all 23 joints in one pass, a joint's world matrix and position each as one
+    tensor (a joint and an entry at a time, the same arithmetic was 2.2-2.4x slower, forward and
+    backward, 35 ms for 64 windows)."""
     steps = torch.cumsum(features[..., :3], dim=-2)
-    root = (steps[..., 0], features[..., 1], steps[..., 2])
-    local = [_rodrigues(v) for v in features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).unbind(-2)]
-    lengths = bone_lengths[:, None, :].unbind(-1)  # 24 x (B, 1)
-    joints = [None] * NUM_JOINTS
-    joints[0] = root
+    rotations = features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).permute(3, 2, 0, 1).contiguous()  # (3, 23, B, T)
+    local = torch.stack(_rodrigues(*rotations)).unbind(1)  # 23 x (9, B, T): joint j at j - 1
+    lengths = bone_lengths.t()[:, :, None]  # (24, B, 1)
+    joints: list = [None] * NUM_JOINTS
+    joints[0] = torch.stack([steps[..., 0], features[..., 1], steps[..., 2]])  # (3, B, T)
     for chain in KINEMATIC_CHAINS:
         world = None
         for parent, child in zip(chain[:-1], chain[1:]):
-            world = local[child - 1] if world is None else _matmul_entries(world, local[child - 1])
+            mine = local[child - 1]
+            world = mine if world is None else torch.stack(_matmul_entries(world.unbind(0), mine.unbind(0)))
             # child = parent + world @ (length * raw offset); raw offsets are signed unit axes.
             axis = int(np.argmax(np.abs(RAW_OFFSETS[child])))
-            scale = lengths[child] * float(RAW_OFFSETS[child, axis])
-            joints[child] = tuple(joints[parent][r] + scale * world[3 * r + axis] for r in range(3))
-    return torch.stack([torch.stack(j, -1) for j in joints], -2)
+            joints[child] = joints[parent] + lengths[child] * float(RAW_OFFSETS[child, axis]) * world[axis::3]
+    return torch.stack(joints).permute(2, 3, 0, 1)  # (24, 3, B, T) -> (B, T, 24, 3)
 
 
 @torch.no_grad()

@@ -236,7 +236,20 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
     the take latent's noise, for a model without one, may leave it off)."""
     feats, cond, target, lengths, eps, own = batch[:6]
     eps_take = batch[6] if len(batch) > 6 else None
-    pred, kl_frames, kl_f, kl_take, take = model(feats, cond, eps, own, detach_feedback=cfg.detach_feedback, eps_take=eps_take)
+    gaps = {name: feats.new_zeros(()) for name in ROLLOUT_GAPS}
+    weights = {name: getattr(cfg, f"lambda_{name}") for name in ROLLOUT_GAPS}
+    rolling = bool(cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or any(weights.values()))
+    n = max(1, int(len(feats) * FREE_SHARE)) if rolling else 0
+    # The rollouts take the noise of the batch's last sequences, drawn independently of the
+    # first sequences' own posterior noise (n <= half the batch). With a take latent, each
+    # rollout reads its window's posterior draw, so that it is held to that take's motion levels
+    # and turn (generation draws the latent from its prior). With lambda_rollout it starts from
+    # its window's first frame and is held to the window frame by frame: under the prior's noise
+    # only what the first frame and the take tell can be matched, so the take has to carry what
+    # the window does next.
+    pred, kl_frames, kl_f, kl_take, take, rolled_feats = model(
+        feats, cond, eps, own, detach_feedback=cfg.detach_feedback, eps_take=eps_take,
+        rollout_noise=eps.flip(0)[:n] if rolling else None, rollout_first=feats[:n, 0] if cfg.lambda_rollout else None)
     kl = kl_frames + kl_take
     joints = features_to_joints(pred, lengths)
     frames = feats.shape[1]
@@ -247,22 +260,10 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
-    gaps = {name: feats.new_zeros(()) for name in ROLLOUT_GAPS}
-    weights = {name: getattr(cfg, f"lambda_{name}") for name in ROLLOUT_GAPS}
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
-    if cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or any(weights.values()):
-        n = max(1, int(len(feats) * FREE_SHARE))
-        # The rollouts take the noise of the batch's last sequences, drawn independently of the
-        # first sequences' own posterior noise (n <= half the batch).
-        noise = eps.flip(0)[:n]
-        # With a take latent, each rollout reads its window's posterior draw, so that it is held
-        # to that take's motion levels and turn (generation draws the latent from its prior).
-        # With lambda_rollout it starts from its window's first frame and is held to the window
-        # frame by frame: under the prior's noise only what the first frame and the take tell
-        # can be matched, so the take has to carry what the window does next.
-        rolled = features_to_joints(unwrap(model).rollout(cond[:n], noise, noise[:, 0], None if take is None else take[:n],
-                                                          feats[:n, 0] if cfg.lambda_rollout else None), lengths[:n])
+    if rolling:
+        rolled = features_to_joints(rolled_feats, lengths[:n])
         if cfg.lambda_rollout:
             total = total + cfg.lambda_rollout * (rolled - target[:n]).pow(2).mean() * frames
         free = free_running_gap(rolled, target[:n], split=cfg.free_split)
@@ -275,13 +276,6 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
     return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps)
-
-
-def unwrap(model: torch.nn.Module) -> MotionVAE:
-    """The MotionVAE inside a DistributedDataParallel wrapper (or the model itself)."""
-    inner = getattr(model, "module", model)
-    assert isinstance(inner, MotionVAE)
-    return inner
 
 
 # The share of each batch also rolled out freely for lambda_free, and the floors (m per frame,
