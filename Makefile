@@ -67,7 +67,7 @@ BUNDLED_RUN := $(BIN)/torchrun --nproc_per_node $(PROCS) -m posegen.cli train --
 	--threads 1 $(TRAIN_FLAGS)
 FEET := --lambda-ground 0.05 --lambda-slide 0.05
 train-bundled: install
-	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --monitor-every 500 --out $(BUNDLED_RUNS)/scratch-split
+	$(BUNDLED_RUN) --iterations 6000 --lr 1e-3 --lr-final 1e-5 --pose-skip-lr-scale 10 --monitor-every 500 --out $(BUNDLED_RUNS)/scratch-split
 	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/scratch-split/checkpoint.pt --iterations 1500 --lr 2e-4 --lr-final 1e-5 \
 		--lambda-ground 0.05 --out $(BUNDLED_RUNS)/ground
 	$(BUNDLED_RUN) --init-from $(BUNDLED_RUNS)/ground/checkpoint.pt --iterations 1000 --lr 1e-4 --lr-final 1e-5 \

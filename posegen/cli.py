@@ -142,7 +142,7 @@ def train_config(args):
     from posegen.train.trainer import TrainConfig
 
     return TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
-                      pose_skip=args.pose_skip,
+                      pose_skip=args.pose_skip, pose_skip_lr_scale=args.pose_skip_lr_scale,
                       lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
@@ -406,6 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--pose-skip", action="store_true",
                    help="the decoder's output moves a learnt share of the way to the previous frame, per feature "
                         "(it starts at zero: with --init-from a model without it, it starts making that model's motions)")
+    t.add_argument("--pose-skip-lr-scale", type=float, default=100.0,
+                   help="the skip share's learning rate as a multiple of the rest's (100 for fine-tunes at 1e-4; "
+                        "the bundled recipe's first run, from scratch at 1e-3, takes 10)")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -727,6 +727,11 @@ def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_r
     assert a["iteration"] == b["iteration"] == 5
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     assert [g["lr_scale"] for g in a["optimizer"]["param_groups"]] == [1.0, 100.0]
+    # Started from that run's checkpoint (its Adam state) at another skip rate, a run takes its own.
+    slower = [*[w if w != str(second) else str(tmp_path / "slower") for w in longer], "--init-from",
+              str(second / "checkpoint.pt"), "--pose-skip-lr-scale", "10"]
+    subprocess.run(slower, env=env, check=True, capture_output=True)
+    assert [g["lr_scale"] for g in weights(tmp_path / "slower")["optimizer"]["param_groups"]] == [1.0, 10.0]
 
 
 def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_take_latent():
@@ -811,7 +816,8 @@ def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
 
     for cfg in (TrainConfig(), TrainConfig(data="bandai", variant="ipg", take_latent=8, lambda_rollout=0.03, free_split=True,
                                            use_styles=False, lr_final=1e-5, balance=0.5, init_from="runs/x/best.pt",
-                                           lambda_kld=5e-5, gcn_global=False, tf_mode="frame", detach_feedback=True)):
+                                           lambda_kld=5e-5, gcn_global=False, tf_mode="frame", detach_feedback=True,
+                                           pose_skip=True, pose_skip_lr_scale=10.0)):
         command = train_command(dataclasses.asdict(cfg), "runs/my run")
         args = build_parser().parse_args(shlex.split(command)[1:])
         assert train_config(args) == cfg and args.out == "runs/my run", command

@@ -44,6 +44,8 @@ class TrainConfig:
                                    # bones (the body's heading; ModelConfig.gcn_global)
     take_latent: int = 0           # > 0: the decoder also reads a take latent of this size (ModelConfig.dim_take)
     pose_skip: bool = False        # the decoder's output moves a learnt share of the way to the previous frame (ModelConfig.pose_skip)
+    pose_skip_lr_scale: float = 100.0  # the skip share's learning rate as a multiple of the rest's (parameter_groups);
+                                   # from scratch at lr 1e-3, 100x sent the share past 1 in 12 steps
     lambda_take: float = 1e-3      # weight of the take latent's KL
     iterations: int = 3000
     batch_size: int = 128
@@ -594,6 +596,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         model.load_state_dict(widen_state(state["model"], model) if state.get("widen") else state["model"])
         if "optimizer" in state:
             optimizer.load_state_dict(state["optimizer"])
+            for group, ours in zip(optimizer.param_groups, parameter_groups(model, cfg)):
+                group["lr_scale"] = ours["lr_scale"]  # this run's rates, not those of the run it starts from
     # The average starts from the weights the run starts from; a resumed run takes its saved one.
     average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     if average is not None and start > 0 and state is not None:
@@ -716,19 +720,19 @@ def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict
         f"{walk.get('steps', 0):.1f}, noise effect {row.get('noise_effect_m', 0):.4f} m, saturation {row['saturation']:.3f}{table1}")
 
 
-# Adam moves a parameter by about the learning rate per step, so a skip gain at the fine-tuning
-# rate (1e-4) would take thousands of steps to reach one: its rate is this many times the rest's.
-POSE_SKIP_LR_SCALE = 100.0
-
-
 def parameter_groups(model: MotionVAE, cfg: TrainConfig) -> list[dict]:
     """The optimizer's parameter groups, each with its lr_scale (the share of the scheduled rate
-    it takes): the pose skip's at POSE_SKIP_LR_SCALE and without weight decay, the rest at 1."""
+    it takes): the pose skip's at cfg.pose_skip_lr_scale and without weight decay, the rest at 1.
+    Adam moves a parameter by about the learning rate per step, so a skip share at the
+    fine-tuning rate (1e-4) would take thousands of steps to reach one: 100x. From scratch at
+    1e-3, 100x took the share past 1 (each frame overshooting the last) within 12 steps; a
+    command that the bundled chain's first run survived sent the joints' MSE to 16000 and NaN
+    by iteration 60 with its float sums in another order, and 10x trains smoothly there."""
     skip = [p for name, p in model.named_parameters() if name == "pose_skip"]
     rest = [p for name, p in model.named_parameters() if name != "pose_skip"]
     groups = [{"params": rest, "lr_scale": 1.0, "weight_decay": cfg.weight_decay}]
     if skip:
-        groups.append({"params": skip, "lr_scale": POSE_SKIP_LR_SCALE, "weight_decay": 0.0})
+        groups.append({"params": skip, "lr_scale": cfg.pose_skip_lr_scale, "weight_decay": 0.0})
     return groups
 
 
