@@ -408,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(it starts at zero: with --init-from a model without it, it starts making that model's motions)")
     t.add_argument("--pose-skip-lr-scale", type=float, default=100.0,
                    help="the skip share's learning rate as a multiple of the rest's (100 for fine-tunes at 1e-4; "
-                        "the bundled recipe's first run, from scratch at 1e-3, takes 10)")
+                        "make train-bundled's first run, from scratch at 1e-3, takes 10)")
     t.add_argument("--iterations", type=int, default=3000)
     t.add_argument("--batch-size", type=int, default=128)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (Action2Motion: 2e-4 for 50k iterations)")

@@ -565,8 +565,8 @@ def features_to_joints(features, bone_lengths):
     geometry/kinematics.py): the loss needs its gradients. The components come first (as
     posegen_core's rows), so that each op works on many joints' or a matrix's entries at once:
     the rotations of all 23 joints in one pass, a joint's world matrix and position each as one
-    tensor (a joint and an entry at a time, the same arithmetic was 2.2-2.4x slower, forward and
-    backward, 35 ms for 64 windows)."""
+    tensor (a joint and an entry at a time, the same arithmetic ran 1.7x slower forward and
+    backward: `make bench BENCH=train_step`)."""
     steps = torch.cumsum(features[..., :3], dim=-2)
     rotations = features[..., 3:].unflatten(-1, (NUM_JOINTS - 1, 3)).permute(3, 2, 0, 1).contiguous()  # (3, 23, B, T)
     local = torch.stack(_rodrigues(*rotations)).unbind(1)  # 23 x (9, B, T): joint j at j - 1

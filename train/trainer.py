@@ -597,7 +597,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if "optimizer" in state:
             optimizer.load_state_dict(state["optimizer"])
             for group, ours in zip(optimizer.param_groups, parameter_groups(model, cfg)):
-                group["lr_scale"] = ours["lr_scale"]  # this run's rates, not those of the run it starts from
+                # This run's rates and decay, not those of the run it starts from.
+                group["lr_scale"], group["weight_decay"] = ours["lr_scale"], ours["weight_decay"]
     # The average starts from the weights the run starts from; a resumed run takes its saved one.
     average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     if average is not None and start > 0 and state is not None:
@@ -614,7 +615,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     model.train()
     for it in range(start, cfg.iterations):
         for group in optimizer.param_groups:
-            group["lr"] = learning_rate(cfg, it) * group.get("lr_scale", 1.0)  # checkpoints before the skip: none
+            group["lr"] = learning_rate(cfg, it) * group["lr_scale"]
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
         terms = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
