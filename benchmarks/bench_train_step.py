@@ -107,35 +107,34 @@ def per_joint_features_to_joints(features, bone_lengths):
     return torch.stack([torch.stack(j, -1) for j in joints], -2)
 
 
-def separate_rollouts_loss(model: MotionVAE, batch, cfg):
-    """loss_terms' total with the rollouts run by MotionVAE.rollout after the training pass, as
-    the trainer did before they joined its rows: the baseline."""
-    from posegen.train import trainer
+class SeparateRollouts(torch.nn.Module):
+    """A MotionVAE whose training pass runs its rollouts by MotionVAE.rollout after the batch's
+    own loop, as the trainer did before they joined its rows: the baseline. loss_terms takes it
+    in the model's place, so both rows compute the same loss."""
 
-    feats, cond, target, lengths, eps, own, eps_take = batch
-    pred, kl_frames, kl_f, kl_take, take, _ = model(feats, cond, eps, own, eps_take=eps_take)
-    joints = features_to_joints(pred, lengths)
-    frames = feats.shape[1]
-    total = ((joints - target).pow(2).mean() * frames + cfg.lambda_kld * kl_frames + cfg.lambda_take * kl_take
-             + cfg.lambda_f * kl_f + cfg.lambda_vel * (joints.diff(dim=1) - target.diff(dim=1)).pow(2).mean() * (frames - 1)
-             + cfg.lambda_contact * trainer.planted_steps(joints, target))
-    n = max(1, int(len(feats) * trainer.FREE_SHARE))
-    noise = eps.flip(0)[:n]
-    rolled = features_to_joints(model.rollout(cond[:n], noise, noise[:, 0], take[:n]), lengths[:n])
-    total = total + cfg.lambda_free * trainer.free_running_gap(rolled, target[:n], split=cfg.free_split)
-    total = total + cfg.lambda_heading * (trainer.heading_gap(joints, target)
-                                          + trainer.heading_gap(rolled, target[:n], whole_window=True))
-    for name, gap in trainer.ROLLOUT_GAPS.items():
-        total = total + getattr(cfg, f"lambda_{name}") * gap(rolled, target[:n])
-    return (total,)
+    def __init__(self, model: MotionVAE):
+        super().__init__()
+        self.model = model
+
+    def forward(self, features, cond, eps, own_output_mask, detach_feedback=False, eps_take=None,
+                rollout_noise=None, rollout_first=None):
+        *own_pass, _ = self.model(features, cond, eps, own_output_mask, detach_feedback, eps_take)
+        if rollout_noise is None:
+            return (*own_pass, None)
+        n, take = len(rollout_noise), own_pass[4]
+        rolled = self.model.rollout(cond[:n], rollout_noise, rollout_noise[:, 0], None if take is None else take[:n],
+                                    rollout_first)
+        return (*own_pass, rolled)
 
 
-def _steps_per_second(loss_fn, model, batch, cfg, repeats: int) -> float:
-    loss_fn(model, batch, cfg)[0].backward()  # warm-up
+def _steps_per_second(model, batch, cfg, repeats: int) -> float:
+    from posegen.train.trainer import loss_terms
+
+    loss_terms(model, batch, cfg).total.backward()  # warm-up
     started = time.perf_counter()
     for _ in range(repeats):
         model.zero_grad(set_to_none=True)
-        loss_fn(model, batch, cfg)[0].backward()
+        loss_terms(model, batch, cfg).total.backward()
     return repeats / (time.perf_counter() - started)
 
 
@@ -168,8 +167,8 @@ def run(repeats: int = 3) -> list[dict]:
     recipe = TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
                          lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
     batch = (*make_batch(cfg, batch_size=64), torch.randn(64, cfg.dim_take))
-    fast = _steps_per_second(loss_terms, model, batch, recipe, 3 * repeats)
-    slow = _steps_per_second(separate_rollouts_loss, model, batch, recipe, 3 * repeats)
+    fast = _steps_per_second(model, batch, recipe, 3 * repeats)
+    slow = _steps_per_second(SeparateRollouts(model), batch, recipe, 3 * repeats)
     rows.append({"benchmark": "train step, the bundled recipe's loss (ipg, take 8, pose skip, rollouts; 64 x 60, 1 thread)",
                  "value": fast, "unit": "steps/s", "baseline": "the rollouts as a loop of their own",
                  "baseline_value": slow, "ratio": fast / slow, "goal": ">= 1.1x"})
