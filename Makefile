@@ -51,12 +51,11 @@ demo: install-run
 
 # The bundled recipe from scratch (docs/training.md, "Reproducing the models"): seven runs, each from
 # the last one's checkpoint (the seventh from the sixth's monitor pick), into $(BUNDLED_RUNS)/ (a
-# folder of its own: the committed runs/stance/checkpoint.pt would otherwise be resumed at its last
-# iteration, and nothing trained). The bundled weights are those of commit 8ce51e6's recipe (2 h 37 min
-# from scratch there on 2026-12-25, bit for bit); since then the first run takes the skip at a tenth
-# of its rate (its start had blown up with the faster code's float sums), and that recipe's chain is
-# runs/recipe. Flags of the stage lines come after $(TRAIN_FLAGS) and win over it. Then `posegen
-# export $(BUNDLED_RUNS)/stance --out posegen_core/models/default` (the monitor's pick) and `make eval`.
+# folder of its own: the committed runs/recipe/stance/checkpoint.pt would otherwise be resumed at its
+# last iteration, and nothing trained). The bundled weights are this recipe's (runs/recipe, 1 h 42 min
+# of training from scratch on 2026-12-25). Flags of the stage lines come after $(TRAIN_FLAGS) and win
+# over it. Then `posegen export $(BUNDLED_RUNS)/stance --out posegen_core/models/default` (the
+# monitor's pick) and `make eval`.
 BUNDLED_RUNS ?= runs/bundled
 # Data-parallel over processes of one thread each (torchrun, gloo): 1.9 it/s on the two cores, where one
 # process on two threads makes 1.44.

@@ -822,7 +822,7 @@ def test_the_training_step_benchmarks_baseline_computes_the_trainers_loss():
     folded, separate = loss_terms(model, batch, recipe), loss_terms(SeparateRollouts(model), batch, recipe)
     for name, a, b in zip(folded._fields, folded, separate):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=name)
-    assert float(folded.stance) > 0 and float(folded.free) > 0  # the rollouts' terms were in it
+    assert folded.stance.item() > 0 and folded.free.item() > 0  # the rollouts' terms were in it
 
 
 def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():
