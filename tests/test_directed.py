@@ -108,6 +108,26 @@ def test_closing_curve_closes_value_and_velocity_and_keeps_the_velocity_part_nea
     assert np.allclose(-d - c[-1], -v, atol=1e-3)
     only_velocity = directing.closing_curve(np.zeros(2), v, length)
     assert np.allclose(only_velocity[: length // 2], 0)  # the velocity's bump: the cycle's second half only
+    short = directing.closing_curve(d, v, length, velocity_frames=8)
+    assert np.allclose(-d - short[-1], -v, atol=1e-3)  # the same seam
+    bump = directing.closing_curve(np.zeros(2), v, length, velocity_frames=8)
+    assert np.allclose(bump[: length - 8], 0) and np.abs(bump).max() < 0.5 * np.abs(only_velocity).max()
+
+
+def test_a_loops_legs_swing_as_wide_as_the_stretch_it_was_cut_from():
+    # Closed over the cycle's second half, a run loop's velocity bump made its legs swing 1.15x
+    # the cut's own on average (1.36x in one of 8 seeds; 1.14x over these 4).
+    from posegen_core.sampler.generator import Generator
+
+    gen = Generator.load()
+    ratios = []
+    for seed in range(4):
+        (m,) = gen.features_to_motions(*gen.sample("run", n=1, frames=90, seed=seed))
+        loop = directing.make_loop(m, 60)
+        start, length = loop.metadata["loop_cut"]
+        assert directing.seam_jumps(loop)["velocity"] < 1.5
+        ratios.append(metrics.leg_swing(loop.joints[None]) / metrics.leg_swing(m.joints[None, start:start + length]))
+    assert np.mean(ratios) < 1.07, ratios
 
 
 @pytest.mark.parametrize("action", ["walk", "run", "wave-right-hand"])

@@ -313,19 +313,28 @@ def loop_cut(joints: np.ndarray, frames: int, search: float = 0.25) -> tuple[int
     return best
 
 
-def closing_curve(mismatch: np.ndarray, velocity_mismatch: np.ndarray, length: int) -> np.ndarray:
+# The span (s) before the seam over which a loop's velocity mismatch is closed (closing_curve).
+# Over the cycle's second half the bump grows with the cycle: closing a run's legs over 30 frames
+# made them swing 1.15x the cut's own (1.36x in one of 8 seeds); over 0.8 s, 1.02x (1.18x), with the
+# seam's velocity jump still under 1.2x the median change and the jitter as the cut's.
+VELOCITY_CLOSING_S = 0.8
+
+
+def closing_curve(mismatch: np.ndarray, velocity_mismatch: np.ndarray, length: int,
+                  velocity_frames: int | None = None) -> np.ndarray:
     """The correction that closes a loop of `length` frames: c (length, ...) with c = 0 and
     flat at the first frame, and at the frame after the last (the first again) c = -mismatch
     with slope -velocity_mismatch per frame, so that both the value and its velocity flow
     through the seam. The value's part eases in over the whole cycle (smoothstep); the
-    velocity's part is a bump over the cycle's second half:
-    spread over all of it, a velocity mismatch of a few degrees per frame grew into tens of
-    degrees mid-cycle and made a walk loop's legs swing 1.3x wider.
+    velocity's part is a bump over the last `velocity_frames` frames (None, or more than half
+    the cycle: its second half). The bump's height is about 0.15 x velocity_mismatch per frame
+    of its span: spread over all the cycle, a velocity mismatch of a few degrees per frame grew
+    into tens of degrees mid-cycle and made a walk loop's legs swing 1.3x wider.
     mismatch, velocity_mismatch (...)."""
     shape = (length,) + (1,) * np.ndim(mismatch)
     s = (np.arange(length) / length).reshape(shape)
     d, v = np.asarray(mismatch, dtype=np.float64), np.asarray(velocity_mismatch, dtype=np.float64)
-    k = max(2, length // 2)
+    k = max(2, length // 2 if velocity_frames is None else min(length // 2, velocity_frames))
     u = np.minimum((length - np.arange(length)) / k, 1.0).reshape(shape)  # 1 -> 0 over the last k frames
     # Scaled so that the last frame's step into the seam is -v exactly (unscaled: (1 - 1/k)^2 of it).
     return -d * (3 * s ** 2 - 2 * s ** 3) + v * k * u * (1 - u) ** 2 / (1 - 1 / k) ** 2
@@ -346,20 +355,21 @@ def make_loop(motion: Motion, frames: int) -> Motion:
     log_delta = lambda a, b: rot.quat_wxyz_to_axis_angle(rot.quat_wxyz_multiply(a, rot.quat_wxyz_conjugate(b)))
     mismatch = log_delta(q[end], q[start])  # (24, 3)
     velocity_mismatch = log_delta(q[end], q[end - 1]) - log_delta(q[start + 1], q[start])
-    correction = rot.axis_angle_to_quat_wxyz(closing_curve(mismatch, velocity_mismatch, length))
+    span = max(2, int(round(VELOCITY_CLOSING_S * motion.fps)))
+    correction = rot.axis_angle_to_quat_wxyz(closing_curve(mismatch, velocity_mismatch, length, span))
     quats = rot.quat_wxyz_multiply(correction, q[start:end])
     heading_before = facing(motion)[start:end]
     root = motion.root_translation[start:end + 1].copy()
     height = root[:, 1]
     root = root[:length]
-    root[:, 1] += closing_curve(height[-1] - height[0], (height[-1] - height[-2]) - (height[1] - height[0]), length)
+    root[:, 1] += closing_curve(height[-1] - height[0], (height[-1] - height[-2]) - (height[1] - height[0]), length, span)
     looped = _rebuilt(motion, root, quats)
     # The pelvis's steps turn with the heading the correction took away, and the last step
     # flows into the first.
     turn = facing(looped) - heading_before
     steps = np.diff(motion.root_translation[start:end + 1, [0, 2]], axis=0)
     steps = rotate_xz(steps, np.concatenate([turn, turn[-1:]])[:length])
-    slope = closing_curve(np.zeros(2), steps[-1] - steps[0], length + 1)
+    slope = closing_curve(np.zeros(2), steps[-1] - steps[0], length + 1, span)
     steps = steps + np.diff(slope, axis=0)
     xz = motion.root_translation[start, [0, 2]] + np.concatenate([[[0.0, 0.0]], np.cumsum(steps[:-1], axis=0)])
     root[:, [0, 2]] = xz
