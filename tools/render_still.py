@@ -12,13 +12,14 @@ sys.path.insert(0, ROOT)
 import bpy  # noqa: E402
 
 from blender_addon import operations  # noqa: E402
+from posegen import pipeline  # noqa: E402
 
 out = os.path.abspath(sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "docs", "blender_still.png"))
 bpy.ops.wm.read_factory_settings(use_empty=True)
 context = bpy.context
 scene = context.scene
 for i, action in enumerate(("walk", "run", "wave-both-hands", "raise-up-both-hands")):
-    operations.generate(context, action, None, 60, 1, 0, body=True)
+    operations.generate(context, pipeline.Request.make(action=action, frames=60, count=1, seed=0), body=True)
     rig = context.view_layer.objects.active
     rig.location = (1.1 * i, 0.0, 0.0)
     rig.name = action
