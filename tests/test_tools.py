@@ -1,0 +1,39 @@
+"""The figure tools run end to end: they are run by hand when the bundled model changes, so
+nothing else would see one break (tools/render_still.py had, when the add-on's generate took a
+pipeline.Request)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _image(path: str) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("L"), dtype=np.float64)
+
+
+@pytest.mark.slow
+def test_the_blender_still_renders_the_generated_rigs(tmp_path):
+    out = tmp_path / "still.png"
+    subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_still.py"), str(out)], check=True,
+                   capture_output=True, cwd=tmp_path, timeout=300)
+    pixels = _image(str(out))
+    assert pixels.shape[0] > 100 and pixels.std() > 10  # a picture, not an empty frame
+
+
+@pytest.mark.slow
+def test_the_real_beside_generated_figure_renders(tmp_path):
+    from tests.conftest import require_shared
+
+    require_shared("data", "bandai-namco")
+    out = tmp_path / "figure.png"
+    subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_motion_figures.py"), "--actions", "walk,bow",
+                    "--out", str(out)], check=True, capture_output=True, cwd=ROOT, timeout=300)
+    pixels = _image(str(out))
+    assert pixels.shape[0] > 100 and pixels.std() > 10
