@@ -112,11 +112,14 @@ def test_closing_curve_closes_value_and_velocity_and_keeps_the_velocity_part_nea
     assert np.allclose(-d - short[-1], -v, atol=1e-3)  # the same seam
     bump = directing.closing_curve(np.zeros(2), v, length, velocity_frames=8)
     assert np.allclose(bump[: length - 8], 0) and np.abs(bump).max() < 0.5 * np.abs(only_velocity).max()
+    # A span longer than half the cycle is the second half.
+    assert np.allclose(directing.closing_curve(np.zeros(2), v, length, velocity_frames=100), only_velocity)
 
 
 def test_a_loops_legs_swing_as_wide_as_the_stretch_it_was_cut_from():
     # Closed over the cycle's second half, a run loop's velocity bump made its legs swing 1.15x
-    # the cut's own on average (1.36x in one of 8 seeds; 1.14x over these 4).
+    # the cut's own on average (1.36x in one of 8 seeds; 1.14x over these 4); over 0.8 s, 1.02x
+    # (these 4, with the bundled weights of 2026-12-25: under 1.07x).
     from posegen_core.sampler.generator import Generator
 
     gen = Generator.load()

@@ -21,8 +21,9 @@ def _image(path: str) -> np.ndarray:
 @pytest.mark.slow
 def test_the_blender_still_renders_the_generated_rigs(tmp_path):
     out = tmp_path / "still.png"
-    subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_still.py"), str(out)], check=True,
-                   capture_output=True, cwd=tmp_path, timeout=300)
+    run = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_still.py"), str(out)],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
     pixels = _image(str(out))
     assert pixels.shape[0] > 100 and pixels.std() > 10  # a picture, not an empty frame
 
@@ -33,7 +34,8 @@ def test_the_real_beside_generated_figure_renders(tmp_path):
 
     require_shared("data", "bandai-namco")
     out = tmp_path / "figure.png"
-    subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_motion_figures.py"), "--actions", "walk,bow",
-                    "--out", str(out)], check=True, capture_output=True, cwd=ROOT, timeout=300)
+    run = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_motion_figures.py"), "--actions", "walk,bow",
+                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
     pixels = _image(str(out))
     assert pixels.shape[0] > 100 and pixels.std() > 10

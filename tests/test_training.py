@@ -808,6 +808,8 @@ def test_the_training_pass_rolls_out_as_rollout_does_with_gradients_into_the_dec
 def test_the_training_step_benchmarks_baseline_computes_the_trainers_loss():
     # bench_train_step times loss_terms on the model against loss_terms on SeparateRollouts: the
     # two rows must be the same loss, or the ratio compares different work.
+    import dataclasses
+
     from posegen.train.model import ModelConfig, MotionVAE
     from posegen.train.trainer import TrainConfig, loss_terms
 
@@ -819,10 +821,12 @@ def test_the_training_step_benchmarks_baseline_computes_the_trainers_loss():
     batch = (*make_batch(cfg, batch_size=8, frames=10), torch.randn(8, 4))
     recipe = TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
                          lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
-    folded, separate = loss_terms(model, batch, recipe), loss_terms(SeparateRollouts(model), batch, recipe)
-    for name, a, b in zip(folded._fields, folded, separate):
-        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=name)
-    assert folded.stance.item() > 0 and folded.free.item() > 0  # the rollouts' terms were in it
+    # and with lambda_rollout, the rollouts started from their windows' first frames
+    for cfg in (recipe, dataclasses.replace(recipe, lambda_rollout=0.03)):
+        folded, separate = loss_terms(model, batch, cfg), loss_terms(SeparateRollouts(model), batch, cfg)
+        for name, a, b in zip(folded._fields, folded, separate):
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=name)
+        assert folded.stance.item() > 0 and folded.free.item() > 0  # the rollouts' terms were in it
 
 
 def test_an_exported_cards_fallback_command_reproduces_the_runs_settings():

@@ -326,8 +326,8 @@ def closing_curve(mismatch: np.ndarray, velocity_mismatch: np.ndarray, length: i
     flat at the first frame, and at the frame after the last (the first again) c = -mismatch
     with slope -velocity_mismatch per frame, so that both the value and its velocity flow
     through the seam. The value's part eases in over the whole cycle (smoothstep); the
-    velocity's part is a bump over the last `velocity_frames` frames (None, or more than half
-    the cycle: its second half). The bump's height is about 0.15 x velocity_mismatch per frame
+    velocity's part is a bump over the last `velocity_frames` frames (at least 2; None, or more
+    than half the cycle: its second half). The bump's height is about 0.15 x velocity_mismatch per frame
     of its span: spread over all the cycle, a velocity mismatch of a few degrees per frame grew
     into tens of degrees mid-cycle and made a walk loop's legs swing 1.3x wider.
     mismatch, velocity_mismatch (...)."""
