@@ -107,6 +107,14 @@ def per_joint_features_to_joints(features, bone_lengths):
     return torch.stack([torch.stack(j, -1) for j in joints], -2)
 
 
+def recipe_config():
+    """The trainer's settings of the bundled recipe's last run (every rollout term on)."""
+    from posegen.train.trainer import TrainConfig
+
+    return TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
+                       lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
+
+
 class SeparateRollouts(torch.nn.Module):
     """A MotionVAE whose training pass runs its rollouts by MotionVAE.rollout after the batch's
     own loop, as the trainer did before they joined its rows: the baseline. loss_terms takes it
@@ -147,7 +155,7 @@ def _kinematics_per_second(fk, features, lengths, repeats: int) -> float:
 
 
 def run(repeats: int = 3) -> list[dict]:
-    from posegen.train.trainer import TrainConfig, loss_terms
+    from posegen.train.trainer import loss_terms
 
     torch.set_num_threads(1)
     rows = []
@@ -164,8 +172,7 @@ def run(repeats: int = 3) -> list[dict]:
     torch.manual_seed(0)
     cfg = ModelConfig(variant="ipg", num_actions=18, num_styles=19, dim_take=8, pose_skip=True)
     model = MotionVAE(cfg, np.zeros(72), np.ones(72))
-    recipe = TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
-                         lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
+    recipe = recipe_config()
     batch = (*make_batch(cfg, batch_size=64), torch.randn(64, cfg.dim_take))
     fast = _steps_per_second(model, batch, recipe, 3 * repeats)
     slow = _steps_per_second(SeparateRollouts(model), batch, recipe, 3 * repeats)

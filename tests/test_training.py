@@ -811,16 +811,15 @@ def test_the_training_step_benchmarks_baseline_computes_the_trainers_loss():
     import dataclasses
 
     from posegen.train.model import ModelConfig, MotionVAE
-    from posegen.train.trainer import TrainConfig, loss_terms
+    from posegen.train.trainer import loss_terms
 
-    from benchmarks.bench_train_step import SeparateRollouts, make_batch
+    from benchmarks.bench_train_step import SeparateRollouts, make_batch, recipe_config
 
     torch.manual_seed(0)
     cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2, dim_take=4, pose_skip=True)
     model = MotionVAE(cfg, np.zeros(72), np.ones(72))
     batch = (*make_batch(cfg, batch_size=8, frames=10), torch.randn(8, 4))
-    recipe = TrainConfig(lambda_contact=10, lambda_free=0.06, free_split=True, lambda_heading=0.1, lambda_ground=0.05,
-                         lambda_slide=0.05, lambda_clearance=1.0, lambda_drag=0.3, lambda_lean=30, lambda_stance=0.2)
+    recipe = recipe_config()
     # and with lambda_rollout, the rollouts started from their windows' first frames
     for cfg in (recipe, dataclasses.replace(recipe, lambda_rollout=0.03)):
         folded, separate = loss_terms(model, batch, cfg), loss_terms(SeparateRollouts(model), batch, cfg)
