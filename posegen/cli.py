@@ -141,7 +141,7 @@ def train_config(args):
     """The TrainConfig of parsed `posegen train` arguments."""
     from posegen.train.trainer import TrainConfig
 
-    return TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent,
+    return TrainConfig(data=args.data, variant=args.variant, gcn_global=args.gcn_global, take_latent=args.take_latent, hidden=args.hidden,
                       pose_skip=args.pose_skip, pose_skip_lr_scale=args.pose_skip_lr_scale,
                       lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
@@ -392,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gcn and full: add a linear path from the decoder state to the root step and the first bone of "
                         "each kinematic chain (the body's heading), beside the GCN's per-joint outputs (the paper's head "
                         "has none; docs/EXPERIMENTS.md, \"Why the GCN decoder loses turns\")")
+    t.add_argument("--hidden", type=int, default=128, metavar="H",
+                   help="units of every GRU (and the layers beside them); more than the --init-from model's widens it: "
+                        "it starts making that model's motions, the new units joining as they learn")
     t.add_argument("--take-latent", type=int, default=0, metavar="K",
                    help="add a take latent of K numbers: one draw per sequence that the decoder reads at every "
                         "step (what makes one take differ from another: a bow's depth, a wave's width), encoded "

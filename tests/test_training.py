@@ -610,6 +610,44 @@ def test_a_pose_skip_added_to_a_model_keeps_its_motions_and_adds_the_previous_fr
     assert skip.pose_skip.grad is not None and skip.pose_skip.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("variant", ["ipg", "full"])
+def test_a_model_widened_to_more_hidden_units_keeps_its_motions_and_its_new_units_learn(variant):
+    import dataclasses
+
+    from posegen.train.model import ModelConfig, MotionVAE, make_condition, widen_hidden
+
+    from posegen_core.errors import PoseGenError
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant=variant, num_actions=3, num_styles=2, hidden=16, dim_take=4, pose_skip=True)
+    mean, std = torch.randn(72).numpy(), torch.rand(72).add(0.5).numpy()
+    narrow = MotionVAE(cfg, mean, std).eval()
+    with torch.no_grad():
+        narrow.pose_skip.uniform_(0.3, 0.9)
+    wide = MotionVAE(dataclasses.replace(cfg, hidden=20), mean, std).eval()
+    wide.load_state_dict(widen_hidden(narrow.state_dict(), wide))
+    cond = make_condition(torch.tensor([0, 2]), torch.tensor([-1, 1]), 8, cfg)
+    eps, eps_init = torch.randn(2, 8, cfg.dim_z), torch.randn(2, cfg.dim_z + 4)
+    torch.testing.assert_close(wide.sample(cond, eps, eps_init), narrow.sample(cond, eps, eps_init))
+    feats, own = torch.randn(2, 8, 72), torch.rand(2, 8) < 0.5
+    draw = eps_init[:, cfg.dim_z:]
+    ours, theirs = wide(feats, cond, eps, own, eps_take=draw), narrow(feats, cond, eps, own, eps_take=draw)
+    for a, b in zip(ours[:5], theirs[:5]):  # the posterior, the KLs and the take too
+        torch.testing.assert_close(a, b)
+    # The old units are where they were, gate by gate, and the new ones are live.
+    hh = wide.dec_grus[0].weight_hh
+    torch.testing.assert_close(hh[20:36, :16], narrow.dec_grus[0].weight_hh[16:32])
+    assert hh[16:20].abs().sum() > 0 and (hh[:, 16:] == 0).all()
+    # The weights that read the new units learn from the first step.
+    wide.train()
+    ours = wide(feats, cond, eps, own)
+    ours[0].pow(2).mean().backward()
+    assert wide.dec_grus[1].weight_ih.grad[:, 16:].abs().sum() > 0
+    # A narrower model is refused by name.
+    with pytest.raises(PoseGenError, match="cannot narrow a model of 20 hidden units to 16"):
+        widen_hidden(wide.state_dict(), narrow)
+
+
 def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_the_whole_window():
     import dataclasses
 
@@ -732,6 +770,26 @@ def test_init_from_a_model_without_a_pose_skip_adds_one_that_learns_at_its_own_r
               str(second / "checkpoint.pt"), "--pose-skip-lr-scale", "10"]
     subprocess.run(slower, env=env, check=True, capture_output=True)
     assert [g["lr_scale"] for g in weights(tmp_path / "slower")["optimizer"]["param_groups"]] == [1.0, 10.0]
+
+
+@pytest.mark.slow
+def test_init_from_a_narrower_model_widens_it_and_a_wider_one_is_refused(tmp_path, sample_dir, env):
+    import json
+
+    from posegen_core.sampler.generator import Generator
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    subprocess.run(train_cmd(sample_dir, first, iterations=2) + ["--hidden", "16", "--monitor-every", "0"], env=env,
+                   check=True, capture_output=True)
+    subprocess.run(train_cmd(sample_dir, second, iterations=2) + ["--init-from", str(first / "checkpoint.pt"), "--hidden", "24",
+                                                                  "--monitor-every", "0"], env=env, check=True, capture_output=True)
+    assert json.loads((second / "model" / "card.json").read_text())["model"]["hidden"] == 24
+    assert weights(second)["model"]["dec_grus.0.weight_hh"].shape == (72, 24)
+    (motion,) = Generator.load(second / "model").generate("walk", frames=10)
+    assert np.isfinite(motion.joints).all()
+    narrower = subprocess.run(train_cmd(sample_dir, tmp_path / "third", iterations=2)
+                              + ["--init-from", str(second / "checkpoint.pt"), "--hidden", "16"], env=env, capture_output=True, text=True)
+    assert narrower.returncode != 0 and "holds another model" in narrower.stderr and "Traceback" not in narrower.stderr
 
 
 def test_lambda_rollout_starts_the_rollouts_at_their_windows_and_teaches_the_take_latent():

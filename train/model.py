@@ -516,6 +516,42 @@ def widen_state(state: dict, model: MotionVAE) -> dict:
     return wide
 
 
+def widen_hidden(state: dict, model: MotionVAE) -> dict:
+    """A state dict of a model with fewer hidden units (cfg.hidden), widened for `model` (the same
+    model with more): each old weight in its place, the new units' incoming weights and biases as
+    `model` initialised them and every weight that reads a new unit zero, so that the widened
+    model makes the same motions and its new units join as the loss finds a use for them (the
+    weights out of them learn from their first step: their gradient is the new units' activity).
+    Gate-stacked rows (a GRU's 3 H) are widened per gate."""
+    old_h = int(state["dec_grus.0.weight_hh"].shape[1])
+    new_h = model.cfg.hidden
+    if old_h > new_h:
+        raise PoseGenError(f"cannot narrow a model of {old_h} hidden units to {new_h}")
+
+    def old_positions(old_size: int, size: int) -> torch.Tensor | slice:
+        if old_size == size:
+            return slice(None)
+        if size == 3 * new_h:  # gate blocks (r, z, n) of a GRU's rows
+            return torch.cat([torch.arange(g * new_h, g * new_h + old_h) for g in range(3)])
+        return slice(0, old_h)
+
+    wide = {}
+    for name, own in model.state_dict().items():
+        old = state[name]
+        if old.shape == own.shape:
+            wide[name] = old
+            continue
+        out = own.clone()
+        if out.dim() == 2:
+            if old.shape[1] != out.shape[1]:
+                out[:, old_h:] = 0.0  # nothing reads a new unit yet
+            out[old_positions(old.shape[0], out.shape[0]), :old.shape[1]] = old
+        else:
+            out[old_positions(old.shape[0], out.shape[0])] = old
+        wide[name] = out
+    return wide
+
+
 def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
     """KL(N(mu_q, var_q) || N(mu_p, var_p)) per element."""
     return 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p).pow(2)) / logvar_p.exp() - 1.0)

@@ -26,7 +26,7 @@ from posegen_core.geometry.skeleton import JOINT_NAMES
 
 from . import data as data_mod
 from . import metrics, monitor
-from .model import ModelConfig, MotionVAE, features_to_joints, fit_take_prior, flushing_denormals, make_condition, widen_state
+from .model import ModelConfig, MotionVAE, features_to_joints, fit_take_prior, flushing_denormals, make_condition, widen_hidden, widen_state
 
 # Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
 KILL_AFTER_CHECKPOINT = "POSEGEN_KILL_AFTER_CHECKPOINT"
@@ -42,6 +42,7 @@ class TrainConfig:
     variant: str = "full"
     gcn_global: bool = False       # gcn/full: the decoder head's global path to the root and the chains' first
                                    # bones (the body's heading; ModelConfig.gcn_global)
+    hidden: int = 128              # the GRUs' units (ModelConfig.hidden); more than --init-from's widens it (widen_hidden)
     take_latent: int = 0           # > 0: the decoder also reads a take latent of this size (ModelConfig.dim_take)
     pose_skip: bool = False        # the decoder's output moves a learnt share of the way to the previous frame (ModelConfig.pose_skip)
     pose_skip_lr_scale: float = 100.0  # the skip share's learning rate as a multiple of the rest's (parameter_groups);
@@ -533,7 +534,7 @@ def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, 
 def build_model(windows: data_mod.WindowSet, cfg: TrainConfig) -> tuple[MotionVAE, ModelConfig]:
     mcfg = ModelConfig(variant=cfg.variant, num_actions=len(windows.actions),
                        num_styles=len(windows.styles) if cfg.use_styles else 0, gcn_global=cfg.gcn_global,
-                       dim_take=cfg.take_latent, pose_skip=cfg.pose_skip)
+                       hidden=cfg.hidden, dim_take=cfg.take_latent, pose_skip=cfg.pose_skip)
     torch.manual_seed(cfg.seed)
     active = data_mod.active_features(windows.features[windows.subset("train")])
     return MotionVAE(mcfg, windows.feature_mean, windows.feature_std, active), mcfg
@@ -593,7 +594,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         if rank == 0:
             log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
     if state is not None:
-        model.load_state_dict(widen_state(state["model"], model) if state.get("widen") else state["model"])
+        weights = widen_state(state["model"], model) if state.get("widen") else state["model"]
+        model.load_state_dict(widen_hidden(weights, model) if state.get("widen_hidden") else weights)
         if "optimizer" in state:
             optimizer.load_state_dict(state["optimizer"])
             for group, ours in zip(optimizer.param_groups, parameter_groups(model, cfg)):
@@ -750,14 +752,16 @@ def _load_init(path: str, mcfg: ModelConfig) -> dict:
         state = {**{k: run[k] for k in ("model_config", "train_config", "lineage") if k in run},
                  "model": state["model"], "iteration": state["iteration"]}
     saved = {**dataclasses.asdict(ModelConfig()), **state["model_config"]}  # fields added since: defaults
-    if saved["dim_take"] == 0 and mcfg.dim_take > 0:
-        # A take latent added to a model without one (widen_state): new weights, so fresh Adam moments.
-        saved["dim_take"] = mcfg.dim_take
-        state = {k: v for k, v in state.items() if k != "optimizer"} | {"widen": True}
-    if not saved["pose_skip"] and mcfg.pose_skip:
-        # The skip added at zero (MotionVAE._load_from_state_dict): a new parameter, so fresh Adam moments.
-        saved["pose_skip"] = True
-        state = {k: v for k, v in state.items() if k != "optimizer"}
+    # What a run may add to the model it starts from, and the flag train() widens its weights by:
+    # a take latent (widen_state), more hidden units (widen_hidden), the pose skip (added at zero by
+    # MotionVAE._load_from_state_dict). Each brings new weights, so Adam's moments start fresh.
+    additions = (("dim_take", saved["dim_take"] == 0 and mcfg.dim_take > 0, "widen"),
+                 ("hidden", saved["hidden"] < mcfg.hidden, "widen_hidden"),
+                 ("pose_skip", not saved["pose_skip"] and mcfg.pose_skip, None))
+    for field, added, flag in additions:
+        if added:
+            saved[field] = getattr(mcfg, field)
+            state = {k: v for k, v in state.items() if k != "optimizer"} | ({flag: True} if flag else {})
     if saved != dataclasses.asdict(mcfg):
         raise TrainingError(f"--init-from {path} holds another model: {state['model_config']}, this run needs {dataclasses.asdict(mcfg)}")
     return state
