@@ -131,6 +131,11 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     measured = [a for a in truth if "nearest_real_m" in truth[a]]
     assert measured and all(generated[a]["nearest_real_matched_m"] > 0 for a in measured)
     assert "Nearest training window, generated over held-out (per action): any style: median" in table
+    # The per-action goal, against the training windows: every action checked, the line in the table.
+    checks = report["rows"]["bundled"]["per_action"]["goal_checks"]
+    assert set(checks) == set(generated) == set(report["training_windows_per_action"])
+    assert all("diversity" in mine for mine in checks.values())
+    assert "Per-action goal against the training windows" in table and f"of {len(checks)} actions meet every check" in table
     # --update-cards: the row is in the model's card, which still loads (weights untouched).
     from posegen_core import Generator
 
@@ -148,6 +153,29 @@ def test_eval_writes_a_table_for_every_model(dataset2_sample_dir, tmp_path, caps
     assert card["metrics"]["table1_data_labels"]["summary"] == mixed["rows"]["bundled"]["summary"]
     assert card["metrics"]["table1"]["summary"] == report["rows"]["bundled"]["summary"]  # the uniform row stays
     assert "labels in the training data's proportions, 100 samples x 2" in open(models / "bundled" / "MODEL_CARD.md").read()
+
+
+def test_goal_checks_pick_the_measures_that_apply_and_say_what_is_missed():
+    from posegen.train.evaluate import goal_checks, goal_summary
+
+    base = dict(pose_diversity=0.1, steps=0.0, leg_swing=0.001, speed=0.01, travel_deg=0.0, foot_skating=0.002,
+                turn_deg=0.0, lean_deg=5.0, hand_height=-0.2, right_wrist_speed=0.1, right_wrist_waves=0.5,
+                left_wrist_speed=0.1, left_wrist_waves=0.5)
+    walk = base | dict(steps=5.0, leg_swing=0.15, speed=1.0, travel_deg=-177.0)
+    # Locomotion: legs, steps, speed and travel (which wraps round: 178 against -177 is 5 degrees off).
+    checks = goal_checks(walk | dict(speed=0.6, travel_deg=178.0), walk)
+    assert set(checks) == {"diversity", "leg swing", "steps", "speed", "travel"}
+    assert checks["travel"]["value"] == pytest.approx(-5.0) and checks["travel"]["ok"]
+    assert checks["speed"]["value"] == pytest.approx(0.6) and not checks["speed"]["ok"] and checks["steps"]["ok"]
+    # An arm action: still legs (at most 2x), planted feet, the wrist that moves in the data; a turn, a
+    # lean and a raised hand where the data has them.
+    wave = base | dict(left_wrist_speed=0.8, left_wrist_waves=3.0, lean_deg=25.0, hand_height=0.3, turn_deg=-40.0)
+    checks = goal_checks(wave | dict(leg_swing=0.0025, foot_skating=0.04, left_wrist_speed=0.9), wave)
+    assert set(checks) == {"diversity", "still legs", "planted feet", "left wrist speed", "left wrist waves", "turn", "lean",
+                           "hand height"}
+    assert not checks["still legs"]["ok"] and not checks["planted feet"]["ok"] and checks["left wrist speed"]["ok"]
+    line = goal_summary({"walk": goal_checks(walk, walk), "wave": checks})
+    assert "1 of 2 actions meet every check" in line and "wave still legs 2.5x" in line and "wave planted feet 0.04 m/s" in line
 
 
 def test_realism_in_the_held_out_takes_styles():

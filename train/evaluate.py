@@ -260,6 +260,63 @@ def _in_styles(gen: Generator, action: str, styles: list[str | None], samples: i
     return np.stack(joints)
 
 
+# The per-action goal: every measure that applies within GOAL_RATIO of the training windows' (all
+# the action's takes and styles, as "any style" draws them); the direction of travel within
+# GOAL_TRAVEL_DEG; an arm action's (fewer than a step per window in the data) legs at most
+# GOAL_ARM_LEGS times the data's and its feet sliding under GOAL_ARM_FEET_M_S.
+GOAL_RATIO = (0.7, 1.3)
+GOAL_TRAVEL_DEG = 30.0
+GOAL_ARM_LEGS, GOAL_ARM_FEET_M_S = 2.0, 0.03
+
+
+def goal_checks(generated: dict, data: dict) -> dict[str, dict]:
+    """{check: {"value", "unit", "ok"}} for one action's measures (metrics.action_measures')
+    against the data's. What applies: variety always; for locomotion (a step or more per window)
+    leg swing, steps, speed and the direction of travel; for an arm action the legs' stillness,
+    the feet's sliding and the speed and waves of the wrist that moves more in the data (where it
+    moves: 0.2 m/s, 1.5 swings); a turn of 30 degrees or more, a lean of 20 or more, a hand 10 cm
+    or more above its shoulder."""
+    checks: dict[str, dict] = {}
+
+    def ratio(check: str, measure: str, low: float = GOAL_RATIO[0], high: float = GOAL_RATIO[1]) -> None:
+        value = generated[measure] / data[measure] if data[measure] else float("inf")
+        checks[check] = {"value": float(value), "unit": "x", "ok": bool(low <= value <= high)}
+
+    ratio("diversity", "pose_diversity")
+    if data["steps"] >= 1.0:
+        for measure in ("leg_swing", "steps", "speed"):
+            ratio(measure.replace("_", " "), measure)
+        off = (generated["travel_deg"] - data["travel_deg"] + 180.0) % 360.0 - 180.0
+        checks["travel"] = {"value": float(off), "unit": "deg", "ok": bool(abs(off) <= GOAL_TRAVEL_DEG)}
+    else:
+        ratio("still legs", "leg_swing", 0.0, GOAL_ARM_LEGS)
+        checks["planted feet"] = {"value": float(generated["foot_skating"]), "unit": "m/s",
+                                  "ok": bool(generated["foot_skating"] < GOAL_ARM_FEET_M_S)}
+        side = "left" if data["left_wrist_speed"] > data["right_wrist_speed"] else "right"
+        if data[f"{side}_wrist_speed"] >= 0.2:
+            ratio(f"{side} wrist speed", f"{side}_wrist_speed")
+        if data[f"{side}_wrist_waves"] >= 1.5:
+            ratio(f"{side} wrist waves", f"{side}_wrist_waves")
+    if abs(data["turn_deg"]) >= 30.0:
+        ratio("turn", "turn_deg")
+    if data["lean_deg"] >= 20.0:
+        ratio("lean", "lean_deg")
+    if data["hand_height"] >= 0.1:
+        ratio("hand height", "hand_height")
+    return checks
+
+
+def goal_summary(checks: dict[str, dict[str, dict]]) -> str:
+    """A line: how many actions meet every check that applies, and the checks missed."""
+    missed = [f"{action} {name} {c['value']:.3g}{'x' if c['unit'] == 'x' else ' ' + c['unit']}"
+              for action, mine in checks.items() for name, c in mine.items() if not c["ok"]]
+    met = sum(all(c["ok"] for c in mine.values()) for mine in checks.values())
+    return (f"Per-action goal against the training windows (each measure that applies within {GOAL_RATIO[0]}-{GOAL_RATIO[1]}x, "
+            f"travel within {GOAL_TRAVEL_DEG:.0f} degrees, arm actions' legs at most {GOAL_ARM_LEGS:.0f}x and feet under "
+            f"{GOAL_ARM_FEET_M_S} m/s; train.evaluate.goal_checks): {met} of {len(checks)} actions meet every check"
+            + (f"; missed: {', '.join(missed)}." if missed else "."))
+
+
 def realism_summary(per_action: dict, data: dict) -> str:
     """A line: each action's nearest-training-window distance over a held-out take's, median and
     range over actions, any-style and (where measured) in the held-out takes' styles."""
@@ -340,11 +397,14 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
         # the held-out takes are in their own styles: one distance for both realism columns
         truth[action]["nearest_real_m"] = truth[action]["nearest_real_matched_m"] = distance
     one_takes = one_take_styles(windows, train_idx, seed)
+    training_windows = window_measures(windows, train_idx, windows.actions, seed=seed)
     rows["ground truth (test clips)"] = {"summary": _summarise(runs), "folder": None, "per_action": {"actions": truth}}
     for name, folder in folders.items():
         rows[name] = model_row(folder, windows.actions, data, classifier, reference, model_labels,
                                windows.joints.shape[1], repetitions, seed, banks=banks, held_out_styles=held_out_styles,
                                one_takes=one_takes)
+        generated = rows[name]["per_action"]["actions"]
+        rows[name]["per_action"]["goal_checks"] = {a: goal_checks(generated[a], training_windows[a]) for a in generated}
         if log:
             log(f"{name}: FID {rows[name]['summary']['fid']['mean']:.3f}, accuracy {rows[name]['summary']['accuracy']['mean']:.3f} "
                 f"({time.time() - started:.0f} s)")
@@ -359,7 +419,7 @@ def evaluate_bandai(models_dir: str, classifier_dir: str, data: str = "bandai2",
             "clips": int(len(np.unique(windows.clip[train_idx]))), "test_clips": int(len(np.unique(windows.clip[test_idx]))),
             "fewest_test_clips": int(min(test_takes.values())),
             "as_few_takes_as_test": dict(zip(("mean", "interval"), metrics.mean_interval(matched_mm)))},
-        "rows": rows, "seconds": time.time() - started,
+        "training_windows_per_action": training_windows, "rows": rows, "seconds": time.time() - started,
     }
 
 
@@ -451,7 +511,8 @@ def action_table_markdown(generated: dict, data: dict) -> list[str]:
         cells = [f"{data[action].get(m, nan):.3g} / {measures.get(m, nan):.3g}" if action in data
                  else f"{measures.get(m, nan):.3g}" for m in ACTION_MEASURES]
         lines.append(f"| {action} | " + " | ".join(cells) + " |")
-    for line in (realism_summary(generated["actions"], data), replay_summary(generated["actions"])):
+    goals = goal_summary(generated["goal_checks"]) if "goal_checks" in generated else ""
+    for line in (realism_summary(generated["actions"], data), replay_summary(generated["actions"]), goals):
         if line:
             lines.append(f"\n{line}")
     if "noise_effect_m" in generated:

@@ -273,6 +273,8 @@ def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
         "turn_deg": heading_change_deg(joints),
         "right_wrist_waves": waves_per_window(joints, "right"),
         "right_wrist_speed": relative_speed(joints, "right_wrist", fps),
+        "left_wrist_waves": waves_per_window(joints, "left"),
+        "left_wrist_speed": relative_speed(joints, "left_wrist", fps),
         "pose_diversity": pose_diversity(joints),
         "jitter": jitter(joints, fps),
         "foot_skating": foot_skating(joints, fps),
