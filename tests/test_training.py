@@ -614,7 +614,7 @@ def test_a_pose_skip_added_to_a_model_keeps_its_motions_and_adds_the_previous_fr
 def test_a_model_widened_to_more_hidden_units_keeps_its_motions_and_its_new_units_learn(variant):
     import dataclasses
 
-    from posegen.train.model import ModelConfig, MotionVAE, make_condition, widen_hidden
+    from posegen.train.model import ModelConfig, MotionVAE, make_condition, widen_hidden, widen_state
 
     from posegen_core.errors import PoseGenError
 
@@ -646,6 +646,12 @@ def test_a_model_widened_to_more_hidden_units_keeps_its_motions_and_its_new_unit
     # A narrower model is refused by name.
     with pytest.raises(PoseGenError, match="cannot narrow a model of 20 hidden units to 16"):
         widen_hidden(wide.state_dict(), narrow)
+    # A take latent and more units added at once (as train() applies them: the take first).
+    plain = MotionVAE(dataclasses.replace(cfg, dim_take=0), mean, std).eval()
+    both = MotionVAE(dataclasses.replace(cfg, hidden=20), mean, std).eval()
+    both.load_state_dict(widen_hidden(widen_state(plain.state_dict(), both), both))
+    at_mean = torch.cat([eps_init[:, :cfg.dim_z], torch.zeros(2, 4)], 1)
+    torch.testing.assert_close(both.sample(cond, eps, at_mean), plain.sample(cond, eps, eps_init[:, :cfg.dim_z]))
 
 
 def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_the_whole_window():

@@ -511,7 +511,8 @@ def widen_state(state: dict, model: MotionVAE) -> dict:
     weight = state["dec_embed.weight"]
     if weight.shape[1] + dim_take != own["dec_embed.weight"].shape[1]:
         raise PoseGenError(f"cannot widen a decoder input of {weight.shape[1]} for a take latent of {dim_take}")
-    wide["dec_embed.weight"] = torch.cat([weight, own["dec_embed.weight"][:, -dim_take:]], dim=1)
+    # (its rows those of the state: a run that also adds hidden units widens them next, widen_hidden)
+    wide["dec_embed.weight"] = torch.cat([weight, own["dec_embed.weight"][:len(weight), -dim_take:]], dim=1)
     wide.update({k: v for k, v in own.items() if k.startswith(("take_head.", "take_mean", "take_std", "style_share"))})
     return wide
 
