@@ -146,7 +146,7 @@ def train_config(args):
                       lambda_take=args.lambda_take, iterations=args.iterations,
                       batch_size=args.batch_size,
                       lr=args.lr, seed=args.seed, threads=args.threads, use_styles=not args.no_styles,
-                      checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, fresh_ipg=args.fresh_ipg, lr_final=args.lr_final,
+                      checkpoint_every=args.checkpoint_every, lambda_f=args.lambda_f, lr_final=args.lr_final,
                       init_from=args.init_from, lambda_kld=args.lambda_kld, lambda_vel=args.lambda_vel,
                       lambda_contact=args.lambda_contact, lambda_free=args.lambda_free,
                       lambda_heading=args.lambda_heading, lambda_rollout=args.lambda_rollout, free_split=args.free_split,
@@ -421,9 +421,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start from an earlier run's checkpoint.pt (weights and Adam state; same model settings), "
                         "or from its best.pt (the weights its monitor chose; fresh Adam state)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--fresh-ipg", action="store_true",
-                   help="with --init-from: start the initial pose generator afresh (its encoder and decoder as a new model "
-                        "has them), e.g. to train it at another --lambda-f: one whose latent has gone unused stays so")
     t.add_argument("--lambda-f", type=float, default=1.0,
                    help="weight of the initial pose generator's KL L_f (the paper gives none; 1e-3 lets the first poses drift)")
     t.add_argument("--lambda-kld", type=float, default=1e-3, help="weight of the prior KL (Action2Motion: 1e-3)")

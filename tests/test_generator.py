@@ -36,9 +36,6 @@ def random_model(variant: str, seed: int = 0, dim_take: int = 0, pose_skip: bool
             model.dec_embed.weight[:, -dim_take:].normal_(0.0, 0.3)  # and a fitted take distribution
             model.take_mean.normal_(0.0, 0.5)  # one row per action and style
             model.take_std.uniform_(0.2, 0.8)
-        if model.cfg.uses_ipg:  # fitted first-pose latents, one Gaussian per action and style
-            model.ipg_mean.normal_(0.0, 0.5)
-            model.ipg_std.uniform_(0.2, 0.8)
         if pose_skip:  # a trained skip is near one
             model.pose_skip.uniform_(0.5, 1.0)
     return model.eval()

@@ -657,7 +657,7 @@ def test_a_model_widened_to_more_hidden_units_keeps_its_motions_and_its_new_unit
 def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_the_whole_window():
     import dataclasses
 
-    from posegen.train.model import ModelConfig, MotionVAE, fit_latent_priors, make_condition, widen_state
+    from posegen.train.model import ModelConfig, MotionVAE, fit_take_prior, make_condition, widen_state
 
     torch.manual_seed(0)
     cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
@@ -674,7 +674,7 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     pred, kl, kl_f, kl_take, take, _ = wide(feats, cond, eps, own, eps_take=torch.randn(2, 4))
     assert take.shape == (2, 4) and kl_take > 0
     # Generation draws a take from the Gaussian of the posterior takes of the windows of its
-    # action and style (fit_latent_priors): its mean is that of their means, its spread that of
+    # action and style (fit_take_prior): its mean is that of their means, its spread that of
     # their means and their own variances. The last column (any style) pools the action's
     # styles, and so does a style the action has no windows of; an action without windows keeps
     # the KL's prior. style_share holds each action's windows' share of each style.
@@ -682,7 +682,7 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
     actions = torch.arange(40) % 2
     styles = torch.where(actions == 0, torch.arange(40) % 3 - 1, 1)  # action 0: styles -1, 0, 1; action 1: style 1
     window_cond = make_condition(actions, styles, 8, cfg)
-    fit_latent_priors(wide, windows, window_cond, batch=16)
+    fit_take_prior(wide, windows, window_cond, batch=16)
     with torch.no_grad():
         mu, logvar = wide.take_head(wide.post_gru(wide.post_embed(torch.cat([wide.normalize(windows), window_cond], 2)))[0][:, -1])
 
@@ -696,23 +696,6 @@ def test_a_take_latent_widened_into_a_model_keeps_its_motions_and_is_read_from_t
         torch.testing.assert_close(wide.take_std[a, s], std)
     torch.testing.assert_close(wide.take_mean[2], torch.zeros(3, 4))
     torch.testing.assert_close(wide.take_std[2], torch.ones(3, 4))
-    # The IPG's latent alike, from the posterior of each window's first frame.
-    with torch.no_grad():
-        mu, logvar = wide.init_encoder(torch.cat([wide.normalize(windows)[:, 0], window_cond[:, 0]], 1))
-    for a, s, rows in ((0, 0, (actions == 0) & (styles == 0)), (0, 2, actions == 0), (1, 0, actions == 1)):
-        mean, std = gaussian(rows)
-        torch.testing.assert_close(wide.ipg_mean[a, s], mean)
-        torch.testing.assert_close(wide.ipg_std[a, s], std)
-    torch.testing.assert_close(wide.ipg_std[2], torch.ones(3, cfg.dim_z))
-    # Generation's first pose comes from the action's and style's Gaussian (here: action 0, style 0).
-    first = make_condition(torch.tensor([0]), torch.tensor([0]), 8, cfg)
-    noise, draw = torch.randn(1, 8, cfg.dim_z), torch.randn(1, cfg.dim_z + 4)
-    with torch.no_grad():
-        torch.testing.assert_close(wide.initial_latent(first[:, 0], draw[:, :cfg.dim_z])[0],
-                                   wide.ipg_mean[0, 0] + wide.ipg_std[0, 0] * draw[0, :cfg.dim_z])
-        fitted = wide.sample(first, noise, draw)
-        wide.ipg_mean.zero_()
-        assert not torch.allclose(wide.sample(first, noise, draw)[:, 0], fitted[:, 0])
     torch.testing.assert_close(wide.style_share, torch.tensor([[6 / 20, 7 / 20], [0.0, 1.0], [0.0, 0.0]]))
     # "Any style" draws each sample's style in its action's shares, and no style (-1) in the
     # share of its windows without one (all of it where none are fitted).

@@ -17,11 +17,10 @@ from posegen_core.sampler.nn import flush_tiny
 
 from . import data as data_mod
 from .model import ModelConfig, MotionVAE
-from .trainer import BEST_NAME, TrainConfig, TrainingError, fit_latent_priors_to_windows, load_checkpoint
+from .trainer import BEST_NAME, TrainConfig, TrainingError, fit_take_prior_to_windows, load_checkpoint
 
 # Sampling needs the prior, the decoder and the initial pose generator, not the posterior.
-_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std", "style_share", "pose_skip",
-                      "ipg_mean", "ipg_std")
+_SAMPLING_PREFIXES = ("prior_", "dec_", "pose_head.", "init_decoder.", "feature_", "take_mean", "take_std", "style_share", "pose_skip")
 
 DATA_CARDS = {
     "bandai": {
@@ -128,7 +127,7 @@ def export_run(run_dir: str, out_dir: str | None = None, command: str | None = N
     model, state, row = load_run(run_dir, last)
     tcfg, mcfg = state["train_config"], state["model_config"]
     windows = data_mod.load_or_build(tcfg["data"], log=None, min_clips=tcfg.get("min_clips", 1))
-    fit_latent_priors_to_windows(model, windows, windows.subset("train"))  # the same fit as the monitor's
+    fit_take_prior_to_windows(model, windows, windows.subset("train"))  # the same fit as the monitor's
     history = np.asarray([r[:5] for r in state["history"]])  # rows grew a column per loss term added
     tail = history[-100:] if len(history) else np.zeros((1, 5))
     card = {

@@ -195,7 +195,7 @@ class MotionVAE(nn.Module):
     samples' variety by a quarter to a third but not the bow's depth (docs/EXPERIMENTS.md). A
     model widened from one without the latent (widen_state) makes the same motions at the
     latent's mean (zero). Generation draws takes from the Gaussian fitted to the training windows'
-    posterior takes of the action and style asked for (take_mean, take_std; fit_latent_priors), and
+    posterior takes of the action and style asked for (take_mean, take_std; fit_take_prior), and
     "any style" draws one of the action's styles first (style_share, any_styles): the take carries
     the style too, and from the action's one distribution an active wave moved its wrist 1.3 m/s
     where the active windows move it 2.3 (from theirs 2.4)."""
@@ -221,7 +221,7 @@ class MotionVAE(nn.Module):
         self.dec_embed = nn.Linear(p + c + z + cfg.dim_take, h)
         if cfg.dim_take:
             self.take_head = GaussianHead(h, cfg.dim_take)
-            # What generation draws the take from (fit_latent_priors): per action and style (the last
+            # What generation draws the take from (fit_take_prior): per action and style (the last
             # column: any style) a Gaussian fitted to its training windows' posterior takes; the
             # KL's prior N(0, I) until it is fitted. style_share: each action's windows' share of
             # each style, from which "any style" draws one (all 0: it keeps the any-style column).
@@ -235,10 +235,6 @@ class MotionVAE(nn.Module):
         if cfg.uses_ipg:
             self.init_encoder = nn.Sequential(nn.Linear(p + c, h), nn.ReLU(), GaussianHead(h, z))
             self.init_decoder = nn.Sequential(nn.Linear(z, h), nn.ReLU(), nn.Linear(h, p))
-            # What generation draws the IPG's latent from (fit_latent_priors): per action and style the
-            # Gaussian of the training windows' posterior first-pose latents; the KL's prior until fitted.
-            self.register_buffer("ipg_mean", torch.zeros(cfg.num_actions, cfg.num_styles + 1, z))
-            self.register_buffer("ipg_std", torch.ones(cfg.num_actions, cfg.num_styles + 1, z))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # Take models trained before the take distributions were fitted start from the KL's
@@ -251,10 +247,6 @@ class MotionVAE(nn.Module):
                 if value.dim() == 2:
                     state_dict[prefix + name] = value[:, None, :].expand(-1, columns, -1).clone()
             state_dict.setdefault(prefix + "style_share", torch.zeros(self.cfg.num_actions, self.cfg.num_styles))
-        if self.cfg.uses_ipg:  # weights from before the IPG's fitted distributions: the KL's prior
-            labels = (self.cfg.num_actions, self.cfg.num_styles + 1, self.cfg.dim_z)
-            state_dict.setdefault(prefix + "ipg_mean", torch.zeros(labels))
-            state_dict.setdefault(prefix + "ipg_std", torch.ones(labels))
         if self.cfg.pose_skip:  # weights of a model without the skip start without it
             state_dict.setdefault(prefix + "pose_skip", torch.zeros(FEATURE_DIM))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
@@ -370,9 +362,8 @@ class MotionVAE(nn.Module):
         if self.cfg.uses_ipg:
             mu_f, logvar_f, z_f, prev_mine = self.initial_pose(xn[:, 0], cond[:, 0], eps[:, 0])
             kl_f = (-0.5 * (1 + logvar_f - mu_f.pow(2) - logvar_f.exp())).sum() / bsz
-            first_z = self.initial_latent(cond[:n, 0], rollout_noise[:, 0]) if n else None
-            prev = both(prev_mine, self.init_decoder(first_z) if n else None)
-            rows = torch.cat([prev, both(cond[:, 0], cond[:n, 0]), both(z_f, first_z),
+            prev = both(prev_mine, self.init_decoder(rollout_noise[:, 0]) if n else None)
+            rows = torch.cat([prev, both(cond[:, 0], cond[:n, 0]), both(z_f, rollout_noise[:, 0] if n else None),
                               both(z[:, 0, dim_z:], z[:n, 0, dim_z:])], 1)
             out, states = self.decoder_step(torch.addmm(bd, rows, self.dec_embed.weight.t()), states, prev)
             prev = step_outputs(out, 0)
@@ -410,21 +401,13 @@ class MotionVAE(nn.Module):
         standard normal (None: the mean) -> (B, K) take_mean + take_std * draw of its action and
         style (the any-style column where the style vector is zero; a mix of actions or styles
         mixes their distributions)."""
-        return self._labelled_gaussian(cond0, self.take_mean, self.take_std, draw)
-
-    def initial_latent(self, cond0, draw=None):
-        """The IPG's latent of each sequence: cond0 (B, C), draw (B, Z) standard normal (None:
-        the mean) -> (B, Z) ipg_mean + ipg_std * draw of its action and style, as take_for."""
-        return self._labelled_gaussian(cond0, self.ipg_mean, self.ipg_std, draw)
-
-    def _labelled_gaussian(self, cond0, mean, std, draw):
         actions, styles = self.cfg.num_actions, self.cfg.num_styles
         action, style = cond0[:, :actions], cond0[:, actions:actions + styles]
         weight = action[:, :, None] * torch.cat([style, 1.0 - style.sum(1, keepdim=True)], 1)[:, None, :]  # (B, A, S+1)
-        value = torch.einsum("bas,ask->bk", weight, mean)
+        take = torch.einsum("bas,ask->bk", weight, self.take_mean)
         if draw is not None:
-            value = value + torch.einsum("bas,ask->bk", weight, std) * draw
-        return value
+            take = take + torch.einsum("bas,ask->bk", weight, self.take_std) * draw
+        return take
 
     def any_styles(self, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """(N,) action indices -> (N,) style indices for samples of any style: for a take model,
@@ -462,7 +445,7 @@ class MotionVAE(nn.Module):
         outputs = []
         for t in range(frames):
             if t == 0 and self.cfg.uses_ipg:  # without eps_init the IPG's mean, as the numpy sampler
-                z = self.initial_latent(cond[:, 0], None if eps_init is None else eps_init[:, :dim_z])
+                z = cond.new_zeros(bsz, dim_z) if eps_init is None else eps_init[:, :dim_z]
                 prev = self.init_decoder(z)
             else:
                 with torch.no_grad():
@@ -478,50 +461,42 @@ class MotionVAE(nn.Module):
 
 
 @torch.no_grad()
-def fit_latent_priors(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor, batch: int = 512) -> None:
-    """Set the distributions generation draws the per-sequence latents from (the take's, take_mean
-    and take_std, and the IPG's, ipg_mean and ipg_std, as the model has them) to the Gaussians of
-    their posteriors on these windows, features (N, T, 72), cond (N, T, C): per action and style
-    ([a, s]) and per action over all its styles (the any-style column, [a, -1]); per dimension the
-    mean of their means, and the spread of their means and their own variances together. An
-    action's style without windows gets the action's any-style Gaussian, an action without windows
-    keeps its rows. style_share[a]: the action's windows' share of each style.
+def fit_take_prior(model: MotionVAE, features: torch.Tensor, cond: torch.Tensor, batch: int = 512) -> None:
+    """Set the distributions generation draws takes from to the Gaussians of the posterior takes
+    of these windows, features (N, T, 72), cond (N, T, C): per action and style (take_mean,
+    take_std[a, s]) and per action over all its styles (the any-style column, [a, -1]); per
+    dimension the mean of their means, and the spread of their means and their own variances
+    together. An action's style without windows gets the action's any-style Gaussian, an action
+    without windows keeps its rows. style_share[a]: the action's windows' share of each style.
     With the KL weighted at 1e-3 the posterior takes spread less than the KL's prior N(0, I), and
     they carry the action and the style too: from one Gaussian for all actions, a right turn
     trained from scratch turned -6 degrees in 3 s, from its own -71 (the data's -84); from one per
-    action, an active wave's wrist moved 1.3 m/s, from its style's 2.4 (the data's 2.3). The IPG's
-    decoder reads its latent alone, so without the fit a draw from N(0, I) starts any action from
-    any action's first pose."""
-    stats: dict[str, list] = {"take": [], "ipg": []}
+    action, an active wave's wrist moved 1.3 m/s, from its style's 2.4 (the data's 2.3)."""
+    means, variances = [], []
     for s in range(0, len(features), batch):
-        xn, post_h = model.encode(features[s:s + batch], cond[s:s + batch])
-        if model.cfg.dim_take:
-            stats["take"].append(model.take_head(post_h[:, -1]))
-        if model.cfg.uses_ipg:
-            stats["ipg"].append(model.init_encoder(torch.cat([xn[:, 0], cond[s:s + batch, 0]], dim=1)))
+        _, post_h = model.encode(features[s:s + batch], cond[s:s + batch])
+        mu, logvar = model.take_head(post_h[:, -1])
+        means.append(mu)
+        variances.append(logvar.exp())
+    mu, var = torch.cat(means), torch.cat(variances)
     actions, styles = model.cfg.num_actions, model.cfg.num_styles
     action = cond[:, 0, :actions].argmax(1)
     style_vector = cond[:, 0, actions:actions + styles]
     style = torch.where(style_vector.sum(1) > 0, style_vector.argmax(1), -1) if styles else torch.full_like(action, -1)
-    for name, parts in stats.items():
-        if not parts:
-            continue
-        mu, var = torch.cat([m for m, _ in parts]), torch.cat([lv for _, lv in parts]).exp()
-        mean, std = model.get_buffer(f"{name}_mean"), model.get_buffer(f"{name}_std")
-        for a in action.unique().tolist():
-            mine = action == a
-            for rows, column in [(mine, slice(None))] + [(mine & (style == k), k) for k in style[mine].unique().tolist() if k >= 0]:
-                # the action's rows first fill every column: the any-style one and the styles without windows
-                mean[a, column] = mu[rows].mean(0)
-                std[a, column] = (var[rows].mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
-    if model.cfg.dim_take:
-        share = model.get_buffer("style_share")
-        for a in action.unique().tolist():
-            mine = action == a
-            share[a] = 0.0
-            for k in style[mine].unique().tolist():
-                if k >= 0:
-                    share[a, k] = (mine & (style == k)).sum() / mine.sum()
+    take_mean, take_std, share = (model.get_buffer(n) for n in ("take_mean", "take_std", "style_share"))
+
+    def gaussian(rows):
+        return mu[rows].mean(0), (var[rows].mean(0) + mu[rows].var(0, unbiased=False)).sqrt()
+
+    for a in action.unique().tolist():
+        mine = action == a
+        take_mean[a], take_std[a] = gaussian(mine)  # every column, the any-style one and the styles without windows
+        share[a] = 0.0
+        for s in style[mine].unique().tolist():
+            if s >= 0:
+                rows = mine & (style == s)
+                take_mean[a, s], take_std[a, s] = gaussian(rows)
+                share[a, s] = rows.sum() / mine.sum()
 
 
 def widen_state(state: dict, model: MotionVAE) -> dict:

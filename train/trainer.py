@@ -26,16 +26,7 @@ from posegen_core.geometry.skeleton import JOINT_NAMES
 
 from . import data as data_mod
 from . import metrics, monitor
-from .model import (
-    ModelConfig,
-    MotionVAE,
-    features_to_joints,
-    fit_latent_priors,
-    flushing_denormals,
-    make_condition,
-    widen_hidden,
-    widen_state,
-)
+from .model import ModelConfig, MotionVAE, features_to_joints, fit_take_prior, flushing_denormals, make_condition, widen_hidden, widen_state
 
 # Set to an iteration, the trainer SIGKILLs itself right after that checkpoint (tests of resume).
 KILL_AFTER_CHECKPOINT = "POSEGEN_KILL_AFTER_CHECKPOINT"
@@ -91,7 +82,6 @@ class TrainConfig:
     lambda_stance: float = 0.0     # weight of the rollouts' ankles' spread against the data's (stance_gap:
                                    # legs that drift apart and together where the data's stand)
     lambda_kld: float = 1e-3
-    fresh_ipg: bool = False        # with init_from: the IPG (encoder, decoder, fitted Gaussians) as a new model has it
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
     use_styles: bool = True
@@ -579,10 +569,6 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     train_idx = windows.subset("train")
     model, mcfg = build_model(windows, cfg)
     optimizer = torch.optim.Adam(parameter_groups(model, cfg), lr=cfg.lr, betas=(0.9, 0.999))
-    if cfg.fresh_ipg and not (cfg.init_from and mcfg.uses_ipg):
-        raise TrainingError(f"--fresh-ipg starts the initial pose generator of the --init-from model afresh: it needs "
-                            f"--init-from and the ipg or full variant (got {cfg.variant!r}"
-                            + (")" if cfg.init_from else ", no --init-from)"))
     ckpt_path = os.path.join(out_dir, "checkpoint.pt")
     history: list[list[float]] = []
     lineage: list[dict] = []
@@ -604,11 +590,6 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
             log(f"resuming {out_dir} at iteration {start}")
     elif cfg.init_from:
         state = _load_init(cfg.init_from, mcfg)
-        if cfg.fresh_ipg:
-            # The IPG as this new model has it: a collapsed posterior does not reopen (with its
-            # latent unread the decoder's gradient on it averages to zero); fresh Adam moments too.
-            fresh = {k: v for k, v in model.state_dict().items() if k.startswith(("init_encoder.", "init_decoder.", "ipg_"))}
-            state = {k: v for k, v in state.items() if k != "optimizer"} | {"model": {**state["model"], **fresh}}
         lineage = state.get("lineage", []) + [{"train_config": state["train_config"], "iterations": state["iteration"]}]
         if rank == 0:
             log(f"starting from the weights of {cfg.init_from} (iteration {state['iteration']})")
@@ -696,9 +677,9 @@ def _table1_probe(cfg: TrainConfig, windows: data_mod.WindowSet, train_idx: np.n
 TAKE_FIT_WINDOWS = 512
 
 
-def fit_latent_priors_to_windows(model: MotionVAE, windows: data_mod.WindowSet, train_idx: np.ndarray) -> None:
-    """fit_latent_priors on a fixed draw of training windows (nothing for a model without a take or IPG)."""
-    if not (model.cfg.dim_take or model.cfg.uses_ipg):
+def fit_take_prior_to_windows(model: MotionVAE, windows: data_mod.WindowSet, train_idx: np.ndarray) -> None:
+    """fit_take_prior on a fixed draw of training windows (nothing for a model without a take)."""
+    if not model.cfg.dim_take:
         return
     rng = np.random.default_rng(0)
     idx = np.sort(np.concatenate([rng.choice(rows, size=min(TAKE_FIT_WINDOWS, len(rows)), replace=False)
@@ -708,7 +689,7 @@ def fit_latent_priors_to_windows(model: MotionVAE, windows: data_mod.WindowSet, 
     cond = make_condition(torch.from_numpy(windows.action[idx]), style, feats.shape[1], model.cfg)
     was_training = model.training
     model.eval()
-    fit_latent_priors(model, feats, cond)
+    fit_take_prior(model, feats, cond)
     model.train(was_training)
 
 
@@ -716,7 +697,7 @@ def _monitor_step(model: MotionVAE, windows: data_mod.WindowSet, reference: dict
                   out_dir: str, cfg: TrainConfig, log, probe: monitor.Table1Probe | None = None) -> None:
     """Run the free-running monitor on `model` (the weights that would be exported), log and plot
     it, and keep the weights of the best score so far in best.pt (what `posegen export` exports)."""
-    fit_latent_priors_to_windows(model, windows, windows.subset("train"))
+    fit_take_prior_to_windows(model, windows, windows.subset("train"))
     row = monitor.measure(model, windows.actions, windows.rest_offsets, windows.fps, windows.features.shape[1],
                           seed=cfg.seed, table1=probe)
     row["iteration"] = iteration

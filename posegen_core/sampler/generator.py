@@ -124,8 +124,6 @@ class Generator:
         # The decoder's output moves pose_skip (72,) of the way to the previous frame
         # (train.model.MotionVAE.decoder_step); models exported before 2026-12-24 have none.
         self.pose_skip: bool = bool(cfg.get("pose_skip", False))
-        # The IPG's latent drawn from Gaussians fitted per action and style (train.model.fit_latent_priors).
-        self.ipg_fitted: bool = "ipg_mean" in weights
         self.actions: tuple[str, ...] = tuple(card["actions"])
         self.styles: tuple[str, ...] = tuple(card["styles"])
         self.fps: float = float(card["fps"])
@@ -217,9 +215,6 @@ class Generator:
                 **linear("prior_head.logvar", h, z), **linear("dec_embed", p + c + z + self.dim_take, h)}
         if self.pose_skip:
             want["pose_skip"] = (p,)
-        if self.ipg_fitted:
-            firsts = (len(self.actions), len(self.styles) + 1, z)
-            want.update({"ipg_mean": firsts, "ipg_std": firsts})
         if self.dim_take:
             takes = (len(self.actions), len(self.styles) + 1, self.dim_take)  # per action and style, the last: any style
             want.update({"take_mean": takes, "take_std": takes, "style_share": (len(self.actions), len(self.styles))})
@@ -419,18 +414,16 @@ class Generator:
         pose_rows, cond_rows = slice(0, FEATURE_DIM), slice(FEATURE_DIM, one_row)
         prior_inputs, z = inputs[:one_row + 1], inputs[z_start:]
         inputs[one_row] = 1.0
-        # The per-sequence latents' distributions are fitted per action and style (the last column:
-        # any style, where the style vector is zero); mixed labels mix them.
-        actions = len(self.actions)
-        style = cond[:, 0, actions:actions + len(self.styles)]
-        weight = cond[:, 0, :actions, None] * np.concatenate([style, 1.0 - style.sum(1, keepdims=True)], 1)[:, None, :]
-
-        def labelled(name: str, draw: np.ndarray | None) -> np.ndarray:
-            value = np.einsum("bas,ask->bk", weight, w[f"{name}_mean"])
-            return value if draw is None else value + np.einsum("bas,ask->bk", weight, w[f"{name}_std"]) * draw
-
         if self.dim_take:  # the take latent is the same in every frame
-            inputs[one_row + 1:z_start] = labelled("take", None if eps_init is None else eps_init[:, self.dim_z:]).T
+            # Its distributions are fitted per action and style (the last column: any style,
+            # where the style vector is zero); mixed labels mix them.
+            actions = len(self.actions)
+            style = cond[:, 0, actions:actions + len(self.styles)]
+            weight = cond[:, 0, :actions, None] * np.concatenate([style, 1.0 - style.sum(1, keepdims=True)], 1)[:, None, :]
+            take = np.einsum("bas,ask->bk", weight, w["take_mean"])
+            if eps_init is not None:
+                take = take + np.einsum("bas,ask->bk", weight, w["take_std"]) * eps_init[:, self.dim_z:]
+            inputs[one_row + 1:z_start] = take.T
         eps_by_frame = np.ascontiguousarray(eps.transpose(1, 2, 0), dtype=np.float32)  # (T, Z, B)
         head, head_b = self._prior_head
         prior_cell, dec_cells = self._prior_cell, self._dec_cells
@@ -455,11 +448,7 @@ class Generator:
         for t in range(frames):
             inputs[cond_rows] = cond_by_frame[t]
             if t == 0 and self.uses_ipg:
-                draw = None if eps_init is None else eps_init[:, :self.dim_z]
-                if self.ipg_fitted:
-                    z_rows = labelled("ipg", draw).astype(np.float32)
-                else:  # models exported before 2026-12-25: the KL's prior N(0, I)
-                    z_rows = np.zeros((bsz, self.dim_z), np.float32) if draw is None else draw.astype(np.float32)
+                z_rows = np.zeros((bsz, self.dim_z), np.float32) if eps_init is None else eps_init[:, :self.dim_z].astype(np.float32)
                 prev_norm = w.linear("init_decoder.2", np.maximum(w.linear("init_decoder.0", z_rows), 0.0))
                 inputs[pose_rows] = (prev_norm * self.feature_std + self.feature_mean).T
                 z[:] = z_rows.T
