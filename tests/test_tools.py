@@ -39,3 +39,15 @@ def test_the_real_beside_generated_figure_renders(tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     pixels = _image(str(out))
     assert pixels.shape[0] > 100 and pixels.std() > 10
+
+
+def test_the_pose_guide_figure_renders_every_guide_of_every_frame_shown(tmp_path):
+    out = tmp_path / "guides.png"
+    run = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render_pose_guides.py"), "--frames", "0,5",
+                          "--tile", "64x96", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    pixels = _image(str(out))
+    assert pixels.shape == (2 * 96, 5 * 64)
+    tiles = pixels.reshape(2, 96, 5, 64).transpose(0, 2, 1, 3)
+    assert (tiles.reshape(10, -1).max(axis=1) > 100).all()  # each guide of each row has a body in it
+    assert not np.array_equal(tiles[0], tiles[1])  # the two frames differ: the body moves
