@@ -22,6 +22,7 @@ def main(argv: list[str]) -> int:
     from posegen.exporters.guides.pose_drawing import draw_dwpose_body
 
     from posegen_core._io import atomic_write
+    from posegen_core.motion.motion import Motion
     from posegen_core.sampler.generator import Generator
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -35,16 +36,16 @@ def main(argv: list[str]) -> int:
     shown = [int(f) for f in args.frames.split(",")]
     width, height = (int(v) for v in args.tile.split("x"))
     (motion,) = Generator.load(args.model).generate(args.action, frames=max(shown) + 1, seed=args.seed)
-    cameras = camera_track(motion, width, height, mode="follow")
-    keypoints = keypoints_2d(motion, cameras)
+    # The camera follows the whole walk; only the frames shown are drawn.
+    cameras = [camera_track(motion, width, height, mode="follow")[t] for t in shown]
+    frames = Motion.from_rotations(motion.root_translation[shown], motion.local_quat_wxyz[shown], motion.rest_offsets, motion.fps)
+
     def grey(image: np.ndarray) -> np.ndarray:
         return np.repeat(image[..., None], 3, axis=2)
 
     rows = []
-    for t, maps in enumerate(iter_body_maps(motion, cameras)):
-        if t not in shown:
-            continue
-        tiles = [draw_dwpose_body(keypoints[t], width, height), grey(maps.depth_image()), maps.normal_image(),
+    for keypoints, maps in zip(keypoints_2d(frames, cameras), iter_body_maps(frames, cameras)):
+        tiles = [draw_dwpose_body(keypoints, width, height), grey(maps.depth_image()), maps.normal_image(),
                  maps.part_image(), grey(maps.mask_image())]
         rows.append(np.concatenate(tiles, axis=1))
     with atomic_write(args.out) as f:
