@@ -925,3 +925,66 @@ def test_every_training_setting_without_a_train_flag_is_named_as_such():
     no_flag = {name for name in fields if "--" + name.replace("_", "-") not in flags} - {"use_styles"}
     assert "--no-styles" in flags
     assert no_flag == set(NO_FLAG_SETTINGS)
+
+
+def test_pose_gap_is_the_distance_to_the_nearest_pose_of_the_rollouts_own_action():
+    import dataclasses
+    import types
+
+    import torch
+    from posegen.train.trainer import UPPER_BODY, loss_terms, pose_bank_from, pose_gap
+
+    g = torch.Generator().manual_seed(0)
+    # Two actions' training windows (and a test window the bank must not draw from), 5 frames each.
+    joints = torch.randn(6, 5, 24, 3, generator=g).numpy()
+    windows = types.SimpleNamespace(joints=joints, action=np.array([0, 0, 1, 1, 1, 0]), actions=["a", "b"])
+    train_idx = np.arange(5)
+    bank = pose_bank_from(windows, train_idx, seed=0, size=64)  # type: ignore[arg-type]
+    assert bank.shape == (2, 64, 24, 3) and bool((bank[:, :, 0] == 0).all())  # pelvis-relative
+    relative = joints - joints[:, :, :1]
+    for action, mine in ((0, [0, 1]), (1, [2, 3, 4])):
+        own = relative[mine].reshape(-1, 72)
+        found = np.abs(bank[action].reshape(-1, 1, 72).numpy() - own[None]).max(-1).min(-1)
+        assert found.max() < 1e-6  # every bank pose is a frame of the action's training windows
+    # A rollout made of an action's own frames, moved about, is at 0 from its action's bank and
+    # far from the other's; elsewhere each frame's upper body is measured against its nearest.
+    rollout = torch.from_numpy(joints[[0, 2]]) + torch.tensor([1.0, 0.0, 2.0])
+    assert pose_gap(rollout, torch.tensor([0, 1]), bank).item() < 1e-5
+    assert pose_gap(rollout, torch.tensor([1, 0]), bank).item() > 0.5
+    noisy = rollout + 0.05 * torch.randn(rollout.shape, generator=g)
+    upper = list(UPPER_BODY)
+    expected = []
+    for i, a in enumerate((0, 1)):
+        for t in range(5):
+            pose = (noisy[i, t] - noisy[i, t, 0]).numpy()[upper]
+            candidates = bank[a].numpy()[:, upper]
+            nearest = candidates[((candidates - pose) ** 2).sum(axis=(1, 2)).argmin()]
+            expected.append(np.linalg.norm(nearest - pose, axis=-1).mean())
+    assert pose_gap(noisy, torch.tensor([0, 1]), bank).item() == pytest.approx(np.mean(expected), rel=1e-4)
+    legs_moved = noisy.clone()
+    legs_moved[:, :, [1, 2, 4, 5, 7, 8, 10, 11]] += 0.3  # the legs are the foot terms'
+    assert pose_gap(legs_moved, torch.tensor([0, 1]), bank).item() == pytest.approx(np.mean(expected), rel=1e-4)
+    noisy.requires_grad_(True)
+    pose_gap(noisy, torch.tensor([0, 1]), bank).backward()
+    moved = (noisy - 0.01 * noisy.grad).detach()
+    assert pose_gap(moved, torch.tensor([0, 1]), bank) < pose_gap(noisy.detach(), torch.tensor([0, 1]), bank)
+    # In loss_terms it is weighed in with lambda_pose, on the rollouts, and needs its bank.
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import TrainConfig
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=2, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=5)
+    plain = TrainConfig(lambda_free=0.03)
+    torch.manual_seed(1)
+    base = loss_terms(model, batch, plain)
+    torch.manual_seed(1)
+    posed = loss_terms(model, batch, dataclasses.replace(plain, lambda_pose=2.0), bank)
+    assert base.pose.item() == 0.0 and posed.pose.item() > 0
+    assert posed.total.item() == pytest.approx(base.total.item() + 2.0 * posed.pose.item(), rel=1e-5)
+    with pytest.raises(ValueError, match="pose_bank"):
+        loss_terms(model, batch, dataclasses.replace(plain, lambda_pose=2.0))
+
