@@ -81,8 +81,6 @@ class TrainConfig:
                                    # (lean_gap: a bow that hardly bends)
     lambda_stance: float = 0.0     # weight of the rollouts' ankles' spread against the data's (stance_gap:
                                    # legs that drift apart and together where the data's stand)
-    lambda_pose: float = 0.0       # weight of the rollouts' poses' distance to their nearest training pose of the
-                                   # same action (pose_gap: half-raised hands that no take holds)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -226,18 +224,16 @@ class LossTerms(typing.NamedTuple):
     drag: torch.Tensor
     lean: torch.Tensor
     stance: torch.Tensor
-    pose: torch.Tensor
 
 
-def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig, pose_bank: torch.Tensor | None = None) -> LossTerms:
+def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
     """LossTerms: Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the
     IPG's L_f, the MSE of the joints' frame-to-frame steps, with lambda_contact the squared steps
     of the feet where the data's stand (planted_steps), with lambda_free the free-running
     rollout's gap to the data's motion levels (free_running_gap), with lambda_heading the body's
     turn against the data's (heading_gap), and with each lambda_<name> of ROLLOUT_GAPS that gap
     of the rollout to its window (the feet's, the trunk's lean, the ankles' spread); 0 for those
-    left off. With lambda_pose, pose_bank (A, K, 24, 3) holds each action's training poses
-    (pose_bank_from) and the rollouts are held near them (pose_gap).
+    left off.
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -245,9 +241,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig, pose_bank: torch
     eps_take = batch[6] if len(batch) > 6 else None
     gaps = {name: feats.new_zeros(()) for name in ROLLOUT_GAPS}
     weights = {name: getattr(cfg, f"lambda_{name}") for name in ROLLOUT_GAPS}
-    if cfg.lambda_pose and pose_bank is None:
-        raise ValueError("lambda_pose needs a pose_bank (pose_bank_from)")
-    rolling = bool(cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_pose or any(weights.values()))
+    rolling = bool(cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or any(weights.values()))
     n = max(1, int(len(feats) * FREE_SHARE)) if rolling else 0
     # The rollouts take the noise of the batch's last sequences, drawn independently of the
     # first sequences' own posterior noise (n <= half the batch). With a take latent, each
@@ -269,7 +263,6 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig, pose_bank: torch
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
-    pose = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
     if rolling:
@@ -283,13 +276,9 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig, pose_bank: torch
             if weights[name]:
                 gaps[name] = gap(rolled, target[:n])
                 total = total + weights[name] * gaps[name]
-        if cfg.lambda_pose:
-            assert pose_bank is not None
-            pose = pose_gap(rolled, cond[:n, 0, :pose_bank.shape[0]].argmax(1), pose_bank)
-            total = total + cfg.lambda_pose * pose
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps, pose=pose)
+    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps)
 
 
 # The share of each batch also rolled out freely for lambda_free, and the floors (m per frame,
@@ -480,52 +469,6 @@ ROLLOUT_GAPS = {"ground": ground_gap, "slide": slide_gap, "clearance": clearance
                 "stance": stance_gap}
 
 
-# Training poses per action that pose_gap searches (fewer where an action has fewer frames).
-POSE_BANK = 4096
-
-
-def pose_bank_from(windows: data_mod.WindowSet, train_idx: np.ndarray, seed: int, size: int = POSE_BANK) -> torch.Tensor:
-    """(A, size, 24, 3): for each action `size` frames drawn from its training windows (with
-    repeats where it has fewer), pelvis-relative joints as the windows hold them (turned to face
-    +Z at their first frame, as metrics.nearest_distance compares them)."""
-    rng = np.random.default_rng(seed)
-    frames = windows.joints.shape[1]
-    bank = np.empty((len(windows.actions), size, 24, 3), np.float32)
-    for a in range(len(windows.actions)):
-        mine = train_idx[windows.action[train_idx] == a]
-        if not len(mine):  # an action left out (min_clips): never asked for
-            bank[a] = 0.0
-            continue
-        pick = rng.integers(0, len(mine) * frames, size)
-        poses = windows.joints[mine[pick // frames], pick % frames]
-        bank[a] = poses - poses[:, :1]
-    return torch.from_numpy(bank)
-
-
-# The joints pose_gap compares: the spine, head and arms (SMPL 3, 6, 9, 12-23). The legs are the foot
-# terms': pulled to other takes' stances, at --lambda-pose 5 over all joints, the feet skated 1.13x more.
-UPPER_BODY = (3, 6, 9, *range(12, 24))
-
-
-def pose_gap(joints: torch.Tensor, action: torch.Tensor, bank: torch.Tensor) -> torch.Tensor:
-    """The rollouts' mean joint distance (m) from each frame's pelvis-relative upper body
-    (UPPER_BODY) to its nearest of the bank's poses of its action (nearest by the squared
-    distance over those joints): metrics.nearest_distance per frame, on the upper body. The
-    decoder's step is biased to a mean pose (the arm actions' generated frames lay 1.7-2.3 cm from
-    any training pose where a held-out take's lie 0.65-1.0 cm; a raised hand, lowered, stops short
-    of the data's rest), which the MSE on a rollout that cannot match its window frame by frame keeps.
-    joints (N, T, 24, 3), action (N,) long, bank (A, K, 24, 3) (pose_bank_from)."""
-    upper = list(UPPER_BODY)
-    rel = (joints - joints[:, :, :1])[:, :, upper]
-    total = joints.new_zeros(())
-    for a in action.unique():
-        rows = rel[action == a].flatten(0, 1)  # (M, J, 3)
-        poses = bank[a][:, upper]
-        nearest = torch.cdist(rows.flatten(1), poses.flatten(1)).argmin(1)
-        total = total + ((rows - poses[nearest]).pow(2).sum(-1) + 1e-12).sqrt().mean(-1).sum()
-    return total / (joints.shape[0] * joints.shape[1])
-
-
 # The joint pairs whose line across the body gives its facing: the hips and the shoulders.
 HEADING_PAIRS = ((1, 2), (16, 17))
 
@@ -665,7 +608,6 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     if rank == 0:
         with open(os.path.join(out_dir, "train_config.json"), "w") as f:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
-    pose_bank = pose_bank_from(windows, train_idx, cfg.seed) if cfg.lambda_pose else None
     reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
     probe = _table1_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
     net: torch.nn.Module = model
@@ -677,7 +619,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it) * group["lr_scale"]
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        terms = loss_terms(net, batch, cfg, pose_bank)
+        terms = loss_terms(net, batch, cfg)
         optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -694,8 +636,7 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
                       + "".join(f" {name} {row[1 + LossTerms._fields.index(name)]:.3f}"
-                                for name in ROLLOUT_GAPS if getattr(cfg, f"lambda_{name}"))
-                      + (f" pose {row[-1]:.4f}" if cfg.lambda_pose else ""))
+                                for name in ROLLOUT_GAPS if getattr(cfg, f"lambda_{name}")))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
