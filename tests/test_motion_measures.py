@@ -195,3 +195,10 @@ def test_the_nearest_window_distance_tells_new_takes_from_replays(dataset2_sampl
     noisy = other + np.random.default_rng(0).normal(0, 0.05, other.shape)
     assert (metrics.nearest_distance(noisy, bank) > new).all()
     assert replay.mean() / new.mean() < 0.8  # what the realism check flags as replay
+    # nearest_windows names the window: a replayed one is itself (chunks of 3 against a bank of
+    # more), another's is the one at that distance.
+    distance, which = metrics.nearest_windows(np.concatenate([bank[[5, 1]], other]), bank, chunk=3)
+    assert list(which[:2]) == [5, 1]
+    rel = lambda x: x - x[:, :1]  # noqa: E731
+    for d, k, o in zip(distance[2:], which[2:], other):
+        assert d == pytest.approx(np.linalg.norm(rel(o) - rel(bank[k]), axis=-1).mean(), rel=1e-5)

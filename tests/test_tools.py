@@ -51,3 +51,25 @@ def test_the_pose_guide_figure_renders_every_guide_of_every_frame_shown(tmp_path
     tiles = pixels.reshape(2, 96, 5, 64).transpose(0, 2, 1, 3)
     assert (tiles.reshape(10, -1).max(axis=1) > 100).all()  # each guide of each row has a body in it
     assert not np.array_equal(tiles[0], tiles[1])  # the two frames differ: the body moves
+
+
+@pytest.mark.slow
+def test_the_nearest_window_figure_draws_each_motion_beside_the_window_its_distance_is_to(tmp_path):
+    import json
+
+    from tests.conftest import require_shared
+
+    require_shared("data", "bandai-namco")
+    out = tmp_path / "nearest.png"
+    run = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "plot_nearest_windows.py"), "--action", "wave-right-hand",
+                          "--count", "3", "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    rows = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    assert [r["row"] for r in rows] == ["generated", "held-out take"]
+    assert all(len(r["nearest_cm"]) == 3 and min(r["nearest_cm"]) > 0 for r in rows)  # no motion is its own window
+    pixels = _image(str(out))
+    assert pixels.shape[0] > 100 and pixels.std() > 10
+    unknown = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "plot_nearest_windows.py"), "--action", "juggle",
+                              "--out", str(tmp_path / "x.png")], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert unknown.returncode != 0 and "unknown action 'juggle'" in unknown.stderr and "wave-right-hand" in unknown.stderr
+    assert not (tmp_path / "x.png").exists()

@@ -247,14 +247,22 @@ def nearest_distance(query: np.ndarray, bank: np.ndarray, chunk: int = 32) -> np
     24, 3), bank (N, T, 24, 3), both turned alike (facing +Z at frame 0, as training windows
     and samples are). A generated motion as near its training data as a new real take is
     (held out) is real-looking; one much nearer replays the data."""
+    return nearest_windows(query, bank, chunk)[0]
+
+
+def nearest_windows(query: np.ndarray, bank: np.ndarray, chunk: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """nearest_distance's distances (Q,) and which bank sequence each is to (Q,) int."""
     rel = lambda x: (np.asarray(x, np.float32) - np.asarray(x, np.float32)[:, :, :1]).reshape(len(x), -1, 3)
     q, b = rel(query), rel(bank)
     best = np.full(len(q), np.inf)
+    which = np.zeros(len(q), np.int64)
     for start in range(0, len(b), chunk):
         part = b[start:start + chunk]
         d = np.linalg.norm(q[:, None] - part[None], axis=-1).mean(axis=-1)  # (Q, chunk)
+        nearer = d.min(axis=1) < best
+        which[nearer] = start + d.argmin(axis=1)[nearer]
         best = np.minimum(best, d.min(axis=1))
-    return best
+    return best, which
 
 
 def action_measures(joints: np.ndarray, fps: float) -> dict[str, float]:
