@@ -153,6 +153,7 @@ def train_config(args):
                       lambda_ground=args.lambda_ground, lambda_slide=args.lambda_slide,
                       lambda_clearance=args.lambda_clearance, lambda_drag=args.lambda_drag,
                       lambda_lean=args.lambda_lean, lambda_stance=args.lambda_stance,
+                      lambda_adv=args.lambda_adv,
                       tf_ratio=args.tf_ratio, tf_mode=args.tf_mode, detach_feedback=args.detach_feedback,
                       monitor_every=args.monitor_every, ema_decay=args.ema_decay,
                       monitor_classifier=args.monitor_classifier, min_clips=args.min_clips, balance=args.balance)
@@ -456,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-stance", type=float, default=0.0,
                    help="weight of a free-running rollout's ankles' spread (how much their distance varies) against "
                         "its data window's (against legs that drift where the data's stand still)")
+    t.add_argument("--lambda-adv", type=float, default=0.0,
+                   help="weight of a critic's verdict on free-running rollouts (a critic trained beside the model "
+                        "to tell them from data windows; one process)")
     t.add_argument("--tf-ratio", type=float, default=0.6, help="share of sequences (or frames) fed the model's own outputs")
     t.add_argument("--tf-mode", default="sequence", choices=("sequence", "frame"),
                    help="own outputs for whole sequences (Action2Motion's trainer) or frame by frame")

@@ -95,6 +95,33 @@ def test_weight_average_resumes_exactly_and_is_what_gets_exported(tmp_path, samp
     assert card["training"]["exported_because"] == "last checkpoint of the weight average (decay 0.5)"
 
 
+@pytest.mark.slow
+def test_the_critic_of_lambda_adv_learns_beside_the_model_and_resumes_exactly(tmp_path, sample_dir, env):
+    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
+
+    def cmd(out):
+        return train_cmd(sample_dir, out, iterations=6) + ["--lambda-adv", "0.5", "--monitor-every", "0"]
+
+    unbroken, broken = tmp_path / "unbroken", tmp_path / "broken"
+    subprocess.run(cmd(unbroken), env=env, check=True, capture_output=True)
+    r = subprocess.run(cmd(broken), env={**env, KILL_AFTER_CHECKPOINT: "4"}, capture_output=True)
+    assert r.returncode == -signal.SIGKILL
+    subprocess.run(cmd(broken), env=env, check=True, capture_output=True)
+    a, b = weights(unbroken), weights(broken)
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    for k in a["critic"]["critic"]:
+        assert torch.equal(a["critic"]["critic"][k], b["critic"]["critic"][k]), k
+    # The critic's verdict is a loss term of the model's (logged, and not 0), and the critic moved.
+    from posegen.train.trainer import LossTerms, MotionCritic
+
+    adv = [row[1 + LossTerms._fields.index("adv")] for row in a["history"]]
+    assert len(adv) == 6 and min(adv) > 0
+    fresh = MotionCritic(a["model_config"]["num_actions"] + a["model_config"]["num_styles"] + 1)
+    assert set(fresh.state_dict()) == set(a["critic"]["critic"])
+    assert a["critic"]["optimizer"]["state"]  # Adam has stepped
+
+
 def test_weight_average_follows_the_ramped_decay():
     from posegen.train.trainer import WeightAverage
 
@@ -925,3 +952,38 @@ def test_every_training_setting_without_a_train_flag_is_named_as_such():
     no_flag = {name for name in fields if "--" + name.replace("_", "-") not in flags} - {"use_styles"}
     assert "--no-styles" in flags
     assert no_flag == set(NO_FLAG_SETTINGS)
+
+
+def test_the_critics_verdict_is_a_loss_term_of_the_rollouts_and_its_step_tells_data_from_them():
+    import dataclasses
+
+    import torch
+    from posegen.train.model import ModelConfig, MotionVAE
+    from posegen.train.trainer import CriticTraining, TrainConfig, loss_terms
+
+    from benchmarks.bench_train_step import make_batch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(variant="ipg", num_actions=3, num_styles=2)
+    model = MotionVAE(cfg, np.zeros(72), np.ones(72))
+    batch = make_batch(cfg, batch_size=8, frames=12)
+    plain = TrainConfig(lambda_free=0.03)
+    training = CriticTraining(cfg.cond_dim)
+    torch.manual_seed(1)
+    base = loss_terms(model, batch, plain, training.critic)  # lambda_adv 0: no verdict
+    torch.manual_seed(1)
+    rolled: list = []
+    judged = loss_terms(model, batch, dataclasses.replace(plain, lambda_adv=0.5), training.critic, rolled)
+    assert base.adv.item() == 0.0 and judged.adv.item() > 0
+    assert judged.total.item() == pytest.approx(base.total.item() + 0.5 * judged.adv.item(), rel=1e-5)
+    (fake, fake_cond), = rolled
+    assert fake.shape == (2, 12, 24, 3) and not fake.requires_grad  # the batch's rollouts (a quarter), detached
+    # The verdict's gradient reaches the decoder, not the critic's own step.
+    judged.total.backward()
+    assert model.dec_embed.weight.grad.abs().sum() > 0
+    # Stepped on data windows against those rollouts, the critic learns to tell them apart.
+    real, real_cond = batch[2], batch[1]
+    losses = [training.step(real, real_cond, fake, fake_cond) for _ in range(60)]
+    assert losses[-1] < 0.5 * losses[0]
+    with torch.no_grad():
+        assert training.critic(real, real_cond).mean() > training.critic(fake, fake_cond).mean() + 0.5

@@ -81,6 +81,8 @@ class TrainConfig:
                                    # (lean_gap: a bow that hardly bends)
     lambda_stance: float = 0.0     # weight of the rollouts' ankles' spread against the data's (stance_gap:
                                    # legs that drift apart and together where the data's stand)
+    lambda_adv: float = 0.0        # weight of a critic's verdict on the rollouts (MotionCritic, least squares;
+                                   # the critic is trained beside the model to tell them from data windows)
     lambda_kld: float = 1e-3
     lambda_f: float = 1.0          # weight of the IPG's KL L_f (the paper gives none; 1e-3 lets first poses drift)
     style_dropout: float = 0.1     # train "any style" (zero style vector) this often
@@ -224,16 +226,69 @@ class LossTerms(typing.NamedTuple):
     drag: torch.Tensor
     lean: torch.Tensor
     stance: torch.Tensor
+    adv: torch.Tensor
 
 
-def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
+class MotionCritic(torch.nn.Module):
+    """Tells data windows from rollouts, given their condition: per frame the pelvis-relative
+    joints, the pelvis's step (x10) and the condition, through strided convolutions over time, to
+    one score per window (B,). joints (B, T, 24, 3), cond (B, T, C)."""
+
+    def __init__(self, cond_dim: int, width: int = 128):
+        super().__init__()
+        nn = torch.nn
+        self.net = nn.Sequential(nn.Conv1d(72 + 3 + cond_dim, width, 5, padding=2), nn.LeakyReLU(0.2),
+                                 nn.Conv1d(width, width, 5, stride=2, padding=2), nn.LeakyReLU(0.2),
+                                 nn.Conv1d(width, width, 5, stride=2, padding=2), nn.LeakyReLU(0.2),
+                                 nn.Conv1d(width, 1, 3, padding=1))
+
+    def forward(self, joints: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        rel = (joints - joints[:, :, :1]).flatten(2)
+        step = joints[:, :, 0].diff(dim=1, prepend=joints[:, :1, 0]) * 10.0
+        return self.net(torch.cat([rel, step, cond], 2).transpose(1, 2)).mean(dim=(1, 2))
+
+
+class CriticTraining:
+    """The critic of --lambda-adv and its optimizer (Adam, lr CRITIC_LR, beta1 0.5), stepped once
+    per training step on least squares: data windows to 1, the step's rollouts to 0. Its state
+    is the checkpoint's, so that a run resumes exactly; a run started --init-from another starts a
+    fresh critic (the critic is not part of the model)."""
+
+    def __init__(self, cond_dim: int):
+        self.critic = MotionCritic(cond_dim)
+        self.optimizer = torch.optim.Adam(self.critic.parameters(), lr=CRITIC_LR, betas=(0.5, 0.999))
+
+    def step(self, real: torch.Tensor, real_cond: torch.Tensor, fake: torch.Tensor, fake_cond: torch.Tensor) -> float:
+        """One update on data windows and (detached) rollouts, (B, T, 24, 3) with their (B, T, C)
+        conditions; returns the critic's loss."""
+        loss = (self.critic(real, real_cond) - 1.0).pow(2).mean() + self.critic(fake, fake_cond).pow(2).mean()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())
+
+    def state_dict(self) -> dict:
+        return {"critic": self.critic.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.critic.load_state_dict(state["critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+CRITIC_LR = 1e-4
+
+
+def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig, critic: MotionCritic | None = None,
+               rollouts: list | None = None) -> LossTerms:
     """LossTerms: Action2Motion's loss (MSE on joints after forward kinematics, prior KL), the
     IPG's L_f, the MSE of the joints' frame-to-frame steps, with lambda_contact the squared steps
     of the feet where the data's stand (planted_steps), with lambda_free the free-running
     rollout's gap to the data's motion levels (free_running_gap), with lambda_heading the body's
     turn against the data's (heading_gap), and with each lambda_<name> of ROLLOUT_GAPS that gap
     of the rollout to its window (the feet's, the trunk's lean, the ankles' spread); 0 for those
-    left off.
+    left off. With lambda_adv and a critic (MotionCritic), the critic's least-squares verdict on
+    the rollouts (1: taken for data), whose detached joints and condition are appended to
+    `rollouts` for the critic's own step (CriticTraining.step).
     The kl returned (and logged) is the per-frame KL plus the take latent's, unweighted (in
     total they are weighted by lambda_kld and lambda_take). batch: draw_batch's (a batch without
     the take latent's noise, for a model without one, may leave it off)."""
@@ -241,7 +296,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
     eps_take = batch[6] if len(batch) > 6 else None
     gaps = {name: feats.new_zeros(()) for name in ROLLOUT_GAPS}
     weights = {name: getattr(cfg, f"lambda_{name}") for name in ROLLOUT_GAPS}
-    rolling = bool(cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or any(weights.values()))
+    rolling = bool(cfg.lambda_free or cfg.lambda_heading or cfg.lambda_rollout or cfg.lambda_adv or any(weights.values()))
     n = max(1, int(len(feats) * FREE_SHARE)) if rolling else 0
     # The rollouts take the noise of the batch's last sequences, drawn independently of the
     # first sequences' own posterior noise (n <= half the batch). With a take latent, each
@@ -263,6 +318,7 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
         total = total + cfg.lambda_contact * planted_steps(joints, target)
     free = feats.new_zeros(())
     heading = feats.new_zeros(())
+    adv = feats.new_zeros(())
     if cfg.lambda_heading:
         heading = heading_gap(joints, target)
     if rolling:
@@ -276,9 +332,14 @@ def loss_terms(model: torch.nn.Module, batch, cfg: TrainConfig) -> LossTerms:
             if weights[name]:
                 gaps[name] = gap(rolled, target[:n])
                 total = total + weights[name] * gaps[name]
+        if cfg.lambda_adv and critic is not None:
+            adv = (critic(rolled, cond[:n]) - 1.0).pow(2).mean()
+            total = total + cfg.lambda_adv * adv
+            if rollouts is not None:
+                rollouts.append((rolled.detach(), cond[:n]))
         total = total + cfg.lambda_free * free
     total = total + cfg.lambda_heading * heading
-    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps)
+    return LossTerms(total, mse, kl, kl_f, mse_vel, free, heading, **gaps, adv=adv)
 
 
 # The share of each batch also rolled out freely for lambda_free, and the floors (m per frame,
@@ -517,9 +578,11 @@ def _progress(it: int, total: int, started: float, first: int, msg: str) -> None
 
 
 def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, cfg: TrainConfig, mcfg: ModelConfig,
-                    lineage: list, monitor_rows: list, average: WeightAverage | None = None) -> None:
+                    lineage: list, monitor_rows: list, average: WeightAverage | None = None,
+                    critic: CriticTraining | None = None) -> None:
     """lineage: the settings and iteration counts of the runs this one started from (--init-from);
-    monitor_rows: the free-running monitor's rows so far; average: the weight average, if kept."""
+    monitor_rows: the free-running monitor's rows so far; average: the weight average, if kept;
+    critic: --lambda-adv's, if trained."""
     state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(), "iteration": iteration,
         "history": history, "train_config": dataclasses.asdict(cfg), "model_config": dataclasses.asdict(mcfg),
@@ -527,6 +590,8 @@ def save_checkpoint(path: str, model, optimizer, iteration: int, history: list, 
     }
     if average is not None:
         state["average"] = average.state_dict()
+    if critic is not None:
+        state["critic"] = critic.state_dict()
     with atomic_write(path) as f:
         torch.save(state, f)
 
@@ -610,6 +675,13 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
             json.dump(dataclasses.asdict(cfg), f, indent=2)
     reference = monitor.data_reference(windows, train_idx) if cfg.monitor_every and rank == 0 else {}
     probe = _table1_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
+    critic = None
+    if cfg.lambda_adv:
+        if world > 1:
+            raise TrainingError("--lambda-adv trains its critic in one process: run it without torchrun")
+        critic = CriticTraining(mcfg.cond_dim)
+        if start > 0 and state is not None:
+            critic.load_state_dict(state["critic"])
     net: torch.nn.Module = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
@@ -619,11 +691,14 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, it) * group["lr_scale"]
         batch = [x[rank::world] for x in draw_batch(windows, train_idx, cfg, mcfg, it)]
-        terms = loss_terms(net, batch, cfg)
+        rolled: list = []
+        terms = loss_terms(net, batch, cfg, None if critic is None else critic.critic, rolled)
         optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         optimizer.step()
+        if critic is not None:
+            critic.step(batch[2], batch[1], *rolled[0])
         if average is not None:
             average.update(model)
         history.append([it, *(term.item() for term in terms)])  # LossTerms' order
@@ -636,12 +711,13 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
                       + (f" free {row[6]:.3f}" if cfg.lambda_free else "")
                       + (f" heading {row[7]:.3f}" if cfg.lambda_heading else "")
                       + "".join(f" {name} {row[1 + LossTerms._fields.index(name)]:.3f}"
-                                for name in ROLLOUT_GAPS if getattr(cfg, f"lambda_{name}")))
+                                for name in ROLLOUT_GAPS if getattr(cfg, f"lambda_{name}"))
+                      + (f" adv {row[-1]:.3f}" if cfg.lambda_adv else ""))
         if cfg.monitor_every and ((it + 1) % cfg.monitor_every == 0 or it + 1 == cfg.iterations):
             _monitor_step(model if average is None else average.model, windows, reference, it + 1, monitor_rows,
                           out_dir, cfg, log, probe)
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
-            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows, average)
+            save_checkpoint(ckpt_path, model, optimizer, it + 1, history, cfg, mcfg, lineage, monitor_rows, average, critic)
             plot_losses(history, os.path.join(out_dir, "loss.png"))
             if os.environ.get(KILL_AFTER_CHECKPOINT) == str(it + 1):  # fault injection for the resume test
                 os.kill(os.getpid(), signal.SIGKILL)
