@@ -29,6 +29,21 @@ def weights(run):
     return load_checkpoint(os.path.join(run, "checkpoint.pt"))
 
 
+def run_killed_and_resumed(tmp_path, env, cmd, kill_after: int):
+    """cmd(out) run through into tmp_path/unbroken, and into tmp_path/broken killed by SIGKILL right
+    after the checkpoint of iteration kill_after, then resumed. Returns the unbroken run's folder,
+    the broken run's checkpoint at the kill, and both runs' last checkpoints."""
+    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
+
+    unbroken, broken = tmp_path / "unbroken", tmp_path / "broken"
+    subprocess.run(cmd(unbroken), env=env, check=True, capture_output=True)
+    r = subprocess.run(cmd(broken), env={**env, KILL_AFTER_CHECKPOINT: str(kill_after)}, capture_output=True)
+    assert r.returncode == -signal.SIGKILL and weights(broken)["iteration"] == kill_after
+    killed = weights(broken)
+    subprocess.run(cmd(broken), env=env, check=True, capture_output=True)
+    return unbroken, killed, weights(unbroken), weights(broken)
+
+
 @pytest.mark.slow
 def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
     unbroken = tmp_path / "unbroken"
@@ -71,17 +86,11 @@ def test_sigkill_and_resume_reaches_the_same_weights(tmp_path, sample_dir, env):
 
 @pytest.mark.slow
 def test_weight_average_resumes_exactly_and_is_what_gets_exported(tmp_path, sample_dir, env):
-    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
-
     def cmd(out):
         return train_cmd(sample_dir, out, iterations=6) + ["--ema-decay", "0.5", "--monitor-every", "0"]
 
-    unbroken, broken = tmp_path / "unbroken", tmp_path / "broken"
-    subprocess.run(cmd(unbroken), env=env, check=True, capture_output=True)
-    r = subprocess.run(cmd(broken), env={**env, KILL_AFTER_CHECKPOINT: "4"}, capture_output=True)
-    assert r.returncode == -signal.SIGKILL and weights(broken)["average"]["steps"] == 4
-    subprocess.run(cmd(broken), env=env, check=True, capture_output=True)
-    a, b = weights(unbroken), weights(broken)
+    unbroken, killed, a, b = run_killed_and_resumed(tmp_path, env, cmd, kill_after=4)
+    assert killed["average"]["steps"] == 4
     assert a["average"]["steps"] == b["average"]["steps"] == 6
     for k in a["average"]["model"]:
         assert torch.equal(a["average"]["model"][k], b["average"]["model"][k]), k
@@ -97,17 +106,11 @@ def test_weight_average_resumes_exactly_and_is_what_gets_exported(tmp_path, samp
 
 @pytest.mark.slow
 def test_the_critic_of_lambda_adv_learns_beside_the_model_and_resumes_exactly(tmp_path, sample_dir, env):
-    from posegen.train.trainer import KILL_AFTER_CHECKPOINT
-
     def cmd(out):
         return train_cmd(sample_dir, out, iterations=6) + ["--lambda-adv", "0.5", "--monitor-every", "0"]
 
-    unbroken, broken = tmp_path / "unbroken", tmp_path / "broken"
-    subprocess.run(cmd(unbroken), env=env, check=True, capture_output=True)
-    r = subprocess.run(cmd(broken), env={**env, KILL_AFTER_CHECKPOINT: "4"}, capture_output=True)
-    assert r.returncode == -signal.SIGKILL
-    subprocess.run(cmd(broken), env=env, check=True, capture_output=True)
-    a, b = weights(unbroken), weights(broken)
+    _, killed, a, b = run_killed_and_resumed(tmp_path, env, cmd, kill_after=4)
+    assert "critic" in killed
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
     for k in a["critic"]["critic"]:
