@@ -629,6 +629,8 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     rank, world = _distributed()
     if cfg.batch_size % world:
         raise TrainingError(f"batch size {cfg.batch_size} does not split over {world} processes")
+    if cfg.lambda_adv and world > 1:  # refused before the data is loaded
+        raise TrainingError("--lambda-adv trains its critic in one process: run it without torchrun")
     os.makedirs(out_dir, exist_ok=True)
     windows = data_mod.load_or_build(cfg.data, log=log if rank == 0 else None, min_clips=cfg.min_clips)
     train_idx = windows.subset("train")
@@ -677,8 +679,6 @@ def train(cfg: TrainConfig, out_dir: str, log=print) -> MotionVAE:
     probe = _table1_probe(cfg, windows, train_idx) if cfg.monitor_every and rank == 0 else None
     critic = None
     if cfg.lambda_adv:
-        if world > 1:
-            raise TrainingError("--lambda-adv trains its critic in one process: run it without torchrun")
         critic = CriticTraining(mcfg.cond_dim)
         if start > 0 and state is not None:
             critic.load_state_dict(state["critic"])
